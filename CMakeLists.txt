@@ -1,0 +1,55 @@
+cmake_minimum_required(VERSION 3.25)
+project(clasp VERSION 0.1.0 LANGUAGES C CXX)
+
+# The C++ standard is set once, here.
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE RelWithDebInfo CACHE STRING "Build type" FORCE)
+endif()
+
+find_program(CCACHE_PROGRAM ccache)
+if(CCACHE_PROGRAM)
+  set(CMAKE_CXX_COMPILER_LAUNCHER ${CCACHE_PROGRAM})
+  set(CMAKE_C_COMPILER_LAUNCHER ${CCACHE_PROGRAM})
+endif()
+
+list(APPEND CMAKE_MODULE_PATH ${CMAKE_CURRENT_SOURCE_DIR}/cmake)
+include(ClaspHelpers)
+
+# Dependencies: all from Debian 12 packages (scripts/install-deps.sh).
+find_package(Threads REQUIRED)
+# protobuf 3.21 on Debian ships no CMake config: CMake's FindProtobuf module.
+find_package(Protobuf REQUIRED)
+# find_package(gRPC CONFIG) needs /usr/bin/grpc_cpp_plugin (protobuf-compiler-grpc).
+find_package(gRPC CONFIG REQUIRED)
+find_package(absl CONFIG REQUIRED)
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs ml)
+find_package(spdlog REQUIRED)
+find_package(nlohmann_json REQUIRED)
+find_package(CURL REQUIRED)
+find_package(SQLite3 REQUIRED)
+find_package(GTest REQUIRED)
+find_package(benchmark QUIET)
+find_package(PkgConfig REQUIRED)
+# ODE has only pkg-config (ode.pc, double precision).
+pkg_check_modules(ODE REQUIRED IMPORTED_TARGET ode)
+
+enable_testing()
+
+add_subdirectory(proto)
+add_subdirectory(services/common)
+add_subdirectory(services/simulator)
+add_subdirectory(services/controller)
+add_subdirectory(services/perception)
+add_subdirectory(services/reasoner)
+add_subdirectory(services/judger)
+add_subdirectory(services/coordinator)
+add_subdirectory(tools)
+add_subdirectory(tests)
+if(benchmark_FOUND)
+  add_subdirectory(bench)
+endif()

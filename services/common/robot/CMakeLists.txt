@@ -1,0 +1,1 @@
+# Robot model library (WidowX 250S description, FK/IK). Filled in by the simulator issue.
