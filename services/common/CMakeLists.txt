@@ -1,6 +1,6 @@
 # Pure common library: status macros, camera model, scene types. No gRPC here.
 clasp_library(clasp_common
-  SOURCES camera.cc scene.cc
+  SOURCES camera.cc scene.cc grasp.cc
   LIBS absl::status absl::statusor absl::strings Eigen3::Eigen ${OpenCV_LIBS})
 
 add_subdirectory(robot)

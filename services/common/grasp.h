@@ -1,0 +1,62 @@
+#pragma once
+// Grasp decisions (reasoner output) and verdicts (judger output): pure domain types shared by
+// the reasoner, judger, controller and coordinator.
+
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "Eigen/Core"
+#include "services/common/scene.h"
+
+namespace clasp {
+
+// A planar parallel-jaw grasp in the image (paper, Definition 2): two contact points.
+// centre = midpoint, angle = direction p1 -> p2 from +u toward +v in (-pi/2, pi/2].
+struct ImageGrasp {
+  Eigen::Vector2d p1_px = Eigen::Vector2d::Zero();
+  Eigen::Vector2d p2_px = Eigen::Vector2d::Zero();
+  Eigen::Vector2d center_px() const { return 0.5 * (p1_px + p2_px); }
+  double width_px() const { return (p2_px - p1_px).norm(); }
+  // Jaw-closing direction folded into (-pi/2, pi/2].
+  double angle_rad() const;
+};
+
+// Which backend produced a decision, and whether a fallback replaced it.
+enum class DecisionSource { kUnspecified = 0, kAnalytic = 1, kVlm = 2, kVlmFallbackAnalytic = 3 };
+
+// The reasoner's structured decision A = (u, v, theta, width, category, zone) plus evidence.
+struct GraspDecision {
+  int target_id = 0;  // ObjectInstance::id in the scene it was reasoned on
+  ObjectClass target_class = ObjectClass::kUnknown;
+  ImageGrasp grasp;
+  double width_m = 0.0;  // jaw opening needed at the contacts, metres
+  Category category = Category::kUnknown;
+  std::string zone;      // destination zone name, e.g. "tools"
+  double energy = 0.0;   // E(g) = lambda_g E_geo + lambda_s E_sem (lower is better)
+  double score = 0.0;    // in [0, 1], higher is better
+  std::string rationale;
+  DecisionSource source = DecisionSource::kUnspecified;
+  std::vector<ImageGrasp> alternatives;  // next best, best first
+};
+
+// The judger's discrete state S (paper, Eq. for the evaluator).
+enum class Verdict { kUnspecified = 0, kSuccess = 1, kAdjustmentNeeded = 2, kObjectRemoved = 3 };
+
+// A bounded correction for the next grasp, in the image of the "before" scene and in metres.
+struct GraspCorrection {
+  Eigen::Vector2d shift_px = Eigen::Vector2d::Zero();
+  Eigen::Vector2d shift_m = Eigen::Vector2d::Zero();  // base-frame x, y
+  double rotate_rad = 0.0;
+  double width_change_m = 0.0;
+};
+
+struct Judgement {
+  Verdict verdict = Verdict::kUnspecified;
+  std::string rationale;
+  GraspCorrection correction;
+  bool placed_in_correct_zone = false;
+  double placement_iou = 0.0;
+};
+
+}  // namespace clasp
