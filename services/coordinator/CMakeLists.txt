@@ -1,1 +1,5 @@
-# coordinator service
+# coordinator service: the pure library lives here; the gRPC adapter and main in grpc/.
+
+if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/grpc/CMakeLists.txt)
+  add_subdirectory(grpc)
+endif()

@@ -1,1 +1,5 @@
-# reasoner service
+# reasoner service: the pure library lives here; the gRPC adapter and main in grpc/.
+
+if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/grpc/CMakeLists.txt)
+  add_subdirectory(grpc)
+endif()
