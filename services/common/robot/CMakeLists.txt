@@ -1,1 +1,4 @@
-# Robot model library (WidowX 250S description, FK/IK). Filled in by the simulator issue.
+# Robot model library: the WidowX 250S description as data, forward and inverse kinematics.
+clasp_library(clasp_robot
+  SOURCES wx250s.cc kinematics.cc
+  LIBS clasp_common Eigen3::Eigen absl::status absl::statusor absl::strings)

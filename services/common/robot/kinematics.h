@@ -41,4 +41,11 @@ absl::StatusOr<JointVector> SolveTopDownIk(const Eigen::Vector3d& p_BF, double y
 // Position tolerance 1e-4 m, orientation tolerance 1e-3 rad; OUT_OF_RANGE if unreachable.
 absl::StatusOr<JointVector> SolveIk(const Eigen::Isometry3d& X_BF, const JointVector& q_seed_rad);
 
+// Geometric Jacobian of the fingertip frame in B: rows 0-2 map joint rates to the linear
+// velocity of the fingertip origin (m/s), rows 3-5 to the angular velocity (rad/s).
+Eigen::Matrix<double, 6, kNumArmJoints> FingertipJacobian(const JointVector& q_rad);
+
+// Height of the shoulder joint axis above the table (base frame z), metres.
+double ShoulderHeight();
+
 }  // namespace clasp::robot
