@@ -1,0 +1,112 @@
+#pragma once
+// DynamixelBus: Protocol 2.0 transactions over a Transport with bounded retries. Every call
+// returns within (attempts × per-attempt timeout); nothing here can hang.
+
+#include <cstdint>
+#include <span>
+#include <utility>
+#include <vector>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "absl/time/time.h"
+#include "services/controller/dynamixel/dxl_packet.h"
+#include "services/controller/dynamixel/serial_port.h"
+
+namespace clasp::dynamixel {
+
+struct BusOptions {
+  // Attempts per transaction: timeouts, CRC errors, garbled replies and servo-reported CRC
+  // errors (error 3) are retried; after the last attempt the call fails UNAVAILABLE.
+  int max_attempts = 3;
+  // Added to the wire time of the request and replies to form the reply timeout: covers
+  // USB-serial latency (set the FTDI latency timer to 1 ms), scheduling and Return Delay
+  // Time. Per attempt.
+  absl::Duration timeout_margin = absl::Milliseconds(10);
+  // Time budget to hand the request bytes to the port.
+  absl::Duration write_timeout = absl::Milliseconds(50);
+};
+
+// One servo's reply: its ID, the status error byte (the alert bit may be set while the
+// instruction still succeeded) and the data.
+struct ServoReply {
+  uint8_t id = 0;
+  uint8_t error = 0;
+  std::vector<uint8_t> data;
+  bool alert() const { return HasAlert(error); }
+};
+
+// PING result: model number and firmware version.
+struct PingReply {
+  uint8_t id = 0;
+  uint8_t error = 0;
+  uint16_t model_number = 0;
+  uint8_t firmware_version = 0;
+};
+
+// Counters since construction.
+struct BusStats {
+  int64_t transactions = 0;      // calls made (each may take several attempts)
+  int64_t retries = 0;           // attempts beyond the first
+  int64_t timeouts = 0;          // attempts that ran out of time
+  int64_t crc_errors = 0;        // replies dropped for a bad CRC (or servo error 3)
+  int64_t bytes_written = 0;
+  int64_t bytes_read = 0;
+};
+
+class DynamixelBus {
+ public:
+  // `transport` must outlive the bus.
+  explicit DynamixelBus(Transport* transport, BusOptions options = {});
+
+  // PING `id` (0-252). UNAVAILABLE if no valid reply after all attempts; a status error
+  // number maps per StatusErrorToStatus (the alert bit is returned in the reply, not as an
+  // error).
+  absl::StatusOr<PingReply> Ping(uint8_t id);
+
+  // READ `length` bytes at `address` from `id`. Errors as Ping; INTERNAL if the reply has
+  // the wrong length.
+  absl::StatusOr<ServoReply> Read(uint8_t id, uint16_t address, uint16_t length);
+
+  // WRITE `data` at `address` to `id` and wait for its status (Status Return Level 2).
+  // With `expect_status` false (broadcast, or SRL < 2) the packet is sent and not answered.
+  absl::StatusOr<ServoReply> Write(uint8_t id, uint16_t address, std::span<const uint8_t> data,
+                                   bool expect_status = true);
+
+  // SYNC_READ `length` bytes at `address` from every ID in `ids` (one packet out, one status
+  // packet per ID back, in order). Returns the replies in the order of `ids`. UNAVAILABLE
+  // naming the first servo that did not answer after all attempts.
+  absl::StatusOr<std::vector<ServoReply>> SyncRead(uint16_t address, uint16_t length,
+                                                   std::span<const uint8_t> ids);
+
+  // SYNC_WRITE: one packet, `length` bytes at `address` per servo, no replies.
+  // INVALID_ARGUMENT if a data block is not `length` bytes.
+  absl::Status SyncWrite(uint16_t address, uint16_t length,
+                         std::span<const std::pair<uint8_t, std::vector<uint8_t>>> data);
+
+  // REBOOT `id` and wait for its status (sent before it restarts).
+  absl::StatusOr<ServoReply> Reboot(uint8_t id);
+
+  // Reply timeout for one attempt expecting `reply_bytes` back after sending
+  // `request_bytes`: wire time of both at the transport's baud plus the margin.
+  absl::Duration AttemptTimeout(size_t request_bytes, size_t reply_bytes) const;
+
+  const BusStats& stats() const { return stats_; }
+  const BusOptions& options() const { return options_; }
+  Transport& transport() { return *transport_; }
+
+ private:
+  // Sends `packet` and collects one status packet per ID in `ids` (in that order), each
+  // with `data_length` data bytes, retrying as documented.
+  absl::StatusOr<std::vector<ServoReply>> Transact(const std::vector<uint8_t>& packet,
+                                                   std::span<const uint8_t> ids,
+                                                   size_t data_length, uint8_t instruction);
+  absl::Status Send(const std::vector<uint8_t>& packet);
+
+  Transport* transport_;
+  BusOptions options_;
+  PacketParser parser_;
+  BusStats stats_;
+};
+
+}  // namespace clasp::dynamixel

@@ -1,0 +1,146 @@
+#pragma once
+// The WidowX 250S servo map: which Dynamixel drives which joint, with the EEPROM settings the
+// arm needs, the X-series control table addresses, and the tick/radian conversions.
+// Sources: Interbotix wx250s.yaml motor config and ROBOTIS X-series control tables
+// (shared/reference/widowx250s.md).
+
+#include <array>
+#include <cstdint>
+#include <optional>
+#include <span>
+#include <string>
+#include <string_view>
+
+#include "services/common/robot/wx250s.h"
+
+namespace clasp::dynamixel {
+
+// X-series control table (address in bytes; size in the comment).
+namespace ct {
+inline constexpr uint16_t kModelNumber = 0;           // 2, R
+inline constexpr uint16_t kFirmwareVersion = 6;       // 1, R
+inline constexpr uint16_t kId = 7;                    // 1
+inline constexpr uint16_t kBaudRate = 8;              // 1
+inline constexpr uint16_t kReturnDelayTime = 9;       // 1, 2 µs units
+inline constexpr uint16_t kDriveMode = 10;            // 1
+inline constexpr uint16_t kOperatingMode = 11;        // 1
+inline constexpr uint16_t kSecondaryId = 12;          // 1, 255 = none
+inline constexpr uint16_t kHomingOffset = 20;         // 4
+inline constexpr uint16_t kPwmLimit = 36;             // 2
+inline constexpr uint16_t kMaxPositionLimit = 48;     // 4
+inline constexpr uint16_t kMinPositionLimit = 52;     // 4
+inline constexpr uint16_t kEepromEnd = 64;            // EEPROM is [0, 64)
+inline constexpr uint16_t kTorqueEnable = 64;         // 1
+inline constexpr uint16_t kLed = 65;                  // 1
+inline constexpr uint16_t kStatusReturnLevel = 68;    // 1
+inline constexpr uint16_t kHardwareErrorStatus = 70;  // 1, R
+inline constexpr uint16_t kGoalPwm = 100;             // 2, signed
+inline constexpr uint16_t kGoalCurrent = 102;         // 2, XM430 only
+inline constexpr uint16_t kGoalVelocity = 104;        // 4
+inline constexpr uint16_t kProfileAcceleration = 108; // 4 (time-based: ms)
+inline constexpr uint16_t kProfileVelocity = 112;     // 4 (time-based: ms)
+inline constexpr uint16_t kGoalPosition = 116;        // 4
+inline constexpr uint16_t kMoving = 122;              // 1, R
+inline constexpr uint16_t kPresentPwm = 124;          // 2, R
+inline constexpr uint16_t kPresentCurrent = 126;      // 2, R (XL430: Present Load)
+inline constexpr uint16_t kPresentVelocity = 128;     // 4, R
+inline constexpr uint16_t kPresentPosition = 132;     // 4, R
+inline constexpr uint16_t kPresentInputVoltage = 144; // 2, R
+inline constexpr uint16_t kPresentTemperature = 146;  // 1, R
+inline constexpr uint16_t kTableSize = 147;           // modelled part (no indirect area)
+}  // namespace ct
+
+// Model numbers (ROBOTIS e-manual).
+inline constexpr uint16_t kModelXm430W350 = 1020;
+inline constexpr uint16_t kModelXl430W250 = 1060;
+
+// Operating Mode values (address 11).
+inline constexpr uint8_t kOperatingModeCurrent = 0;
+inline constexpr uint8_t kOperatingModeVelocity = 1;
+inline constexpr uint8_t kOperatingModePosition = 3;
+inline constexpr uint8_t kOperatingModeExtendedPosition = 4;
+inline constexpr uint8_t kOperatingModeCurrentPosition = 5;
+inline constexpr uint8_t kOperatingModePwm = 16;
+
+// Drive Mode bits (address 10): bit 0 reverse direction, bit 2 time-based profile
+// (Profile Velocity/Acceleration then mean total time / acceleration time in ms).
+inline constexpr uint8_t kDriveModeReverse = 0x01;
+inline constexpr uint8_t kDriveModeTimeBasedProfile = 0x04;
+
+// Hardware Error Status bits (address 70).
+inline constexpr uint8_t kHwErrorInputVoltage = 0x01;
+inline constexpr uint8_t kHwErrorOverheating = 0x04;
+inline constexpr uint8_t kHwErrorMotorEncoder = 0x08;
+inline constexpr uint8_t kHwErrorElectricalShock = 0x10;
+inline constexpr uint8_t kHwErrorOverload = 0x20;
+
+// "overload|overheating" for a Hardware Error Status byte; "none" for 0.
+std::string HardwareErrorName(uint8_t status);
+
+inline constexpr uint8_t kNoSecondaryId = 255;
+// Joint index of the gripper in ServoSpec::joint (not a robot::JointIndex).
+inline constexpr int kGripperJoint = -1;
+
+// One servo of the arm.
+struct ServoSpec {
+  uint8_t id;
+  std::string_view name;     // Interbotix motor name
+  uint16_t model_number;
+  uint8_t operating_mode;
+  uint8_t drive_mode;        // bits as above
+  uint8_t secondary_id;      // kNoSecondaryId unless it shadows another servo
+  int joint;                 // robot::JointIndex, or kGripperJoint
+  bool primary() const { return secondary_id == kNoSecondaryId; }
+};
+
+// All nine servos in ID order (1-9): waist, shoulder, shoulder_shadow, elbow,
+// elbow_shadow, forearm_roll, wrist_angle, wrist_rotate, gripper.
+std::span<const ServoSpec> Wx250sServos();
+// The servo with `id`; nullptr if none.
+const ServoSpec* FindServo(uint8_t id);
+// "servo 4 (elbow)"; "servo 42" for an unknown ID.
+std::string ServoLabel(uint8_t id);
+
+// The seven primary servos, one per joint plus the gripper, in this order: the arm joints
+// in robot::JointIndex order, then the gripper. Shadows (3, 5) follow 2 and 4 through their
+// Secondary ID and are never addressed in the control cycle.
+inline constexpr std::array<uint8_t, 7> kPrimaryIds = {1, 2, 4, 6, 7, 8, 9};
+inline constexpr std::array<uint8_t, robot::kNumArmJoints> kJointServoIds = {1, 2, 4, 6, 7, 8};
+inline constexpr uint8_t kGripperId = 9;
+
+// Position conversion: 4096 ticks per turn, tick 2048 = 0 rad: tick = 2048 + q·2048/π.
+inline constexpr double kTicksPerRad = 2048.0 / 3.14159265358979323846;
+inline constexpr int32_t kCenterTick = 2048;
+inline constexpr int32_t kMaxTick = 4095;
+// Nearest tick for `q_rad` (not clamped).
+int32_t RadToTick(double q_rad);
+double TickToRad(int32_t tick);
+
+// Velocity unit 0.229 rev/min per count.
+inline constexpr double kRadPerSecPerVelocityUnit = 0.229 * 2.0 * 3.14159265358979323846 / 60.0;
+double VelocityUnitsToRadPerSec(int32_t units);
+// XM430 current unit 2.69 mA per count.
+inline constexpr double kAmpsPerCurrentUnit = 2.69e-3;
+// XL430 reports Present Load in 0.1 % of maximum; scaled by its stall current (1.4 A at
+// 12 V, ROBOTIS XL430-W250 spec) to approximate amperes.
+inline constexpr double kXl430StallCurrentA = 1.4;
+double EffortUnitsToAmps(uint16_t model_number, int16_t units);
+
+// PWM: 885 counts = 100 % duty (PWM Limit default).
+inline constexpr int16_t kMaxPwm = 885;
+
+// Gripper servo travel and the finger it drives. ASSUMPTION to calibrate on the real arm: the
+// finger position is taken as linear in the gripper servo angle between these two angles
+// (the linkage is close to linear over this travel). Finger range from robot::Wx250s()
+// gripper (finger_min_m 0.015, finger_max_m 0.037), mirrored here so this library does not
+// need the robot model's implementation.
+inline constexpr double kGripperClosedRad = 0.0;
+inline constexpr double kGripperOpenRad = 1.5;
+inline constexpr double kFingerMinM = 0.015;
+inline constexpr double kFingerMaxM = 0.037;
+// Each finger's distance from the gripper centre for a gripper servo angle (clamped).
+double GripperRadToFingerM(double q_rad);
+// Finger velocity for a gripper servo angular velocity.
+double GripperRadPerSecToFingerMPerSec(double w_rad_s);
+
+}  // namespace clasp::dynamixel
