@@ -1,1 +1,4 @@
-# renderer
+# Headless deterministic CPU rasteriser for the simulator camera (RGB, depth, instance ids).
+clasp_library(clasp_render
+  SOURCES renderer.cc tessellation.cc
+  LIBS clasp_common Eigen3::Eigen ${OpenCV_LIBS} absl::status absl::statusor absl::strings)
