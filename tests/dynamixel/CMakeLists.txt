@@ -1,3 +1,5 @@
 # Dynamixel backend tests: packet layer (pure), bus over an in-memory emulator, and end to end
 # over a pseudo-terminal against the servo emulator (in-process and the built binary).
 clasp_test(dxl_packet_test SOURCES dxl_packet_test.cc LIBS clasp_dynamixel TIMEOUT 60)
+clasp_test(dxl_bus_test SOURCES dxl_bus_test.cc LIBS clasp_dxl_emulator_core TIMEOUT 60)
+clasp_test(dynamixel_arm_test SOURCES dynamixel_arm_test.cc LIBS clasp_dxl_emulator_core TIMEOUT 120)

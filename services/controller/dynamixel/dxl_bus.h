@@ -3,6 +3,7 @@
 // returns within (attempts × per-attempt timeout); nothing here can hang.
 
 #include <cstdint>
+#include <functional>
 #include <span>
 #include <utility>
 #include <vector>
@@ -56,6 +57,10 @@ struct BusStats {
 
 class DynamixelBus {
  public:
+  // Builds the request for the given (still missing) servo IDs.
+  using PacketBuilder =
+      std::function<absl::StatusOr<std::vector<uint8_t>>(std::span<const uint8_t> ids)>;
+
   // `transport` must outlive the bus.
   explicit DynamixelBus(Transport* transport, BusOptions options = {});
 
@@ -74,8 +79,9 @@ class DynamixelBus {
                                    bool expect_status = true);
 
   // SYNC_READ `length` bytes at `address` from every ID in `ids` (one packet out, one status
-  // packet per ID back, in order). Returns the replies in the order of `ids`. UNAVAILABLE
-  // naming the first servo that did not answer after all attempts.
+  // packet per ID back). A retry asks only the servos whose reply is missing. Returns the
+  // replies in the order of `ids`. UNAVAILABLE naming the first servo that did not answer
+  // after all attempts.
   absl::StatusOr<std::vector<ServoReply>> SyncRead(uint16_t address, uint16_t length,
                                                    std::span<const uint8_t> ids);
 
@@ -96,9 +102,9 @@ class DynamixelBus {
   Transport& transport() { return *transport_; }
 
  private:
-  // Sends `packet` and collects one status packet per ID in `ids` (in that order), each
-  // with `data_length` data bytes, retrying as documented.
-  absl::StatusOr<std::vector<ServoReply>> Transact(const std::vector<uint8_t>& packet,
+  // Sends build(ids) and collects one status packet per ID, each with `data_length` data
+  // bytes; each retry sends build(ids still missing). Replies are returned in `ids` order.
+  absl::StatusOr<std::vector<ServoReply>> Transact(const PacketBuilder& build,
                                                    std::span<const uint8_t> ids,
                                                    size_t data_length, uint8_t instruction);
   absl::Status Send(const std::vector<uint8_t>& packet);

@@ -1,0 +1,332 @@
+// DynamixelArm end to end over a pseudo-terminal against the in-process servo emulator:
+// Connect, motion to home and sleep, gripper, faults (drops, bad CRCs, hardware error,
+// silent bus) and port errors.
+
+#include "services/controller/dynamixel/dynamixel_arm.h"
+
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <limits>
+#include <memory>
+
+#include "gmock/gmock.h"
+#include "gtest/gtest.h"
+#include "services/controller/dynamixel/dxl_emulator.h"
+#include "tests/status_matchers.h"
+
+namespace clasp::controller {
+namespace {
+
+using ::clasp::testing::IsOk;
+using ::clasp::testing::StatusIs;
+using ::testing::HasSubstr;
+namespace dxl = ::clasp::dynamixel;
+
+// Sleep pose mirrored from robot::Wx250s().sleep_pose_rad (wx250s.md).
+robot::JointVector SleepPose() {
+  robot::JointVector q;
+  q << 0, -1.80, 1.55, 0, 0.8, 0;
+  return q;
+}
+
+struct Rig {
+  std::unique_ptr<dxl::EmulatorServer> server;
+  std::unique_ptr<DynamixelArm> arm;
+};
+
+DynamixelArmOptions FastOptions(const std::string& device) {
+  DynamixelArmOptions o;
+  o.device = device;
+  o.bus.timeout_margin = absl::Milliseconds(15);
+  o.bus.max_attempts = 4;
+  return o;
+}
+
+Rig MakeRig(dxl::EmulatorOptions emulator_options = {}) {
+  emulator_options.time_constant = absl::Milliseconds(20);
+  Rig rig;
+  auto server = dxl::EmulatorServer::CreatePty(emulator_options);
+  EXPECT_THAT(server, IsOk());
+  rig.server = std::move(*server);
+  rig.server->Start();
+  auto arm = DynamixelArm::Open(FastOptions(rig.server->device_path()));
+  EXPECT_THAT(arm, IsOk());
+  rig.arm = std::move(*arm);
+  return rig;
+}
+
+// Streams `goal` until the joints are within `tol_rad` or `timeout` passes; returns the last
+// state.
+absl::StatusOr<ArmState> MoveTo(DynamixelArm& arm, const ArmGoal& goal, double tol_rad,
+                                absl::Duration timeout = absl::Seconds(3)) {
+  const absl::Time deadline = absl::Now() + timeout;
+  absl::StatusOr<ArmState> state;
+  do {
+    if (absl::Status s = arm.WriteGoal(goal); !s.ok()) return s;
+    absl::SleepFor(absl::Milliseconds(10));
+    state = arm.ReadState();
+    if (!state.ok()) return state;
+    if ((state->position_rad - goal.position_rad).cwiseAbs().maxCoeff() < tol_rad) return state;
+  } while (absl::Now() < deadline);
+  return state;
+}
+
+TEST(DynamixelArm, ConnectConfiguresServosAndTurnsTorqueOn) {
+  Rig rig = MakeRig();
+  ASSERT_THAT(rig.arm->Connect(), IsOk());
+  EXPECT_TRUE(rig.arm->connected());
+  rig.server->WithEmulator([](const dxl::Wx250sBusEmulator& e) {
+    for (const dxl::ServoSpec& s : dxl::Wx250sServos()) {
+      EXPECT_EQ(e.ReadField(s.id, dxl::ct::kTorqueEnable, 1), 1u) << int(s.id);
+      EXPECT_EQ(e.ReadField(s.id, dxl::ct::kDriveMode, 1), s.drive_mode) << int(s.id);
+      EXPECT_EQ(e.ReadField(s.id, dxl::ct::kOperatingMode, 1), s.operating_mode) << int(s.id);
+      EXPECT_EQ(e.ReadField(s.id, dxl::ct::kSecondaryId, 1), s.secondary_id) << int(s.id);
+      EXPECT_EQ(e.ReadField(s.id, dxl::ct::kHardwareErrorStatus, 1), 0u) << int(s.id);
+    }
+  });
+  // The arm powers up in the sleep pose and stays there.
+  auto state = rig.arm->ReadState();
+  ASSERT_THAT(state, IsOk());
+  EXPECT_TRUE(state->torque_enabled);
+  EXPECT_LT((state->position_rad - SleepPose()).cwiseAbs().maxCoeff(), 2e-3);
+  EXPECT_EQ(rig.arm->control_period(), absl::Milliseconds(20));
+}
+
+TEST(DynamixelArm, MovesHomeAndBackToSleep) {
+  Rig rig = MakeRig();
+  ASSERT_THAT(rig.arm->Connect(), IsOk());
+  ArmGoal goal;
+  goal.position_rad = robot::JointVector::Zero();
+  auto home = MoveTo(*rig.arm, goal, 2e-3);
+  ASSERT_THAT(home, IsOk());
+  EXPECT_LT(home->position_rad.cwiseAbs().maxCoeff(), 2e-3) << home->position_rad.transpose();
+  // Each shadow moved with its primary, mirrored, without fighting it.
+  rig.server->WithEmulator([](const dxl::Wx250sBusEmulator& e) {
+    EXPECT_NEAR(static_cast<int32_t>(e.ReadField(3, dxl::ct::kPresentPosition, 4)), 2048, 4);
+    EXPECT_NEAR(static_cast<int32_t>(e.ReadField(5, dxl::ct::kPresentPosition, 4)), 2048, 4);
+    EXPECT_EQ(e.ReadField(3, dxl::ct::kHardwareErrorStatus, 1), 0u);
+  });
+
+  goal.position_rad = SleepPose();
+  auto sleep = MoveTo(*rig.arm, goal, 2e-3);
+  ASSERT_THAT(sleep, IsOk());
+  EXPECT_LT((sleep->position_rad - SleepPose()).cwiseAbs().maxCoeff(), 2e-3);
+  rig.server->WithEmulator([](const dxl::Wx250sBusEmulator& e) {
+    // Goal position written with the time-based profile.
+    EXPECT_EQ(e.ReadField(2, dxl::ct::kGoalPosition, 4),
+              static_cast<uint32_t>(dxl::RadToTick(-1.80)));
+    EXPECT_EQ(e.ReadField(2, dxl::ct::kProfileVelocity, 4), 100u);
+    EXPECT_EQ(e.ReadField(2, dxl::ct::kProfileAcceleration, 4), 25u);
+    EXPECT_EQ(e.ReadField(3, dxl::ct::kHardwareErrorStatus, 1), 0u);
+    EXPECT_EQ(e.ReadField(5, dxl::ct::kHardwareErrorStatus, 1), 0u);
+  });
+}
+
+TEST(DynamixelArm, GripperOpensAndCloses) {
+  Rig rig = MakeRig();
+  ASSERT_THAT(rig.arm->Connect(), IsOk());
+  auto start = rig.arm->ReadState();
+  ASSERT_THAT(start, IsOk());
+  ArmGoal goal;
+  goal.position_rad = start->position_rad;
+  const auto drive = [&](GripperCommand::Mode mode, double effort) -> absl::StatusOr<ArmState> {
+    goal.gripper.mode = mode;
+    goal.gripper.effort_fraction = effort;
+    absl::StatusOr<ArmState> s;
+    for (int i = 0; i < 60; ++i) {
+      if (absl::Status w = rig.arm->WriteGoal(goal); !w.ok()) return w;
+      goal.gripper.mode = GripperCommand::Mode::kHold;  // keeps the last command
+      absl::SleepFor(absl::Milliseconds(10));
+      s = rig.arm->ReadState();
+      if (!s.ok()) return s;
+    }
+    return s;
+  };
+  auto open = drive(GripperCommand::Mode::kOpen, 0.5);
+  ASSERT_THAT(open, IsOk());
+  EXPECT_NEAR(open->finger_position_m, dxl::kFingerMaxM, 1e-3);
+  // At the end of travel the opening PWM is dropped.
+  EXPECT_EQ(rig.server->WithEmulator([](const dxl::Wx250sBusEmulator& e) {
+    return e.ReadField(9, dxl::ct::kGoalPwm, 2);
+  }), 0u);
+
+  auto closed = drive(GripperCommand::Mode::kClose, 1.0);
+  ASSERT_THAT(closed, IsOk());
+  EXPECT_NEAR(closed->finger_position_m, dxl::kFingerMinM, 1e-3);
+  // Full effort squeezes with close_pwm_max.
+  EXPECT_EQ(rig.server->WithEmulator([](const dxl::Wx250sBusEmulator& e) {
+    return static_cast<int16_t>(e.ReadField(9, dxl::ct::kGoalPwm, 2));
+  }), -350);
+  // The arm joints did not move meanwhile.
+  EXPECT_LT((closed->position_rad - start->position_rad).cwiseAbs().maxCoeff(), 2e-3);
+}
+
+TEST(DynamixelArm, RejectsNonFiniteGoalsWithoutWriting) {
+  Rig rig = MakeRig();
+  ASSERT_THAT(rig.arm->Connect(), IsOk());
+  const int64_t writes = rig.arm->bus().stats().transactions;
+  ArmGoal goal;
+  goal.position_rad = SleepPose();
+  goal.position_rad[2] = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_THAT(rig.arm->WriteGoal(goal),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("goal.position_rad[2]")));
+  goal.position_rad[2] = std::numeric_limits<double>::infinity();
+  EXPECT_THAT(rig.arm->WriteGoal(goal),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("not finite")));
+  goal.position_rad = SleepPose();
+  goal.gripper.effort_fraction = std::nan("");
+  EXPECT_THAT(rig.arm->WriteGoal(goal),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("effort_fraction")));
+  goal.gripper.effort_fraction = 0.5;
+  goal.position_rad[0] = 4.0;
+  EXPECT_THAT(rig.arm->WriteGoal(goal),
+              StatusIs(absl::StatusCode::kOutOfRange, HasSubstr("goal.position_rad[0] = 4")));
+  EXPECT_EQ(rig.arm->bus().stats().transactions, writes);
+}
+
+TEST(DynamixelArm, HaltHoldsThePresentPosition) {
+  dxl::EmulatorOptions slow;
+  Rig rig = MakeRig(slow);
+  ASSERT_THAT(rig.arm->Connect(), IsOk());
+  ArmGoal goal;
+  goal.position_rad = robot::JointVector::Zero();
+  ASSERT_THAT(rig.arm->WriteGoal(goal), IsOk());
+  absl::SleepFor(absl::Milliseconds(15));
+  ASSERT_THAT(rig.arm->Halt(), IsOk());
+  auto halted = rig.arm->ReadState();
+  ASSERT_THAT(halted, IsOk());
+  absl::SleepFor(absl::Milliseconds(150));
+  auto later = rig.arm->ReadState();
+  ASSERT_THAT(later, IsOk());
+  // Stopped part-way: away from both sleep and home, and not drifting.
+  EXPECT_GT(std::abs(halted->position_rad[robot::kShoulder] + 1.80), 0.1);
+  EXPECT_GT(std::abs(halted->position_rad[robot::kShoulder]), 0.1);
+  EXPECT_LT((later->position_rad - halted->position_rad).cwiseAbs().maxCoeff(), 0.05);
+}
+
+TEST(DynamixelArm, ReleaseTurnsTorqueOffAndIsIdempotent) {
+  Rig rig = MakeRig();
+  EXPECT_THAT(rig.arm->Release(), IsOk());  // before Connect
+  ASSERT_THAT(rig.arm->Connect(), IsOk());
+  EXPECT_THAT(rig.arm->Release(), IsOk());
+  EXPECT_THAT(rig.arm->Release(), IsOk());
+  absl::SleepFor(absl::Milliseconds(20));
+  rig.server->WithEmulator([](const dxl::Wx250sBusEmulator& e) {
+    for (uint8_t id = 1; id <= 9; ++id) EXPECT_EQ(e.ReadField(id, dxl::ct::kTorqueEnable, 1), 0u);
+  });
+  EXPECT_THAT(rig.arm->ReadState(),
+              StatusIs(absl::StatusCode::kFailedPrecondition, HasSubstr("not connected")));
+}
+
+TEST(DynamixelArm, RecoversFromDroppedAndCorruptedReplies) {
+  dxl::EmulatorOptions faults;
+  faults.drop_fraction = 0.05;
+  faults.corrupt_fraction = 0.05;
+  faults.seed = 3;
+  Rig rig = MakeRig(faults);
+  ASSERT_THAT(rig.arm->Connect(), IsOk());
+  ArmGoal goal;
+  goal.position_rad = robot::JointVector::Zero();
+  auto home = MoveTo(*rig.arm, goal, 2e-3);
+  ASSERT_THAT(home, IsOk());
+  EXPECT_LT(home->position_rad.cwiseAbs().maxCoeff(), 2e-3);
+  EXPECT_GT(rig.arm->bus().stats().retries, 0);
+  EXPECT_GT(rig.arm->bus().stats().crc_errors, 0);
+  EXPECT_GT(rig.arm->bus().stats().timeouts, 0);
+}
+
+TEST(DynamixelArm, HardwareErrorReportedAndClearedByReboot) {
+  dxl::EmulatorOptions faults;
+  faults.hardware_error_id = 4;
+  faults.hardware_error_after = absl::Milliseconds(400);
+  Rig rig = MakeRig(faults);
+  ASSERT_THAT(rig.arm->Connect(), IsOk());
+  // The elbow overloads while the arm runs: reported, naming the servo, torque off.
+  absl::Status failure;
+  const absl::Time deadline = absl::Now() + absl::Seconds(3);
+  while (failure.ok() && absl::Now() < deadline) {
+    failure = rig.arm->ReadState().status();
+    absl::SleepFor(absl::Milliseconds(10));
+  }
+  EXPECT_THAT(failure, StatusIs(absl::StatusCode::kFailedPrecondition,
+                                HasSubstr("servo 4 (elbow) reports hardware error status 0x20 "
+                                          "(overload)")));
+  EXPECT_FALSE(rig.arm->connected());
+  auto errors = rig.arm->ReadHardwareErrors();
+  ASSERT_THAT(errors, IsOk());
+  EXPECT_EQ(errors->at(4), dxl::kHwErrorOverload);
+  EXPECT_EQ(errors->at(1), 0);
+  // Connect refuses while the error stands.
+  EXPECT_THAT(rig.arm->Connect(),
+              StatusIs(absl::StatusCode::kFailedPrecondition, HasSubstr("servo 4 (elbow)")));
+  // Reboot clears it; the arm connects again.
+  EXPECT_THAT(rig.arm->Reboot(42), StatusIs(absl::StatusCode::kNotFound, HasSubstr("42")));
+  ASSERT_THAT(rig.arm->Reboot(4), IsOk());
+  ASSERT_THAT(rig.arm->Connect(), IsOk());
+  errors = rig.arm->ReadHardwareErrors();
+  ASSERT_THAT(errors, IsOk());
+  EXPECT_EQ(errors->at(4), 0);
+  EXPECT_THAT(rig.arm->ReadState(), IsOk());
+}
+
+TEST(DynamixelArm, HardwareErrorAtConnectNamesTheServo) {
+  dxl::EmulatorOptions faults;
+  faults.hardware_error_id = 7;
+  Rig rig = MakeRig(faults);
+  EXPECT_THAT(rig.arm->Connect(),
+              StatusIs(absl::StatusCode::kFailedPrecondition,
+                       HasSubstr("servo 7 (wrist_angle) reports hardware error status 0x20")));
+}
+
+TEST(DynamixelArm, SilentBusFailsUnavailableWithinBoundedTime) {
+  dxl::EmulatorOptions faults;
+  faults.silent_after = absl::Milliseconds(500);
+  Rig rig = MakeRig(faults);
+  ASSERT_THAT(rig.arm->Connect(), IsOk());
+  absl::Status failure;
+  absl::Duration slowest;
+  const absl::Time deadline = absl::Now() + absl::Seconds(3);
+  while (failure.ok() && absl::Now() < deadline) {
+    const absl::Time t0 = absl::Now();
+    failure = rig.arm->ReadState().status();
+    slowest = std::max(slowest, absl::Now() - t0);
+  }
+  EXPECT_THAT(failure, StatusIs(absl::StatusCode::kUnavailable,
+                                HasSubstr("no reply from servo 1 to SYNC_READ")));
+  EXPECT_THAT(failure, StatusIs(absl::StatusCode::kUnavailable, HasSubstr("after 4 attempts")));
+  // 4 attempts × (wire time + 15 ms margin), with slack for a loaded machine.
+  EXPECT_LT(slowest, absl::Milliseconds(500));
+  EXPECT_FALSE(rig.arm->connected());
+}
+
+TEST(DynamixelArm, NoServosAnsweringNamesTheFirstServo) {
+  dxl::EmulatorOptions faults;
+  faults.silent_after = absl::ZeroDuration();
+  Rig rig = MakeRig(faults);
+  EXPECT_THAT(rig.arm->Connect(),
+              StatusIs(absl::StatusCode::kUnavailable,
+                       HasSubstr("servo 1 (waist) did not answer PING")));
+}
+
+TEST(DynamixelArm, MissingAndBusyPorts) {
+  DynamixelArmOptions o;
+  o.device = "/dev/clasp-no-such-tty";
+  EXPECT_THAT(DynamixelArm::Open(o), StatusIs(absl::StatusCode::kNotFound,
+                                              HasSubstr("/dev/clasp-no-such-tty")));
+  o.baud = 12345;
+  EXPECT_THAT(DynamixelArm::Open(o),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("baud rate 12345")));
+  // A second owner of the same bus is refused.
+  Rig rig = MakeRig();
+  auto second = DynamixelArm::Open(FastOptions(rig.server->device_path()));
+  EXPECT_THAT(second, StatusIs(absl::StatusCode::kUnavailable,
+                               HasSubstr(rig.server->device_path() + " is busy")));
+  // Not a terminal.
+  EXPECT_THAT(dxl::SerialPort::Open("/dev/null", 1'000'000),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("/dev/null is not a terminal")));
+}
+
+}  // namespace
+}  // namespace clasp::controller
