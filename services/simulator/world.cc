@@ -1,0 +1,1106 @@
+#include "services/simulator/world.h"
+
+#include <ode/ode.h>
+
+#include <algorithm>
+#include <cmath>
+#include <deque>
+#include <limits>
+#include <mutex>
+#include <numbers>
+#include <random>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "opencv2/imgproc.hpp"
+#include "services/common/robot/kinematics.h"
+#include "services/common/status_macros.h"
+#include "services/simulator/servo_model.h"
+
+namespace clasp::sim {
+namespace {
+
+constexpr double kPi = std::numbers::pi;
+constexpr double kGravity = 9.81;
+constexpr double kFriction = 0.5;
+// Paper: damping 0.1 per second; ODE's damping scales velocity every step (PHYSICS.md).
+const double kDampingPerStep = 1.0 - std::exp(-0.1 * kPhysicsDt_s);
+constexpr int kMaxContactsPerPair = 8;
+constexpr double kPadPatchRadius_m = 0.004;
+constexpr double kFingerMass_kg = 0.03;
+constexpr double kFingerCloseSpeed_m_s = 0.15;
+constexpr double kFingerOpenSpeed_m_s = 0.3;
+constexpr double kFingerOpenForce_n = 10.0;
+constexpr double kBalanceKp_n_m = 2000.0;
+constexpr double kBalanceKd_n_s_m = 40.0;
+constexpr int kContactWindowSteps = 10;
+constexpr int kMaxSettleSteps = 1500;
+constexpr double kTableThickness_m = 0.04;
+constexpr double kFloorZ_m = -0.75;
+
+void EnsureOdeInit() {
+  static std::once_flag once;
+  std::call_once(once, [] { dInitODE2(0); });
+}
+
+Eigen::Isometry3d PoseOf(const dReal* pos, const dReal* rot) {
+  Eigen::Isometry3d X = Eigen::Isometry3d::Identity();
+  X.translation() = Eigen::Vector3d(pos[0], pos[1], pos[2]);
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) X.linear()(r, c) = rot[r * 4 + c];
+  return X;
+}
+
+void ToOde(const Eigen::Matrix3d& R, dMatrix3 out) {
+  for (int r = 0; r < 3; ++r) {
+    for (int c = 0; c < 3; ++c) out[r * 4 + c] = R(r, c);
+    out[r * 4 + 3] = 0;
+  }
+}
+
+Eigen::Isometry3d BodyPose(dBodyID b) { return PoseOf(dBodyGetPosition(b), dBodyGetRotation(b)); }
+Eigen::Isometry3d GeomPose(dGeomID g) { return PoseOf(dGeomGetPosition(g), dGeomGetRotation(g)); }
+
+void SetBodyPose(dBodyID b, const Eigen::Isometry3d& X) {
+  dBodySetPosition(b, X.translation().x(), X.translation().y(), X.translation().z());
+  dMatrix3 R;
+  ToOde(X.linear(), R);
+  dBodySetRotation(b, R);
+}
+
+Eigen::Isometry3d Translation(const Eigen::Vector3d& p) {
+  Eigen::Isometry3d X = Eigen::Isometry3d::Identity();
+  X.translation() = p;
+  return X;
+}
+
+Eigen::Isometry3d PlanarPose(double x, double y, double z, double yaw) {
+  Eigen::Isometry3d X = Translation(Eigen::Vector3d(x, y, z));
+  X.linear() = Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  return X;
+}
+
+// An oriented footprint rectangle in B for overlap tests.
+struct FootprintBox {
+  Eigen::Vector2d centre;
+  Eigen::Matrix2d R;  // columns: the box axes
+  Eigen::Vector2d half;
+  std::array<Eigen::Vector2d, 4> Corners() const {
+    std::array<Eigen::Vector2d, 4> c;
+    int k = 0;
+    for (double sx : {-1.0, 1.0})
+      for (double sy : {-1.0, 1.0}) c[k++] = centre + R * Eigen::Vector2d(sx * half.x(), sy * half.y());
+    return c;
+  }
+};
+
+FootprintBox FootprintOf(const ObjectModel& m, double x, double y, double yaw, double margin) {
+  FootprintBox b;
+  b.centre = Eigen::Vector2d(x, y);
+  b.R = Eigen::Rotation2Dd(yaw).toRotationMatrix();
+  b.half = m.footprint_half_extents_m + Eigen::Vector2d::Constant(margin);
+  return b;
+}
+
+bool Overlap(const FootprintBox& a, const FootprintBox& b) {
+  // Separating axis test over the four box axes.
+  const auto ca = a.Corners(), cb = b.Corners();
+  for (const FootprintBox* box : {&a, &b}) {
+    for (int k = 0; k < 2; ++k) {
+      const Eigen::Vector2d axis = box->R.col(k);
+      double amin = 1e9, amax = -1e9, bmin = 1e9, bmax = -1e9;
+      for (const auto& p : ca) {
+        amin = std::min(amin, axis.dot(p));
+        amax = std::max(amax, axis.dot(p));
+      }
+      for (const auto& p : cb) {
+        bmin = std::min(bmin, axis.dot(p));
+        bmax = std::max(bmax, axis.dot(p));
+      }
+      if (amax < bmin || bmax < amin) return false;
+    }
+  }
+  return true;
+}
+
+bool InsideRect(const FootprintBox& b, const Eigen::Vector2d& lo, const Eigen::Vector2d& hi) {
+  for (const auto& c : b.Corners()) {
+    if (c.x() < lo.x() || c.y() < lo.y() || c.x() > hi.x() || c.y() > hi.y()) return false;
+  }
+  return true;
+}
+
+// What a geom is, for the contact filter and the ground truth.
+struct GeomInfo {
+  enum Kind { kTable, kFloor, kArm, kFingerLeft, kFingerRight, kObject } kind = kTable;
+  int object = -1;
+};
+
+// Geometry to render for one geom.
+struct VisualGeom {
+  dGeomID geom = nullptr;
+  PartSpec spec;  // shape (kind, sizes, vertices, faces) and colour
+  int instance_id = 0;
+};
+
+struct ConvexData {
+  std::vector<dReal> planes;
+  std::vector<dReal> points;
+  std::vector<unsigned int> polygons;
+};
+
+struct SimObject {
+  ObjectClass object_class = ObjectClass::kUnknown;
+  const ObjectModel* model = nullptr;
+  dBodyID body = nullptr;
+  Eigen::Isometry3d X_BodyO = Eigen::Isometry3d::Identity();  // O in the body (COM) frame
+  double start_cm_z = 0.0;
+  // Physics steps (within the contact window) in which each contact was seen.
+  int touch_left = 0, touch_right = 0, touch_table = 0;
+  bool held = false;
+  bool was_held = false;
+};
+
+// All ODE state of one scene. Built fresh by each Reset.
+class Sim {
+ public:
+  Sim();
+  ~Sim();
+  Sim(const Sim&) = delete;
+  Sim& operator=(const Sim&) = delete;
+
+  void AddObject(ObjectClass c, const Eigen::Isometry3d& X_BO);
+  void PhysicsStep();
+  // Steps until the objects rest (or the cap); the arm holds still.
+  void Settle();
+  void SetGoal(const robot::JointVector& goal, const GripperCommand& gripper);
+  JointState State() const;
+  ObjectState ObjectStateOf(int index) const;
+  void EndControlStep();  // updates held / was_held
+  std::vector<render::Shape> Shapes() const;
+  Eigen::Isometry3d ObjectPose(int index) const {
+    return BodyPose(objects_[index].body) * objects_[index].X_BodyO;
+  }
+  void SetObjectPose(int index, const Eigen::Isometry3d& X_BO);
+  int num_objects() const { return static_cast<int>(objects_.size()); }
+  const SimObject& object(int i) const { return objects_[i]; }
+  double time_s() const { return time_s_; }
+  void ResetEpisodeClock() {
+    time_s_ = 0.0;
+    for (auto& o : objects_) {
+      o.start_cm_z = dBodyGetPosition(o.body)[2];
+      o.was_held = false;
+      o.held = false;
+    }
+  }
+
+ private:
+  static void NearCallback(void* data, dGeomID a, dGeomID b);
+  void Collide(dGeomID a, dGeomID b);
+  GeomInfo* NewInfo(GeomInfo::Kind kind, int object = -1) {
+    infos_.push_back(GeomInfo{kind, object});
+    return &infos_.back();
+  }
+  dGeomID MakeGeom(const PartSpec& part);
+  void UpdateArmBodies(const robot::JointVector& q, const robot::JointVector& q_next);
+  void BuildArm();
+
+  dWorldID world_ = nullptr;
+  dSpaceID space_ = nullptr;
+  dJointGroupID contacts_ = nullptr;
+  std::deque<GeomInfo> infos_;
+  std::deque<ConvexData> convex_;
+  std::vector<VisualGeom> visuals_;
+  std::vector<SimObject> objects_;
+  std::array<dBodyID, robot::kNumArmJoints> links_{};
+  std::array<dBodyID, 2> fingers_{};
+  std::array<dJointID, 2> sliders_{};
+  double pad_centre_x_ = 0.0;  // pad centre along the gripper link's x
+  robot::JointVector q_ = robot::Wx250s().sleep_pose_rad;
+  robot::JointVector v_ = robot::JointVector::Zero();
+  robot::JointVector goal_ = robot::Wx250s().sleep_pose_rad;
+  GripperCommand gripper_{GripperCommand::Mode::kOpen, 1.0};
+  double squeeze_force_n_ = 0.0;
+  double time_s_ = 0.0;
+  int step_in_control_ = 0;
+};
+
+Sim::Sim() {
+  EnsureOdeThreadData();
+  world_ = dWorldCreate();
+  space_ = dSimpleSpaceCreate(nullptr);
+  contacts_ = dJointGroupCreate(0);
+  dWorldSetGravity(world_, 0, 0, -kGravity);
+  dWorldSetERP(world_, 0.2);
+  dWorldSetCFM(world_, 1e-9);
+  dWorldSetLinearDamping(world_, kDampingPerStep);
+  dWorldSetAngularDamping(world_, kDampingPerStep);
+  dWorldSetContactSurfaceLayer(world_, 0.0002);
+  dWorldSetContactMaxCorrectingVel(world_, 0.5);
+  dWorldSetAutoDisableFlag(world_, 1);
+  dWorldSetAutoDisableLinearThreshold(world_, 0.002);
+  dWorldSetAutoDisableAngularThreshold(world_, 0.02);
+  dWorldSetAutoDisableSteps(world_, 50);
+  dWorldSetAutoDisableTime(world_, 0);
+
+  // Table: a static box whose top is z = 0; a floor plane below catches fallen objects.
+  const TableLayout& t = DefaultTableLayout();
+  const Eigen::Vector2d size = t.table_max - t.table_min;
+  const Eigen::Vector2d centre = 0.5 * (t.table_max + t.table_min);
+  dGeomID table = dCreateBox(space_, size.x(), size.y(), kTableThickness_m);
+  dGeomSetPosition(table, centre.x(), centre.y(), -kTableThickness_m / 2);
+  dGeomSetData(table, NewInfo(GeomInfo::kTable));
+  PartSpec table_visual;
+  table_visual.kind = GeomKind::kBox;
+  table_visual.box_size_m = Eigen::Vector3d(size.x(), size.y(), kTableThickness_m);
+  table_visual.rgb = cv::Vec3b{185, 160, 125};
+  visuals_.push_back({table, table_visual, kInstanceTable});
+  dGeomID floor = dCreatePlane(space_, 0, 0, 1, kFloorZ_m);
+  dGeomSetData(floor, NewInfo(GeomInfo::kFloor));
+  BuildArm();
+}
+
+Sim::~Sim() {
+  EnsureOdeThreadData();
+  dJointGroupDestroy(contacts_);
+  dSpaceDestroy(space_);  // destroys the geoms too
+  dWorldDestroy(world_);
+}
+
+dGeomID Sim::MakeGeom(const PartSpec& part) {
+  switch (part.kind) {
+    case GeomKind::kBox:
+      return dCreateBox(space_, part.box_size_m.x(), part.box_size_m.y(), part.box_size_m.z());
+    case GeomKind::kSphere:
+      return dCreateSphere(space_, part.radius_m);
+    case GeomKind::kCylinder:
+      return dCreateCylinder(space_, part.radius_m, part.length_m);
+    case GeomKind::kCapsule:
+      return dCreateCapsule(space_, part.radius_m, part.length_m);
+    case GeomKind::kConvex: {
+      ConvexData& d = convex_.emplace_back();
+      for (const auto& v : part.vertices_m) d.points.insert(d.points.end(), {v.x(), v.y(), v.z()});
+      for (const auto& f : part.faces) {
+        const Eigen::Vector3d a = part.vertices_m[f[0]], b = part.vertices_m[f[1]],
+                              c = part.vertices_m[f[2]];
+        const Eigen::Vector3d n = (b - a).cross(c - a).normalized();
+        d.planes.insert(d.planes.end(), {n.x(), n.y(), n.z(), n.dot(a)});
+        d.polygons.push_back(static_cast<unsigned int>(f.size()));
+        for (int i : f) d.polygons.push_back(static_cast<unsigned int>(i));
+      }
+      return dCreateConvex(space_, d.planes.data(), static_cast<unsigned int>(part.faces.size()),
+                           d.points.data(), static_cast<unsigned int>(part.vertices_m.size()),
+                           d.polygons.data());
+    }
+  }
+  return nullptr;
+}
+
+void Sim::BuildArm() {
+  const robot::ArmDescription& arm = robot::Wx250s();
+  // Static base column (instance 100).
+  PartSpec base;
+  base.kind = GeomKind::kBox;
+  base.box_size_m = Eigen::Vector3d(0.12, 0.12, 0.072);
+  base.rgb = cv::Vec3b{40, 40, 45};
+  dGeomID base_geom = MakeGeom(base);
+  dGeomSetPosition(base_geom, 0, 0, 0.036);
+  dGeomSetData(base_geom, NewInfo(GeomInfo::kArm));
+  visuals_.push_back({base_geom, base, kInstanceArmBase});
+
+  // Link collision boxes in each link frame: (size, centre, rotation about y).
+  struct LinkBox {
+    int link;
+    Eigen::Vector3d size;
+    Eigen::Vector3d centre;
+    double pitch;
+  };
+  const Eigen::Vector3d upper = arm.joints[robot::kElbow].origin_m;
+  const double upper_len = upper.norm();
+  const double fore1 = arm.joints[robot::kForearmRoll].origin_m.x();
+  const double fore2 = arm.joints[robot::kWristAngle].origin_m.x();
+  const double wrist = arm.joints[robot::kWristRotate].origin_m.x();
+  const double tip = arm.wrist_to_fingertip_m;
+  const double palm_len = tip - kPadLength_m - 0.0036;
+  pad_centre_x_ = tip - kPadLength_m / 2;
+  const std::vector<LinkBox> boxes = {
+      {robot::kWaist, {0.09, 0.09, 0.035}, {0, 0, 0.018}, 0.0},
+      {robot::kShoulder, {0.035, 0.045, upper_len}, upper / 2, std::atan2(upper.x(), upper.z())},
+      {robot::kElbow, {fore1, 0.04, 0.035}, {fore1 / 2, 0, 0}, 0.0},
+      {robot::kForearmRoll, {fore2, 0.035, 0.03}, {fore2 / 2, 0, 0}, 0.0},
+      {robot::kWristAngle, {wrist, 0.035, 0.035}, {wrist / 2, 0, 0}, 0.0},
+      {robot::kWristRotate, {palm_len, 0.09, 0.03}, {palm_len / 2, 0, 0}, 0.0},
+  };
+  const robot::LinkPoses poses = robot::ForwardKinematics(q_);
+  for (int i = 0; i < robot::kNumArmJoints; ++i) {
+    links_[i] = dBodyCreate(world_);
+    SetBodyPose(links_[i], poses.X_BL[i]);
+    dBodySetKinematic(links_[i]);
+  }
+  for (const LinkBox& lb : boxes) {
+    PartSpec spec;
+    spec.kind = GeomKind::kBox;
+    spec.box_size_m = lb.size;
+    spec.rgb = cv::Vec3b{30, 30, 35};
+    dGeomID g = MakeGeom(spec);
+    dGeomSetBody(g, links_[lb.link]);
+    dGeomSetOffsetPosition(g, lb.centre.x(), lb.centre.y(), lb.centre.z());
+    dMatrix3 R;
+    ToOde(Eigen::AngleAxisd(lb.pitch, Eigen::Vector3d::UnitY()).toRotationMatrix(), R);
+    dGeomSetOffsetRotation(g, R);
+    dGeomSetData(g, NewInfo(GeomInfo::kArm));
+    visuals_.push_back({g, spec, kInstanceArmBase + 1 + lb.link});
+  }
+
+  // Fingers: dynamic pads on slider joints along the gripper's y axis, created open.
+  const Eigen::Isometry3d& X_BG = poses.X_BL[robot::kWristRotate];
+  const double s_open = arm.gripper.finger_max_m;
+  for (int k = 0; k < 2; ++k) {
+    const double side = k == 0 ? 1.0 : -1.0;
+    fingers_[k] = dBodyCreate(world_);
+    Eigen::Isometry3d X_GFinger = Translation(Eigen::Vector3d(pad_centre_x_, side * s_open, 0));
+    SetBodyPose(fingers_[k], X_BG * X_GFinger);
+    dMass m;
+    dMassSetBoxTotal(&m, kFingerMass_kg, kPadLength_m, kPadThickness_m, kPadWidth_m);
+    dBodySetMass(fingers_[k], &m);
+    dBodySetAutoDisableFlag(fingers_[k], 0);
+    dBodySetGravityMode(fingers_[k], 0);  // carried by the gripper; gravity is irrelevant
+    PartSpec pad;
+    pad.kind = GeomKind::kBox;
+    pad.box_size_m = Eigen::Vector3d(kPadLength_m, kPadThickness_m, kPadWidth_m);
+    pad.rgb = cv::Vec3b{70, 70, 80};
+    dGeomID g = MakeGeom(pad);
+    dGeomSetBody(g, fingers_[k]);
+    dGeomSetData(g, NewInfo(k == 0 ? GeomInfo::kFingerLeft : GeomInfo::kFingerRight));
+    visuals_.push_back({g, pad, k == 0 ? kInstanceFingerLeft : kInstanceFingerRight});
+    sliders_[k] = dJointCreateSlider(world_, nullptr);
+    dJointAttach(sliders_[k], fingers_[k], links_[robot::kWristRotate]);
+    const Eigen::Vector3d axis = side * X_BG.linear().col(1);
+    dJointSetSliderAxis(sliders_[k], axis.x(), axis.y(), axis.z());
+    // Slider position 0 = open; negative closes.
+    dJointSetSliderParam(sliders_[k], dParamLoStop, arm.gripper.finger_min_m - s_open);
+    dJointSetSliderParam(sliders_[k], dParamHiStop, 0.0);
+    dJointSetSliderParam(sliders_[k], dParamStopERP, 0.2);
+  }
+}
+
+void Sim::AddObject(ObjectClass c, const Eigen::Isometry3d& X_BO) {
+  const ObjectModel& model = CatalogModel(c);
+  SimObject obj;
+  obj.object_class = c;
+  obj.model = &model;
+  obj.body = dBodyCreate(world_);
+  // Composite mass in O, then the body frame is O shifted to the centre of mass.
+  dMass total;
+  dMassSetZero(&total);
+  for (const PartSpec& part : model.parts) {
+    dMass pm;
+    Eigen::Vector3d local_centre = Eigen::Vector3d::Zero();
+    switch (part.kind) {
+      case GeomKind::kBox:
+        dMassSetBoxTotal(&pm, part.mass_kg, part.box_size_m.x(), part.box_size_m.y(),
+                         part.box_size_m.z());
+        break;
+      case GeomKind::kSphere:
+        dMassSetSphereTotal(&pm, part.mass_kg, part.radius_m);
+        break;
+      case GeomKind::kCylinder:
+        dMassSetCylinderTotal(&pm, part.mass_kg, 3, part.radius_m, part.length_m);
+        break;
+      case GeomKind::kCapsule:
+        dMassSetCapsuleTotal(&pm, part.mass_kg, 3, part.radius_m, part.length_m);
+        break;
+      case GeomKind::kConvex: {
+        // Inertia of the hull's bounding box about the vertex centroid (an approximation).
+        Eigen::Vector3d lo = part.vertices_m[0], hi = part.vertices_m[0];
+        Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+        for (const auto& v : part.vertices_m) {
+          lo = lo.cwiseMin(v);
+          hi = hi.cwiseMax(v);
+          mean += v;
+        }
+        mean /= static_cast<double>(part.vertices_m.size());
+        const Eigen::Vector3d ext = hi - lo;
+        dMassSetBoxTotal(&pm, part.mass_kg, ext.x(), ext.y(), ext.z());
+        local_centre = mean;
+        break;
+      }
+    }
+    const Eigen::Vector3d c_O = part.X_OP * local_centre;
+    dMatrix3 R;
+    ToOde(part.X_OP.linear(), R);
+    dMassRotate(&pm, R);
+    dMassTranslate(&pm, c_O.x(), c_O.y(), c_O.z());
+    dMassAdd(&total, &pm);
+  }
+  const Eigen::Vector3d p_OCm(total.c[0], total.c[1], total.c[2]);
+  dMassTranslate(&total, -p_OCm.x(), -p_OCm.y(), -p_OCm.z());
+  dBodySetMass(obj.body, &total);
+  obj.X_BodyO = Translation(-p_OCm);
+  SetBodyPose(obj.body, X_BO * Translation(p_OCm));
+  const int index = static_cast<int>(objects_.size());
+  for (const PartSpec& part : model.parts) {
+    dGeomID g = MakeGeom(part);
+    dGeomSetBody(g, obj.body);
+    const Eigen::Isometry3d X_BodyP = obj.X_BodyO * part.X_OP;
+    dGeomSetOffsetPosition(g, X_BodyP.translation().x(), X_BodyP.translation().y(),
+                           X_BodyP.translation().z());
+    dMatrix3 R;
+    ToOde(X_BodyP.linear(), R);
+    dGeomSetOffsetRotation(g, R);
+    dGeomSetData(g, NewInfo(GeomInfo::kObject, index));
+    visuals_.push_back({g, part, index + 1});
+  }
+  objects_.push_back(obj);
+}
+
+void Sim::SetObjectPose(int index, const Eigen::Isometry3d& X_BO) {
+  SimObject& o = objects_[index];
+  SetBodyPose(o.body, X_BO * o.X_BodyO.inverse());
+  dBodySetLinearVel(o.body, 0, 0, 0);
+  dBodySetAngularVel(o.body, 0, 0, 0);
+  dBodyEnable(o.body);
+}
+
+void Sim::NearCallback(void* data, dGeomID a, dGeomID b) {
+  static_cast<Sim*>(data)->Collide(a, b);
+}
+
+void Sim::Collide(dGeomID a, dGeomID b) {
+  const dBodyID ba = dGeomGetBody(a);
+  const dBodyID bb = dGeomGetBody(b);
+  if (ba != nullptr && ba == bb) return;
+  const bool dyn_a = ba != nullptr && !dBodyIsKinematic(ba);
+  const bool dyn_b = bb != nullptr && !dBodyIsKinematic(bb);
+  if (!dyn_a && !dyn_b) return;
+  const auto* ia = static_cast<const GeomInfo*>(dGeomGetData(a));
+  const auto* ib = static_cast<const GeomInfo*>(dGeomGetData(b));
+  auto is_arm = [](const GeomInfo* i) {
+    return i->kind == GeomInfo::kArm || i->kind == GeomInfo::kFingerLeft ||
+           i->kind == GeomInfo::kFingerRight;
+  };
+  if (is_arm(ia) && is_arm(ib)) return;
+  // Disabled (resting) bodies are skipped by the solver: contacts with two disabled bodies
+  // need nothing; a disabled body touched by anything else wakes up.
+  if ((ba == nullptr || !dBodyIsEnabled(ba)) && (bb == nullptr || !dBodyIsEnabled(bb))) return;
+
+  dContact raw[kMaxContactsPerPair];
+  const int n = dCollide(a, b, kMaxContactsPerPair, &raw[0].geom, sizeof(dContact));
+  if (n == 0) return;
+  if (ba != nullptr && dyn_a) dBodyEnable(ba);
+  if (bb != nullptr && dyn_b) dBodyEnable(bb);
+
+  // A finger pad deforms into a small patch: a single or double contact point is spread
+  // over a patch of radius kPadPatchRadius_m so that the pad resists twisting about the
+  // grasp axis (soft-finger model; ODE's point contacts carry no torsional friction).
+  const bool pad = ia->kind == GeomInfo::kFingerLeft || ia->kind == GeomInfo::kFingerRight ||
+                   ib->kind == GeomInfo::kFingerLeft || ib->kind == GeomInfo::kFingerRight;
+  std::vector<dContactGeom> points;
+  for (int i = 0; i < n; ++i) {
+    if (pad && n <= 2) {
+      const Eigen::Vector3d normal(raw[i].geom.normal[0], raw[i].geom.normal[1],
+                                   raw[i].geom.normal[2]);
+      Eigen::Vector3d t1 = normal.unitOrthogonal();
+      Eigen::Vector3d t2 = normal.cross(t1);
+      const std::array<Eigen::Vector3d, 4> offsets = {
+          Eigen::Vector3d(t1 * kPadPatchRadius_m), Eigen::Vector3d(-t1 * kPadPatchRadius_m),
+          Eigen::Vector3d(t2 * kPadPatchRadius_m), Eigen::Vector3d(-t2 * kPadPatchRadius_m)};
+      for (const Eigen::Vector3d& offset : offsets) {
+        dContactGeom g = raw[i].geom;
+        for (int k = 0; k < 3; ++k) g.pos[k] += offset[k];
+        points.push_back(g);
+      }
+    } else {
+      points.push_back(raw[i].geom);
+    }
+  }
+  for (const dContactGeom& g : points) {
+    dContact c{};
+    c.geom = g;
+    c.surface.mode = dContactApprox1;
+    c.surface.mu = kFriction;
+    c.surface.bounce = 0.0;
+    dJointID j = dJointCreateContact(world_, contacts_, &c);
+    dJointAttach(j, dyn_a ? ba : (ba != nullptr ? ba : nullptr), dyn_b ? bb : bb);
+  }
+
+  // Ground-truth bookkeeping for the last physics steps of a control step.
+  if (step_in_control_ < kPhysicsStepsPerControl - kContactWindowSteps) return;
+  for (const auto& [self, other] : {std::pair{ia, ib}, std::pair{ib, ia}}) {
+    if (self->kind != GeomInfo::kObject) continue;
+    SimObject& o = objects_[self->object];
+    if (other->kind == GeomInfo::kFingerLeft) o.touch_left |= 1;
+    if (other->kind == GeomInfo::kFingerRight) o.touch_right |= 1;
+    if (other->kind == GeomInfo::kTable || other->kind == GeomInfo::kFloor) o.touch_table |= 1;
+  }
+}
+
+void Sim::UpdateArmBodies(const robot::JointVector& q, const robot::JointVector& q_next) {
+  const robot::LinkPoses now = robot::ForwardKinematics(q);
+  const robot::LinkPoses next = robot::ForwardKinematics(q_next);
+  for (int i = 0; i < robot::kNumArmJoints; ++i) {
+    // Exact pose now; the velocity that carries it to the next pose in one step, so that
+    // contacts see the motion.
+    SetBodyPose(links_[i], now.X_BL[i]);
+    const Eigen::Vector3d v = (next.X_BL[i].translation() - now.X_BL[i].translation()) / kPhysicsDt_s;
+    const Eigen::AngleAxisd aa(next.X_BL[i].linear() * now.X_BL[i].linear().transpose());
+    const Eigen::Vector3d w = aa.angle() * aa.axis() / kPhysicsDt_s;
+    dBodySetLinearVel(links_[i], v.x(), v.y(), v.z());
+    dBodySetAngularVel(links_[i], w.x(), w.y(), w.z());
+  }
+}
+
+void Sim::PhysicsStep() {
+  const robot::ArmDescription& arm = robot::Wx250s();
+  // Servo model: every joint tracks its goal within its velocity and acceleration limits.
+  robot::JointVector q_next, v_next;
+  for (int i = 0; i < robot::kNumArmJoints; ++i) {
+    const ServoState s =
+        StepServo({q_[i], v_[i]}, goal_[i], arm.joints[i].max_velocity_rad_s,
+                  arm.joints[i].max_acceleration_rad_s2, kPhysicsDt_s);
+    q_next[i] = s.position_rad;
+    v_next[i] = s.velocity_rad_s;
+  }
+  UpdateArmBodies(q_, q_next);
+
+  // Gripper motors: force-limited velocity servos; closing adds a PD balance term that keeps
+  // the jaw pair centred on the gripper.
+  const double s_open = arm.gripper.finger_max_m;
+  const double sl = s_open + dJointGetSliderPosition(sliders_[0]);
+  const double sr = s_open + dJointGetSliderPosition(sliders_[1]);
+  const double offset = 0.5 * (sl - sr);
+  const double offset_rate =
+      0.5 * (dJointGetSliderPositionRate(sliders_[0]) - dJointGetSliderPositionRate(sliders_[1]));
+  if (gripper_.mode == GripperCommand::Mode::kClose) {
+    const double f = gripper_.effort_fraction * kMaxSqueezeForce_n;
+    const double balance = std::clamp(kBalanceKp_n_m * offset + kBalanceKd_n_s_m * offset_rate,
+                                      -0.8 * f, 0.8 * f);
+    squeeze_force_n_ = f;
+    for (int k = 0; k < 2; ++k) {
+      dJointSetSliderParam(sliders_[k], dParamVel, -kFingerCloseSpeed_m_s);
+      dJointSetSliderParam(sliders_[k], dParamFMax, k == 0 ? f + balance : f - balance);
+    }
+  } else {
+    squeeze_force_n_ = 0.0;
+    for (int k = 0; k < 2; ++k) {
+      dJointSetSliderParam(sliders_[k], dParamVel, kFingerOpenSpeed_m_s);
+      dJointSetSliderParam(sliders_[k], dParamFMax, kFingerOpenForce_n);
+    }
+  }
+
+  if (step_in_control_ == kPhysicsStepsPerControl - kContactWindowSteps) {
+    for (SimObject& o : objects_) o.touch_left = o.touch_right = o.touch_table = 0;
+  }
+  dSpaceCollide(space_, this, &Sim::NearCallback);
+  dWorldStep(world_, kPhysicsDt_s);
+  dJointGroupEmpty(contacts_);
+  q_ = q_next;
+  v_ = v_next;
+  time_s_ += kPhysicsDt_s;
+  step_in_control_ = (step_in_control_ + 1) % kPhysicsStepsPerControl;
+}
+
+void Sim::Settle() {
+  for (int step = 0; step < kMaxSettleSteps; ++step) {
+    PhysicsStep();
+    if (step < 100) continue;
+    bool resting = true;
+    for (const SimObject& o : objects_) {
+      if (!dBodyIsEnabled(o.body)) continue;
+      const dReal* v = dBodyGetLinearVel(o.body);
+      const dReal* w = dBodyGetAngularVel(o.body);
+      if (std::hypot(v[0], v[1], v[2]) > 2e-3 || std::hypot(w[0], w[1], w[2]) > 2e-2) {
+        resting = false;
+      }
+    }
+    if (resting) break;
+  }
+  // Re-align the control-step phase so that episodes start on a boundary.
+  step_in_control_ = 0;
+}
+
+void Sim::SetGoal(const robot::JointVector& goal, const GripperCommand& gripper) {
+  goal_ = goal;
+  if (gripper.mode != GripperCommand::Mode::kHold) gripper_ = gripper;
+}
+
+JointState Sim::State() const {
+  const double s_open = robot::Wx250s().gripper.finger_max_m;
+  JointState s;
+  s.position_rad = q_;
+  s.velocity_rad_s = v_;
+  s.goal_rad = goal_;
+  s.finger_left_m = s_open + dJointGetSliderPosition(sliders_[0]);
+  s.finger_right_m = s_open + dJointGetSliderPosition(sliders_[1]);
+  s.finger_position_m = 0.5 * (s.finger_left_m + s.finger_right_m);
+  s.finger_velocity_m_s = 0.5 * (dJointGetSliderPositionRate(sliders_[0]) +
+                                 dJointGetSliderPositionRate(sliders_[1]));
+  s.squeeze_force_n = squeeze_force_n_;
+  s.sim_time_s = time_s_;
+  return s;
+}
+
+void Sim::EndControlStep() {
+  for (SimObject& o : objects_) {
+    o.held = o.touch_left > 0 && o.touch_right > 0 && o.touch_table == 0;
+    if (o.held) o.was_held = true;
+  }
+}
+
+ObjectState Sim::ObjectStateOf(int index) const {
+  const SimObject& o = objects_[index];
+  const TableLayout& t = DefaultTableLayout();
+  ObjectState s;
+  s.id = index + 1;
+  s.object_class = o.object_class;
+  s.class_name = ObjectClassName(o.object_class);
+  s.X_BO = ObjectPose(index);
+  const dReal* p = dBodyGetPosition(o.body);
+  const dReal* v = dBodyGetLinearVel(o.body);
+  s.p_BCm = Eigen::Vector3d(p[0], p[1], p[2]);
+  s.v_BCm = Eigen::Vector3d(v[0], v[1], v[2]);
+  s.touching_left_finger = o.touch_left > 0;
+  s.touching_right_finger = o.touch_right > 0;
+  s.touching_table = o.touch_table > 0;
+  s.held = o.held;
+  s.was_held = o.was_held;
+  s.dropped = o.was_held && !o.held;
+  const bool outside = p[0] < t.table_min.x() || p[0] > t.table_max.x() ||
+                       p[1] < t.table_min.y() || p[1] > t.table_max.y();
+  s.off_table = p[2] < -0.02 || (outside && p[2] < 0.0);
+  s.lift_m = p[2] - o.start_cm_z;
+  return s;
+}
+
+render::Shape ToShape(const PartSpec& spec, const Eigen::Isometry3d& X_BS, int instance) {
+  render::Shape s;
+  s.X_BS = X_BS;
+  s.rgb = spec.rgb;
+  s.instance_id = instance;
+  switch (spec.kind) {
+    case GeomKind::kBox:
+      s.kind = render::ShapeKind::kBox;
+      s.box_size_m = spec.box_size_m;
+      break;
+    case GeomKind::kSphere:
+      s.kind = render::ShapeKind::kSphere;
+      s.radius_m = spec.radius_m;
+      break;
+    case GeomKind::kCylinder:
+      s.kind = render::ShapeKind::kCylinder;
+      s.radius_m = spec.radius_m;
+      s.length_m = spec.length_m;
+      break;
+    case GeomKind::kCapsule:
+      s.kind = render::ShapeKind::kCapsule;
+      s.radius_m = spec.radius_m;
+      s.length_m = spec.length_m;
+      break;
+    case GeomKind::kConvex:
+      s.kind = render::ShapeKind::kMesh;
+      s.mesh_vertices_m = spec.vertices_m;
+      for (const auto& f : spec.faces) {
+        for (size_t i = 1; i + 1 < f.size(); ++i) s.mesh_triangles.push_back({f[0], f[i], f[i + 1]});
+      }
+      break;
+  }
+  return s;
+}
+
+std::vector<render::Shape> Sim::Shapes() const {
+  std::vector<render::Shape> shapes;
+  // Zones: thin coloured boxes lying on the table.
+  const std::vector<Zone> zones = DefaultZones();
+  const std::array<cv::Vec3b, 3> zone_rgb = {cv::Vec3b{250, 225, 200}, cv::Vec3b{205, 225, 250},
+                                              cv::Vec3b{210, 245, 210}};
+  for (size_t i = 0; i < zones.size(); ++i) {
+    PartSpec spec;
+    spec.kind = GeomKind::kBox;
+    spec.box_size_m = Eigen::Vector3d(zones[i].size_m.x(), zones[i].size_m.y(), 0.001);
+    spec.rgb = zone_rgb[i];
+    shapes.push_back(ToShape(spec,
+                             PlanarPose(zones[i].center_B.x(), zones[i].center_B.y(), 0.0005,
+                                        zones[i].yaw_rad),
+                             kInstanceZoneFirst + static_cast<int>(i)));
+  }
+  for (const VisualGeom& v : visuals_) {
+    shapes.push_back(ToShape(v.spec, GeomPose(v.geom), v.instance_id));
+  }
+  return shapes;
+}
+
+// Footprint rasterisation for scoring: 0.5 mm cells.
+constexpr double kScoreCell_m = 0.0005;
+
+std::vector<std::vector<Eigen::Vector2d>> FootprintPolygons(const ObjectModel& model,
+                                                            const Eigen::Isometry3d& X_BO) {
+  std::vector<std::vector<Eigen::Vector2d>> polys;
+  for (const PartSpec& part : model.parts) {
+    std::vector<cv::Point2f> pts;
+    for (const Eigen::Vector3d& p : PartOutlinePoints(part, X_BO * part.X_OP)) {
+      pts.emplace_back(static_cast<float>(p.x()), static_cast<float>(p.y()));
+    }
+    std::vector<cv::Point2f> hull;
+    cv::convexHull(pts, hull);
+    std::vector<Eigen::Vector2d> poly;
+    for (const auto& h : hull) poly.emplace_back(h.x, h.y);
+    polys.push_back(poly);
+  }
+  return polys;
+}
+
+std::vector<Eigen::Vector2d> ZoneCorners(const Zone& z) {
+  const Eigen::Matrix2d R = Eigen::Rotation2Dd(z.yaw_rad).toRotationMatrix();
+  std::vector<Eigen::Vector2d> c;
+  for (const auto& s : {Eigen::Vector2d(-1, -1), Eigen::Vector2d(1, -1), Eigen::Vector2d(1, 1),
+                        Eigen::Vector2d(-1, 1)}) {
+    c.push_back(z.center_B + R * s.cwiseProduct(z.size_m / 2));
+  }
+  return c;
+}
+
+}  // namespace
+
+void EnsureOdeThreadData() {
+  EnsureOdeInit();
+  thread_local bool allocated = false;
+  if (!allocated) {
+    dAllocateODEDataForThread(dAllocateMaskAll);
+    allocated = true;
+  }
+}
+
+int StepBudget(EpisodeKind kind) { return kind == EpisodeKind::kPutOn ? 120 : 80; }
+
+const TableLayout& DefaultTableLayout() {
+  static const TableLayout kLayout;
+  return kLayout;
+}
+
+std::vector<Zone> DefaultZones() {
+  return {
+      {Category::kToys, "toys", Eigen::Vector2d(0.14, 0.29), Eigen::Vector2d(0.14, 0.14), 0.0},
+      {Category::kBlocks, "blocks", Eigen::Vector2d(0.32, 0.29), Eigen::Vector2d(0.14, 0.14), 0.0},
+      {Category::kTools, "tools", Eigen::Vector2d(0.22, -0.30), Eigen::Vector2d(0.26, 0.14), 0.0},
+  };
+}
+
+absl::StatusOr<CameraModel> DefaultCamera(int width_px, int height_px, double tilt_rad) {
+  if (!std::isfinite(tilt_rad) || tilt_rad < 0.0 || tilt_rad > 10.0 * kPi / 180 + 1e-12) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("tilt_rad: ", tilt_rad, " outside [0, 10 degrees]"));
+  }
+  CameraModel camera;
+  camera.intrinsics = IntrinsicsFromFov(width_px, height_px, 50.0 * kPi / 180);
+  RETURN_IF_ERROR(ValidateIntrinsics(camera.intrinsics));
+  const Eigen::Vector3d target(0.28, 0.0, 0.0);
+  constexpr double kDistance = 0.9;
+  const Eigen::Vector3d eye =
+      target + kDistance * Eigen::Vector3d(-std::sin(tilt_rad), 0.0, std::cos(tilt_rad));
+  camera.X_BC = LookAt(eye, target, Eigen::Vector3d(0, -1, 0));
+  return camera;
+}
+
+struct World::Impl {
+  std::unique_ptr<Sim> sim = std::make_unique<Sim>();
+  bool has_scene = false;
+  int control_step = 0;
+  int budget = 0;
+  int target_object_id = 0;
+};
+
+World::World() : impl_(std::make_unique<Impl>()) {}
+World::~World() { EnsureOdeThreadData(); }
+
+double World::episode_time_s() const { return impl_->sim->time_s(); }
+
+absl::StatusOr<std::vector<ObjectState>> World::Reset(const ResetRequest& request) {
+  EnsureOdeThreadData();
+  const TableLayout& t = DefaultTableLayout();
+  struct Placement {
+    ObjectClass c;
+    double x, y, yaw;
+  };
+  std::vector<Placement> placements;
+  if (!request.objects.empty()) {
+    if (request.objects.size() > kMaxObjects) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("objects: ", request.objects.size(), " objects, at most ", kMaxObjects));
+    }
+    std::vector<FootprintBox> boxes;
+    for (size_t i = 0; i < request.objects.size(); ++i) {
+      const ObjectSpec& s = request.objects[i];
+      const ObjectClass c = ObjectClassFromName(s.class_name);
+      if (c == ObjectClass::kUnknown) {
+        return absl::InvalidArgumentError(
+            absl::StrCat("objects[", i, "].class_name: unknown class '", s.class_name, "'"));
+      }
+      if (!std::isfinite(s.x_m) || !std::isfinite(s.y_m) || !std::isfinite(s.yaw_rad)) {
+        return absl::InvalidArgumentError(
+            absl::StrCat("objects[", i, "]: pose (x_m, y_m, yaw_rad) not finite"));
+      }
+      const FootprintBox box = FootprintOf(CatalogModel(c), s.x_m, s.y_m, s.yaw_rad, 0.0);
+      if (!InsideRect(box, t.table_min, t.table_max)) {
+        return absl::InvalidArgumentError(absl::StrFormat(
+            "objects[%d]: pose (x_m %.3f, y_m %.3f) puts the %s off the table", i, s.x_m, s.y_m,
+            s.class_name));
+      }
+      for (size_t j = 0; j < boxes.size(); ++j) {
+        if (Overlap(box, boxes[j])) {
+          return absl::InvalidArgumentError(
+              absl::StrCat("objects[", i, "]: footprint overlaps objects[", j, "]"));
+        }
+      }
+      boxes.push_back(box);
+      placements.push_back({c, s.x_m, s.y_m, s.yaw_rad});
+    }
+  } else {
+    // Generated scene: classes first, then collision-free positions.
+    std::mt19937_64 rng(request.seed);
+    std::vector<ObjectClass> classes;
+    if (!request.class_names.empty()) {
+      if (request.class_names.size() > kMaxObjects) {
+        return absl::InvalidArgumentError(absl::StrCat(
+            "class_names: ", request.class_names.size(), " classes, at most ", kMaxObjects));
+      }
+      for (size_t i = 0; i < request.class_names.size(); ++i) {
+        const ObjectClass c = ObjectClassFromName(request.class_names[i]);
+        if (c == ObjectClass::kUnknown) {
+          return absl::InvalidArgumentError(absl::StrCat("class_names[", i, "]: unknown class '",
+                                                         request.class_names[i], "'"));
+        }
+        classes.push_back(c);
+      }
+    } else {
+      if (request.num_objects < 0 || request.num_objects > kMaxObjects) {
+        return absl::InvalidArgumentError(
+            absl::StrCat("num_objects: ", request.num_objects, " outside [0, ", kMaxObjects, "]"));
+      }
+      int n = request.num_objects;
+      if (n == 0) n = std::uniform_int_distribution<int>(1, kMaxObjects)(rng);
+      std::vector<int> all(kNumObjectClasses);
+      for (int i = 0; i < kNumObjectClasses; ++i) all[i] = i + 1;
+      for (int i = 0; i < n; ++i) {
+        const int j = std::uniform_int_distribution<int>(i, kNumObjectClasses - 1)(rng);
+        std::swap(all[i], all[j]);
+        classes.push_back(static_cast<ObjectClass>(all[i]));
+      }
+    }
+    // Largest objects first so they find room.
+    std::vector<int> order(classes.size());
+    for (size_t i = 0; i < order.size(); ++i) order[i] = static_cast<int>(i);
+    std::stable_sort(order.begin(), order.end(), [&](int a, int b) {
+      return CatalogModel(classes[a]).footprint_half_extents_m.norm() >
+             CatalogModel(classes[b]).footprint_half_extents_m.norm();
+    });
+    std::vector<std::optional<Placement>> placed(classes.size());
+    std::vector<FootprintBox> boxes;
+    std::uniform_real_distribution<double> ux(t.spawn_min.x(), t.spawn_max.x());
+    std::uniform_real_distribution<double> uy(t.spawn_min.y(), t.spawn_max.y());
+    std::uniform_real_distribution<double> uyaw(-kPi, kPi);
+    for (int idx : order) {
+      const ObjectModel& m = CatalogModel(classes[idx]);
+      for (int attempt = 0; attempt < 500 && !placed[idx]; ++attempt) {
+        const double x = ux(rng), y = uy(rng), yaw = uyaw(rng);
+        const FootprintBox box = FootprintOf(m, x, y, yaw, 0.006);
+        if (!InsideRect(box, t.spawn_min, t.spawn_max)) continue;
+        if (std::any_of(boxes.begin(), boxes.end(),
+                        [&](const FootprintBox& o) { return Overlap(box, o); })) {
+          continue;
+        }
+        boxes.push_back(box);
+        placed[idx] = Placement{classes[idx], x, y, yaw};
+      }
+      if (!placed[idx]) {
+        return absl::ResourceExhaustedError(absl::StrCat(
+            "seed ", request.seed, ": no collision-free place found for the ",
+            ObjectClassName(classes[idx]), " among ", classes.size(), " objects"));
+      }
+    }
+    for (const auto& p : placed) placements.push_back(*p);
+  }
+  int target_id = 0;
+  if (!request.target_class.empty()) {
+    const ObjectClass c = ObjectClassFromName(request.target_class);
+    for (size_t i = 0; i < placements.size() && target_id == 0; ++i) {
+      if (placements[i].c == c) target_id = static_cast<int>(i) + 1;
+    }
+    if (c == ObjectClass::kUnknown || target_id == 0) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "target_class: '", request.target_class, "' is not a class in the scene"));
+    }
+  }
+
+  // Build the new scene aside; swap it in only when complete.
+  auto sim = std::make_unique<Sim>();
+  for (const Placement& p : placements) {
+    sim->AddObject(p.c, PlanarPose(p.x, p.y, 0.0005, p.yaw));
+  }
+  sim->Settle();
+  sim->ResetEpisodeClock();
+  impl_->sim = std::move(sim);
+  impl_->has_scene = true;
+  impl_->control_step = 0;
+  impl_->budget = StepBudget(request.episode);
+  impl_->target_object_id = target_id;
+  std::vector<ObjectState> states;
+  for (int i = 0; i < impl_->sim->num_objects(); ++i) states.push_back(impl_->sim->ObjectStateOf(i));
+  return states;
+}
+
+absl::StatusOr<StepResult> World::StepControl(const ControlCommand& command) {
+  EnsureOdeThreadData();
+  if (!impl_->has_scene) {
+    return absl::FailedPreconditionError("no scene: call Reset before StepControl");
+  }
+  if (impl_->control_step >= impl_->budget) {
+    return absl::FailedPreconditionError(
+        absl::StrCat("step budget of ", impl_->budget, " control steps exhausted"));
+  }
+  const robot::ArmDescription& arm = robot::Wx250s();
+  for (int i = 0; i < robot::kNumArmJoints; ++i) {
+    const double q = command.position_goal_rad[i];
+    const robot::JointDescription& j = arm.joints[i];
+    if (!std::isfinite(q) || q < j.lower_rad || q > j.upper_rad) {
+      return absl::InvalidArgumentError(
+          absl::StrFormat("position_goal_rad[%d] (%s): %g outside [%.4f, %.4f]", i,
+                          std::string(j.name), q, j.lower_rad, j.upper_rad));
+    }
+  }
+  const double effort = command.gripper.effort_fraction;
+  if (command.gripper.mode == GripperCommand::Mode::kClose &&
+      (!std::isfinite(effort) || effort < 0.0 || effort > 1.0)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("gripper.effort_fraction: ", effort, " outside [0, 1]"));
+  }
+  Sim& sim = *impl_->sim;
+  sim.SetGoal(command.position_goal_rad, command.gripper);
+  for (int k = 0; k < kPhysicsStepsPerControl; ++k) sim.PhysicsStep();
+  sim.EndControlStep();
+  ++impl_->control_step;
+  StepResult result;
+  result.joints = sim.State();
+  result.control_step = impl_->control_step;
+  result.steps_remaining = impl_->budget - impl_->control_step;
+  return result;
+}
+
+absl::StatusOr<GroundTruth> World::GetGroundTruth() const {
+  EnsureOdeThreadData();
+  if (!impl_->has_scene) return absl::FailedPreconditionError("no scene: call Reset first");
+  GroundTruth gt;
+  for (int i = 0; i < impl_->sim->num_objects(); ++i) {
+    gt.objects.push_back(impl_->sim->ObjectStateOf(i));
+    if (gt.objects.back().held && gt.held_object_id == 0) gt.held_object_id = i + 1;
+  }
+  gt.zones = DefaultZones();
+  gt.target_object_id = impl_->target_object_id;
+  gt.control_step = impl_->control_step;
+  gt.step_budget = impl_->budget;
+  gt.joints = impl_->sim->State();
+  return gt;
+}
+
+absl::StatusOr<PlacementScore> World::ScorePlacement(int object_id) const {
+  EnsureOdeThreadData();
+  if (!impl_->has_scene) return absl::FailedPreconditionError("no scene: call Reset first");
+  if (object_id < 1 || object_id > impl_->sim->num_objects()) {
+    return absl::NotFoundError(absl::StrCat("object_id: no object ", object_id));
+  }
+  const int index = object_id - 1;
+  const ObjectState state = impl_->sim->ObjectStateOf(index);
+  const ObjectModel& model = *impl_->sim->object(index).model;
+  PlacementScore score;
+  score.object_id = object_id;
+  score.category = CategoryOf(model.object_class);
+  score.removed = state.off_table;
+  score.held = state.held;
+  const auto polys = FootprintPolygons(model, state.X_BO);
+  const std::vector<Zone> zones = DefaultZones();
+
+  // Rasterise the footprint and each zone over their common bounding box.
+  Eigen::Vector2d lo = Eigen::Vector2d::Constant(1e9), hi = Eigen::Vector2d::Constant(-1e9);
+  for (const auto& poly : polys)
+    for (const auto& p : poly) {
+      lo = lo.cwiseMin(p);
+      hi = hi.cwiseMax(p);
+    }
+  for (const Zone& z : zones)
+    for (const auto& p : ZoneCorners(z)) {
+      lo = lo.cwiseMin(p);
+      hi = hi.cwiseMax(p);
+    }
+  lo -= Eigen::Vector2d::Constant(0.002);
+  hi += Eigen::Vector2d::Constant(0.002);
+  const int cols = static_cast<int>(std::ceil((hi.x() - lo.x()) / kScoreCell_m));
+  const int rows = static_cast<int>(std::ceil((hi.y() - lo.y()) / kScoreCell_m));
+  constexpr int kShift = 8;
+  auto to_px = [&](const std::vector<Eigen::Vector2d>& poly) {
+    std::vector<cv::Point> pts;
+    for (const auto& p : poly) {
+      // Cell centres at (i + 0.5): map a point to sub-pixel coordinates minus half a cell.
+      pts.emplace_back(static_cast<int>(std::lround(((p.x() - lo.x()) / kScoreCell_m - 0.5) * (1 << kShift))),
+                       static_cast<int>(std::lround(((p.y() - lo.y()) / kScoreCell_m - 0.5) * (1 << kShift))));
+    }
+    return pts;
+  };
+  cv::Mat footprint = cv::Mat::zeros(rows, cols, CV_8UC1);
+  for (const auto& poly : polys) {
+    const auto pts = to_px(poly);
+    cv::fillConvexPoly(footprint, pts, cv::Scalar(255), cv::LINE_8, kShift);
+  }
+  const cv::Moments mom = cv::moments(footprint, true);
+  const double cell_area = kScoreCell_m * kScoreCell_m;
+  score.footprint_area_m2 = mom.m00 * cell_area;
+  if (mom.m00 > 0) {
+    score.footprint_center_B = lo + kScoreCell_m * Eigen::Vector2d(mom.m10 / mom.m00 + 0.5,
+                                                                    mom.m01 / mom.m00 + 0.5);
+  }
+  for (size_t i = 0; i < zones.size(); ++i) {
+    cv::Mat zone = cv::Mat::zeros(rows, cols, CV_8UC1);
+    cv::fillConvexPoly(zone, to_px(ZoneCorners(zones[i])), cv::Scalar(255), cv::LINE_8, kShift);
+    cv::Mat inter, uni;
+    cv::bitwise_and(zone, footprint, inter);
+    cv::bitwise_or(zone, footprint, uni);
+    const int u = cv::countNonZero(uni);
+    score.zone_iou[i] = (u > 0 && !score.removed) ? cv::countNonZero(inter) / static_cast<double>(u)
+                                                  : 0.0;
+    if (zones[i].category == score.category) {
+      score.correct_zone_iou = score.zone_iou[i];
+      const Eigen::Vector2d local =
+          Eigen::Rotation2Dd(-zones[i].yaw_rad) * (score.footprint_center_B - zones[i].center_B);
+      const bool inside = std::abs(local.x()) <= zones[i].size_m.x() / 2 &&
+                          std::abs(local.y()) <= zones[i].size_m.y() / 2;
+      score.placed_in_correct_zone = inside && !score.removed && !score.held;
+    }
+  }
+  return score;
+}
+
+absl::StatusOr<std::vector<PlacementScore>> World::ScoreAllPlacements() const {
+  std::vector<PlacementScore> out;
+  for (int id = 1; id <= impl_->sim->num_objects(); ++id) {
+    ASSIGN_OR_RETURN(PlacementScore s, ScorePlacement(id));
+    out.push_back(s);
+  }
+  return out;
+}
+
+absl::Status World::SetObjectPose(int object_id, const Eigen::Isometry3d& X_BO) {
+  EnsureOdeThreadData();
+  if (object_id < 1 || object_id > impl_->sim->num_objects()) {
+    return absl::NotFoundError(absl::StrCat("object_id: no object ", object_id));
+  }
+  if (!X_BO.matrix().allFinite()) {
+    return absl::InvalidArgumentError("X_BO: pose has non-finite entries");
+  }
+  impl_->sim->SetObjectPose(object_id - 1, X_BO);
+  return absl::OkStatus();
+}
+
+std::vector<render::Shape> World::RenderShapes() const {
+  EnsureOdeThreadData();
+  return impl_->sim->Shapes();
+}
+
+}  // namespace clasp::sim

@@ -1,0 +1,222 @@
+#pragma once
+// The simulated tabletop: an ODE world with the table (surface at z = 0 of the base frame B),
+// the WidowX 250S as kinematic link bodies following a servo model, two dynamic prismatic
+// fingers driven by force-limited motors, objects from the catalogue, three category zones,
+// ground truth, placement scoring and camera rendering. Physics settings and their reasons:
+// services/simulator/PHYSICS.md.
+//
+// Threading: a World is not thread-safe; one thread at a time (SessionManager enforces it).
+// Any thread may use it: each public method makes sure ODE's per-thread data exists.
+//
+// Instance ids (render and ground truth): objects 1..99 (object index + 1), arm base 100,
+// arm links 101..106 (waist .. wrist_rotate), fingers 110 (left, +y of the gripper) and 111,
+// table 200, zones 201 (toys), 202 (blocks), 203 (tools).
+
+#include <array>
+#include <cstdint>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "Eigen/Geometry"
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "services/common/camera.h"
+#include "services/common/robot/wx250s.h"
+#include "services/common/scene.h"
+#include "services/simulator/object_catalog.h"
+#include "services/simulator/render/renderer.h"
+
+namespace clasp::sim {
+
+inline constexpr double kPhysicsDt_s = 0.002;       // 500 Hz
+inline constexpr int kPhysicsStepsPerControl = 100;  // 5 Hz control
+inline constexpr double kControlDt_s = kPhysicsDt_s * kPhysicsStepsPerControl;
+inline constexpr int kMaxObjects = 10;
+inline constexpr int kInstanceArmBase = 100;
+inline constexpr int kInstanceFingerLeft = 110;
+inline constexpr int kInstanceFingerRight = 111;
+inline constexpr int kInstanceTable = 200;
+inline constexpr int kInstanceZoneFirst = 201;
+
+// Episode kinds and their control-step budgets (paper: 80 grasp-type, 120 put-on/stack-type).
+enum class EpisodeKind { kGrasp = 0, kPutOn = 1 };
+int StepBudget(EpisodeKind kind);
+
+// One explicitly placed object: class name (ObjectClassName), footprint centre on the table
+// in B (metres) and yaw about +z (radians).
+struct ObjectSpec {
+  std::string class_name;
+  double x_m = 0.0;
+  double y_m = 0.0;
+  double yaw_rad = 0.0;
+};
+
+// What Reset builds. With `objects` non-empty the scene is exactly those objects. Otherwise a
+// scene is generated from `seed`: the classes in `class_names` (in that order) if given,
+// else `num_objects` distinct random classes (0 = a random count in 1..10); positions
+// uniformly in the spawn area in front of the arm, random yaw, no interpenetration.
+struct ResetRequest {
+  std::vector<ObjectSpec> objects;
+  std::uint64_t seed = 0;
+  int num_objects = 0;
+  std::vector<std::string> class_names;
+  // Name of the task's target class (optional; must name a class present in the scene).
+  std::string target_class;
+  EpisodeKind episode = EpisodeKind::kGrasp;
+};
+
+// Gripper command for one control step. kOpen drives both fingers outward to their stop,
+// kClose squeezes inward with effort_fraction (in [0, 1]) of the maximum squeeze force,
+// kHold keeps the previous command.
+struct GripperCommand {
+  enum class Mode { kHold = 0, kOpen = 1, kClose = 2 };
+  Mode mode = Mode::kHold;
+  double effort_fraction = 1.0;
+};
+
+// One control step's goal: joint position goals (within the wx250s limits) and the gripper.
+struct ControlCommand {
+  robot::JointVector position_goal_rad = robot::JointVector::Zero();
+  GripperCommand gripper;
+};
+
+// Arm state after a step. Effort is not modelled for the kinematic arm (zeros).
+struct JointState {
+  robot::JointVector position_rad = robot::JointVector::Zero();
+  robot::JointVector velocity_rad_s = robot::JointVector::Zero();
+  robot::JointVector goal_rad = robot::JointVector::Zero();
+  // Each finger's distance from the gripper centre line (finger frames), metres; and the
+  // mean of the two. The free gap between the pads is (left + right) - kPadThickness_m.
+  double finger_left_m = 0.0;
+  double finger_right_m = 0.0;
+  double finger_position_m = 0.0;
+  double finger_velocity_m_s = 0.0;
+  double squeeze_force_n = 0.0;  // force limit of the closing motor this step
+  double sim_time_s = 0.0;
+};
+
+struct StepResult {
+  JointState joints;
+  int control_step = 0;   // steps taken in this episode, including this one
+  int steps_remaining = 0;
+};
+
+// Ground truth for one object.
+struct ObjectState {
+  int id = 0;  // object index + 1, also its instance id
+  ObjectClass object_class = ObjectClass::kUnknown;
+  std::string class_name;
+  Eigen::Isometry3d X_BO = Eigen::Isometry3d::Identity();  // object frame O in B
+  Eigen::Vector3d p_BCm = Eigen::Vector3d::Zero();         // centre of mass in B
+  Eigen::Vector3d v_BCm = Eigen::Vector3d::Zero();         // m/s
+  bool touching_left_finger = false;
+  bool touching_right_finger = false;
+  bool touching_table = false;
+  bool held = false;       // both fingers in contact and not touching the table
+  bool was_held = false;   // held at the end of some earlier control step of this episode
+  bool dropped = false;    // was_held and no longer held
+  bool off_table = false;  // fell off the table (below its surface or outside its edge)
+  double lift_m = 0.0;     // centre-of-mass height above its height at episode start
+};
+
+struct GroundTruth {
+  std::vector<ObjectState> objects;
+  std::vector<Zone> zones;
+  int held_object_id = 0;  // 0 if none
+  int target_object_id = 0;  // first object of the target class, 0 if none named
+  int control_step = 0;
+  int step_budget = 0;
+  JointState joints;
+};
+
+// Placement of one object relative to the zones. Footprint = the object's geoms projected on
+// the table plane; IoU computed on a 0.5 mm grid.
+struct PlacementScore {
+  int object_id = 0;
+  Category category = Category::kUnknown;      // of the object's class
+  std::array<double, 3> zone_iou{};            // toys, blocks, tools
+  double correct_zone_iou = 0.0;
+  Eigen::Vector2d footprint_center_B = Eigen::Vector2d::Zero();
+  double footprint_area_m2 = 0.0;
+  bool removed = false;  // off the table (on the floor)
+  bool held = false;
+  // Footprint centre inside the zone of its category, on the table, not held.
+  bool placed_in_correct_zone = false;
+};
+
+// Table and spawn-area geometry in B (metres).
+struct TableLayout {
+  Eigen::Vector2d table_min{-0.30, -0.60};
+  Eigen::Vector2d table_max{0.90, 0.60};
+  Eigen::Vector2d spawn_min{0.15, -0.17};
+  Eigen::Vector2d spawn_max{0.42, 0.17};
+};
+const TableLayout& DefaultTableLayout();
+// The three zones (toys, blocks, tools), within reach, clear of the spawn area.
+std::vector<Zone> DefaultZones();
+
+// Gripper geometry (pads are boxes between the finger frames' centres).
+inline constexpr double kPadThickness_m = 0.014;  // along the jaw axis
+inline constexpr double kPadLength_m = 0.045;     // along the approach axis, up from the tip
+inline constexpr double kPadWidth_m = 0.02;
+inline constexpr double kMaxSqueezeForce_n = 20.0;
+
+// The default calibrated overhead camera: a pinhole above the workspace looking down at
+// (0.28, 0, 0), image right = base -y, tilted by tilt_rad about the camera's x axis toward
+// the arm. INVALID_ARGUMENT naming the field for a size of 0 or > 4096 or a tilt outside
+// [0, 10 degrees].
+absl::StatusOr<CameraModel> DefaultCamera(int width_px, int height_px, double tilt_rad = 0.0);
+
+class World {
+ public:
+  // An empty world (table and arm at the sleep pose, no objects). Reset before stepping.
+  World();
+  ~World();
+  World(const World&) = delete;
+  World& operator=(const World&) = delete;
+
+  // Builds a new scene, settles it (objects come to rest, up to 3 s of simulated time, not
+  // counted in the episode) and starts an episode: arm at the sleep pose, gripper open,
+  // step count 0. Returns the objects' states. INVALID_ARGUMENT naming the field for unknown
+  // class names, more than 10 objects, non-finite or off-table poses, overlapping explicit
+  // objects, or an absent target class; RESOURCE_EXHAUSTED if no collision-free layout is
+  // found. On error the previous scene is left untouched.
+  absl::StatusOr<std::vector<ObjectState>> Reset(const ResetRequest& request);
+
+  // Advances one control step (100 physics steps of 2 ms): the joints track the goals within
+  // their velocity and acceleration limits, the gripper follows its command.
+  // INVALID_ARGUMENT naming the joint for non-finite or out-of-limit goals or a bad effort;
+  // FAILED_PRECONDITION before the first Reset or once the episode's step budget is spent.
+  // Nothing changes on error.
+  absl::StatusOr<StepResult> StepControl(const ControlCommand& command);
+
+  absl::StatusOr<GroundTruth> GetGroundTruth() const;
+
+  // Placement score of one object (NOT_FOUND for an unknown id), or all objects.
+  absl::StatusOr<PlacementScore> ScorePlacement(int object_id) const;
+  absl::StatusOr<std::vector<PlacementScore>> ScoreAllPlacements() const;
+
+  // Teleports an object (test and scripted-setup aid; zero velocity). NOT_FOUND for an
+  // unknown id, INVALID_ARGUMENT for a non-finite pose.
+  absl::Status SetObjectPose(int object_id, const Eigen::Isometry3d& X_BO);
+
+  // Everything visible, as renderer shapes in B (table, zones, arm, fingers, objects).
+  std::vector<render::Shape> RenderShapes() const;
+
+  // Renders the scene with `camera`. INVALID_ARGUMENT for bad intrinsics (see Renderer).
+  absl::StatusOr<render::RenderedFrame> Render(const CameraModel& camera) const;
+
+  // Simulated seconds since the episode started.
+  double episode_time_s() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+// Makes sure ODE is initialised and the calling thread has its ODE data (idempotent).
+void EnsureOdeThreadData();
+
+}  // namespace clasp::sim
