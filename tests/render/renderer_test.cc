@@ -506,6 +506,31 @@ TEST(RendererTest, RendersAreBitForBitDeterministicAcrossCallsAndThreads) {
   }
 }
 
+TEST(RendererTest, RenderIntoReusesMatchingImagesAndEqualsRender) {
+  const CameraModel camera = OverheadCamera(96, 64, {0.3, 0.0, 0.6});
+  const std::vector<Shape> shapes = ClutterScene();
+  const RenderedFrame expected = MustRender(shapes, camera);
+  RenderedFrame frame;
+  ASSERT_TRUE(Renderer().RenderInto(shapes, camera, {}, frame).ok());
+  const std::uint8_t* rgb_data = frame.rgb.data;
+  const std::uint8_t* depth_data = frame.depth.data;
+  // A second render into the same frame (after scribbling on it) reuses the memory.
+  frame.depth.setTo(-1.0f);
+  frame.instance.setTo(77);
+  ASSERT_TRUE(Renderer().RenderInto(shapes, camera, {}, frame).ok());
+  EXPECT_EQ(frame.rgb.data, rgb_data);
+  EXPECT_EQ(frame.depth.data, depth_data);
+  EXPECT_TRUE(BytesEqual(frame.rgb, expected.rgb));
+  EXPECT_TRUE(BytesEqual(frame.depth, expected.depth));
+  EXPECT_TRUE(BytesEqual(frame.instance, expected.instance));
+  // Errors leave the frame untouched.
+  CameraModel bad = camera;
+  bad.intrinsics.fy_px = -1.0;
+  EXPECT_THAT(Renderer().RenderInto(shapes, bad, {}, frame),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("fy_px")));
+  EXPECT_TRUE(BytesEqual(frame.depth, expected.depth));
+}
+
 TEST(RendererTest, NoiseIsOffByDefaultAndSeededWhenOn) {
   const CameraModel camera = OverheadCamera(64, 64, {0.0, 0.0, 1.0});
   const RenderedFrame clean = MustRender({Table()}, camera);

@@ -50,7 +50,7 @@ struct Target {
   int height;
   float* inv_z;
   std::int32_t* shape_index;
-  float* intensity;
+  float* intensity_over_z;  // intensity/z of the nearest surface (perspective-correct shading)
 };
 
 // Everything constant during one render.
@@ -68,7 +68,9 @@ struct Scratch {
   std::vector<double> intensity;
   std::vector<std::uint8_t> outside_mask;
   std::vector<RasterVertex> raster;
-  std::vector<float> pixel_intensity;
+  std::vector<float> inv_z;
+  std::vector<std::int32_t> shape_index;
+  std::vector<float> intensity_over_z;
 };
 
 Scratch& ThreadScratch() {
@@ -273,26 +275,41 @@ void RasterizeTriangle(const Target& t, RasterVertex a, RasterVertex b, RasterVe
   const double dioz_c = (c.intensity_over_z - a.intensity_over_z) * inv_area;
 
   std::int64_t r0 = e0.start, r1 = e1.start, r2 = e2.start;
+  const std::int64_t last = col1 - col0;
   for (std::int64_t row = row0; row <= row1; ++row) {
-    float* z_row = t.inv_z + row * t.width;
-    std::int32_t* id_row = t.shape_index + row * t.width;
-    float* i_row = t.intensity + row * t.width;
-    std::int64_t w0 = r0, w1 = r1, w2 = r2;
-    for (std::int64_t col = col0; col <= col1; ++col) {
-      if ((w0 | w1 | w2) >= 0) {
-        const double l1 = static_cast<double>(w1 - e1.bias);
-        const double l2 = static_cast<double>(w2 - e2.bias);
-        const double inv_z = iz_a + l1 * diz_b + l2 * diz_c;
-        const float inv_z_f = static_cast<float>(inv_z);
-        if (inv_z_f > z_row[col]) {
-          z_row[col] = inv_z_f;
-          id_row[col] = shape_index;
-          i_row[col] = static_cast<float>((ioz_a + l1 * dioz_b + l2 * dioz_c) / inv_z);
-        }
+    // The span of columns (offsets from col0) where all three edge values are >= 0, solved
+    // exactly in integers, so the inner loop visits covered pixels only.
+    std::int64_t lo = 0, hi = last;
+    auto restrict_span = [&lo, &hi](std::int64_t w, std::int64_t step) {
+      if (step > 0) {
+        lo = std::max(lo, CeilDiv(-w, step));
+      } else if (step < 0) {
+        hi = std::min(hi, FloorDiv(w, -step));
+      } else if (w < 0) {
+        hi = -1;
       }
-      w0 += e0.step_x;
-      w1 += e1.step_x;
-      w2 += e2.step_x;
+    };
+    restrict_span(r0, e0.step_x);
+    restrict_span(r1, e1.step_x);
+    restrict_span(r2, e2.step_x);
+    if (lo <= hi) {
+      float* z_row = t.inv_z + row * t.width + col0;
+      std::int32_t* id_row = t.shape_index + row * t.width + col0;
+      float* i_row = t.intensity_over_z + row * t.width + col0;
+      std::int64_t w1 = r1 + lo * e1.step_x - e1.bias;
+      std::int64_t w2 = r2 + lo * e2.step_x - e2.bias;
+      for (std::int64_t col = lo; col <= hi; ++col) {
+        const double l1 = static_cast<double>(w1);
+        const double l2 = static_cast<double>(w2);
+        const float inv_z = static_cast<float>(iz_a + l1 * diz_b + l2 * diz_c);
+        if (inv_z > z_row[col]) {
+          z_row[col] = inv_z;
+          id_row[col] = shape_index;
+          i_row[col] = static_cast<float>(ioz_a + l1 * dioz_b + l2 * dioz_c);
+        }
+        w1 += e1.step_x;
+        w2 += e2.step_x;
+      }
     }
     r0 += e0.step_y;
     r1 += e1.step_y;
@@ -486,6 +503,13 @@ absl::StatusOr<RenderedFrame> Renderer::Render(const std::vector<Shape>& shapes,
 absl::StatusOr<RenderedFrame> Renderer::Render(const std::vector<Shape>& shapes,
                                                const CameraModel& camera,
                                                const RenderOptions& options) const {
+  RenderedFrame frame;
+  if (absl::Status s = RenderInto(shapes, camera, options, frame); !s.ok()) return s;
+  return frame;
+}
+
+absl::Status Renderer::RenderInto(const std::vector<Shape>& shapes, const CameraModel& camera,
+                                  const RenderOptions& options, RenderedFrame& frame) const {
   // Validate everything before touching any buffer.
   if (absl::Status s = ValidateIntrinsics(camera.intrinsics); !s.ok()) {
     return absl::InvalidArgumentError(absl::StrCat("camera.", s.message()));
@@ -498,20 +522,16 @@ absl::StatusOr<RenderedFrame> Renderer::Render(const std::vector<Shape>& shapes,
     if (absl::Status s = ValidateShape(shapes[i], static_cast<int>(i)); !s.ok()) return s;
   }
 
+  // Per-thread buffers (warm after the first frame): 1/z, shape index, intensity/z.
   const int width = camera.intrinsics.width_px;
   const int height = camera.intrinsics.height_px;
   const size_t num_pixels = static_cast<size_t>(width) * height;
-  RenderedFrame frame;
-  // The depth and instance images double as z-buffer (1/z) and shape-index buffer.
-  frame.depth.create(height, width, CV_32FC1);
-  frame.instance.create(height, width, CV_32SC1);
-  frame.rgb.create(height, width, CV_8UC3);
-  frame.depth.setTo(0.0f);
-  frame.instance.setTo(-1);
   Scratch& scratch = ThreadScratch();
-  scratch.pixel_intensity.assign(num_pixels, 0.0f);
-  const Target target{width, height, frame.depth.ptr<float>(), frame.instance.ptr<std::int32_t>(),
-                      scratch.pixel_intensity.data()};
+  scratch.inv_z.assign(num_pixels, 0.0f);
+  scratch.shape_index.resize(num_pixels);
+  scratch.intensity_over_z.resize(num_pixels);
+  const Target target{width, height, scratch.inv_z.data(), scratch.shape_index.data(),
+                      scratch.intensity_over_z.data()};
 
   // Rasterise every shape in order (ties in depth keep the earlier shape).
   const View view = MakeView(camera, options);
@@ -521,47 +541,63 @@ absl::StatusOr<RenderedFrame> Renderer::Render(const std::vector<Shape>& shapes,
     DrawShape(view, meshes, shapes[i], X_CB, static_cast<std::int32_t>(i), scratch, target);
   }
 
-  // Resolve: 1/z → z (NaN where empty), shape index → instance id, intensity → shaded colour.
+  // Resolve into the outputs, each written once: 1/z → z (NaN where empty), shape index →
+  // instance id, intensity → shaded colour. An empty pixel has 1/z = 0 and a stale index.
+  frame.rgb.create(height, width, CV_8UC3);
+  frame.depth.create(height, width, CV_32FC1);
+  frame.instance.create(height, width, CV_32SC1);
   const float nan = std::numeric_limits<float>::quiet_NaN();
-  float* depth = frame.depth.ptr<float>();
-  std::int32_t* instance = frame.instance.ptr<std::int32_t>();
-  std::uint8_t* rgb = frame.rgb.ptr<std::uint8_t>();
   const cv::Vec3b bg = options.background_rgb;
-  for (size_t p = 0; p < num_pixels; ++p) {
-    const std::int32_t index = instance[p];
-    if (index < 0) {
-      depth[p] = nan;
-      instance[p] = 0;
-      rgb[3 * p + 0] = bg[0];
-      rgb[3 * p + 1] = bg[1];
-      rgb[3 * p + 2] = bg[2];
-      continue;
-    }
-    const Shape& shape = shapes[index];
-    depth[p] = static_cast<float>(1.0 / static_cast<double>(depth[p]));
-    instance[p] = shape.instance_id;
-    const float intensity = scratch.pixel_intensity[p];
-    for (int ch = 0; ch < 3; ++ch) {
-      rgb[3 * p + ch] =
-          static_cast<std::uint8_t>(std::min(255.0f, shape.rgb[ch] * intensity + 0.5f));
+  for (int row = 0; row < height; ++row) {
+    float* depth = frame.depth.ptr<float>(row);
+    std::int32_t* instance = frame.instance.ptr<std::int32_t>(row);
+    std::uint8_t* rgb = frame.rgb.ptr<std::uint8_t>(row);
+    const size_t offset = static_cast<size_t>(row) * width;
+    const float* inv_z = scratch.inv_z.data() + offset;
+    const std::int32_t* index = scratch.shape_index.data() + offset;
+    const float* intensity_over_z = scratch.intensity_over_z.data() + offset;
+    for (int col = 0; col < width; ++col) {
+      if (inv_z[col] == 0.0f) {
+        depth[col] = nan;
+        instance[col] = 0;
+        rgb[3 * col + 0] = bg[0];
+        rgb[3 * col + 1] = bg[1];
+        rgb[3 * col + 2] = bg[2];
+        continue;
+      }
+      const Shape& shape = shapes[index[col]];
+      const float z = static_cast<float>(1.0 / static_cast<double>(inv_z[col]));
+      depth[col] = z;
+      instance[col] = shape.instance_id;
+      const float intensity = intensity_over_z[col] * z;
+      for (int ch = 0; ch < 3; ++ch) {
+        rgb[3 * col + ch] =
+            static_cast<std::uint8_t>(std::min(255.0f, shape.rgb[ch] * intensity + 0.5f));
+      }
     }
   }
 
   // Optional sensor noise, seeded so that renders stay reproducible.
   if (options.rgb_noise_stddev > 0.0 || options.depth_noise_stddev_m > 0.0) {
     NoiseSource noise{options.noise_seed};
-    for (size_t p = 0; p < num_pixels; ++p) {
-      if (options.rgb_noise_stddev > 0.0) {
-        for (int ch = 0; ch < 3; ++ch) {
-          rgb[3 * p + ch] = ToByte(rgb[3 * p + ch] + options.rgb_noise_stddev * noise.Gaussian());
+    for (int row = 0; row < height; ++row) {
+      float* depth = frame.depth.ptr<float>(row);
+      std::uint8_t* rgb = frame.rgb.ptr<std::uint8_t>(row);
+      for (int col = 0; col < width; ++col) {
+        if (options.rgb_noise_stddev > 0.0) {
+          for (int ch = 0; ch < 3; ++ch) {
+            rgb[3 * col + ch] =
+                ToByte(rgb[3 * col + ch] + options.rgb_noise_stddev * noise.Gaussian());
+          }
         }
-      }
-      if (options.depth_noise_stddev_m > 0.0 && !std::isnan(depth[p])) {
-        depth[p] = static_cast<float>(depth[p] + options.depth_noise_stddev_m * noise.Gaussian());
+        if (options.depth_noise_stddev_m > 0.0 && !std::isnan(depth[col])) {
+          depth[col] =
+              static_cast<float>(depth[col] + options.depth_noise_stddev_m * noise.Gaussian());
+        }
       }
     }
   }
-  return frame;
+  return absl::OkStatus();
 }
 
 }  // namespace clasp::render

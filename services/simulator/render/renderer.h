@@ -86,6 +86,13 @@ class Renderer {
   // when an option is out of its documented range.
   absl::StatusOr<RenderedFrame> Render(const std::vector<Shape>& shapes, const CameraModel& camera,
                                        const RenderOptions& options) const;
+
+  // As Render with options, but writes into `frame`, reusing its images' memory when their
+  // size and type already match (cv::Mat::create semantics: other Mat headers sharing that
+  // memory see the new image). Saves the page faults of fresh output buffers when a caller
+  // renders a stream of frames. On error `frame` is left unchanged.
+  absl::Status RenderInto(const std::vector<Shape>& shapes, const CameraModel& camera,
+                          const RenderOptions& options, RenderedFrame& frame) const;
 };
 
 }  // namespace clasp::render

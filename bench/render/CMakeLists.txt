@@ -1,0 +1,1 @@
+clasp_bench(render_bench SOURCES render_bench.cc LIBS clasp_render)
