@@ -1,0 +1,327 @@
+#include "services/controller/executor.h"
+
+#include <algorithm>
+#include <cmath>
+#include <utility>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "services/common/status_macros.h"
+
+namespace clasp::controller {
+namespace {
+
+using robot::JointVector;
+
+// Plan and arm control periods may differ by this much.
+constexpr absl::Duration kPeriodTolerance = absl::Microseconds(50);
+
+double MaxAbs(const JointVector& v) { return v.cwiseAbs().maxCoeff(); }
+
+absl::Status Prefixed(PhaseKind kind, const absl::Status& s) {
+  return absl::Status(s.code(), absl::StrCat(PhaseName(kind), ": ", s.message()));
+}
+
+}  // namespace
+
+absl::Status ValidateExecutorOptions(const ExecutorOptions& o) {
+  auto positive = [](double x, const char* name) -> absl::Status {
+    if (!std::isfinite(x) || x <= 0.0) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("executor options: ", name, " must be > 0, got ", x));
+    }
+    return absl::OkStatus();
+  };
+  RETURN_IF_ERROR(positive(o.start_tolerance_rad, "start_tolerance_rad"));
+  RETURN_IF_ERROR(positive(o.settle_tolerance_rad, "settle_tolerance_rad"));
+  RETURN_IF_ERROR(positive(o.finger_tolerance_m, "finger_tolerance_m"));
+  RETURN_IF_ERROR(positive(o.stall_velocity_m_s, "stall_velocity_m_s"));
+  RETURN_IF_ERROR(positive(o.stall_displacement_m, "stall_displacement_m"));
+  RETURN_IF_ERROR(positive(o.empty_grasp_margin_m, "empty_grasp_margin_m"));
+  if (o.settle_timeout < absl::ZeroDuration()) {
+    return absl::InvalidArgumentError("executor options: settle_timeout must be >= 0");
+  }
+  if (o.stall_cycles < 1 || o.min_gripper_cycles < 1) {
+    return absl::InvalidArgumentError(
+        "executor options: stall_cycles and min_gripper_cycles must be >= 1");
+  }
+  return absl::OkStatus();
+}
+
+Executor::Executor(Arm* arm, ExecutorOptions options) : arm_(arm), options_(options) {}
+
+bool Executor::running() const {
+  absl::MutexLock lock(&mu_);
+  return running_;
+}
+
+absl::Status Executor::Stop() {
+  {
+    absl::MutexLock lock(&mu_);
+    stop_requested_ = running_;
+  }
+  // Halt after any in-flight arm call; Run writes nothing more once stop_requested_ is set.
+  absl::MutexLock arm_lock(&arm_mu_);
+  return arm_->Halt();
+}
+
+absl::StatusOr<ArmState> Executor::ReadState() {
+  absl::MutexLock lock(&arm_mu_);
+  return arm_->ReadState();
+}
+
+absl::StatusOr<Executor::Interrupt> Executor::Write(const ArmGoal& goal) {
+  absl::MutexLock arm_lock(&arm_mu_);
+  {
+    absl::MutexLock lock(&mu_);
+    if (stop_requested_) return Interrupt::kStop;
+  }
+  RETURN_IF_ERROR(arm_->WriteGoal(goal));
+  return Interrupt::kNone;
+}
+
+void Executor::WaitUntil(absl::Time until) {
+  absl::MutexLock lock(&mu_);
+  mu_.AwaitWithDeadline(absl::Condition(&stop_requested_), until);
+}
+
+Executor::Interrupt Executor::Poll(const RunControl& control) {
+  {
+    absl::MutexLock lock(&mu_);
+    if (stop_requested_) return Interrupt::kStop;
+  }
+  if (control.cancel != nullptr && control.cancel->load()) return Interrupt::kCancel;
+  if (absl::Now() >= control.deadline) return Interrupt::kDeadline;
+  return Interrupt::kNone;
+}
+
+absl::Status Executor::InterruptStatus(Interrupt why, PhaseKind kind) {
+  // Stop() has halted the arm already; cancel and deadline halt here.
+  absl::Status halt = absl::OkStatus();
+  if (why != Interrupt::kStop) {
+    absl::MutexLock lock(&arm_mu_);
+    halt = arm_->Halt();
+  }
+  const std::string where = absl::StrCat(" during ", PhaseName(kind));
+  std::string halt_note = halt.ok() ? "" : absl::StrCat(" (halt failed: ", halt.message(), ")");
+  switch (why) {
+    case Interrupt::kStop:
+      return absl::AbortedError(absl::StrCat("stopped", where, halt_note));
+    case Interrupt::kCancel:
+      return absl::CancelledError(absl::StrCat("cancelled", where, halt_note));
+    case Interrupt::kDeadline:
+      return absl::DeadlineExceededError(absl::StrCat("deadline passed", where, halt_note));
+    case Interrupt::kNone:
+      break;
+  }
+  return absl::InternalError("no interrupt");
+}
+
+absl::StatusOr<ExecutionResult> Executor::Run(const MotionPlan& plan, const PhaseCallback& on_phase,
+                                              const RunControl& control) {
+  RETURN_IF_ERROR(ValidateExecutorOptions(options_));
+  {
+    absl::MutexLock lock(&mu_);
+    if (running_) return absl::FailedPreconditionError("the executor is already running a plan");
+    running_ = true;
+    stop_requested_ = false;
+  }
+  struct Done {
+    Executor* self;
+    ~Done() {
+      absl::MutexLock lock(&self->mu_);
+      self->running_ = false;
+      self->stop_requested_ = false;
+    }
+  } done{this};
+
+  // Checks before anything moves.
+  const absl::Duration period = arm_->control_period();
+  if (absl::AbsDuration(period - plan.control_period) > kPeriodTolerance) {
+    return absl::FailedPreconditionError(
+        absl::StrCat("the plan is sampled every ", absl::FormatDuration(plan.control_period),
+                     " but the arm runs every ", absl::FormatDuration(period)));
+  }
+  if (plan.phases.empty()) return absl::InvalidArgumentError("the plan has no phases");
+  {
+    JointVector q = plan.q_start_rad;
+    for (const Phase& phase : plan.phases) {
+      if (MaxAbs(phase.q_start_rad - q) > 1e-6) {
+        return absl::FailedPreconditionError(absl::StrCat(
+            "phase ", PhaseName(phase.kind), " does not start where the previous one ended"));
+      }
+      q = phase.q_end_rad;
+    }
+  }
+  const absl::Time t0 = absl::Now();
+  if (options_.refuse_if_deadline_too_short && t0 + plan.nominal_duration() > control.deadline) {
+    return absl::DeadlineExceededError(
+        absl::StrCat("the plan needs ", absl::FormatDuration(plan.nominal_duration()),
+                     " but the deadline is in ", absl::FormatDuration(control.deadline - t0)));
+  }
+  ASSIGN_OR_RETURN(ArmState state, ReadState());
+  if (MaxAbs(state.position_rad - plan.q_start_rad) > options_.start_tolerance_rad) {
+    return absl::FailedPreconditionError(absl::StrFormat(
+        "the arm is %.4f rad from the plan's start (tolerance %.4f rad): replan from the present "
+        "position",
+        MaxAbs(state.position_rad - plan.q_start_rad), options_.start_tolerance_rad));
+  }
+
+  const robot::GripperDescription& gripper = robot::Wx250s().gripper;
+  ExecutionResult result;
+  absl::Time next_tick = absl::Now();
+
+  // One control cycle: write, wait for the period, read back.
+  auto cycle = [&](const ArmGoal& goal) -> absl::StatusOr<Interrupt> {
+    if (Interrupt why = Poll(control); why != Interrupt::kNone) return why;
+    ASSIGN_OR_RETURN(Interrupt why, Write(goal));
+    if (why != Interrupt::kNone) return why;
+    ++result.cycles;
+    if (options_.pacing == ExecutorOptions::Pacing::kRealTime) {
+      next_tick = std::max(next_tick + period, absl::Now() - period);
+      WaitUntil(std::min(next_tick, control.deadline));
+    }
+    ASSIGN_OR_RETURN(state, ReadState());
+    return Poll(control);
+  };
+
+  auto report = [&](PhaseReport r) {
+    r.state = state;
+    if (on_phase) on_phase(r);
+  };
+
+  // Runs one phase; returns false in `*empty` when a CLOSE grasped nothing.
+  auto run_phase = [&](int index, const Phase& phase, bool* empty) -> absl::Status {
+    PhaseReport r;
+    r.phase_index = index;
+    r.kind = phase.kind;
+    r.event = PhaseReport::Event::kStarted;
+    report(r);
+    r.event = PhaseReport::Event::kFinished;
+    result.phases_run.push_back(phase.kind);
+
+    // A failure report, then the status.
+    auto fail = [&](absl::Status s) {
+      r.success = false;
+      r.detail = std::string(s.message());
+      report(r);
+      return s;
+    };
+    auto interrupted = [&](const absl::StatusOr<Interrupt>& why) -> std::optional<absl::Status> {
+      if (!why.ok()) {
+        absl::Status halt;
+        {
+          absl::MutexLock lock(&arm_mu_);
+          halt = arm_->Halt();
+        }
+        (void)halt;
+        return fail(Prefixed(phase.kind, why.status()));
+      }
+      if (*why != Interrupt::kNone) return fail(InterruptStatus(*why, phase.kind));
+      return std::nullopt;
+    };
+
+    if (!phase.is_gripper_phase()) {
+      // Stream the goals, then hold the last one until the arm settles.
+      for (const ArmGoal& goal : phase.goals) {
+        ++r.cycles;
+        if (auto s = interrupted(cycle(goal))) return *s;
+      }
+      const int settle_cycles =
+          static_cast<int>(std::ceil(absl::FDivDuration(options_.settle_timeout, period) - 1e-9));
+      int extra = 0;
+      while (MaxAbs(state.position_rad - phase.q_end_rad) > options_.settle_tolerance_rad &&
+             extra < settle_cycles) {
+        ++extra;
+        ++r.cycles;
+        if (auto s = interrupted(cycle(phase.goals.back()))) return *s;
+      }
+      r.settled = MaxAbs(state.position_rad - phase.q_end_rad) <= options_.settle_tolerance_rad;
+      r.success = true;
+      r.detail = r.settled ? "reached"
+                           : absl::StrFormat("not settled: %.4f rad from the last goal",
+                                             MaxAbs(state.position_rad - phase.q_end_rad));
+      report(r);
+      return absl::OkStatus();
+    }
+
+    // Gripper phase: hold the arm, drive the gripper until it arrives, stalls or times out.
+    ArmGoal goal;
+    goal.position_rad = phase.q_end_rad;
+    goal.gripper = phase.gripper;
+    const bool closing = phase.gripper.mode == GripperCommand::Mode::kClose;
+    const int max_cycles = std::max(
+        1, static_cast<int>(std::ceil(absl::FDivDuration(phase.gripper_timeout, period) - 1e-9)));
+    int still = 0;
+    bool arrived = false;
+    bool stalled = false;
+    double last_finger = state.finger_position_m;
+    while (r.cycles < max_cycles) {
+      ++r.cycles;
+      if (auto s = interrupted(cycle(goal))) return *s;
+      const double f = state.finger_position_m;
+      arrived = closing ? f <= gripper.finger_min_m + options_.finger_tolerance_m
+                        : f >= gripper.finger_max_m - options_.finger_tolerance_m;
+      const bool quiet = std::abs(state.finger_velocity_m_s) < options_.stall_velocity_m_s &&
+                         std::abs(f - last_finger) < options_.stall_displacement_m;
+      still = quiet ? still + 1 : 0;
+      last_finger = f;
+      if (phase.gripper.mode == GripperCommand::Mode::kHold) break;
+      if (arrived) break;
+      if (still >= options_.stall_cycles && r.cycles >= options_.min_gripper_cycles) {
+        stalled = true;
+        break;
+      }
+    }
+    const double f = state.finger_position_m;
+    if (closing) {
+      r.object_grasped = f > gripper.finger_min_m + options_.empty_grasp_margin_m;
+      result.object_grasped = r.object_grasped;
+      result.grasp_finger_position_m = f;
+      *empty = !r.object_grasped;
+      r.success = r.object_grasped;
+      r.detail = r.object_grasped ? absl::StrFormat("holding: fingers stalled at %.4f m", f)
+                                  : absl::StrFormat("closed on nothing: fingers at %.4f m", f);
+    } else {
+      r.success = arrived || phase.gripper.mode == GripperCommand::Mode::kHold;
+      r.detail = arrived   ? absl::StrFormat("open: fingers at %.4f m", f)
+                 : stalled ? absl::StrFormat("blocked: fingers stalled at %.4f m", f)
+                           : absl::StrFormat("timed out: fingers at %.4f m", f);
+    }
+    report(r);
+    return absl::OkStatus();
+  };
+
+  for (int i = 0; i < static_cast<int>(plan.phases.size()); ++i) {
+    const Phase& phase = plan.phases[i];
+    if (phase.kind == PhaseKind::kRelease) {
+      result.object_held_at_release =
+          state.finger_position_m > gripper.finger_min_m + options_.empty_grasp_margin_m;
+    }
+    bool empty = false;
+    RETURN_IF_ERROR(run_phase(i, phase, &empty));
+    if (empty && options_.abort_on_empty_grasp) {
+      // Finish the lift (the phase after CLOSE), then the recovery phases.
+      int next = i + 1;
+      if (next < static_cast<int>(plan.phases.size())) {
+        bool unused = false;
+        RETURN_IF_ERROR(run_phase(next, plan.phases[next], &unused));
+      }
+      for (size_t k = 0; k < plan.on_empty_grasp.size(); ++k) {
+        bool unused = false;
+        RETURN_IF_ERROR(
+            run_phase(static_cast<int>(plan.phases.size() + k), plan.on_empty_grasp[k], &unused));
+      }
+      result.completed = false;
+      result.elapsed = absl::Now() - t0;
+      result.final_state = state;
+      return result;
+    }
+  }
+  result.completed = true;
+  result.elapsed = absl::Now() - t0;
+  result.final_state = state;
+  return result;
+}
+
+}  // namespace clasp::controller

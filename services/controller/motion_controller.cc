@@ -1,0 +1,57 @@
+#include "services/controller/motion_controller.h"
+
+#include <utility>
+
+#include "services/common/status_macros.h"
+
+namespace clasp::controller {
+
+MotionController::MotionController(Arm* arm, PlannerConfig config, ExecutorOptions executor_options)
+    : arm_(arm), config_(std::move(config)), executor_(arm, executor_options) {
+  config_.control_period = arm_->control_period();
+}
+
+absl::StatusOr<ExecutionResult> MotionController::RunPlanned(const absl::StatusOr<MotionPlan>& plan,
+                                                             const PhaseCallback& on_phase,
+                                                             const RunControl& control) {
+  RETURN_IF_ERROR(plan.status());
+  return executor_.Run(*plan, on_phase, control);
+}
+
+absl::StatusOr<ExecutionResult> MotionController::ExecuteGraspAndPlace(
+    const GraspPlaceCommand& command, const PhaseCallback& on_phase, const RunControl& control) {
+  // Validate the command before touching the arm at all.
+  RETURN_IF_ERROR(ValidatePlannerConfig(config_));
+  RETURN_IF_ERROR(ValidateGraspPlaceCommand(command, config_));
+  ASSIGN_OR_RETURN(const ArmState state, executor_.ReadState());
+  return RunPlanned(PlanGraspAndPlace(command, state.position_rad, config_), on_phase, control);
+}
+
+absl::StatusOr<ExecutionResult> MotionController::MoveToJoints(const robot::JointVector& q_goal,
+                                                               double velocity_scale,
+                                                               const PhaseCallback& on_phase,
+                                                               const RunControl& control) {
+  ASSIGN_OR_RETURN(const ArmState state, executor_.ReadState());
+  GripperCommand hold;
+  return RunPlanned(PlanMoveToJoints(q_goal, state.position_rad, config_, hold, velocity_scale),
+                    on_phase, control);
+}
+
+absl::StatusOr<ExecutionResult> MotionController::MoveToPose(const Eigen::Isometry3d& X_BF,
+                                                             double velocity_scale,
+                                                             const PhaseCallback& on_phase,
+                                                             const RunControl& control) {
+  ASSIGN_OR_RETURN(const ArmState state, executor_.ReadState());
+  GripperCommand hold;
+  return RunPlanned(PlanMoveToPose(X_BF, state.position_rad, config_, hold, velocity_scale),
+                    on_phase, control);
+}
+
+absl::StatusOr<ExecutionResult> MotionController::Sleep(double velocity_scale,
+                                                        const PhaseCallback& on_phase,
+                                                        const RunControl& control) {
+  ASSIGN_OR_RETURN(const ArmState state, executor_.ReadState());
+  return RunPlanned(PlanSleep(state.position_rad, config_, velocity_scale), on_phase, control);
+}
+
+}  // namespace clasp::controller

@@ -1,0 +1,63 @@
+#pragma once
+// MotionController: the controller service's domain entry point (what the gRPC adapter
+// calls): reads the arm, plans a command from the measured position, checks it against the
+// safety envelope and runs it with the Executor. A refused command sends nothing to the arm.
+
+#include <optional>
+
+#include "absl/status/statusor.h"
+#include "services/controller/arm.h"
+#include "services/controller/executor.h"
+#include "services/controller/motion_plan.h"
+
+namespace clasp::controller {
+
+class MotionController {
+ public:
+  // `arm` must be connected and outlive the controller. config.control_period is replaced by
+  // arm->control_period() so plans always match the backend.
+  MotionController(Arm* arm, PlannerConfig config, ExecutorOptions executor_options = {});
+
+  // Plans and runs a grasp-and-place (see PlanGraspAndPlace for refusals, Executor::Run for
+  // run-time errors). Refusals (INVALID_ARGUMENT, OUT_OF_RANGE, FAILED_PRECONDITION) happen
+  // before any goal is written.
+  absl::StatusOr<ExecutionResult> ExecuteGraspAndPlace(const GraspPlaceCommand& command,
+                                                       const PhaseCallback& on_phase = {},
+                                                       const RunControl& control = {});
+
+  // Joint-space move to a joint goal, holding the gripper.
+  absl::StatusOr<ExecutionResult> MoveToJoints(const robot::JointVector& q_goal_rad,
+                                               double velocity_scale = 1.0,
+                                               const PhaseCallback& on_phase = {},
+                                               const RunControl& control = {});
+
+  // Joint-space move to a fingertip pose in B (general IK).
+  absl::StatusOr<ExecutionResult> MoveToPose(const Eigen::Isometry3d& X_BF,
+                                             double velocity_scale = 1.0,
+                                             const PhaseCallback& on_phase = {},
+                                             const RunControl& control = {});
+
+  // Joint-space move to the sleep pose.
+  absl::StatusOr<ExecutionResult> Sleep(double velocity_scale = 1.0,
+                                        const PhaseCallback& on_phase = {},
+                                        const RunControl& control = {});
+
+  // Halts now, from any thread (Executor::Stop).
+  absl::Status Stop() { return executor_.Stop(); }
+
+  // The arm's measured state, safe from any thread (Executor::ReadState).
+  absl::StatusOr<ArmState> ReadState() { return executor_.ReadState(); }
+
+  const PlannerConfig& config() const { return config_; }
+
+ private:
+  absl::StatusOr<ExecutionResult> RunPlanned(const absl::StatusOr<MotionPlan>& plan,
+                                             const PhaseCallback& on_phase,
+                                             const RunControl& control);
+
+  Arm* const arm_;
+  PlannerConfig config_;
+  Executor executor_;
+};
+
+}  // namespace clasp::controller

@@ -1,0 +1,170 @@
+#pragma once
+// Motion plans: a command (grasp-and-place, move-to, sleep) turned into phases of per-cycle
+// joint goals (ArmGoal), time-parameterised within the arm's limits and checked against the
+// safety envelope before anything moves. Base frame B, metres, radians, seconds.
+//
+// Grasp-and-place phases, in order:
+//   OPEN -> PRE_GRASP (joint space to the hover pose above the grasp) -> DESCEND (straight
+//   line, top-down) -> CLOSE (squeeze until the fingers stall or close) -> LIFT (straight up)
+//   -> TRANSPORT (joint space to the hover above the place point) -> PLACE_DESCEND (straight
+//   line) -> RELEASE (open) -> RETREAT (straight up) -> SLEEP (joint space to the sleep pose).
+
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "Eigen/Geometry"
+#include "absl/status/statusor.h"
+#include "absl/time/time.h"
+#include "services/common/robot/wx250s.h"
+#include "services/common/scene.h"
+#include "services/controller/arm.h"
+#include "services/controller/safety_envelope.h"
+#include "services/controller/trajectory.h"
+
+namespace clasp::controller {
+
+enum class PhaseKind {
+  kUnspecified = 0,
+  kOpen = 1,
+  kPreGrasp = 2,
+  kDescend = 3,
+  kClose = 4,
+  kLift = 5,
+  kTransport = 6,
+  kPlaceDescend = 7,
+  kRelease = 8,
+  kRetreat = 9,
+  kSleep = 10,
+  kMove = 11,  // MoveTo
+};
+
+// "OPEN", "PRE_GRASP", ..., "SLEEP", "MOVE"; "UNSPECIFIED".
+const char* PhaseName(PhaseKind kind);
+
+// One phase of a plan.
+struct Phase {
+  PhaseKind kind = PhaseKind::kUnspecified;
+  // Motion phases: one goal per control cycle, the last one at q_end_rad. Gripper phases
+  // (OPEN, CLOSE, RELEASE): empty; the executor holds q_end_rad and drives the gripper with
+  // `gripper` until the fingers stop, reach their end of travel, or gripper_timeout passes.
+  std::vector<ArmGoal> goals;
+  robot::JointVector q_start_rad = robot::JointVector::Zero();
+  robot::JointVector q_end_rad = robot::JointVector::Zero();
+  // Gripper command held through the phase (also copied into each goal).
+  GripperCommand gripper;
+  absl::Duration gripper_timeout = absl::ZeroDuration();
+  // Nominal duration (motion phases: goals x period; gripper phases: the timeout).
+  absl::Duration nominal_duration = absl::ZeroDuration();
+
+  bool is_gripper_phase() const { return goals.empty(); }
+};
+
+struct MotionPlan {
+  std::vector<Phase> phases;
+  absl::Duration control_period = absl::Milliseconds(200);
+  // The measured joint positions the plan starts from.
+  robot::JointVector q_start_rad = robot::JointVector::Zero();
+  // Recovery after a CLOSE that grasped nothing: phases planned from the end of LIFT (the
+  // phase right after CLOSE), run instead of the rest of the plan (grasp-and-place: SLEEP).
+  std::vector<Phase> on_empty_grasp;
+
+  absl::Duration nominal_duration() const;
+  int num_goals() const;
+};
+
+// Planner settings; the service fills them from its flags.
+struct PlannerConfig {
+  // Control period the goals are sampled at (the arm backend's control_period()).
+  absl::Duration control_period = absl::Milliseconds(200);
+  SafetyEnvelope envelope;
+  // Straight-line (DESCEND, LIFT, PLACE_DESCEND, RETREAT) fingertip limits.
+  CartesianLimits cartesian;
+  // Category zones on the table (name -> rectangle); place points must lie in one.
+  std::vector<Zone> zones;
+  // Hover above the grasp point before descending, metres above the grasp height.
+  double pre_grasp_height_m = 0.08;
+  // Straight-up lift after closing, metres above the grasp height.
+  double lift_height_m = 0.10;
+  // Hover above the place point before the place descent, metres above the release height.
+  double place_hover_height_m = 0.08;
+  // The release fingertip height is the grasp height plus this (a short drop), metres.
+  double place_clearance_m = 0.01;
+  // Straight-up retreat after the release, metres.
+  double retreat_height_m = 0.08;
+  // The jaws must open at least this much wider than the object on each side, metres.
+  double width_clearance_m = 0.002;
+  // Squeeze effort during CLOSE .. RELEASE, fraction of the gripper's maximum, (0, 1].
+  double squeeze_effort_fraction = 0.5;
+  // Upper bound on each gripper phase.
+  absl::Duration gripper_timeout = absl::Seconds(2);
+};
+
+// INVALID_ARGUMENT naming the field for malformed settings.
+absl::Status ValidatePlannerConfig(const PlannerConfig& config);
+
+// A grasp-and-place command in the base frame.
+struct GraspPlaceCommand {
+  // Fingertip target at the grasp (frame F origin), metres, B.
+  Eigen::Vector3d p_BG = Eigen::Vector3d::Zero();
+  // Jaw-closing direction about +z of B (robot::TopDownRotation), radians.
+  double yaw_rad = 0.0;
+  // Object width at the contacts (jaw opening needed), metres.
+  double width_m = 0.0;
+  // Destination zone name (one of PlannerConfig::zones).
+  std::string zone;
+  // Place point (x, y) in B; the zone centre if unset. Must lie inside the zone.
+  std::optional<Eigen::Vector2d> p_BPlace_xy;
+  // Jaw yaw while placing; yaw_rad if unset.
+  std::optional<double> place_yaw_rad;
+  // Extra velocity scaling for this command in (0, 1] (on top of the envelope's).
+  double velocity_scale = 1.0;
+  // Go to the sleep pose at the end (the camera then sees the table unoccluded).
+  bool end_at_sleep = true;
+};
+
+// Checks a command without planning: INVALID_ARGUMENT naming the field for non-finite
+// values, an unknown zone, a place point outside its zone or a bad velocity_scale;
+// OUT_OF_RANGE for a width outside the jaws' travel (each finger 0.015-0.037 m from the
+// centre, minus width_clearance_m); FAILED_PRECONDITION when a target is outside the
+// safety envelope.
+absl::Status ValidateGraspPlaceCommand(const GraspPlaceCommand& command,
+                                       const PlannerConfig& config);
+
+// Plans the whole grasp-and-place motion from the measured joint positions q_start_rad.
+// Errors: those of ValidateGraspPlaceCommand and ValidatePlannerConfig; INVALID_ARGUMENT for
+// a non-finite q_start_rad; FAILED_PRECONDITION if the start or any goal would leave the
+// safety envelope; OUT_OF_RANGE ("unreachable: ...") if IK fails for a target.
+absl::StatusOr<MotionPlan> PlanGraspAndPlace(const GraspPlaceCommand& command,
+                                             const robot::JointVector& q_start_rad,
+                                             const PlannerConfig& config);
+
+// A single joint-space move (phase MOVE) to q_goal_rad, holding the gripper command.
+// FAILED_PRECONDITION if the goal or path leaves the envelope; INVALID_ARGUMENT for
+// non-finite input or a velocity_scale outside (0, 1].
+absl::StatusOr<MotionPlan> PlanMoveToJoints(const robot::JointVector& q_goal_rad,
+                                            const robot::JointVector& q_start_rad,
+                                            const PlannerConfig& config,
+                                            GripperCommand gripper = {},
+                                            double velocity_scale = 1.0);
+
+// A joint-space move (phase MOVE) to the fingertip pose X_BF (general IK nearest the start).
+// As PlanMoveToJoints, plus FAILED_PRECONDITION if X_BF is outside the envelope and
+// OUT_OF_RANGE if it is unreachable.
+absl::StatusOr<MotionPlan> PlanMoveToPose(const Eigen::Isometry3d& X_BF,
+                                          const robot::JointVector& q_start_rad,
+                                          const PlannerConfig& config, GripperCommand gripper = {},
+                                          double velocity_scale = 1.0);
+
+// A joint-space move (phase SLEEP) to the wx250s sleep pose.
+absl::StatusOr<MotionPlan> PlanSleep(const robot::JointVector& q_start_rad,
+                                     const PlannerConfig& config, double velocity_scale = 1.0);
+
+// Re-checks a whole plan against the envelope (start, every goal, every path between goals,
+// velocities, continuity between phases). FAILED_PRECONDITION with the phase and the reason.
+absl::Status CheckPlan(const MotionPlan& plan, const SafetyEnvelope& envelope);
+
+// Finds a zone by name: INVALID_ARGUMENT ("unknown zone ...") if absent.
+absl::StatusOr<Zone> FindZone(const std::vector<Zone>& zones, const std::string& name);
+
+}  // namespace clasp::controller

@@ -1,0 +1,13 @@
+# Controller unit tests: the pure library against synthetic cameras and the FakeArm.
+clasp_library(clasp_controller_fake_arm
+  SOURCES fake_arm.cc
+  LIBS clasp_robot absl::status absl::statusor absl::synchronization absl::time absl::strings)
+
+clasp_test(clasp_controller_pix2base_test SOURCES pix2base_test.cc
+  LIBS clasp_controller_core TIMEOUT 60)
+clasp_test(clasp_controller_trajectory_test SOURCES trajectory_test.cc
+  LIBS clasp_controller_core TIMEOUT 60)
+#clasp_test(clasp_controller_motion_plan_test SOURCES motion_plan_test.cc
+#  LIBS clasp_controller_core TIMEOUT 60)
+#clasp_test(clasp_controller_executor_test SOURCES executor_test.cc
+#  LIBS clasp_controller_core clasp_controller_fake_arm TIMEOUT 60)
