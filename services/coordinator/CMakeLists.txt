@@ -1,5 +1,11 @@
 # coordinator service: the pure library lives here; the gRPC adapter and main in grpc/.
 
+# Pure core: Algorithm 1 over abstract stages, policies, task manager, SQLite durability.
+clasp_library(clasp_coordinator_core
+  SOURCES cancel.cc worker_pool.cc stages.cc task_event.cc instruction.cc closed_loop.cc
+  LIBS clasp_common absl::status absl::statusor absl::strings absl::str_format absl::time
+       nlohmann_json::nlohmann_json SQLite::SQLite3 Threads::Threads ${OpenCV_LIBS})
+
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/grpc/CMakeLists.txt)
   add_subdirectory(grpc)
 endif()

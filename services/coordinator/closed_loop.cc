@@ -1,0 +1,740 @@
+#include "services/coordinator/closed_loop.h"
+
+#include <future>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <set>
+#include <utility>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "absl/strings/str_join.h"
+#include "absl/time/clock.h"
+#include "services/common/status_macros.h"
+
+namespace clasp::coordinator {
+
+const char* PolicyName(Policy policy) {
+  return policy == Policy::kStreaming ? "streaming" : "async";
+}
+
+const char* ObjectOutcomeName(ObjectOutcome outcome) {
+  switch (outcome) {
+    case ObjectOutcome::kPlaced:
+      return "placed";
+    case ObjectOutcome::kTargetNotFound:
+      return "target_not_found";
+    case ObjectOutcome::kObjectRemoved:
+      return "object_removed";
+    case ObjectOutcome::kAttemptsExhausted:
+      return "attempts_exhausted";
+  }
+  return "unknown";
+}
+
+namespace {
+
+std::string DecisionSummary(const GraspDecision& g) {
+  return absl::StrFormat(
+      "target=%d class=%s centre_px=(%.2f,%.2f) angle_rad=%.4f width_m=%.4f zone=%s", g.target_id,
+      ObjectClassName(g.target_class), g.grasp.center_px().x(), g.grasp.center_px().y(),
+      g.grasp.angle_rad(), g.width_m, g.zone);
+}
+
+}  // namespace
+
+std::string AttemptRecord::DebugString() const {
+  return absl::StrFormat(
+      "object=%d attempt=%d reason_only=%d memory=%d [%s] place=%s executed=%d ok=%d seen=%d "
+      "placed=%d judged=%d verdict=%s",
+      object_index, attempt, reason_only, memory_size, DecisionSummary(decision),
+      zone.empty() ? "none" : zone, executed, execution_success, target_seen_after, placement_ok,
+      judged, VerdictName(verdict));
+}
+
+namespace {
+
+// The loop's P (and Q): a perception plus the tracked target in it, with the frame it came from.
+struct Detection {
+  Frame frame;
+  PerceptionResult perception;
+  int target_id = 0;
+  ObjectClass label = ObjectClass::kUnknown;
+  std::string reason_instruction;  // what the reasoner is told for this object
+};
+
+// DetectAndReason's answer for the next object (sort-the-table speculation).
+struct NextPlan {
+  bool found = false;  // some object is still outside its zone
+  Detection detection;
+  GraspDecision decision;
+};
+
+// ASYNC work started when transport begins. `token` covers the shared capture and perception;
+// the judgement and the next-object plan have child tokens so either can be dropped alone.
+struct Speculation {
+  CancelToken token;
+  CancelToken judge_token;
+  CancelToken next_token;
+  std::promise<absl::StatusOr<Judgement>> judge_promise;
+  std::future<absl::StatusOr<Judgement>> judge;
+  bool plans_next = false;
+  std::promise<absl::StatusOr<NextPlan>> next_promise;
+  std::future<absl::StatusOr<NextPlan>> next;
+};
+
+enum class Step { kContinue, kBreak };
+
+class Runner {
+ public:
+  Runner(const RobotStages& stages, const std::string& instruction, const LoopOptions& options,
+         EventSink* sink, WorkerPool* pool, const CancelToken& cancel)
+      : stages_(stages),
+        instruction_(instruction),
+        parsed_(ParseInstruction(instruction)),
+        options_(options),
+        sink_(sink),
+        pool_(pool),
+        cancel_(cancel) {}
+
+  absl::StatusOr<LoopResult> Run();
+
+ private:
+  struct AttemptState {
+    std::optional<Detection> p;
+    std::optional<GraspDecision> adopted;  // G speculated by ASYNC for the first attempt
+    FeedbackMemory memory;
+    ObjectOutcome outcome = ObjectOutcome::kAttemptsExhausted;
+  };
+
+  bool sorting() const { return parsed_.kind == TaskKind::kSortTable; }
+
+  void Emit(TaskEvent e) {
+    if (sink_ == nullptr) return;
+    e.task_id = options_.task_id;
+    if (e.end == absl::InfinitePast()) e.end = absl::Now();
+    sink_->Emit(std::move(e));
+  }
+  static TaskEvent MakeEvent(EventStage stage, int object_index, int attempt, absl::Time start,
+                             bool speculative) {
+    TaskEvent e;
+    e.stage = stage;
+    e.object_index = object_index;
+    e.attempt = attempt;
+    e.start = start;
+    e.speculative = speculative;
+    return e;
+  }
+  static void SetStatus(TaskEvent& e, const absl::Status& s) {
+    e.code = s.code();
+    e.message = std::string(s.message());
+  }
+
+  // Cancellation and the task deadline, checked before every step.
+  absl::Status CheckProgress(const char* step) const {
+    if (cancel_.cancelled()) return absl::CancelledError(absl::StrCat("cancelled before ", step));
+    if (absl::Now() >= options_.deadline) {
+      return absl::DeadlineExceededError(absl::StrCat("task deadline passed before ", step));
+    }
+    return absl::OkStatus();
+  }
+
+  // Stage wrappers: deadline, retries, one event each.
+  absl::StatusOr<Frame> Capture(int obj, int attempt, const CancelToken& token, bool spec);
+  absl::StatusOr<PerceptionResult> Perceive(const Frame& frame, int obj, int attempt,
+                                            const CancelToken& token, bool spec);
+  absl::StatusOr<GraspDecision> Reason(const Detection& p, const FeedbackMemory& memory, int obj,
+                                       int attempt, const CancelToken& token, bool spec);
+  absl::StatusOr<Judgement> Judge(const Detection& before, const PerceptionResult& after,
+                                  const GraspDecision& g, double opening_m, int obj, int attempt,
+                                  const CancelToken& token, bool spec);
+
+  // The target in a fresh perception: the instruction's object, or (sorting) the first object
+  // outside its zone whose id is not excluded.
+  std::optional<Detection> Select(const Frame& frame, const PerceptionResult& perception,
+                                  const std::set<int>& exclude) const;
+
+  absl::StatusOr<ObjectResult> RunObject(int obj, std::optional<NextPlan> initial,
+                                         const std::set<int>& exclude,
+                                         std::shared_ptr<Speculation>* next_out);
+  absl::StatusOr<Step> RunAttempt(int obj, int attempt, AttemptState& s,
+                                  const std::set<int>& exclude, AttemptRecord& rec,
+                                  std::shared_ptr<Speculation>* next_out, bool* recorded);
+
+  std::shared_ptr<Speculation> StartSpeculation(const Detection& before, const GraspDecision& g,
+                                                double opening_m, std::set<int> exclude, int obj,
+                                                int attempt);
+  void DiscardJudge(const std::shared_ptr<Speculation>& spec, int obj, int attempt,
+                    const std::string& why);
+  void DiscardNext(const std::shared_ptr<Speculation>& spec, int obj, int attempt,
+                   const std::string& why);
+  void DrainSpeculation();
+
+  const RobotStages& stages_;
+  const std::string instruction_;
+  const ParsedInstruction parsed_;
+  const LoopOptions options_;
+  EventSink* const sink_;
+  WorkerPool* pool_;
+  const CancelToken cancel_;
+  std::vector<AttemptRecord> attempts_;
+
+  std::mutex spec_mu_;
+  std::vector<std::shared_ptr<Speculation>> outstanding_;
+};
+
+absl::StatusOr<Frame> Runner::Capture(int obj, int attempt, const CancelToken& token, bool spec) {
+  const absl::Time start = absl::Now();
+  absl::StatusOr<Frame> frame =
+      CallStage("camera", options_.timeouts.capture, options_.deadline, options_.retry, token,
+                [&](absl::Time deadline) { return stages_.camera->Capture(deadline, token); });
+  TaskEvent e = MakeEvent(EventStage::kCapture, obj, attempt, start, spec);
+  if (frame.ok()) {
+    e.image_ids = {frame->image_id};
+    e.decision = absl::StrCat(frame->rgb.cols, "x", frame->rgb.rows, " rgb, ", frame->zones.size(),
+                              " zones");
+  }
+  SetStatus(e, frame.status());
+  Emit(std::move(e));
+  return frame;
+}
+
+absl::StatusOr<PerceptionResult> Runner::Perceive(const Frame& frame, int obj, int attempt,
+                                                  const CancelToken& token, bool spec) {
+  const absl::Time start = absl::Now();
+  absl::StatusOr<PerceptionResult> result =
+      CallStage("perception", options_.timeouts.perceive, options_.deadline, options_.retry, token,
+                [&](absl::Time deadline) -> absl::StatusOr<PerceptionResult> {
+                  absl::StatusOr<PerceptionResult> r =
+                      stages_.perception->Perceive(frame, instruction_, deadline, token);
+                  // NOT_FOUND means "no candidate": an empty, valid answer.
+                  if (r.status().code() == absl::StatusCode::kNotFound) {
+                    PerceptionResult empty;
+                    empty.image_id = frame.image_id;
+                    return empty;
+                  }
+                  return r;
+                });
+  TaskEvent e = MakeEvent(EventStage::kPerceive, obj, attempt, start, spec);
+  e.inputs = absl::StrCat("image ", frame.image_id, ", instruction \"", instruction_, "\"");
+  e.image_ids = {frame.image_id};
+  if (result.ok()) {
+    if (result->image_id.empty()) result->image_id = frame.image_id;
+    e.decision = absl::StrCat(result->scene.objects.size(), " objects, candidates [",
+                              absl::StrJoin(result->candidate_ids, ","), "]");
+  }
+  SetStatus(e, result.status());
+  Emit(std::move(e));
+  return result;
+}
+
+absl::StatusOr<GraspDecision> Runner::Reason(const Detection& p, const FeedbackMemory& memory,
+                                             int obj, int attempt, const CancelToken& token,
+                                             bool spec) {
+  const absl::Time start = absl::Now();
+  absl::StatusOr<GraspDecision> g =
+      CallStage("reasoner", options_.timeouts.reason, options_.deadline, options_.retry, token,
+                [&](absl::Time deadline) {
+                  return stages_.reasoner->Reason(p.perception.scene, p.target_id,
+                                                  p.reason_instruction, memory, deadline, token);
+                });
+  TaskEvent e = MakeEvent(EventStage::kReason, obj, attempt, start, spec);
+  e.inputs = absl::StrCat("target ", p.target_id, " (", ObjectClassName(p.label), "), ",
+                          memory.size(), " feedback item(s), \"", p.reason_instruction, "\"");
+  e.image_ids = {p.perception.image_id};
+  if (g.ok()) {
+    e.decision = DecisionSummary(*g);
+    e.rationale = g->rationale;
+  }
+  SetStatus(e, g.status());
+  Emit(std::move(e));
+  return g;
+}
+
+absl::StatusOr<Judgement> Runner::Judge(const Detection& before, const PerceptionResult& after,
+                                        const GraspDecision& g, double opening_m, int obj,
+                                        int attempt, const CancelToken& token, bool spec) {
+  const absl::Time start = absl::Now();
+  absl::StatusOr<Judgement> j =
+      CallStage("judger", options_.timeouts.judge, options_.deadline, options_.retry, token,
+                [&](absl::Time deadline) {
+                  return stages_.judger->Judge(before.perception.scene, after.scene, g, opening_m,
+                                               before.frame.zones, deadline, token);
+                });
+  TaskEvent e = MakeEvent(EventStage::kJudge, obj, attempt, start, spec);
+  e.inputs = absl::StrFormat("before %s, after %s, finger opening %.4f m",
+                             before.perception.image_id, after.image_id, opening_m);
+  e.image_ids = {before.perception.image_id, after.image_id};
+  if (j.ok()) {
+    e.verdict = j->verdict;
+    e.rationale = j->rationale;
+    e.decision = absl::StrFormat("%s shift_px=(%.2f,%.2f) rotate_rad=%.4f", VerdictName(j->verdict),
+                                 j->correction.shift_px.x(), j->correction.shift_px.y(),
+                                 j->correction.rotate_rad);
+  }
+  SetStatus(e, j.status());
+  Emit(std::move(e));
+  return j;
+}
+
+std::optional<Detection> Runner::Select(const Frame& frame, const PerceptionResult& perception,
+                                        const std::set<int>& exclude) const {
+  Detection d;
+  d.frame = frame;
+  d.perception = perception;
+  if (!sorting()) {
+    // Only the instruction's own candidates count: an empty list is "target not found".
+    if (perception.candidate_ids.empty()) return std::nullopt;
+    const int id = TrackTarget(perception, parsed_.target_class, 0);
+    const ObjectInstance* o = FindObject(perception.scene, id);
+    if (o == nullptr) return std::nullopt;
+    d.target_id = id;
+    d.label = parsed_.target_class != ObjectClass::kUnknown ? parsed_.target_class : o->best_class;
+    d.reason_instruction = instruction_;
+    return d;
+  }
+  // Sorting: candidates in perception's order (every object if it ranked none).
+  std::vector<int> order = perception.candidate_ids;
+  if (order.empty()) {
+    for (const ObjectInstance& o : perception.scene.objects) order.push_back(o.id);
+  }
+  for (int id : order) {
+    const ObjectInstance* o = FindObject(perception.scene, id);
+    if (o == nullptr || exclude.count(id) > 0) continue;
+    const Zone* zone = PlaceTarget(o->best_class, std::nullopt, frame.zones);
+    if (zone == nullptr || InsideZone(*o, *zone)) continue;
+    d.target_id = id;
+    d.label = o->best_class;
+    d.reason_instruction =
+        absl::StrCat("put the ", ObjectClassName(o->best_class), " in the ", zone->name, " zone");
+    return d;
+  }
+  return std::nullopt;
+}
+
+std::shared_ptr<Speculation> Runner::StartSpeculation(const Detection& before,
+                                                      const GraspDecision& g, double opening_m,
+                                                      std::set<int> exclude, int obj, int attempt) {
+  auto spec = std::make_shared<Speculation>();
+  spec->token = cancel_.Child();
+  spec->judge_token = spec->token.Child();
+  spec->next_token = spec->token.Child();
+  spec->judge = spec->judge_promise.get_future();
+  spec->plans_next = sorting();
+  if (spec->plans_next) spec->next = spec->next_promise.get_future();
+  {
+    std::lock_guard<std::mutex> lock(spec_mu_);
+    outstanding_.push_back(spec);
+  }
+  pool_->Post([this, spec, before, g, opening_m, exclude = std::move(exclude), obj, attempt] {
+    // Capture the lifted state and perceive it once for both consumers.
+    absl::StatusOr<Frame> frame = Capture(obj, attempt, spec->token, true);
+    absl::StatusOr<PerceptionResult> after = frame.ok()
+                                                 ? Perceive(*frame, obj, attempt, spec->token, true)
+                                                 : absl::StatusOr<PerceptionResult>(frame.status());
+    if (!after.ok()) {
+      spec->judge_promise.set_value(after.status());
+      if (spec->plans_next) spec->next_promise.set_value(after.status());
+      return;
+    }
+    // Sorting: plan the next object on another worker while this one judges.
+    if (spec->plans_next) {
+      pool_->Post([this, spec, frame = *frame, after = *after, exclude, obj] {
+        NextPlan plan;
+        std::optional<Detection> d = Select(frame, after, exclude);
+        if (!d) {
+          spec->next_promise.set_value(plan);
+          return;
+        }
+        absl::StatusOr<GraspDecision> next_g = Reason(*d, {}, obj + 1, 1, spec->next_token, true);
+        if (!next_g.ok()) {
+          spec->next_promise.set_value(next_g.status());
+          return;
+        }
+        plan.found = true;
+        plan.detection = std::move(*d);
+        plan.decision = std::move(*next_g);
+        spec->next_promise.set_value(std::move(plan));
+      });
+    }
+    spec->judge_promise.set_value(
+        Judge(before, *after, g, opening_m, obj, attempt, spec->judge_token, true));
+  });
+  return spec;
+}
+
+void Runner::DiscardJudge(const std::shared_ptr<Speculation>& spec, int obj, int attempt,
+                          const std::string& why) {
+  if (!spec) return;
+  spec->judge_token.Cancel();
+  TaskEvent e = MakeEvent(EventStage::kSpeculationDiscarded, obj, attempt, absl::Now(), true);
+  e.decision = absl::StrCat("judgement discarded: ", why);
+  Emit(std::move(e));
+}
+
+void Runner::DiscardNext(const std::shared_ptr<Speculation>& spec, int obj, int attempt,
+                         const std::string& why) {
+  if (!spec || !spec->plans_next) return;
+  spec->next_token.Cancel();
+  TaskEvent e = MakeEvent(EventStage::kSpeculationDiscarded, obj, attempt, absl::Now(), true);
+  e.decision = absl::StrCat("next-object plan discarded: ", why);
+  Emit(std::move(e));
+}
+
+void Runner::DrainSpeculation() {
+  std::vector<std::shared_ptr<Speculation>> all;
+  {
+    std::lock_guard<std::mutex> lock(spec_mu_);
+    all.swap(outstanding_);
+  }
+  // Nothing runs on behalf of this task once it returns: cancel what is unclaimed, then wait.
+  for (auto& spec : all) {
+    if (spec->judge.valid()) spec->judge_token.Cancel();
+    if (spec->next.valid()) spec->next_token.Cancel();
+  }
+  for (auto& spec : all) {
+    if (spec->judge.valid()) spec->judge.wait();
+    if (spec->next.valid()) spec->next.wait();
+  }
+}
+
+absl::StatusOr<Step> Runner::RunAttempt(int obj, int attempt, AttemptState& s,
+                                        const std::set<int>& exclude, AttemptRecord& rec,
+                                        std::shared_ptr<Speculation>* next_out, bool* recorded) {
+  // (P, G) = DetectAndReason(Capture()) if P is none, else G = ReasonOnly(P, F).
+  GraspDecision g;
+  if (!s.p) {
+    RETURN_IF_ERROR(CheckProgress("capture"));
+    ASSIGN_OR_RETURN(Frame frame, Capture(obj, attempt, cancel_, false));
+    RETURN_IF_ERROR(CheckProgress("perception"));
+    ASSIGN_OR_RETURN(PerceptionResult perception, Perceive(frame, obj, attempt, cancel_, false));
+    s.p = Select(frame, perception, exclude);
+    if (s.p) {
+      RETURN_IF_ERROR(CheckProgress("reasoning"));
+      ASSIGN_OR_RETURN(g, Reason(*s.p, s.memory, obj, attempt, cancel_, false));
+    }
+  } else if (s.adopted) {
+    g = std::move(*s.adopted);
+    s.adopted.reset();
+  } else {
+    RETURN_IF_ERROR(CheckProgress("reasoning"));
+    rec.reason_only = true;
+    ASSIGN_OR_RETURN(g, Reason(*s.p, s.memory, obj, attempt, cancel_, false));
+  }
+  if (!s.p) {
+    *recorded = false;
+    s.outcome = ObjectOutcome::kTargetNotFound;
+    return Step::kBreak;
+  }
+  rec.target_id = s.p->target_id;
+  rec.memory_size = static_cast<int>(s.memory.size());
+  rec.decision = g;
+
+  // g = ExtractGrasp(P, G); t = PlaceTarget(g.label).
+  const ObjectClass label = g.target_class != ObjectClass::kUnknown ? g.target_class : s.p->label;
+  const Zone* t = PlaceTarget(label, parsed_.destination_zone, s.p->frame.zones);
+  {
+    TaskEvent e = MakeEvent(EventStage::kPlaceTarget, obj, attempt, absl::Now(), false);
+    e.inputs =
+        absl::StrCat("label ", ObjectClassName(label),
+                     parsed_.destination_zone ? ", destination " + *parsed_.destination_zone : "");
+    e.decision = t ? t->name : "none";
+    if (!t) e.code = absl::StatusCode::kNotFound;
+    Emit(std::move(e));
+  }
+  if (t == nullptr) return Step::kContinue;
+  const Zone zone = *t;
+  rec.zone = zone.name;
+
+  // ExecuteGrasp; under ASYNC judging (and next-object planning) starts when transport begins.
+  RETURN_IF_ERROR(CheckProgress("execution"));
+  std::shared_ptr<Speculation> spec;
+  ExecutionCallbacks callbacks;
+  callbacks.on_phase = [this, obj, attempt](const PhaseReport& phase) {
+    TaskEvent e = MakeEvent(EventStage::kMotionPhase, obj, attempt, phase.start, false);
+    e.end = phase.end;
+    e.decision = MotionPhaseName(phase.phase);
+    if (!phase.ok) e.code = absl::StatusCode::kAborted;
+    Emit(std::move(e));
+  };
+  if (options_.policy == Policy::kAsync) {
+    std::set<int> next_exclude = exclude;
+    next_exclude.insert(s.p->target_id);
+    callbacks.on_transport_started = [&, next_exclude](double opening_m) {
+      if (!spec) spec = StartSpeculation(*s.p, g, opening_m, next_exclude, obj, attempt);
+    };
+  }
+  const absl::Time exec_start = absl::Now();
+  absl::StatusOr<ExecutionResult> exec =
+      CallStage("controller", options_.timeouts.execute, options_.deadline, options_.retry, cancel_,
+                [&](absl::Time deadline) {
+                  return stages_.controller->ExecuteGrasp(g, s.p->frame.camera, s.p->frame.depth,
+                                                          zone, callbacks, deadline, cancel_);
+                });
+  {
+    TaskEvent e = MakeEvent(EventStage::kExecute, obj, attempt, exec_start, false);
+    e.inputs = absl::StrCat(DecisionSummary(g), " -> ", zone.name);
+    e.image_ids = {s.p->perception.image_id};
+    if (exec.ok()) {
+      e.decision = absl::StrFormat("success=%d finger_opening_m=%.4f", exec->success,
+                                   exec->final_finger_opening_m);
+      e.message = exec->message;
+    } else {
+      SetStatus(e, exec.status());
+    }
+    Emit(std::move(e));
+  }
+  if (!exec.ok()) return exec.status();
+  rec.executed = true;
+  rec.execution_success = exec->success;
+  if (!exec->success) {
+    DiscardJudge(spec, obj, attempt, "execution failed");
+    DiscardNext(spec, obj, attempt, "execution failed");
+    return Step::kContinue;
+  }
+
+  // Q = DetectOnly(Capture()).
+  RETURN_IF_ERROR(CheckProgress("capture"));
+  ASSIGN_OR_RETURN(Frame frame_q, Capture(obj, attempt, cancel_, false));
+  RETURN_IF_ERROR(CheckProgress("perception"));
+  ASSIGN_OR_RETURN(PerceptionResult q, Perceive(frame_q, obj, attempt, cancel_, false));
+  const int q_id = TrackTarget(q, label, s.p->target_id);
+
+  // Done if Q is none or PlacementOK(t, g.label).
+  const bool placed = q_id != 0 && PlacementOk(q.scene, zone, label, q_id);
+  {
+    TaskEvent e = MakeEvent(EventStage::kPlacementCheck, obj, attempt, absl::Now(), false);
+    e.inputs = absl::StrCat("image ", q.image_id, ", zone ", zone.name, ", label ",
+                            ObjectClassName(label));
+    e.image_ids = {q.image_id};
+    e.decision = q_id == 0 ? "target not seen" : (placed ? "placed" : "not placed");
+    Emit(std::move(e));
+  }
+  if (q_id == 0) {
+    DiscardJudge(spec, obj, attempt, "target no longer seen");
+    DiscardNext(spec, obj, attempt, "target no longer seen");
+    s.outcome = ObjectOutcome::kObjectRemoved;
+    return Step::kBreak;
+  }
+  rec.target_seen_after = true;
+  if (placed) {
+    rec.placement_ok = true;
+    DiscardJudge(spec, obj, attempt, "placement ok");
+    if (spec && spec->plans_next && next_out != nullptr) *next_out = spec;
+    s.outcome = ObjectOutcome::kPlaced;
+    return Step::kBreak;
+  }
+  DiscardNext(spec, obj, attempt, "current object needs another attempt");
+
+  // GraspSuccess(P, Q) / JudgerFeedback(P, Q): the speculative judgement if there is one.
+  std::optional<Judgement> judgement;
+  if (spec) {
+    absl::StatusOr<Judgement> j = spec->judge.get();
+    if (j.ok()) {
+      judgement = std::move(*j);
+    } else if (cancel_.cancelled()) {
+      return j.status();
+    }
+  }
+  if (!judgement) {
+    RETURN_IF_ERROR(CheckProgress("judging"));
+    ASSIGN_OR_RETURN(judgement,
+                     Judge(*s.p, q, g, exec->final_finger_opening_m, obj, attempt, cancel_, false));
+  }
+  rec.judged = true;
+  rec.verdict = judgement->verdict;
+  if (judgement->verdict == Verdict::kObjectRemoved) {
+    s.outcome = ObjectOutcome::kObjectRemoved;
+    return Step::kBreak;
+  }
+  if (judgement->verdict != Verdict::kSuccess) {
+    s.memory.push_back(
+        Feedback{attempt, judgement->verdict, judgement->rationale, judgement->correction});
+  }
+  // P = Q.
+  Detection next_p;
+  next_p.frame = std::move(frame_q);
+  next_p.perception = std::move(q);
+  next_p.target_id = q_id;
+  next_p.label = label;
+  next_p.reason_instruction = s.p->reason_instruction;
+  s.p = std::move(next_p);
+  return Step::kContinue;
+}
+
+absl::StatusOr<ObjectResult> Runner::RunObject(int obj, std::optional<NextPlan> initial,
+                                               const std::set<int>& exclude,
+                                               std::shared_ptr<Speculation>* next_out) {
+  const absl::Time start = absl::Now();
+  {
+    TaskEvent e = MakeEvent(EventStage::kObjectStarted, obj, 0, start, initial.has_value());
+    if (initial) e.inputs = absl::StrCat("target ", initial->detection.target_id, " planned ahead");
+    Emit(std::move(e));
+  }
+  AttemptState s;
+  if (initial) {
+    s.p = std::move(initial->detection);
+    s.adopted = std::move(initial->decision);
+  }
+  ObjectResult result;
+  result.object_index = obj;
+  for (int attempt = 1; attempt <= options_.max_attempts; ++attempt) {
+    AttemptRecord rec;
+    rec.object_index = obj;
+    rec.attempt = attempt;
+    bool recorded = true;
+    absl::StatusOr<Step> step = RunAttempt(obj, attempt, s, exclude, rec, next_out, &recorded);
+    if (step.ok() && recorded) attempts_.push_back(rec);
+    if (!step.ok()) return step.status();
+    result.attempts = attempt;
+    if (*step == Step::kBreak) break;
+  }
+  result.outcome = s.outcome;
+  if (s.p) {
+    result.target_id = s.p->target_id;
+    result.label = s.p->label;
+  }
+  result.elapsed = absl::Now() - start;
+  if (s.outcome != ObjectOutcome::kTargetNotFound || !sorting()) {
+    TaskEvent e = MakeEvent(EventStage::kObjectFinished, obj, result.attempts, start, false);
+    e.decision = absl::StrCat(ObjectOutcomeName(s.outcome), " ", ObjectClassName(result.label),
+                              " after ", result.attempts, " attempt(s)");
+    Emit(std::move(e));
+  }
+  return result;
+}
+
+absl::StatusOr<LoopResult> Runner::Run() {
+  if (absl::Status s = stages_.Validate(); !s.ok()) return s;
+  if (options_.max_attempts < 1) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("max_attempts must be >= 1, got ", options_.max_attempts));
+  }
+  std::unique_ptr<WorkerPool> own_pool;
+  if (options_.policy == Policy::kAsync && pool_ == nullptr) {
+    own_pool = std::make_unique<WorkerPool>(2);
+    pool_ = own_pool.get();
+  }
+  const absl::Time start = absl::Now();
+  {
+    TaskEvent e = MakeEvent(EventStage::kTaskStarted, 0, 0, start, false);
+    e.inputs = absl::StrCat("\"", instruction_, "\" policy ", PolicyName(options_.policy),
+                            ", max attempts ", options_.max_attempts);
+    e.decision = TaskKindName(parsed_.kind);
+    Emit(std::move(e));
+  }
+
+  LoopResult result;
+  result.kind = parsed_.kind;
+  absl::Status status;
+  bool nothing_left = false;
+  if (!sorting()) {
+    absl::StatusOr<ObjectResult> r = RunObject(1, std::nullopt, {}, nullptr);
+    if (r.ok()) result.objects.push_back(*r);
+    status = r.status();
+  } else {
+    std::set<int> given_up;
+    std::optional<NextPlan> next;
+    for (int obj = 1; obj <= options_.max_objects && status.ok(); ++obj) {
+      std::shared_ptr<Speculation> next_spec;
+      absl::StatusOr<ObjectResult> r = RunObject(obj, std::move(next), given_up, &next_spec);
+      next.reset();
+      if (!r.ok()) {
+        status = r.status();
+        break;
+      }
+      if (r->outcome == ObjectOutcome::kTargetNotFound) {
+        nothing_left = true;
+        break;
+      }
+      result.objects.push_back(*r);
+      if (r->outcome != ObjectOutcome::kPlaced) given_up.insert(r->target_id);
+      // ASYNC: adopt the next object planned while this one was carried.
+      if (next_spec) {
+        absl::StatusOr<NextPlan> plan = next_spec->next.get();
+        if (plan.ok()) {
+          if (!plan->found) {
+            nothing_left = true;
+            break;
+          }
+          next = std::move(*plan);
+        } else if (cancel_.cancelled()) {
+          status = plan.status();
+        }
+      }
+    }
+  }
+  DrainSpeculation();
+
+  // ArmSleep, unless the task was cancelled (the arm has been stopped where it is).
+  if (!cancel_.cancelled()) {
+    const absl::Time sleep_start = absl::Now();
+    absl::Status sleep = CallStage(
+        "controller sleep", options_.timeouts.sleep, absl::InfiniteFuture(), options_.retry,
+        CancelToken(),
+        [&](absl::Time deadline) { return stages_.controller->Sleep(deadline, cancel_); });
+    TaskEvent e = MakeEvent(EventStage::kSleep, 0, 0, sleep_start, false);
+    SetStatus(e, sleep);
+    Emit(std::move(e));
+    if (status.ok() && !sleep.ok()) status = sleep;
+  }
+
+  result.attempts = attempts_;
+  result.elapsed = absl::Now() - start;
+  if (status.ok()) {
+    int placed = 0;
+    for (const ObjectResult& o : result.objects) placed += o.outcome == ObjectOutcome::kPlaced;
+    if (!sorting()) {
+      const ObjectResult& o = result.objects.front();
+      result.succeeded = o.outcome == ObjectOutcome::kPlaced;
+      const char* name = ObjectClassName(o.label);
+      switch (o.outcome) {
+        case ObjectOutcome::kPlaced:
+          result.summary = absl::StrCat("placed ", name, " in the ",
+                                        attempts_.empty() ? "" : attempts_.back().zone,
+                                        " zone after ", o.attempts, " attempt(s)");
+          break;
+        case ObjectOutcome::kTargetNotFound:
+          result.summary = absl::StrCat("target not found for \"", instruction_, "\"");
+          break;
+        case ObjectOutcome::kObjectRemoved:
+          result.summary = absl::StrCat(name, " removed from the scene after attempt ", o.attempts);
+          break;
+        case ObjectOutcome::kAttemptsExhausted:
+          result.summary = absl::StrCat(name, " not placed after ", o.attempts, " attempt(s)");
+          break;
+      }
+    } else {
+      const int n = static_cast<int>(result.objects.size());
+      result.succeeded = nothing_left && placed == n;
+      result.summary = absl::StrCat("placed ", placed, " of ", n, " object(s)");
+      if (!nothing_left) {
+        absl::StrAppend(&result.summary, "; stopped at the bound of ", options_.max_objects,
+                        " objects");
+      } else if (placed < n) {
+        absl::StrAppend(&result.summary, "; ", n - placed, " could not be placed");
+      }
+    }
+  }
+  {
+    TaskEvent e = MakeEvent(EventStage::kTaskFinished, 0, 0, start, false);
+    e.decision = status.ok() ? (result.succeeded ? "succeeded" : "failed") : "error";
+    e.message = status.ok() ? result.summary : std::string(status.message());
+    e.code = status.code();
+    Emit(std::move(e));
+  }
+  if (!status.ok()) return status;
+  return result;
+}
+
+}  // namespace
+
+absl::StatusOr<LoopResult> RunClosedLoop(const RobotStages& stages, const std::string& instruction,
+                                         const LoopOptions& options, EventSink* sink,
+                                         WorkerPool* pool, const CancelToken& cancel) {
+  Runner runner(stages, instruction, options, sink, pool, cancel);
+  return runner.Run();
+}
+
+}  // namespace clasp::coordinator

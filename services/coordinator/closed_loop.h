@@ -1,0 +1,126 @@
+#pragma once
+// The paper's Algorithm 1 (the asynchronous closed loop) over the abstract stages:
+//
+//   P = none, F = none
+//   for attempt in 1..M:
+//     if P is none: (P, G) = DetectAndReason(Capture())   else: G = ReasonOnly(P, F)
+//     if P is none: break                                  # target not found
+//     g = ExtractGrasp(P, G); x = Pix2Base(g.center)        # Pix2Base inside the controller
+//     t = PlaceTarget(g.label); if t is none: continue
+//     if not ExecuteGrasp(x, g.angle, t): continue
+//     Q = DetectOnly(Capture())
+//     if Q is none or PlacementOK(t, g.label): break        # done
+//     if not GraspSuccess(P, Q): F = JudgerFeedback(P, Q)
+//     P = Q
+//   ArmSleep()
+//
+// Pick-and-place runs it once; sort-the-table runs it once per object still outside its zone
+// (ArmSleep once at the very end). GraspSuccess/JudgerFeedback are one Judge call: its verdict
+// SUCCESS means the grasp was fine; otherwise its rationale and correction join the feedback
+// memory F (kept for the whole object, oldest first). A judge verdict OBJECT_REMOVED ends the
+// object like "Q is none".
+//
+// Policies. STREAMING runs every stage in turn on the calling thread. ASYNC runs the
+// reasoner, the judger and speculative perception on a worker pool, overlapped with the arm:
+// when the controller reports that transport began it captures the "after" image (object
+// lifted) and judges while the arm still carries the object; in sort-the-table it also perceives
+// and reasons the NEXT object then. Speculation that a later result makes stale is cancelled
+// (the judgement when PlacementOK holds, the next-object plan when the current object needs
+// another attempt). Both policies take the same decisions on the same (deterministic) stage
+// outputs; only timing differs.
+
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "absl/time/time.h"
+#include "services/common/grasp.h"
+#include "services/coordinator/cancel.h"
+#include "services/coordinator/instruction.h"
+#include "services/coordinator/stage_call.h"
+#include "services/coordinator/stages.h"
+#include "services/coordinator/task_event.h"
+#include "services/coordinator/worker_pool.h"
+
+namespace clasp::coordinator {
+
+enum class Policy { kStreaming = 0, kAsync = 1 };
+const char* PolicyName(Policy policy);  // "streaming", "async"
+
+// Per-call time limits of each stage (each call also stops at the task deadline).
+struct StageTimeouts {
+  absl::Duration capture = absl::Seconds(10);
+  absl::Duration perceive = absl::Seconds(60);
+  absl::Duration reason = absl::Seconds(180);
+  absl::Duration judge = absl::Seconds(180);
+  absl::Duration execute = absl::Seconds(180);
+  absl::Duration sleep = absl::Seconds(60);
+};
+
+struct LoopOptions {
+  Policy policy = Policy::kAsync;
+  int max_attempts = 3;  // M of Algorithm 1, per object, >= 1
+  int max_objects = 30;  // sort-the-table: at most this many per-object loops
+  StageTimeouts timeouts;
+  RetryPolicy retry;
+  absl::Time deadline = absl::InfiniteFuture();  // whole task
+  std::string task_id;                           // copied into every event
+};
+
+enum class ObjectOutcome {
+  kPlaced = 0,         // PlacementOK held
+  kTargetNotFound,     // P = none (sort-the-table: nothing left outside its zone)
+  kObjectRemoved,      // Q = none after an attempt, or the judge said OBJECT_REMOVED
+  kAttemptsExhausted,  // M attempts without placement
+};
+const char* ObjectOutcomeName(ObjectOutcome outcome);
+
+// What one attempt decided; the policy-independent record of a run.
+struct AttemptRecord {
+  int object_index = 0;      // 1-based
+  int attempt = 0;           // 1-based
+  bool reason_only = false;  // G came from ReasonOnly(P, F) rather than DetectAndReason
+  int target_id = 0;
+  GraspDecision decision;
+  int memory_size = 0;  // |F| the reasoner saw
+  std::string zone;     // place target; empty when none
+  bool executed = false;
+  bool execution_success = false;
+  bool target_seen_after = false;  // Q is not none
+  bool placement_ok = false;
+  bool judged = false;
+  Verdict verdict = Verdict::kUnspecified;
+  // Compact, timing-free text of every field above (for logs and policy comparisons).
+  std::string DebugString() const;
+};
+
+struct ObjectResult {
+  int object_index = 0;
+  ObjectClass label = ObjectClass::kUnknown;
+  int target_id = 0;
+  ObjectOutcome outcome = ObjectOutcome::kTargetNotFound;
+  int attempts = 0;
+  absl::Duration elapsed;  // wall time of this object's loop
+};
+
+struct LoopResult {
+  TaskKind kind = TaskKind::kPickAndPlace;
+  bool succeeded = false;  // pick-and-place: placed; sort: nothing left outside and all placed
+  std::string summary;     // one human-readable sentence, e.g. "placed hammer in tools"
+  std::vector<ObjectResult> objects;
+  std::vector<AttemptRecord> attempts;
+  absl::Duration elapsed;
+};
+
+// Runs the task `instruction` on `stages` to completion, emitting an event after every step to
+// `sink` (may be null; must be thread-safe under ASYNC). `pool` runs ASYNC background work;
+// if null, ASYNC makes a private 2-thread pool. A failed task is still an OK result with
+// succeeded = false. Errors: INVALID_ARGUMENT for empty stages or max_attempts < 1; CANCELLED
+// when `cancel` fires (checked before every step and inside stage calls; ArmSleep is skipped);
+// DEADLINE_EXCEEDED when options.deadline passes; a stage's own error (after retries), its
+// message prefixed with the stage name ("reasoner: unavailable after 4 tries: ...").
+absl::StatusOr<LoopResult> RunClosedLoop(const RobotStages& stages, const std::string& instruction,
+                                         const LoopOptions& options, EventSink* sink,
+                                         WorkerPool* pool, const CancelToken& cancel);
+
+}  // namespace clasp::coordinator

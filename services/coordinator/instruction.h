@@ -1,0 +1,55 @@
+#pragma once
+// What the coordinator itself reads out of a task instruction: the task kind, the named target
+// class and an explicit destination zone. Perception does the real language grounding; this
+// only decides the loop's shape and GetPlaceTarget's override.
+
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "services/common/scene.h"
+#include "services/coordinator/stages.h"
+
+namespace clasp::coordinator {
+
+enum class TaskKind {
+  kPickAndPlace = 0,  // "put the hammer in the tools zone"
+  kSortTable = 1,     // "put every object in its zone", "sort the table"
+};
+const char* TaskKindName(TaskKind kind);
+
+struct ParsedInstruction {
+  TaskKind kind = TaskKind::kPickAndPlace;
+  // The first of the 15 class names in the text ("semi cylinder" and "semi-cylinder" count);
+  // kUnknown if none is named.
+  ObjectClass target_class = ObjectClass::kUnknown;
+  // "in/into/to the <toys|blocks|tools> zone|area|bin"; absent when not stated.
+  std::optional<std::string> destination_zone;
+};
+
+// Case-insensitive keyword parse; never fails.
+ParsedInstruction ParseInstruction(const std::string& instruction);
+
+// Algorithm 1's GetPlaceTarget(label): the zone named by `destination` if given, otherwise the
+// zone of the label's category. nullptr when no such zone is among `zones`.
+const Zone* PlaceTarget(ObjectClass label, const std::optional<std::string>& destination,
+                        const std::vector<Zone>& zones);
+
+// True iff the object's base-frame centroid (x, y) lies inside the zone's rectangle (centre,
+// full extents size_m, rotated by yaw_rad about base z).
+bool InsideZone(const ObjectInstance& object, const Zone& zone);
+
+// Finds the target again in a newer perception: the object with id `preferred_id` if it has
+// class `label` (ids are stable when perception tracks), else the best-ranked candidate of class
+// `label`, else any object of that class in the scene. 0 when there is none (Algorithm 1's
+// "Q = none"). With label kUnknown any class matches.
+int TrackTarget(const PerceptionResult& perception, ObjectClass label, int preferred_id);
+
+// Algorithm 1's PlacementOK(t, label) on a perceived scene: object `target_id` of the scene lies
+// inside zone `t` and has class `label` (or label is kUnknown).
+bool PlacementOk(const Scene& scene, const Zone& t, ObjectClass label, int target_id);
+
+// The object with `id` in `scene`, or nullptr.
+const ObjectInstance* FindObject(const Scene& scene, int id);
+
+}  // namespace clasp::coordinator

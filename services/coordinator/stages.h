@@ -1,0 +1,171 @@
+#pragma once
+// The coordinator's view of the other services: abstract stage interfaces the closed loop
+// (Algorithm 1) drives. The lead implements them with gRPC clients; tests use in-process
+// fakes. Every call takes an absolute deadline and a cancellation token and must return by the
+// deadline (DEADLINE_EXCEEDED) or soon after cancellation (CANCELLED). UNAVAILABLE means
+// "transient, worth retrying"; the loop retries it with backoff. Implementations must be safe to
+// call from several threads at once (the ASYNC policy calls the perception, reasoner and judger
+// from background workers while the controller executes).
+
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "absl/time/time.h"
+#include "opencv2/core.hpp"
+#include "services/common/camera.h"
+#include "services/common/grasp.h"
+#include "services/common/scene.h"
+#include "services/coordinator/cancel.h"
+
+namespace clasp::coordinator {
+
+// One RGB-D capture of the table with its calibration and the category zones.
+struct Frame {
+  std::string image_id;  // opaque reference to the stored images, unique per capture
+  cv::Mat rgb;           // CV_8UC3, RGB order
+  cv::Mat depth;         // CV_32FC1 metres along the optical axis, NaN invalid; may be empty
+  CameraModel camera;    // intrinsics and X_BC (camera optical frame in the base frame B)
+  std::vector<Zone> zones;
+  absl::Time stamp = absl::InfinitePast();
+};
+
+// Perception's answer: the scene and the objects that match the instruction.
+struct PerceptionResult {
+  Scene scene;
+  // ObjectInstance::id values in `scene` that match the instruction, best first. Empty means the
+  // target was not found (the loop's "P = none").
+  std::vector<int> candidate_ids;
+  std::string image_id;  // the frame the scene was perceived from
+};
+
+// One diagnosis from the judger, handed back to the reasoner (the loop's F).
+struct Feedback {
+  int attempt = 0;  // 1-based attempt whose outcome was judged
+  Verdict verdict = Verdict::kUnspecified;
+  std::string rationale;
+  GraspCorrection correction;
+};
+// Every diagnosis so far for the current object, oldest first.
+using FeedbackMemory = std::vector<Feedback>;
+
+// Phases of one pick-and-place motion, in execution order.
+enum class MotionPhase {
+  kApproach = 0,  // above the grasp point, gripper open
+  kDescend,
+  kClose,
+  kLift,
+  kTransport,  // carrying toward the zone
+  kPlace,      // lowering into the zone
+  kRelease,
+  kRetreat,  // back up and away from the zone
+};
+const char* MotionPhaseName(MotionPhase phase);
+
+struct PhaseReport {
+  MotionPhase phase = MotionPhase::kApproach;
+  absl::Time start = absl::InfinitePast();
+  absl::Time end = absl::InfinitePast();
+  bool ok = true;
+};
+
+// Outcome of ExecuteGrasp. `success` is false when the motion could not be carried out (target
+// unreachable, pre-empted, object slipped as measured by the gripper); the loop then moves on to
+// its next attempt (Algorithm 1: "if not ExecuteGrasp: continue").
+struct ExecutionResult {
+  bool success = false;
+  double final_finger_opening_m = 0.0;  // each finger's distance from the centre after closing
+  std::vector<PhaseReport> phases;
+  std::string message;
+};
+
+// Progress notifications during ExecuteGrasp. They run on the controller's calling thread and
+// must return quickly (post work elsewhere). Either may be empty.
+struct ExecutionCallbacks {
+  // After each phase completes.
+  std::function<void(const PhaseReport&)> on_phase;
+  // Once, when the object has been lifted and transport begins; carries the finger opening
+  // measured after closing (0 means the jaws closed on nothing). The ASYNC policy captures the
+  // "after" image here and judges while the arm still transports.
+  std::function<void(double finger_opening_m)> on_transport_started;
+};
+
+class Camera {
+ public:
+  virtual ~Camera() = default;
+  // Captures one frame. UNAVAILABLE if the camera (or simulator) does not answer.
+  virtual absl::StatusOr<Frame> Capture(absl::Time deadline, const CancelToken& cancel) = 0;
+};
+
+class Perception {
+ public:
+  virtual ~Perception() = default;
+  // Perceives `frame` and ranks the objects matching `instruction` ("put the hammer in the tools
+  // zone" → hammers; "put every object in its zone" → every object). A missing target is an OK
+  // result with no candidates (NOT_FOUND is accepted too and means the same).
+  virtual absl::StatusOr<PerceptionResult> Perceive(const Frame& frame,
+                                                    const std::string& instruction,
+                                                    absl::Time deadline,
+                                                    const CancelToken& cancel) = 0;
+};
+
+class Reasoner {
+ public:
+  virtual ~Reasoner() = default;
+  // A grasp for object `target_id` of `scene` (pixels of the scene's image) and its destination
+  // zone, using every earlier diagnosis in `memory`. INVALID_ARGUMENT for an unknown target_id.
+  virtual absl::StatusOr<GraspDecision> Reason(const Scene& scene, int target_id,
+                                               const std::string& instruction,
+                                               const FeedbackMemory& memory, absl::Time deadline,
+                                               const CancelToken& cancel) = 0;
+};
+
+class Judger {
+ public:
+  virtual ~Judger() = default;
+  // Compares the scene before the attempt with the scene after it, given the decision that was
+  // executed and the finger opening (metres) measured after closing; `zones` as captured.
+  virtual absl::StatusOr<Judgement> Judge(const Scene& before, const Scene& after,
+                                          const GraspDecision& decision,
+                                          double final_finger_opening_m,
+                                          const std::vector<Zone>& zones, absl::Time deadline,
+                                          const CancelToken& cancel) = 0;
+};
+
+class Controller {
+ public:
+  virtual ~Controller() = default;
+  // Picks the object at decision.grasp (pixels of the image described by `camera` and `depth`,
+  // projected to the base frame inside the controller: Pix2Base) and places it in `zone`.
+  // Reports progress through `callbacks`. OK with success = false for a failed motion;
+  // an error status only when the controller itself is broken or unreachable (UNAVAILABLE),
+  // or the call was cancelled / ran out of time.
+  virtual absl::StatusOr<ExecutionResult> ExecuteGrasp(const GraspDecision& decision,
+                                                       const CameraModel& camera,
+                                                       const cv::Mat& depth, const Zone& zone,
+                                                       const ExecutionCallbacks& callbacks,
+                                                       absl::Time deadline,
+                                                       const CancelToken& cancel) = 0;
+  // Moves the arm to its sleep pose (Algorithm 1: ArmSleep).
+  virtual absl::Status Sleep(absl::Time deadline, const CancelToken& cancel) = 0;
+  // Halts any motion at once. Callable from any thread, also while ExecuteGrasp runs.
+  virtual absl::Status Stop() = 0;
+};
+
+// The stages of one robot. All five must be set.
+struct RobotStages {
+  std::string robot_name;
+  std::shared_ptr<Camera> camera;
+  std::shared_ptr<Perception> perception;
+  std::shared_ptr<Reasoner> reasoner;
+  std::shared_ptr<Judger> judger;
+  std::shared_ptr<Controller> controller;
+
+  // INVALID_ARGUMENT naming the first empty field.
+  absl::Status Validate() const;
+};
+
+}  // namespace clasp::coordinator

@@ -1,0 +1,68 @@
+#pragma once
+// Events the closed loop emits after every step, streamed to clients (WatchTask) and persisted.
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "absl/time/time.h"
+#include "services/common/grasp.h"
+
+namespace clasp::coordinator {
+
+// The step an event reports.
+enum class EventStage {
+  kUnspecified = 0,
+  kTaskStarted,
+  kObjectStarted,  // sort-the-table: the loop begins on one more object
+  kCapture,
+  kPerceive,
+  kReason,
+  kPlaceTarget,
+  kExecute,      // the whole ExecuteGrasp call
+  kMotionPhase,  // one phase inside ExecuteGrasp
+  kJudge,
+  kPlacementCheck,  // Algorithm 1's PlacementOK
+  kObjectFinished,
+  kSpeculationDiscarded,  // ASYNC work computed ahead and thrown away as stale
+  kSleep,
+  kTaskFinished,
+};
+const char* EventStageName(EventStage stage);
+EventStage EventStageFromName(const std::string& name);
+
+struct TaskEvent {
+  int64_t sequence = 0;  // 1-based per task, assigned by the task manager; 0 before that
+  std::string task_id;
+  EventStage stage = EventStage::kUnspecified;
+  int object_index = 0;  // 1-based object within the task (always 1 for pick-and-place)
+  int attempt = 0;       // 1-based attempt of Algorithm 1; 0 outside the attempt loop
+  absl::Time start = absl::InfinitePast();
+  absl::Time end = absl::InfinitePast();
+  std::string inputs;    // short summary of what the step consumed
+  std::string decision;  // short summary of what the step decided (grasp, zone, outcome)
+  Verdict verdict = Verdict::kUnspecified;  // kJudge only
+  std::string rationale;
+  std::vector<std::string> image_ids;             // opaque frame references
+  absl::StatusCode code = absl::StatusCode::kOk;  // the step's status
+  std::string message;
+  bool speculative = false;  // computed ahead of need by the ASYNC policy
+};
+
+// Receives events as they happen. Emit may be called from several threads.
+class EventSink {
+ public:
+  virtual ~EventSink() = default;
+  virtual void Emit(TaskEvent event) = 0;
+};
+
+const char* VerdictName(Verdict verdict);
+
+// JSON round trip (times as Unix microseconds) for persistence. INVALID_ARGUMENT for text that
+// is not an event object.
+std::string TaskEventToJson(const TaskEvent& event);
+absl::StatusOr<TaskEvent> TaskEventFromJson(const std::string& json);
+
+}  // namespace clasp::coordinator

@@ -1,0 +1,9 @@
+# In-process fake stages shared by the coordinator tests and benchmark.
+clasp_library(clasp_coordinator_fakes
+  SOURCES fake_stages.cc
+  LIBS clasp_coordinator_core)
+
+clasp_test(coordinator_closed_loop_test
+  SOURCES closed_loop_test.cc
+  LIBS clasp_coordinator_core clasp_coordinator_fakes
+  TIMEOUT 120)
