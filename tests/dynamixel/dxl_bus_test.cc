@@ -147,6 +147,29 @@ TEST(DynamixelBus, SecondaryIdShadowFollowsRamWritesSilently) {
   EXPECT_EQ(t.emulator().ReadField(3, ct::kDriveMode, 1), 0u);
 }
 
+TEST(DynamixelBus, ShadowWithoutReversedDriveModeFightsItsPrimary) {
+  // Servo 3 is mounted mirrored to 2: following 2's goal without the reverse drive mode
+  // makes it push against 2, which the emulator reports as an overload on 3.
+  EmulatorOptions options;
+  options.time_constant = absl::Milliseconds(1);
+  EmulatorTransport t(options);
+  DynamixelBus bus(&t, FastBus());
+  ASSERT_THAT(bus.Write(3, ct::kSecondaryId, std::vector<uint8_t>{2}), IsOk());
+  // Goal tick 3000 (not the centre 2048, where mirrored goals coincide).
+  ASSERT_THAT(bus.Write(2, ct::kGoalPosition, std::vector<uint8_t>{0xB8, 0x0B, 0, 0}), IsOk());
+  ASSERT_THAT(bus.Write(2, ct::kTorqueEnable, std::vector<uint8_t>{1}), IsOk());
+  auto ping = bus.Ping(3);
+  ASSERT_THAT(ping, IsOk());
+  EXPECT_TRUE(HasAlert(ping->error));
+  auto hw = bus.Read(3, ct::kHardwareErrorStatus, 1);
+  ASSERT_THAT(hw, IsOk());
+  EXPECT_EQ(hw->data[0], kHwErrorOverload);
+  // Servo 2 itself is fine.
+  ping = bus.Ping(2);
+  ASSERT_THAT(ping, IsOk());
+  EXPECT_EQ(ping->error, 0);
+}
+
 TEST(DynamixelBus, StatusReturnLevelZeroAnswersPingOnly) {
   EmulatorTransport t({});
   DynamixelBus bus(&t, FastBus());

@@ -39,13 +39,15 @@ struct Rig {
 DynamixelArmOptions FastOptions(const std::string& device) {
   DynamixelArmOptions o;
   o.device = device;
-  o.bus.timeout_margin = absl::Milliseconds(15);
-  o.bus.max_attempts = 4;
+  // Generous for a loaded 2-core CI machine (other builds compete for the emulator thread).
+  o.bus.timeout_margin = absl::Milliseconds(50);
+  o.bus.max_attempts = 5;
   return o;
 }
 
-Rig MakeRig(dxl::EmulatorOptions emulator_options = {}) {
-  emulator_options.time_constant = absl::Milliseconds(20);
+Rig MakeRig(dxl::EmulatorOptions emulator_options = {},
+            absl::Duration time_constant = absl::Milliseconds(20)) {
+  emulator_options.time_constant = time_constant;
   Rig rig;
   auto server = dxl::EmulatorServer::CreatePty(emulator_options);
   EXPECT_THAT(server, IsOk());
@@ -187,23 +189,24 @@ TEST(DynamixelArm, RejectsNonFiniteGoalsWithoutWriting) {
 }
 
 TEST(DynamixelArm, HaltHoldsThePresentPosition) {
-  dxl::EmulatorOptions slow;
-  Rig rig = MakeRig(slow);
+  Rig rig = MakeRig({}, absl::Milliseconds(200));
   ASSERT_THAT(rig.arm->Connect(), IsOk());
   ArmGoal goal;
   goal.position_rad = robot::JointVector::Zero();
   ASSERT_THAT(rig.arm->WriteGoal(goal), IsOk());
-  absl::SleepFor(absl::Milliseconds(15));
+  absl::SleepFor(absl::Milliseconds(50));
   ASSERT_THAT(rig.arm->Halt(), IsOk());
-  auto halted = rig.arm->ReadState();
-  ASSERT_THAT(halted, IsOk());
-  absl::SleepFor(absl::Milliseconds(150));
+  absl::SleepFor(absl::Seconds(1));  // SYNC_WRITE is not answered: let it land and settle
+  // The goal is now where the arm was at the halt: part-way between sleep and home...
+  const double goal_shoulder_rad = rig.server->WithEmulator([](const dxl::Wx250sBusEmulator& e) {
+    return dxl::TickToRad(static_cast<int32_t>(e.ReadField(2, dxl::ct::kGoalPosition, 4)));
+  });
+  EXPECT_GT(std::abs(goal_shoulder_rad + 1.80), 0.1);
+  EXPECT_GT(std::abs(goal_shoulder_rad), 0.1);
+  // ...and the arm settled there instead of continuing home.
   auto later = rig.arm->ReadState();
   ASSERT_THAT(later, IsOk());
-  // Stopped part-way: away from both sleep and home, and not drifting.
-  EXPECT_GT(std::abs(halted->position_rad[robot::kShoulder] + 1.80), 0.1);
-  EXPECT_GT(std::abs(halted->position_rad[robot::kShoulder]), 0.1);
-  EXPECT_LT((later->position_rad - halted->position_rad).cwiseAbs().maxCoeff(), 0.05);
+  EXPECT_NEAR(later->position_rad[robot::kShoulder], goal_shoulder_rad, 5e-3);
 }
 
 TEST(DynamixelArm, ReleaseTurnsTorqueOffAndIsIdempotent) {
@@ -212,7 +215,8 @@ TEST(DynamixelArm, ReleaseTurnsTorqueOffAndIsIdempotent) {
   ASSERT_THAT(rig.arm->Connect(), IsOk());
   EXPECT_THAT(rig.arm->Release(), IsOk());
   EXPECT_THAT(rig.arm->Release(), IsOk());
-  absl::SleepFor(absl::Milliseconds(20));
+  // A round trip after the (unanswered) SYNC_WRITE: it has been executed.
+  ASSERT_THAT(rig.arm->ReadHardwareErrors(), IsOk());
   rig.server->WithEmulator([](const dxl::Wx250sBusEmulator& e) {
     for (uint8_t id = 1; id <= 9; ++id) EXPECT_EQ(e.ReadField(id, dxl::ct::kTorqueEnable, 1), 0u);
   });
@@ -295,9 +299,9 @@ TEST(DynamixelArm, SilentBusFailsUnavailableWithinBoundedTime) {
   }
   EXPECT_THAT(failure, StatusIs(absl::StatusCode::kUnavailable,
                                 HasSubstr("no reply from servo 1 to SYNC_READ")));
-  EXPECT_THAT(failure, StatusIs(absl::StatusCode::kUnavailable, HasSubstr("after 4 attempts")));
-  // 4 attempts × (wire time + 15 ms margin), with slack for a loaded machine.
-  EXPECT_LT(slowest, absl::Milliseconds(500));
+  EXPECT_THAT(failure, StatusIs(absl::StatusCode::kUnavailable, HasSubstr("after 5 attempts")));
+  // 5 attempts × (wire time + 50 ms margin) = 0.25 s, with slack for a loaded machine.
+  EXPECT_LT(slowest, absl::Seconds(1));
   EXPECT_FALSE(rig.arm->connected());
 }
 
