@@ -1,0 +1,195 @@
+#include "services/reasoner/constraint_predicates.h"
+
+#include <cmath>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+
+namespace clasp::reasoner {
+
+const char* PredicateName(Predicate p) {
+  switch (p) {
+    case Predicate::kTarget:
+      return "target";
+    case Predicate::kInImage:
+      return "in_image";
+    case Predicate::kCenterInMask:
+      return "center_in_mask";
+    case Predicate::kContactsOnBoundary:
+      return "contacts_on_boundary";
+    case Predicate::kWidthFeasible:
+      return "width_feasible";
+    case Predicate::kClearance:
+      return "clearance";
+    case Predicate::kInWorkspace:
+      return "in_workspace";
+    case Predicate::kZone:
+      return "zone";
+  }
+  return "unknown";
+}
+
+FootprintCheck CheckFootprint(const TargetView& view, const Eigen::Vector2d& contact_px,
+                              const Eigen::Vector2d& outward, const GripperConfig& gripper) {
+  FootprintCheck out;
+  const double mpp = view.metres_per_px;
+  const Eigen::Vector2d across(-outward.y(), outward.x());
+  const double reach_px = (0.5 * gripper.opening_margin_m + gripper.finger_thickness_m) / mpp;
+  const double half_w_px = 0.5 * gripper.finger_width_m / mpp;
+  // Pixels this close to the contact belong to the contact itself (staircase of the mask).
+  constexpr double kOwnBoundaryPx = 2.5;
+  const double required_depth_m =
+      view.top_depth_m + std::min(gripper.finger_insert_depth_m, 0.5 * view.height_m);
+  const cv::Mat& depth = view.scene->depth;
+  int samples = 0;
+  int blocked = 0;
+  // Sampled at half a pixel, half a pixel beyond the pad's edges, so no covered pixel is missed.
+  for (double s = 1.0; s <= reach_px + 0.5 + 1e-9; s += 0.5) {
+    for (double t = -half_w_px - 0.5; t <= half_w_px + 0.5 + 1e-9; t += 0.5) {
+      const Eigen::Vector2d p = contact_px + s * outward + t * across;
+      ++samples;
+      if (!view.InImage(p)) {
+        ++blocked;
+        continue;
+      }
+      const int r = static_cast<int>(p.y());
+      const int c = static_cast<int>(p.x());
+      out.min_neighbour_distance_px = std::min(
+          out.min_neighbour_distance_px, static_cast<double>(view.dist_others.at<float>(r, c)));
+      const bool own = view.mask.at<uint8_t>(r, c) != 0;
+      if (own && s <= kOwnBoundaryPx) continue;
+      const bool neighbour = view.others.at<uint8_t>(r, c) != 0;
+      out.neighbour_hits += neighbour ? 1 : 0;
+      bool hit = own || neighbour;
+      if (!hit && !depth.empty()) {
+        const float z = depth.at<float>(r, c);
+        hit = std::isfinite(z) && z < required_depth_m;
+      }
+      if (hit) ++blocked;
+    }
+  }
+  out.blocked_fraction = samples > 0 ? static_cast<double>(blocked) / samples : 1.0;
+  return out;
+}
+
+double MeasuredWidthM(const TargetView& view, const ImageGrasp& grasp) {
+  return (grasp.width_px() + 1.0) * view.metres_per_px;
+}
+
+std::vector<Violation> CheckDecision(const TargetView& view, const GraspDecision& d,
+                                     const ReasonerConfig& config) {
+  std::vector<Violation> v;
+  auto add = [&v](Predicate p, std::string msg) { v.push_back({p, std::move(msg)}); };
+  const ImageGrasp& g = d.grasp;
+  const Eigen::Vector2d c = g.center_px();
+  const bool finite = g.p1_px.allFinite() && g.p2_px.allFinite() && std::isfinite(d.width_m);
+  if (!finite) {
+    add(Predicate::kInImage, "contacts or width are not finite");
+    return v;
+  }
+  if (d.target_id != view.target->id) {
+    add(Predicate::kTarget,
+        absl::StrCat("target_id ", d.target_id, " is not the requested target ", view.target->id));
+  }
+  // In the image.
+  for (const auto& [name, p] :
+       {std::pair<const char*, Eigen::Vector2d>{"p1_px", g.p1_px}, {"p2_px", g.p2_px}}) {
+    if (!view.InImage(p)) {
+      add(Predicate::kInImage, absl::StrFormat("%s (%.1f, %.1f) is outside the %dx%d image", name,
+                                               p.x(), p.y(), view.width_px, view.height_px));
+    }
+  }
+  if (!v.empty() && v.back().predicate == Predicate::kInImage) return v;
+  // Centre in the mask, contacts on its boundary.
+  if (!view.InMask(c)) {
+    add(Predicate::kCenterInMask,
+        absl::StrFormat("centre (%.1f, %.1f) is outside the target's mask", c.x(), c.y()));
+  }
+  const double tol = config.predicates.contact_boundary_tol_px;
+  for (const auto& [name, p] :
+       {std::pair<const char*, Eigen::Vector2d>{"p1_px", g.p1_px}, {"p2_px", g.p2_px}}) {
+    const double dist = view.BoundaryDistancePx(p);
+    if (dist > tol) {
+      add(Predicate::kContactsOnBoundary,
+          absl::StrFormat(
+              "%s (%.1f, %.1f) is %.1f px from the mask boundary (tolerance %.1f px, %s)", name,
+              p.x(), p.y(), dist, tol, view.InMask(p) ? "inside" : "outside"));
+    }
+  }
+  // Width.
+  const GripperConfig& gr = config.gripper;
+  const double measured = MeasuredWidthM(view, g);
+  if (measured < gr.min_object_width_m || measured > gr.max_object_width_m) {
+    add(Predicate::kWidthFeasible,
+        absl::StrFormat("width between the contacts %.4f m is outside [%.3f, %.3f] m", measured,
+                        gr.min_object_width_m, gr.max_object_width_m));
+  } else if (d.width_m < gr.min_object_width_m || d.width_m > gr.max_object_width_m) {
+    add(Predicate::kWidthFeasible,
+        absl::StrFormat("width_m %.4f m is outside [%.3f, %.3f] m", d.width_m,
+                        gr.min_object_width_m, gr.max_object_width_m));
+  } else if (std::abs(d.width_m - measured) > config.predicates.width_consistency * measured) {
+    add(Predicate::kWidthFeasible,
+        absl::StrFormat("width_m %.4f m disagrees with the contacts' %.4f m", d.width_m, measured));
+  }
+  // Finger clearance on both sides.
+  if (g.width_px() > 1e-9) {
+    const Eigen::Vector2d dir = (g.p2_px - g.p1_px).normalized();
+    const FootprintCheck f1 = CheckFootprint(view, g.p1_px, -dir, gr);
+    const FootprintCheck f2 = CheckFootprint(view, g.p2_px, dir, gr);
+    const double worst = std::max(f1.blocked_fraction, f2.blocked_fraction);
+    if (f1.neighbour_hits + f2.neighbour_hits > 0) {
+      add(Predicate::kClearance,
+          absl::StrFormat("a finger footprint touches a neighbouring object (%d samples on the p1 "
+                          "side, %d on the p2 side)",
+                          f1.neighbour_hits, f2.neighbour_hits));
+    } else if (worst > config.predicates.max_blocked_fraction) {
+      add(Predicate::kClearance,
+          absl::StrFormat("finger footprint %.0f%% occupied (p1 side %.0f%%, p2 side %.0f%%, "
+                          "allowed %.0f%%)",
+                          100 * worst, 100 * f1.blocked_fraction, 100 * f2.blocked_fraction,
+                          100 * config.predicates.max_blocked_fraction));
+    }
+  }
+  // Reachable workspace: the centre's viewing ray on the table plane.
+  if (config.predicates.check_workspace) {
+    const auto p_B = PixelRayToBasePlane(view.scene->camera, c, 0.0);
+    const WorkspaceConfig& ws = config.workspace;
+    if (!p_B) {
+      add(Predicate::kInWorkspace, "the centre's viewing ray does not meet the table plane");
+    } else {
+      const double r = std::hypot(p_B->x(), p_B->y());
+      if (r < ws.min_radius_m || r > ws.max_radius_m || p_B->x() < ws.min_x_m ||
+          p_B->x() > ws.max_x_m || p_B->y() < ws.min_y_m || p_B->y() > ws.max_y_m) {
+        add(Predicate::kInWorkspace,
+            absl::StrFormat("centre at base (%.3f, %.3f) m, radius %.3f m, is outside the "
+                            "workspace (radius [%.2f, %.2f] m)",
+                            p_B->x(), p_B->y(), r, ws.min_radius_m, ws.max_radius_m));
+      }
+    }
+  }
+  // Zone.
+  if (!view.scene->zones.empty()) {
+    const Zone* zone = nullptr;
+    for (const Zone& z : view.scene->zones) {
+      if (z.name == d.zone) zone = &z;
+    }
+    if (zone == nullptr) {
+      add(Predicate::kZone, absl::StrCat("zone \"", d.zone, "\" is not one of the scene's zones"));
+    } else if (zone->category != d.category) {
+      add(Predicate::kZone,
+          absl::StrCat("zone \"", d.zone, "\" holds ", CategoryName(zone->category), ", not ",
+                       CategoryName(d.category)));
+    }
+  }
+  return v;
+}
+
+std::string DescribeViolations(const std::vector<Violation>& violations) {
+  std::string out;
+  for (const Violation& v : violations) {
+    absl::StrAppend(&out, out.empty() ? "" : "; ", PredicateName(v.predicate), ": ", v.message);
+  }
+  return out;
+}
+
+}  // namespace clasp::reasoner

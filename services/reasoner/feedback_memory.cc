@@ -1,0 +1,89 @@
+#include "services/reasoner/feedback_memory.h"
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "services/common/status_macros.h"
+
+namespace clasp::reasoner {
+namespace {
+
+const char* VerdictName(Verdict v) {
+  switch (v) {
+    case Verdict::kSuccess:
+      return "SUCCESS";
+    case Verdict::kAdjustmentNeeded:
+      return "ADJUSTMENT_NEEDED";
+    case Verdict::kObjectRemoved:
+      return "OBJECT_REMOVED";
+    case Verdict::kUnspecified:
+      break;
+  }
+  return "UNSPECIFIED";
+}
+
+Eigen::Vector2d MapPoint(const Eigen::Vector2d& p, const FailedAttempt& a, const TargetView& view,
+                         double sign) {
+  const Eigen::Vector2d q_m = a.frame.ToFrame(p) * a.metres_per_px;
+  return view.frame.FromFrame(sign * q_m / view.metres_per_px);
+}
+
+}  // namespace
+
+absl::Status FeedbackMemory::Record(const Scene& before, const GraspDecision& decision,
+                                    const Judgement& judgement) {
+  auto view = BuildTargetView(before, decision.target_id);
+  if (!view.ok()) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("decision.target_id: ", view.status().message()));
+  }
+  FailedAttempt a;
+  a.decision = decision;
+  if (a.decision.target_class == ObjectClass::kUnknown) {
+    a.decision.target_class = view->target->best_class;
+  }
+  a.judgement = judgement;
+  a.frame = view->frame;
+  a.metres_per_px = view->metres_per_px;
+  attempts_.push_back(std::move(a));
+  return absl::OkStatus();
+}
+
+std::vector<const FailedAttempt*> FeedbackMemory::AttemptsFor(const TargetView& view) const {
+  std::vector<const FailedAttempt*> out;
+  const ObjectClass cls = view.target->best_class;
+  for (const FailedAttempt& a : attempts_) {
+    const bool same = cls != ObjectClass::kUnknown ? a.decision.target_class == cls
+                                                   : a.decision.target_id == view.target->id;
+    if (same) out.push_back(&a);
+  }
+  return out;
+}
+
+std::vector<ImageGrasp> FeedbackMemory::MapInto(const FailedAttempt& a, const TargetView& view) {
+  std::vector<ImageGrasp> out;
+  for (const double sign : {1.0, -1.0}) {
+    ImageGrasp g;
+    g.p1_px = MapPoint(a.decision.grasp.p1_px, a, view, sign);
+    g.p2_px = MapPoint(a.decision.grasp.p2_px, a, view, sign);
+    out.push_back(g);
+  }
+  return out;
+}
+
+std::string FeedbackMemory::Describe() const {
+  std::string out;
+  for (size_t i = 0; i < attempts_.size(); ++i) {
+    const FailedAttempt& a = attempts_[i];
+    const ImageGrasp& g = a.decision.grasp;
+    absl::StrAppend(
+        &out, absl::StrFormat(
+                  "attempt %d on %s (id %d): p1=(%.1f, %.1f) p2=(%.1f, %.1f) width %.3f m "
+                  "-> %s: %s\n",
+                  static_cast<int>(i + 1), ObjectClassName(a.decision.target_class),
+                  a.decision.target_id, g.p1_px.x(), g.p1_px.y(), g.p2_px.x(), g.p2_px.y(),
+                  a.decision.width_m, VerdictName(a.judgement.verdict), a.judgement.rationale));
+  }
+  return out;
+}
+
+}  // namespace clasp::reasoner

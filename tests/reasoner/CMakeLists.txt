@@ -1,0 +1,2 @@
+clasp_test(reasoner_decision_json_test SOURCES decision_json_test.cc LIBS clasp_reasoner TIMEOUT 60)
+clasp_test(reasoner_analytic_test SOURCES analytic_planner_test.cc LIBS clasp_reasoner TIMEOUT 120)
