@@ -1,6 +1,7 @@
 # perception service: the pure library lives here; the gRPC adapter and main in grpc/.
 clasp_library(clasp_perception
-  SOURCES instruction.cc target_resolver.cc
+  SOURCES instruction.cc target_resolver.cc geometric_pathway.cc object_classifier.cc
+          semantic_pathway.cc perceiver.cc synthetic_scene.cc
   LIBS clasp_common absl::status absl::statusor absl::strings absl::str_format Eigen3::Eigen
        ${OpenCV_LIBS})
 

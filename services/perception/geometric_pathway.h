@@ -1,0 +1,126 @@
+#pragma once
+// Geometric pathway: table removal, instance segmentation and per-instance geometric
+// descriptors from RGB-D (or RGB only) of a calibrated top-down camera over a table whose
+// surface is the plane z = 0 of the base frame B.
+//
+//   depth ──► height above the table (plane from X_BC, or RANSAC-fitted) ──┐
+//   rgb ────► table colour model (RGB-only: learnt from the border) ───────┴► foreground
+//   foreground ─► cut at depth steps and colour (chromaticity) edges ─► components
+//              ─► cut pixels reassigned to the nearest component ─► instances
+//   instance ─► box, mask, area, centroids (pixel and B), principal axis, metric length,
+//               width, height, min-area rect, hull, width profile, dominant colours
+//
+// Zone markings (flat, < min_object_height_m) and the arm (taller than
+// max_object_height_m, and everything connected to it, or an exclusion mask) are ignored.
+
+#include <cstdint>
+#include <optional>
+#include <vector>
+
+#include "Eigen/Geometry"
+#include "absl/status/statusor.h"
+#include "opencv2/core.hpp"
+#include "services/common/camera.h"
+#include "services/common/scene.h"
+
+namespace clasp::perception {
+
+// The table plane in the camera frame C: height of a point above the table is
+// h(p_C) = normal_C · p_C + offset_m, with normal_C a unit vector pointing up (toward the
+// camera side), so offset_m is the camera's height above the table.
+struct TablePlane {
+  Eigen::Vector3d normal_C = Eigen::Vector3d(0, 0, -1);
+  double offset_m = 0.0;
+};
+
+// The plane z = 0 of B seen from a camera at X_BC.
+TablePlane TablePlaneFromExtrinsics(const Eigen::Isometry3d& X_BC);
+
+// A base frame for a camera without extrinsics: z along the plane's normal, origin at the
+// foot of the optical centre on the plane, x along the image's "up" (-y_C) projected onto
+// the plane. Used so that metric outputs remain meaningful.
+Eigen::Isometry3d BaseFrameFromPlane(const TablePlane& plane);
+
+struct RansacOptions {
+  int iterations = 200;
+  double inlier_threshold_m = 0.004;
+  int max_samples = 4000;  // valid depth pixels sampled (evenly strided) for the fit
+  std::uint64_t seed = 1;
+  double max_tilt_rad = 0.35;  // reject planes tilted further than this from the optical axis
+};
+
+// Fits the table plane to the depth image (CV_32FC1 metres) by RANSAC on a strided sample,
+// refined by least squares on the inliers. The table must be the dominant plane.
+// Errors: INVALID_ARGUMENT for a wrong type or too few (< 50) valid pixels; NOT_FOUND when no
+// plane within max_tilt_rad of facing the camera gathers 30% of the samples.
+absl::StatusOr<TablePlane> FitTablePlaneRansac(const cv::Mat& depth_m,
+                                               const PinholeIntrinsics& intrinsics,
+                                               const RansacOptions& options = {});
+
+// Height above the table per pixel (CV_32FC1, metres; NaN where depth is invalid), for a
+// CV_32FC1 depth image in metres along the optical axis (NaN, <= 0 or inf: invalid).
+cv::Mat HeightAboveTable(const cv::Mat& depth_m, const PinholeIntrinsics& intrinsics,
+                         const TablePlane& plane);
+
+// Appearance model of the table (and flat zone markings) for RGB-only segmentation: a set of
+// quantised RGB bins (16 levels a channel) that count as background.
+struct TableColourModel {
+  std::vector<std::uint8_t> background_bin;  // 4096 flags; empty = not learnt
+  bool learnt() const { return !background_bin.empty(); }
+};
+
+struct SegmentationOptions {
+  double min_object_height_m = 0.004;  // lower: table or zone marking (flat, ~3 mm)
+  double max_object_height_m = 0.30;   // higher: the arm; components touching it are dropped
+  double depth_jump_m = 0.015;         // neighbour height step that separates two instances
+  bool split_by_colour = true;         // also cut at chromaticity edges
+  double colour_edge_threshold = 0.10;  // chromaticity (r, g of r+g+b) difference for a cut
+  double min_area_m2 = 3.0e-4;         // smaller components are noise (absorbed or dropped)
+  int min_area_px = 8;
+  // RGB-only: components larger than this are zone markings / table; their dominant colour
+  // is learnt as background and the foreground recomputed.
+  double max_object_area_m2 = 0.05;
+  int profile_stations = 16;
+  int max_dominant_colours = 3;
+  // Height assumed for RGB-only projection onto the table (metres above z = 0).
+  double rgb_only_projection_height_m = 0.0;
+};
+
+// Per-pixel inputs shared by segmentation and description.
+struct FrameGeometry {
+  CameraModel camera;    // X_BC: camera in the base frame (given, or from BaseFrameFromPlane)
+  TablePlane plane;      // the table in C
+  cv::Mat height_m;      // CV_32FC1 height above the table, NaN invalid; empty: RGB only
+  cv::Mat depth_m;       // CV_32FC1 metres; empty: RGB only
+};
+
+// Learns the table colour model from the image border (outer 5%) and the dominant colours
+// (bins holding more than 12% of the image). `rgb` is CV_8UC3.
+TableColourModel LearnTableColourModel(const cv::Mat& rgb);
+
+// Foreground mask (CV_8UC1, 255 = object) from height (objects between the two height
+// limits, minus components touching the arm) or, when height is empty, from the colour
+// model (updating it with zone-marking colours, see max_object_area_m2). Pixels where
+// `exclusion_mask` (optional CV_8UC1) is non-zero are never foreground.
+cv::Mat ForegroundMask(const cv::Mat& rgb, const FrameGeometry& geometry,
+                       const SegmentationOptions& options, const cv::Mat& exclusion_mask,
+                       TableColourModel* colour_model);
+
+// Splits the foreground into instances: CV_32SC1 labels 0 (background) and 1..N.
+cv::Mat LabelInstances(const cv::Mat& rgb, const cv::Mat& foreground,
+                       const FrameGeometry& geometry, const SegmentationOptions& options,
+                       int* num_labels);
+
+// Fills every geometric field of an ObjectInstance (all but the class fields) for the
+// instance `mask` (CV_8UC1, non-zero inside, image size). Metric quantities use the depth
+// when present (3D points of the visible surface in B) and otherwise the ray through each
+// pixel cut with the plane z = rgb_only_projection_height_m. Errors: INVALID_ARGUMENT for an
+// empty mask.
+absl::StatusOr<ObjectInstance> DescribeInstance(const cv::Mat& mask, const cv::Mat& rgb,
+                                                const FrameGeometry& geometry,
+                                                const SegmentationOptions& options, int id);
+
+// The metric size of one pixel (metres) at the table's distance along the optical axis.
+double PixelSizeAtTable(const FrameGeometry& geometry);
+
+}  // namespace clasp::perception
