@@ -2,6 +2,8 @@
 
 #include <cmath>
 #include <cstring>
+#include <limits>
+#include <random>
 #include <set>
 #include <thread>
 
@@ -60,7 +62,8 @@ RenderedFrame MustRender(const std::vector<Shape>& shapes, const CameraModel& ca
 }
 
 TEST(RendererTest, OutputsHaveCameraSizeAndTypes) {
-  for (auto [w, h] : std::vector<std::pair<int, int>>{{1, 1}, {128, 128}, {640, 480}, {512, 512}}) {
+  for (auto [w, h] :
+       std::vector<std::pair<int, int>>{{1, 1}, {128, 128}, {640, 480}, {512, 512}, {4096, 3}}) {
     const CameraModel camera = OverheadCamera(w, h, {0.0, 0.0, 0.8});
     const RenderedFrame f = MustRender({Table()}, camera);
     ASSERT_EQ(f.rgb.rows, h);
@@ -375,6 +378,96 @@ TEST(RendererTest, SharedEdgesAreWatertightAndNotDoubleCounted) {
       }
     }
   }
+}
+
+// Analytic reference: depth (camera z) and shape index of the nearest box entered by the ray
+// through (u, v), by the slab method in each box's frame; index -1 when none.
+std::pair<double, int> RayCastBoxes(const std::vector<Shape>& boxes, const CameraModel& camera,
+                                    const Eigen::Vector2d& uv) {
+  // With ray direction d_C = (x/z, y/z, 1), the ray parameter equals the camera-frame depth.
+  const Eigen::Vector3d d_C = PixelToCamera(camera.intrinsics, uv, 1.0);
+  double best = std::numeric_limits<double>::infinity();
+  int best_index = -1;
+  for (size_t i = 0; i < boxes.size(); ++i) {
+    const Eigen::Isometry3d X_SC = boxes[i].X_BS.inverse() * camera.X_BC;
+    const Eigen::Vector3d o = X_SC.translation();
+    const Eigen::Vector3d d = X_SC.linear() * d_C;
+    double t_in = -std::numeric_limits<double>::infinity();
+    double t_out = std::numeric_limits<double>::infinity();
+    for (int a = 0; a < 3; ++a) {
+      const double h = 0.5 * boxes[i].box_size_m[a];
+      if (std::abs(d[a]) < 1e-15) {
+        if (std::abs(o[a]) > h) t_in = std::numeric_limits<double>::infinity();
+        continue;
+      }
+      double t0 = (-h - o[a]) / d[a], t1 = (h - o[a]) / d[a];
+      if (t0 > t1) std::swap(t0, t1);
+      t_in = std::max(t_in, t0);
+      t_out = std::min(t_out, t1);
+    }
+    if (t_in <= t_out && t_in > 0.0 && t_in < best) {
+      best = t_in;
+      best_index = static_cast<int>(i);
+    }
+  }
+  return {best, best_index};
+}
+
+TEST(RendererTest, RandomBoxScenesMatchAnalyticRayCasting) {
+  std::mt19937 rng(1234);
+  auto uniform = [&rng](double lo, double hi) {
+    return std::uniform_real_distribution<double>(lo, hi)(rng);
+  };
+  int compared = 0;
+  for (int scene = 0; scene < 12; ++scene) {
+    // A table and five randomly posed boxes around the origin.
+    std::vector<Shape> boxes = {Table()};
+    for (int b = 0; b < 5; ++b) {
+      Shape box = Box({uniform(0.03, 0.15), uniform(0.03, 0.15), uniform(0.03, 0.15)},
+                      {uniform(-0.15, 0.15), uniform(-0.15, 0.15), uniform(0.0, 0.12)}, 10 + b);
+      box.X_BS.linear() =
+          Eigen::Quaterniond(uniform(-1, 1), uniform(-1, 1), uniform(-1, 1), uniform(-1, 1))
+              .normalized()
+              .toRotationMatrix();
+      boxes.push_back(box);
+    }
+    // A camera 0.6-1.0 m away, above the table, looking near the origin.
+    const double azimuth = uniform(-kPi, kPi), elevation = uniform(0.3, 1.5);
+    const double range = uniform(0.6, 1.0);
+    const Eigen::Vector3d eye =
+        range * Eigen::Vector3d(std::cos(elevation) * std::cos(azimuth),
+                                std::cos(elevation) * std::sin(azimuth), std::sin(elevation));
+    CameraModel camera;
+    camera.intrinsics = IntrinsicsFromFov(160, 120, uniform(0.8, 1.3));
+    const Eigen::Vector3d target(uniform(-0.05, 0.05), uniform(-0.05, 0.05), 0.0);
+    camera.X_BC = LookAt(eye, target, Eigen::Vector3d(-std::sin(azimuth), std::cos(azimuth), 0));
+    const RenderedFrame f = MustRender(boxes, camera);
+
+    for (int r = 0; r < 120; ++r) {
+      for (int c = 0; c < 160; ++c) {
+        const Eigen::Vector2d uv = PixelCentre(c, r);
+        const auto [z, index] = RayCastBoxes(boxes, camera, uv);
+        // Compare away from silhouettes: the same surface 0.75 px around, and a depth slope
+        // that bounds the effect of snapping vertices to 1/256 px.
+        bool interior = index >= 0;
+        double slope = 0.0;
+        for (int k = 0; k < 4 && interior; ++k) {
+          const Eigen::Vector2d offset(k < 2 ? (k == 0 ? 0.75 : -0.75) : 0.0,
+                                       k >= 2 ? (k == 2 ? 0.75 : -0.75) : 0.0);
+          const auto [zn, in] = RayCastBoxes(boxes, camera, uv + offset);
+          interior = in == index;
+          slope = std::max(slope, std::abs(zn - z) / 0.75);
+        }
+        if (!interior) continue;
+        ++compared;
+        ASSERT_EQ(f.instance.at<int>(r, c), boxes[index].instance_id)
+            << scene << ": " << r << "," << c;
+        ASSERT_NEAR(f.depth.at<float>(r, c), z, 1e-4 + 0.01 * slope)
+            << scene << ": " << r << "," << c;
+      }
+    }
+  }
+  EXPECT_GT(compared, 12 * 160 * 120 / 2);
 }
 
 TEST(RendererTest, RejectsBadIntrinsicsNamingTheField) {

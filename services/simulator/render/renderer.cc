@@ -28,6 +28,8 @@ constexpr int kNumClipPlanes = 5;
 // Capacity of a clipped polygon (a triangle clipped by 5 planes has at most 8 vertices; the
 // margin absorbs rounding on nearly degenerate triangles).
 constexpr int kMaxPolygon = 24;
+// Per-thread buffers are kept between renders up to this many pixels (about 12 MB).
+constexpr size_t kMaxRetainedScratchPixels = size_t{1} << 20;
 
 // A vertex in the camera frame C with its shading intensity.
 struct CameraVertex {
@@ -576,6 +578,10 @@ absl::Status Renderer::RenderInto(const std::vector<Shape>& shapes, const Camera
       }
     }
   }
+
+  // Keep the per-thread buffers warm for camera-sized frames, but do not pin the memory of
+  // occasional huge ones (a 4096 × 4096 frame needs 200 MB of scratch).
+  if (num_pixels > kMaxRetainedScratchPixels) scratch = Scratch{};
 
   // Optional sensor noise, seeded so that renders stay reproducible.
   if (options.rgb_noise_stddev > 0.0 || options.depth_noise_stddev_m > 0.0) {
