@@ -4,3 +4,4 @@ clasp_library(clasp_common
   LIBS absl::status absl::statusor absl::strings Eigen3::Eigen ${OpenCV_LIBS})
 
 add_subdirectory(robot)
+add_subdirectory(grpc)

@@ -1,0 +1,82 @@
+#pragma once
+// Translations between the pure domain types (Eigen, OpenCV, services/common/*.h) and the
+// clasp.v1 protos. Every From* validates what it reads and returns INVALID_ARGUMENT naming
+// the field (`field` is the path used in the message, e.g. "frame.depth").
+
+#include <string>
+
+#include "Eigen/Geometry"
+#include "absl/status/statusor.h"
+#include "clasp/v1/common.pb.h"
+#include "opencv2/core.hpp"
+#include "services/common/camera.h"
+#include "services/common/grasp.h"
+#include "services/common/robot/wx250s.h"
+#include "services/common/scene.h"
+
+namespace clasp {
+
+// Largest image side accepted anywhere.
+inline constexpr int kMaxImageSidePx = 4096;
+
+// --- Images ---------------------------------------------------------------------------
+// Colour: CV_8UC3 in RGB order. Grey: CV_8UC1. Depth: CV_32FC1 metres (NaN invalid).
+// Instance ids: CV_32SC1.
+
+// Encodes a CV_8UC3 (RGB) or CV_8UC1 image as PNG (or raw when `raw` is true).
+absl::StatusOr<v1::Image> ToProtoImage(const cv::Mat& image, bool raw = false);
+// Decodes PNG, JPEG, RGB8 or MONO8 into CV_8UC3 RGB (grey is expanded to three channels).
+absl::StatusOr<cv::Mat> FromProtoColorImage(const v1::Image& image, const std::string& field);
+
+// Depth in metres as FLOAT32 raw bytes (lossless; NaN kept).
+v1::Image ToProtoDepth(const cv::Mat& depth_m);
+// Accepts FLOAT32 metres, UINT16 millimetres, or 16-bit PNG millimetres (0 -> NaN).
+absl::StatusOr<cv::Mat> FromProtoDepth(const v1::Image& image, const std::string& field);
+
+v1::Image ToProtoInstanceIds(const cv::Mat& ids);
+absl::StatusOr<cv::Mat> FromProtoInstanceIds(const v1::Image& image, const std::string& field);
+
+// --- Geometry -------------------------------------------------------------------------
+v1::Pose ToProtoPose(const Eigen::Isometry3d& X);
+absl::StatusOr<Eigen::Isometry3d> FromProtoPose(const v1::Pose& pose, const std::string& field);
+
+v1::CameraInfo ToProtoCamera(const CameraModel& camera);
+absl::StatusOr<CameraModel> FromProtoCamera(const v1::CameraInfo& camera, const std::string& field);
+
+// --- Masks: COCO RLE (column-major, size = [h, w], counts start with zeros) ------------
+v1::RleMask ToProtoRle(const cv::Mat& mask);
+absl::StatusOr<cv::Mat> FromProtoRle(const v1::RleMask& rle, const std::string& field);
+
+// --- Scene, decisions, verdicts -------------------------------------------------------
+v1::Zone ToProtoZone(const Zone& zone);
+absl::StatusOr<Zone> FromProtoZone(const v1::Zone& zone, const std::string& field);
+
+v1::Category ToProtoCategory(Category c);
+Category FromProtoCategory(v1::Category c);
+
+absl::StatusOr<v1::ObjectDescriptor> ToProtoObject(const ObjectInstance& object);
+absl::StatusOr<ObjectInstance> FromProtoObject(const v1::ObjectDescriptor& object, int width_px,
+                                               int height_px, const std::string& field);
+
+// A scene with its frame (rgb PNG, depth FLOAT32) and objects.
+absl::StatusOr<v1::Scene> ToProtoScene(const Scene& scene);
+absl::StatusOr<Scene> FromProtoScene(const v1::Scene& scene, const std::string& field);
+
+// The frame part alone (rgb, optional depth, camera); the rgb is required.
+absl::StatusOr<Scene> FromProtoFrame(const v1::Frame& frame, const std::string& field);
+absl::StatusOr<v1::Frame> ToProtoFrame(const cv::Mat& rgb, const cv::Mat& depth_m,
+                                       const CameraModel& camera);
+
+v1::GraspDecision ToProtoDecision(const GraspDecision& decision);
+absl::StatusOr<GraspDecision> FromProtoDecision(const v1::GraspDecision& decision,
+                                                const std::string& field);
+
+v1::Judgement ToProtoJudgement(const Judgement& judgement);
+Judgement FromProtoJudgement(const v1::Judgement& judgement);
+
+// Joint vectors: exactly six finite values, else INVALID_ARGUMENT.
+absl::StatusOr<robot::JointVector> FromProtoJoints(const google::protobuf::RepeatedField<double>& q,
+                                                   const std::string& field);
+void ToProtoJoints(const robot::JointVector& q, google::protobuf::RepeatedField<double>* out);
+
+}  // namespace clasp

@@ -1,0 +1,85 @@
+#pragma once
+// Server bootstrap shared by every CLASP binary: flags, logging, a gRPC server with the
+// health service (per-service status) and reflection, and graceful shutdown on SIGINT /
+// SIGTERM with a drain deadline.
+
+#include <memory>
+#include <string>
+
+#include <vector>
+
+#include "absl/status/status.h"
+#include "absl/time/time.h"
+#include "grpcpp/grpcpp.h"
+
+namespace clasp {
+
+// Largest gRPC message accepted or sent by CLASP servers and clients (raised deliberately
+// from gRPC's 4 MiB: scenes with 512x512 depth and masks can exceed it).
+inline constexpr int kMaxGrpcMessageBytes = 64 * 1024 * 1024;
+
+struct ServerOptions {
+  std::string host = "127.0.0.1";
+  int port = 0;  // 0 = pick a free port
+  absl::Duration drain_timeout = absl::Seconds(5);
+};
+
+// Parses the command line (absl flags; --help, --flagfile); unknown flags or an unreadable
+// flag file print a one-line error and exit(1). Then sets up logging from --log_level (or
+// SPDLOG_LEVEL) and --log_json. Returns positional arguments.
+std::vector<char*> InitBinary(int argc, char** argv, const std::string& service_name,
+                              const std::string& usage);
+
+// ServerOptions from the common flags (--host, --drain_timeout) and the given port.
+ServerOptions ServerOptionsFromFlags(int port);
+
+// Blocks SIGINT and SIGTERM in the calling thread and in every thread it creates later, so
+// that WaitForTerminationSignal() receives them. Call at the top of main().
+void BlockTerminationSignals();
+
+// Waits until SIGINT or SIGTERM arrives (after BlockTerminationSignals); returns it.
+int WaitForTerminationSignal();
+
+// A gRPC server hosting one or more services, with health and reflection.
+class GrpcServer {
+ public:
+  explicit GrpcServer(ServerOptions options);
+  ~GrpcServer();
+  GrpcServer(const GrpcServer&) = delete;
+  GrpcServer& operator=(const GrpcServer&) = delete;
+
+  // Registers a service before Start(). `full_name` (e.g. "clasp.v1.SimulatorService") is
+  // the name its health status is reported under. The service must outlive the server.
+  void AddService(grpc::Service* service, std::string full_name);
+
+  // Binds and starts serving; every added service reports SERVING. UNAVAILABLE naming the
+  // address when it cannot bind (e.g. the port is in use).
+  absl::Status Start();
+
+  // The bound port (useful with port 0), and "host:port".
+  int port() const { return bound_port_; }
+  std::string address() const;
+
+  // An in-process channel to this server (no network hop).
+  std::shared_ptr<grpc::Channel> InProcessChannel();
+
+  // Marks every service NOT_SERVING, stops accepting calls and waits for in-flight calls
+  // up to the drain timeout, then cancels the rest. Idempotent.
+  void Shutdown();
+
+ private:
+  ServerOptions options_;
+  std::vector<std::pair<grpc::Service*, std::string>> services_;
+  std::unique_ptr<grpc::Server> server_;
+  int bound_port_ = 0;
+  bool shut_down_ = false;
+};
+
+// Serves until SIGINT/SIGTERM, then shuts down with the drain deadline. Returns the exit
+// code for main(): 0 after a clean shutdown.
+int ServeUntilSignal(GrpcServer& server, const std::string& service_name);
+
+// A client channel with CLASP's message-size limits.
+std::shared_ptr<grpc::Channel> MakeChannel(const std::string& address);
+
+}  // namespace clasp

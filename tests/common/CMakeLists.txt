@@ -1,0 +1,3 @@
+clasp_test(common_test
+  SOURCES camera_test.cc status_conversion_test.cc proto_conversions_test.cc
+  LIBS clasp_grpc_common)

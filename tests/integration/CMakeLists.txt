@@ -1,0 +1,12 @@
+# Integration tests: service binaries as real processes on free localhost ports.
+add_library(clasp_test_subprocess STATIC subprocess.cc)
+target_include_directories(clasp_test_subprocess PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(clasp_test_subprocess PUBLIC absl::time)
+clasp_warnings(clasp_test_subprocess)
+
+clasp_test(service_binaries_test
+  SOURCES service_binaries_test.cc
+  LIBS clasp_test_subprocess clasp_proto clasp_probe_proto)
+target_compile_options(service_binaries_test PRIVATE -Wno-error)
+add_dependencies(service_binaries_test clasp-simulator clasp-controller clasp-perception
+  clasp-reasoner clasp-judger clasp-coordinator clasp-stack clasp-health-probe)
