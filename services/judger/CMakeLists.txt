@@ -1,5 +1,10 @@
 # judger service: the pure library lives here; the gRPC adapter and main in grpc/.
 
+clasp_library(clasp_judger
+  SOURCES judger.cc
+  LIBS clasp_common absl::status absl::statusor absl::strings absl::str_format Eigen3::Eigen
+       ${OpenCV_LIBS})
+
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/grpc/CMakeLists.txt)
   add_subdirectory(grpc)
 endif()

@@ -8,6 +8,8 @@ clasp_library(clasp_reasoner
     constraint_predicates.cc
     feedback_memory.cc
     analytic_planner.cc
+    chat_client.cc
+    reasoner.cc
   LIBS clasp_common absl::status absl::statusor absl::strings absl::str_format absl::time
        Eigen3::Eigen ${OpenCV_LIBS} nlohmann_json::nlohmann_json CURL::libcurl Threads::Threads)
 
