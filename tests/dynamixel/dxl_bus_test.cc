@@ -90,8 +90,7 @@ TEST(DynamixelBus, ReadWriteAndAccessRules) {
   const std::vector<uint8_t> on = {1};
   ASSERT_THAT(bus.Write(6, ct::kTorqueEnable, on), IsOk());
   EXPECT_THAT(bus.Write(6, ct::kOperatingMode, std::vector<uint8_t>{3}),
-              StatusIs(absl::StatusCode::kFailedPrecondition,
-                       HasSubstr("servo 6: access error")));
+              StatusIs(absl::StatusCode::kFailedPrecondition, HasSubstr("servo 6: access error")));
   // Read-only fields and invalid values.
   EXPECT_THAT(bus.Write(6, ct::kPresentPosition, std::vector<uint8_t>{0, 0, 0, 0}),
               StatusIs(absl::StatusCode::kFailedPrecondition, HasSubstr("access error")));
@@ -208,8 +207,7 @@ TEST(DynamixelBus, GivesUpAfterBoundedAttempts) {
   EmulatorTransport t(options);
   DynamixelBus bus(&t, FastBus());
   const absl::Time start = absl::Now();
-  EXPECT_THAT(bus.Ping(1), StatusIs(absl::StatusCode::kUnavailable,
-                                    HasSubstr("CRC mismatch")));
+  EXPECT_THAT(bus.Ping(1), StatusIs(absl::StatusCode::kUnavailable, HasSubstr("CRC mismatch")));
   EXPECT_THAT(bus.Ping(1), StatusIs(absl::StatusCode::kUnavailable, HasSubstr("after 3 attempts")));
   EXPECT_LT(absl::Now() - start, absl::Seconds(1));
   EXPECT_EQ(bus.stats().crc_errors, 6);

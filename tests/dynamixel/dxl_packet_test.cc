@@ -28,8 +28,9 @@ TEST(Crc16, ManualPingExample) {
   const Bytes head = {0xFF, 0xFF, 0xFD, 0x00, 0x01, 0x03, 0x00, 0x01};
   EXPECT_EQ(Crc16(head), 0x4E19);
   // Incremental computation gives the same result.
-  EXPECT_EQ(Crc16(Bytes(head.begin() + 4, head.end()), Crc16(Bytes(head.begin(), head.begin() + 4))),
-            0x4E19);
+  EXPECT_EQ(
+      Crc16(Bytes(head.begin() + 4, head.end()), Crc16(Bytes(head.begin(), head.begin() + 4))),
+      0x4E19);
 }
 
 TEST(EncodeInstruction, PingMatchesManual) {
@@ -132,8 +133,8 @@ TEST(StatusErrorToStatus, EveryErrorNumberAndTheAlert) {
 
 TEST(SyncPackets, SyncReadLayout) {
   const Bytes ids = {1, 2, 4};
-  auto bytes = EncodeInstruction(kBroadcastId, Instruction::kSyncRead,
-                                 SyncReadParams(126, 10, ids));
+  auto bytes =
+      EncodeInstruction(kBroadcastId, Instruction::kSyncRead, SyncReadParams(126, 10, ids));
   ASSERT_TRUE(bytes.ok());
   // FE, LEN = 4 + 3 ids + 3 = 10, 0x82, ADDR 126, LEN 10, ids.
   EXPECT_THAT(Bytes(bytes->begin() + 4, bytes->end() - 2),
@@ -266,7 +267,8 @@ TEST(ServoMap, TickConversionAndMap) {
   for (uint8_t id = 1; id <= 9; ++id) EXPECT_EQ(Wx250sServos()[id - 1].id, id);
   EXPECT_EQ(FindServo(3)->secondary_id, 2);
   EXPECT_EQ(FindServo(5)->secondary_id, 4);
-  for (uint8_t id : {3, 5, 7}) EXPECT_TRUE(FindServo(id)->drive_mode & kDriveModeReverse) << int(id);
+  for (uint8_t id : {3, 5, 7})
+    EXPECT_TRUE(FindServo(id)->drive_mode & kDriveModeReverse) << int(id);
   for (uint8_t id : {1, 2, 4, 6, 8}) EXPECT_FALSE(FindServo(id)->drive_mode & kDriveModeReverse);
   EXPECT_EQ(FindServo(9)->operating_mode, kOperatingModePwm);
   EXPECT_EQ(FindServo(8)->model_number, kModelXl430W250);

@@ -152,7 +152,8 @@ TEST(DynamixelArm, GripperOpensAndCloses) {
   // At the end of travel the opening PWM is dropped.
   EXPECT_EQ(rig.server->WithEmulator([](const dxl::Wx250sBusEmulator& e) {
     return e.ReadField(9, dxl::ct::kGoalPwm, 2);
-  }), 0u);
+  }),
+            0u);
 
   auto closed = drive(GripperCommand::Mode::kClose, 1.0);
   ASSERT_THAT(closed, IsOk());
@@ -160,7 +161,8 @@ TEST(DynamixelArm, GripperOpensAndCloses) {
   // Full effort squeezes with close_pwm_max.
   EXPECT_EQ(rig.server->WithEmulator([](const dxl::Wx250sBusEmulator& e) {
     return static_cast<int16_t>(e.ReadField(9, dxl::ct::kGoalPwm, 2));
-  }), -350);
+  }),
+            -350);
   // The arm joints did not move meanwhile.
   EXPECT_LT((closed->position_rad - start->position_rad).cwiseAbs().maxCoeff(), 2e-3);
 }
@@ -309,16 +311,15 @@ TEST(DynamixelArm, NoServosAnsweringNamesTheFirstServo) {
   dxl::EmulatorOptions faults;
   faults.silent_after = absl::ZeroDuration();
   Rig rig = MakeRig(faults);
-  EXPECT_THAT(rig.arm->Connect(),
-              StatusIs(absl::StatusCode::kUnavailable,
-                       HasSubstr("servo 1 (waist) did not answer PING")));
+  EXPECT_THAT(rig.arm->Connect(), StatusIs(absl::StatusCode::kUnavailable,
+                                           HasSubstr("servo 1 (waist) did not answer PING")));
 }
 
 TEST(DynamixelArm, MissingAndBusyPorts) {
   DynamixelArmOptions o;
   o.device = "/dev/clasp-no-such-tty";
-  EXPECT_THAT(DynamixelArm::Open(o), StatusIs(absl::StatusCode::kNotFound,
-                                              HasSubstr("/dev/clasp-no-such-tty")));
+  EXPECT_THAT(DynamixelArm::Open(o),
+              StatusIs(absl::StatusCode::kNotFound, HasSubstr("/dev/clasp-no-such-tty")));
   o.baud = 12345;
   EXPECT_THAT(DynamixelArm::Open(o),
               StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("baud rate 12345")));
@@ -328,8 +329,9 @@ TEST(DynamixelArm, MissingAndBusyPorts) {
   EXPECT_THAT(second, StatusIs(absl::StatusCode::kUnavailable,
                                HasSubstr(rig.server->device_path() + " is busy")));
   // Not a terminal.
-  EXPECT_THAT(dxl::SerialPort::Open("/dev/null", 1'000'000),
-              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("/dev/null is not a terminal")));
+  EXPECT_THAT(
+      dxl::SerialPort::Open("/dev/null", 1'000'000),
+      StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("/dev/null is not a terminal")));
 }
 
 }  // namespace

@@ -94,10 +94,9 @@ absl::StatusOr<std::vector<ServoReply>> DynamixelBus::Transact(const PacketBuild
           return absl::Status(e.code(), absl::StrCat(what, " rejected: ", e.message()));
         }
         if (reply.data.size() != data_length) {
-          return absl::InternalError(absl::StrCat(what, " reply from servo ",
-                                                  static_cast<int>(reply.id), " has ",
-                                                  reply.data.size(), " data bytes, expected ",
-                                                  data_length));
+          return absl::InternalError(
+              absl::StrCat(what, " reply from servo ", static_cast<int>(reply.id), " has ",
+                           reply.data.size(), " data bytes, expected ", data_length));
         }
         got[reply.id] = std::move(reply);
         ++received;
@@ -114,8 +113,8 @@ absl::StatusOr<std::vector<ServoReply>> DynamixelBus::Transact(const PacketBuild
           }
         }
         last_error = absl::StrFormat(
-            "no reply from servo %d to %s within %.1f ms (%d of %d replies%s)", first_missing,
-            what, absl::ToDoubleMilliseconds(timeout), received, missing.size(),
+            "no reply from servo %d to %s within %.1f ms (%d of %d replies%s)", first_missing, what,
+            absl::ToDoubleMilliseconds(timeout), received, missing.size(),
             last_error.empty() ? "" : absl::StrCat("; last error: ", last_error));
         break;
       }

@@ -47,10 +47,10 @@ struct PingReply {
 
 // Counters since construction.
 struct BusStats {
-  int64_t transactions = 0;      // calls made (each may take several attempts)
-  int64_t retries = 0;           // attempts beyond the first
-  int64_t timeouts = 0;          // attempts that ran out of time
-  int64_t crc_errors = 0;        // replies dropped for a bad CRC (or servo error 3)
+  int64_t transactions = 0;  // calls made (each may take several attempts)
+  int64_t retries = 0;       // attempts beyond the first
+  int64_t timeouts = 0;      // attempts that ran out of time
+  int64_t crc_errors = 0;    // replies dropped for a bad CRC (or servo error 3)
   int64_t bytes_written = 0;
   int64_t bytes_read = 0;
 };
@@ -105,8 +105,8 @@ class DynamixelBus {
   // Sends build(ids) and collects one status packet per ID, each with `data_length` data
   // bytes; each retry sends build(ids still missing). Replies are returned in `ids` order.
   absl::StatusOr<std::vector<ServoReply>> Transact(const PacketBuilder& build,
-                                                   std::span<const uint8_t> ids,
-                                                   size_t data_length, uint8_t instruction);
+                                                   std::span<const uint8_t> ids, size_t data_length,
+                                                   uint8_t instruction);
   absl::Status Send(const std::vector<uint8_t>& packet);
 
   Transport* transport_;

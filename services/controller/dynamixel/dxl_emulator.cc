@@ -196,7 +196,9 @@ void Wx250sBusEmulator::RefreshPresent(EmulatedServo& s) {
   const bool pwm_mode = s.table[ct::kOperatingMode] == kOperatingModePwm;
   // Emulated effort: proportional to the position error (PWM mode: to the PWM command).
   const double pwm = static_cast<int16_t>(Get(s.table, ct::kGoalPwm, 2));
-  const double effort = !torque ? 0.0 : pwm_mode ? pwm * 0.5 : std::clamp(error * 2.0, -800.0, 800.0);
+  const double effort = !torque    ? 0.0
+                        : pwm_mode ? pwm * 0.5
+                                   : std::clamp(error * 2.0, -800.0, 800.0);
   Put(s.table, ct::kPresentCurrent, 2, std::lround(effort));
   Put(s.table, ct::kPresentPwm, 2, std::lround(torque ? (pwm_mode ? pwm : effort) : 0.0));
   const double threshold = Get(s.table, 24, 4);
@@ -323,10 +325,10 @@ uint8_t Wx250sBusEmulator::ApplyWrite(EmulatedServo& s, uint16_t address,
   };
   const uint8_t mode = next[ct::kOperatingMode];
   if (touched(ct::kOperatingMode, 1)) {
-    const bool ok = s.model_number == kModelXm430W350
-                        ? (mode == 0 || mode == 1 || mode == 3 || mode == 4 || mode == 5 ||
-                           mode == 16)
-                        : (mode == 1 || mode == 3 || mode == 4 || mode == 16);
+    const bool ok =
+        s.model_number == kModelXm430W350
+            ? (mode == 0 || mode == 1 || mode == 3 || mode == 4 || mode == 5 || mode == 16)
+            : (mode == 1 || mode == 3 || mode == 4 || mode == 16);
     if (!ok) return kErrDataRange;
   }
   if (touched(ct::kTorqueEnable, 1) && next[ct::kTorqueEnable] > 1) return kErrDataRange;
@@ -387,7 +389,8 @@ std::vector<uint8_t> Wx250sBusEmulator::Handle(const RawPacket& packet, absl::Ti
           Reply(out, *s, ErrorByte(*s, kErrDataRange), {});
           continue;
         }
-        Reply(out, *s, ErrorByte(*s, 0), std::span<const uint8_t>(s->table).subspan(address, length));
+        Reply(out, *s, ErrorByte(*s, 0),
+              std::span<const uint8_t>(s->table).subspan(address, length));
       }
       return out;
     }
@@ -450,7 +453,8 @@ std::vector<uint8_t> Wx250sBusEmulator::Handle(const RawPacket& packet, absl::Ti
           break;
         }
         if (answer) {
-          Reply(out, s, ErrorByte(s, 0), std::span<const uint8_t>(s.table).subspan(address, length));
+          Reply(out, s, ErrorByte(s, 0),
+                std::span<const uint8_t>(s.table).subspan(address, length));
         }
         break;
       }
@@ -459,7 +463,8 @@ std::vector<uint8_t> Wx250sBusEmulator::Handle(const RawPacket& packet, absl::Ti
           if (answer) Reply(out, s, ErrorByte(s, kErrDataLength), {});
           break;
         }
-        const uint8_t err = ApplyWrite(s, ReadLe16(params, 0), params.subspan(2), !own && secondary);
+        const uint8_t err =
+            ApplyWrite(s, ReadLe16(params, 0), params.subspan(2), !own && secondary);
         if (answer) Reply(out, s, ErrorByte(s, err), {});
         break;
       }
@@ -484,7 +489,10 @@ std::vector<uint8_t> Wx250sBusEmulator::Handle(const RawPacket& packet, absl::Ti
 
 EmulatorServer::EmulatorServer(int fd, int slave_fd, std::string path,
                                const EmulatorOptions& options)
-    : fd_(fd), slave_fd_(slave_fd), device_path_(std::move(path)), options_(options),
+    : fd_(fd),
+      slave_fd_(slave_fd),
+      device_path_(std::move(path)),
+      options_(options),
       emulator_(options) {}
 
 absl::StatusOr<std::unique_ptr<EmulatorServer>> EmulatorServer::CreatePty(
@@ -555,8 +563,7 @@ absl::Status EmulatorServer::Serve(const std::atomic<bool>& stop) {
   PacketParser parser;
   std::array<uint8_t, 1024> buffer;
   while (!stop) {
-    absl::StatusOr<size_t> n =
-        ReadSomeFd(fd_, buffer, absl::Milliseconds(10), device_path_);
+    absl::StatusOr<size_t> n = ReadSomeFd(fd_, buffer, absl::Milliseconds(10), device_path_);
     if (!n.ok()) {
       // A pty master reports EIO/hang-up while no client holds the slave: wait and retry.
       if (slave_fd_ >= 0) {

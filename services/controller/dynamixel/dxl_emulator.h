@@ -47,18 +47,18 @@ struct EmulatorOptions {
 
 // Counters for tests and logs.
 struct EmulatorStats {
-  int64_t packets = 0;          // instruction packets decoded
-  int64_t replies = 0;          // status packets sent
-  int64_t dropped = 0;          // status packets dropped by fault injection
-  int64_t corrupted = 0;        // status packets sent with a bad CRC
+  int64_t packets = 0;    // instruction packets decoded
+  int64_t replies = 0;    // status packets sent
+  int64_t dropped = 0;    // status packets dropped by fault injection
+  int64_t corrupted = 0;  // status packets sent with a bad CRC
 };
 
 // One emulated servo: its control table and motion state.
 struct EmulatedServo {
-  uint8_t primary_id = 0;        // its ID at power-up (the table's ID field may be changed)
+  uint8_t primary_id = 0;  // its ID at power-up (the table's ID field may be changed)
   uint16_t model_number = 0;
   std::array<uint8_t, ct::kTableSize> table{};
-  double position_tick = 2048;   // logical (after drive-mode direction), fractional
+  double position_tick = 2048;  // logical (after drive-mode direction), fractional
   double velocity_tick_s = 0;
   bool hardware_error_raised = false;
   uint8_t id() const { return table[ct::kId]; }

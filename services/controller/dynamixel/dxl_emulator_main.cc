@@ -57,10 +57,9 @@ int main(int argc, char** argv) {
   }
 
   const std::string device = absl::GetFlag(FLAGS_device);
-  auto server = device.empty()
-                    ? clasp::dynamixel::EmulatorServer::CreatePty(options)
-                    : clasp::dynamixel::EmulatorServer::OpenDevice(
-                          device, absl::GetFlag(FLAGS_baud), options);
+  auto server = device.empty() ? clasp::dynamixel::EmulatorServer::CreatePty(options)
+                               : clasp::dynamixel::EmulatorServer::OpenDevice(
+                                     device, absl::GetFlag(FLAGS_baud), options);
   if (!server.ok()) {
     std::cerr << "clasp-dxl-emulator: " << server.status() << "\n";
     return 1;

@@ -35,20 +35,34 @@ bool IsStuffRun(std::span<const uint8_t> bytes, size_t i) {
 
 std::string InstructionName(uint8_t instruction) {
   switch (static_cast<Instruction>(instruction)) {
-    case Instruction::kPing: return "PING";
-    case Instruction::kRead: return "READ";
-    case Instruction::kWrite: return "WRITE";
-    case Instruction::kRegWrite: return "REG_WRITE";
-    case Instruction::kAction: return "ACTION";
-    case Instruction::kFactoryReset: return "FACTORY_RESET";
-    case Instruction::kReboot: return "REBOOT";
-    case Instruction::kClear: return "CLEAR";
-    case Instruction::kStatus: return "STATUS";
-    case Instruction::kSyncRead: return "SYNC_READ";
-    case Instruction::kSyncWrite: return "SYNC_WRITE";
-    case Instruction::kFastSyncRead: return "FAST_SYNC_READ";
-    case Instruction::kBulkRead: return "BULK_READ";
-    case Instruction::kBulkWrite: return "BULK_WRITE";
+    case Instruction::kPing:
+      return "PING";
+    case Instruction::kRead:
+      return "READ";
+    case Instruction::kWrite:
+      return "WRITE";
+    case Instruction::kRegWrite:
+      return "REG_WRITE";
+    case Instruction::kAction:
+      return "ACTION";
+    case Instruction::kFactoryReset:
+      return "FACTORY_RESET";
+    case Instruction::kReboot:
+      return "REBOOT";
+    case Instruction::kClear:
+      return "CLEAR";
+    case Instruction::kStatus:
+      return "STATUS";
+    case Instruction::kSyncRead:
+      return "SYNC_READ";
+    case Instruction::kSyncWrite:
+      return "SYNC_WRITE";
+    case Instruction::kFastSyncRead:
+      return "FAST_SYNC_READ";
+    case Instruction::kBulkRead:
+      return "BULK_READ";
+    case Instruction::kBulkWrite:
+      return "BULK_WRITE";
   }
   return absl::StrFormat("0x%02X", instruction);
 }
@@ -89,7 +103,8 @@ absl::StatusOr<std::vector<uint8_t>> UnstuffBytes(std::span<const uint8_t> bytes
 
 absl::StatusOr<std::vector<uint8_t>> EncodePacket(const RawPacket& packet) {
   if (packet.id == 0xFF || packet.id == 0xFD) {
-    return absl::InvalidArgumentError(absl::StrCat("packet id ", static_cast<int>(packet.id), " is reserved"));
+    return absl::InvalidArgumentError(
+        absl::StrCat("packet id ", static_cast<int>(packet.id), " is reserved"));
   }
   std::vector<uint8_t> body;
   body.reserve(packet.params.size() + 1);
@@ -153,11 +168,13 @@ absl::StatusOr<std::vector<uint8_t>> SyncWriteParams(
   std::set<uint8_t> seen;
   for (const auto& [id, bytes] : data) {
     if (bytes.size() != length) {
-      return absl::InvalidArgumentError(absl::StrCat("sync write data for servo ", static_cast<int>(id), " has ",
-                                                     bytes.size(), " bytes, expected ", length));
+      return absl::InvalidArgumentError(absl::StrCat("sync write data for servo ",
+                                                     static_cast<int>(id), " has ", bytes.size(),
+                                                     " bytes, expected ", length));
     }
     if (!seen.insert(id).second) {
-      return absl::InvalidArgumentError(absl::StrCat("sync write lists servo ", static_cast<int>(id), " twice"));
+      return absl::InvalidArgumentError(
+          absl::StrCat("sync write lists servo ", static_cast<int>(id), " twice"));
     }
     p.push_back(id);
     p.insert(p.end(), bytes.begin(), bytes.end());
@@ -267,9 +284,9 @@ std::optional<absl::StatusOr<RawPacket>> PacketParser::Next() {
     const uint16_t received = static_cast<uint16_t>(packet[total - 2] | (packet[total - 1] << 8));
     if (crc != received) {
       Discard(1);
-      return absl::StatusOr<RawPacket>(absl::DataLossError(absl::StrFormat(
-          "CRC mismatch in packet from id %d: computed 0x%04X, received 0x%04X", id, crc,
-          received)));
+      return absl::StatusOr<RawPacket>(absl::DataLossError(
+          absl::StrFormat("CRC mismatch in packet from id %d: computed 0x%04X, received 0x%04X", id,
+                          crc, received)));
     }
     auto body = UnstuffBytes(std::span<const uint8_t>(packet).subspan(kHeaderSize, length - 2));
     if (!body.ok()) {

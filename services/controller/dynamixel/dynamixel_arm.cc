@@ -68,9 +68,9 @@ absl::Status DynamixelArm::Connect() {
       return Annotate(ping.status(), absl::StrCat(ServoLabel(s.id), " did not answer PING"));
     }
     if (ping->model_number != s.model_number) {
-      return absl::FailedPreconditionError(
-          absl::StrCat(ServoLabel(s.id), " has model number ", ping->model_number,
-                       ", expected ", s.model_number));
+      return absl::FailedPreconditionError(absl::StrCat(ServoLabel(s.id), " has model number ",
+                                                        ping->model_number, ", expected ",
+                                                        s.model_number));
     }
     if (dynamixel::HasAlert(ping->error)) return HardwareErrorStatus(s.id);
   }
@@ -111,8 +111,8 @@ absl::Status DynamixelArm::Connect() {
   for (const dynamixel::ServoReply& r : torque) {
     if (r.alert()) return Fail(HardwareErrorStatus(r.id));
     if (r.data[0] != 1) {
-      return Fail(absl::FailedPreconditionError(
-          absl::StrCat(ServoLabel(r.id), " did not turn torque on")));
+      return Fail(
+          absl::FailedPreconditionError(absl::StrCat(ServoLabel(r.id), " did not turn torque on")));
     }
   }
   connected_ = true;
@@ -160,8 +160,9 @@ absl::Status DynamixelArm::HardwareErrorStatus(uint8_t id) {
   absl::StatusOr<dynamixel::ServoReply> r = bus_.Read(id, ct::kHardwareErrorStatus, 1);
   if (!r.ok()) {
     return absl::FailedPreconditionError(
-        absl::StrCat(ServoLabel(id), " raised a hardware error alert; reading its Hardware "
-                                     "Error Status failed: ",
+        absl::StrCat(ServoLabel(id),
+                     " raised a hardware error alert; reading its Hardware "
+                     "Error Status failed: ",
                      r.status().message()));
   }
   return absl::FailedPreconditionError(absl::StrFormat(
@@ -195,8 +196,8 @@ absl::StatusOr<ArmState> DynamixelArm::ReadState() {
     const auto position = static_cast<int32_t>(ReadLe32(r.data, 6));
     if (spec->joint == dynamixel::kGripperJoint) {
       state.finger_position_m = dynamixel::GripperRadToFingerM(dynamixel::TickToRad(position));
-      state.finger_velocity_m_s = dynamixel::GripperRadPerSecToFingerMPerSec(
-          dynamixel::VelocityUnitsToRadPerSec(velocity));
+      state.finger_velocity_m_s =
+          dynamixel::GripperRadPerSecToFingerMPerSec(dynamixel::VelocityUnitsToRadPerSec(velocity));
     } else {
       state.position_rad[spec->joint] = dynamixel::TickToRad(position);
       state.velocity_rad_s[spec->joint] = dynamixel::VelocityUnitsToRadPerSec(velocity);
@@ -237,8 +238,8 @@ absl::Status DynamixelArm::WriteGoal(const ArmGoal& goal) {
     gripper_mode_ = GripperCommand::Mode::kOpen;
   } else if (goal.gripper.mode == GripperCommand::Mode::kClose) {
     gripper_mode_ = GripperCommand::Mode::kClose;
-    gripper_pwm_ = static_cast<int16_t>(
-        -std::lround(options_.close_pwm_min + f * (options_.close_pwm_max - options_.close_pwm_min)));
+    gripper_pwm_ = static_cast<int16_t>(-std::lround(
+        options_.close_pwm_min + f * (options_.close_pwm_max - options_.close_pwm_min)));
   }
   if (gripper_mode_ == GripperCommand::Mode::kOpen) {
     const bool at_stop = last_finger_m_ >= dynamixel::kFingerMaxM - options_.open_stop_margin_m;
@@ -277,7 +278,8 @@ absl::StatusOr<std::map<uint8_t, uint8_t>> DynamixelArm::ReadHardwareErrors() {
 
 absl::Status DynamixelArm::Reboot(uint8_t id) {
   if (dynamixel::FindServo(id) == nullptr) {
-    return absl::NotFoundError(absl::StrCat("no servo with id ", static_cast<int>(id), " in the wx250s map"));
+    return absl::NotFoundError(
+        absl::StrCat("no servo with id ", static_cast<int>(id), " in the wx250s map"));
   }
   std::vector<uint8_t> targets = {id};
   for (const ServoSpec& s : dynamixel::Wx250sServos()) {

@@ -49,8 +49,7 @@ class DynamixelArm : public Arm {
   static absl::StatusOr<std::unique_ptr<DynamixelArm>> Open(const DynamixelArmOptions& options);
 
   // Uses an already open transport (a pty in tests).
-  DynamixelArm(std::unique_ptr<dynamixel::Transport> transport,
-               const DynamixelArmOptions& options);
+  DynamixelArm(std::unique_ptr<dynamixel::Transport> transport, const DynamixelArmOptions& options);
   ~DynamixelArm() override;
 
   // PINGs all nine servos (UNAVAILABLE naming a servo that does not answer,

@@ -16,20 +16,18 @@ constexpr uint8_t kArmDriveReversed = kDriveModeTimeBasedProfile | kDriveModeRev
 
 // Interbotix wx250s.yaml: IDs, shadows (Secondary ID), reversed drive modes, PWM gripper.
 constexpr std::array<ServoSpec, 9> kServos = {{
-    {1, "waist", kModelXm430W350, kOperatingModePosition, kArmDrive, kNoSecondaryId,
-     robot::kWaist},
+    {1, "waist", kModelXm430W350, kOperatingModePosition, kArmDrive, kNoSecondaryId, robot::kWaist},
     {2, "shoulder", kModelXm430W350, kOperatingModePosition, kArmDrive, kNoSecondaryId,
      robot::kShoulder},
     {3, "shoulder_shadow", kModelXm430W350, kOperatingModePosition, kArmDriveReversed, 2,
      robot::kShoulder},
-    {4, "elbow", kModelXm430W350, kOperatingModePosition, kArmDrive, kNoSecondaryId,
-     robot::kElbow},
+    {4, "elbow", kModelXm430W350, kOperatingModePosition, kArmDrive, kNoSecondaryId, robot::kElbow},
     {5, "elbow_shadow", kModelXm430W350, kOperatingModePosition, kArmDriveReversed, 4,
      robot::kElbow},
     {6, "forearm_roll", kModelXm430W350, kOperatingModePosition, kArmDrive, kNoSecondaryId,
      robot::kForearmRoll},
-    {7, "wrist_angle", kModelXm430W350, kOperatingModePosition, kArmDriveReversed,
-     kNoSecondaryId, robot::kWristAngle},
+    {7, "wrist_angle", kModelXm430W350, kOperatingModePosition, kArmDriveReversed, kNoSecondaryId,
+     robot::kWristAngle},
     {8, "wrist_rotate", kModelXl430W250, kOperatingModePosition, kArmDrive, kNoSecondaryId,
      robot::kWristRotate},
     {9, "gripper", kModelXl430W250, kOperatingModePwm, 0, kNoSecondaryId, kGripperJoint},
@@ -78,8 +76,8 @@ double EffortUnitsToAmps(uint16_t model_number, int16_t units) {
 }
 
 double GripperRadToFingerM(double q_rad) {
-  const double s = std::clamp((q_rad - kGripperClosedRad) / (kGripperOpenRad - kGripperClosedRad),
-                              0.0, 1.0);
+  const double s =
+      std::clamp((q_rad - kGripperClosedRad) / (kGripperOpenRad - kGripperClosedRad), 0.0, 1.0);
   return kFingerMinM + s * (kFingerMaxM - kFingerMinM);
 }
 

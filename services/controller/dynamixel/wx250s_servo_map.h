@@ -17,37 +17,37 @@ namespace clasp::dynamixel {
 
 // X-series control table (address in bytes; size in the comment).
 namespace ct {
-inline constexpr uint16_t kModelNumber = 0;           // 2, R
-inline constexpr uint16_t kFirmwareVersion = 6;       // 1, R
-inline constexpr uint16_t kId = 7;                    // 1
-inline constexpr uint16_t kBaudRate = 8;              // 1
-inline constexpr uint16_t kReturnDelayTime = 9;       // 1, 2 µs units
-inline constexpr uint16_t kDriveMode = 10;            // 1
-inline constexpr uint16_t kOperatingMode = 11;        // 1
-inline constexpr uint16_t kSecondaryId = 12;          // 1, 255 = none
-inline constexpr uint16_t kHomingOffset = 20;         // 4
-inline constexpr uint16_t kPwmLimit = 36;             // 2
-inline constexpr uint16_t kMaxPositionLimit = 48;     // 4
-inline constexpr uint16_t kMinPositionLimit = 52;     // 4
-inline constexpr uint16_t kEepromEnd = 64;            // EEPROM is [0, 64)
-inline constexpr uint16_t kTorqueEnable = 64;         // 1
-inline constexpr uint16_t kLed = 65;                  // 1
-inline constexpr uint16_t kStatusReturnLevel = 68;    // 1
-inline constexpr uint16_t kHardwareErrorStatus = 70;  // 1, R
-inline constexpr uint16_t kGoalPwm = 100;             // 2, signed
-inline constexpr uint16_t kGoalCurrent = 102;         // 2, XM430 only
-inline constexpr uint16_t kGoalVelocity = 104;        // 4
-inline constexpr uint16_t kProfileAcceleration = 108; // 4 (time-based: ms)
-inline constexpr uint16_t kProfileVelocity = 112;     // 4 (time-based: ms)
-inline constexpr uint16_t kGoalPosition = 116;        // 4
-inline constexpr uint16_t kMoving = 122;              // 1, R
-inline constexpr uint16_t kPresentPwm = 124;          // 2, R
-inline constexpr uint16_t kPresentCurrent = 126;      // 2, R (XL430: Present Load)
-inline constexpr uint16_t kPresentVelocity = 128;     // 4, R
-inline constexpr uint16_t kPresentPosition = 132;     // 4, R
-inline constexpr uint16_t kPresentInputVoltage = 144; // 2, R
-inline constexpr uint16_t kPresentTemperature = 146;  // 1, R
-inline constexpr uint16_t kTableSize = 147;           // modelled part (no indirect area)
+inline constexpr uint16_t kModelNumber = 0;            // 2, R
+inline constexpr uint16_t kFirmwareVersion = 6;        // 1, R
+inline constexpr uint16_t kId = 7;                     // 1
+inline constexpr uint16_t kBaudRate = 8;               // 1
+inline constexpr uint16_t kReturnDelayTime = 9;        // 1, 2 µs units
+inline constexpr uint16_t kDriveMode = 10;             // 1
+inline constexpr uint16_t kOperatingMode = 11;         // 1
+inline constexpr uint16_t kSecondaryId = 12;           // 1, 255 = none
+inline constexpr uint16_t kHomingOffset = 20;          // 4
+inline constexpr uint16_t kPwmLimit = 36;              // 2
+inline constexpr uint16_t kMaxPositionLimit = 48;      // 4
+inline constexpr uint16_t kMinPositionLimit = 52;      // 4
+inline constexpr uint16_t kEepromEnd = 64;             // EEPROM is [0, 64)
+inline constexpr uint16_t kTorqueEnable = 64;          // 1
+inline constexpr uint16_t kLed = 65;                   // 1
+inline constexpr uint16_t kStatusReturnLevel = 68;     // 1
+inline constexpr uint16_t kHardwareErrorStatus = 70;   // 1, R
+inline constexpr uint16_t kGoalPwm = 100;              // 2, signed
+inline constexpr uint16_t kGoalCurrent = 102;          // 2, XM430 only
+inline constexpr uint16_t kGoalVelocity = 104;         // 4
+inline constexpr uint16_t kProfileAcceleration = 108;  // 4 (time-based: ms)
+inline constexpr uint16_t kProfileVelocity = 112;      // 4 (time-based: ms)
+inline constexpr uint16_t kGoalPosition = 116;         // 4
+inline constexpr uint16_t kMoving = 122;               // 1, R
+inline constexpr uint16_t kPresentPwm = 124;           // 2, R
+inline constexpr uint16_t kPresentCurrent = 126;       // 2, R (XL430: Present Load)
+inline constexpr uint16_t kPresentVelocity = 128;      // 4, R
+inline constexpr uint16_t kPresentPosition = 132;      // 4, R
+inline constexpr uint16_t kPresentInputVoltage = 144;  // 2, R
+inline constexpr uint16_t kPresentTemperature = 146;   // 1, R
+inline constexpr uint16_t kTableSize = 147;            // modelled part (no indirect area)
 }  // namespace ct
 
 // Model numbers (ROBOTIS e-manual).
@@ -84,12 +84,12 @@ inline constexpr int kGripperJoint = -1;
 // One servo of the arm.
 struct ServoSpec {
   uint8_t id;
-  std::string_view name;     // Interbotix motor name
+  std::string_view name;  // Interbotix motor name
   uint16_t model_number;
   uint8_t operating_mode;
-  uint8_t drive_mode;        // bits as above
-  uint8_t secondary_id;      // kNoSecondaryId unless it shadows another servo
-  int joint;                 // robot::JointIndex, or kGripperJoint
+  uint8_t drive_mode;    // bits as above
+  uint8_t secondary_id;  // kNoSecondaryId unless it shadows another servo
+  int joint;             // robot::JointIndex, or kGripperJoint
   bool primary() const { return secondary_id == kNoSecondaryId; }
 };
 
