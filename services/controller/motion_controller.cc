@@ -1,10 +1,34 @@
 #include "services/controller/motion_controller.h"
 
+#include <cmath>
+#include <string>
 #include <utility>
 
 #include "services/common/status_macros.h"
 
 namespace clasp::controller {
+
+absl::StatusOr<GraspPlaceCommand> GraspPlaceCommandFromDecision(
+    const GraspDecision& decision, const CameraModel& camera, const cv::Mat& depth,
+    const Pix2BaseOptions& options, std::optional<double> object_height_m, BaseGrasp* base_grasp) {
+  std::string zone = decision.zone;
+  if (zone.empty() && decision.category != Category::kUnknown) {
+    zone = CategoryName(decision.category);
+  }
+  if (zone.empty()) {
+    return absl::InvalidArgumentError("decision: neither zone nor category is set");
+  }
+  ASSIGN_OR_RETURN(const BaseGrasp grasp,
+                   Pix2Base(camera, depth, decision.grasp, options, object_height_m));
+  if (base_grasp != nullptr) *base_grasp = grasp;
+  GraspPlaceCommand cmd;
+  cmd.p_BG = grasp.p_BG;
+  cmd.yaw_rad = grasp.yaw_rad;
+  cmd.width_m =
+      std::isfinite(decision.width_m) && decision.width_m > 0.0 ? decision.width_m : grasp.width_m;
+  cmd.zone = zone;
+  return cmd;
+}
 
 MotionController::MotionController(Arm* arm, PlannerConfig config, ExecutorOptions executor_options)
     : arm_(arm), config_(std::move(config)), executor_(arm, executor_options) {

@@ -6,11 +6,25 @@
 #include <optional>
 
 #include "absl/status/statusor.h"
+#include "opencv2/core.hpp"
+#include "services/common/camera.h"
+#include "services/common/grasp.h"
 #include "services/controller/arm.h"
 #include "services/controller/executor.h"
 #include "services/controller/motion_plan.h"
+#include "services/controller/pix2base.h"
 
 namespace clasp::controller {
+
+// Turns a reasoner decision into a grasp-and-place command: Pix2Base on decision.grasp (see
+// Pix2Base for the depth / no-depth rules and its errors), the decision's width_m when it is
+// positive (else the width Pix2Base measured), and decision.zone (else the category's name).
+// INVALID_ARGUMENT when neither a zone nor a category is given. `base_grasp`, if not null,
+// receives the Pix2Base result.
+absl::StatusOr<GraspPlaceCommand> GraspPlaceCommandFromDecision(
+    const GraspDecision& decision, const CameraModel& camera, const cv::Mat& depth,
+    const Pix2BaseOptions& options = {}, std::optional<double> object_height_m = std::nullopt,
+    BaseGrasp* base_grasp = nullptr);
 
 class MotionController {
  public:

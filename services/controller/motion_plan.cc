@@ -215,6 +215,11 @@ absl::Status ValidatePlannerConfig(const PlannerConfig& c) {
   RETURN_IF_ERROR(non_negative(c.place_clearance_m, "place_clearance_m"));
   RETURN_IF_ERROR(positive(c.retreat_height_m, "retreat_height_m"));
   RETURN_IF_ERROR(non_negative(c.width_clearance_m, "width_clearance_m"));
+  if (!std::isfinite(c.finger_pad_thickness_m) || c.finger_pad_thickness_m < 0.0 ||
+      c.finger_pad_thickness_m >= robot::Wx250s().gripper.finger_min_m) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "finger_pad_thickness_m must be in [0, 0.015), got ", c.finger_pad_thickness_m));
+  }
   if (!InUnitInterval(c.squeeze_effort_fraction)) {
     return absl::InvalidArgumentError(
         absl::StrCat("squeeze_effort_fraction must be in (0, 1], got ", c.squeeze_effort_fraction));
@@ -257,9 +262,10 @@ absl::Status ValidateGraspPlaceCommand(const GraspPlaceCommand& cmd, const Plann
   // The jaws: each finger travels finger_min..finger_max from the centre and must clear the
   // object by width_clearance_m on the way down.
   const robot::GripperDescription& g = robot::Wx250s().gripper;
-  const double min_width = 2.0 * g.finger_min_m;
-  const double max_width = 2.0 * (g.finger_max_m - config.width_clearance_m);
-  if (cmd.width_m < min_width || cmd.width_m > max_width) {
+  const double pad = config.finger_pad_thickness_m;
+  const double min_width = 2.0 * (g.finger_min_m - pad);
+  const double max_width = 2.0 * (g.finger_max_m - pad - config.width_clearance_m);
+  if (cmd.width_m < min_width - 1e-9 || cmd.width_m > max_width + 1e-9) {
     return absl::OutOfRangeError(
         absl::StrFormat("width_m %.4f m is outside the jaws' travel [%.4f, %.4f] m", cmd.width_m,
                         min_width, max_width));

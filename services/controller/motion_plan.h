@@ -94,6 +94,10 @@ struct PlannerConfig {
   double retreat_height_m = 0.08;
   // The jaws must open at least this much wider than the object on each side, metres.
   double width_clearance_m = 0.002;
+  // Thickness of each finger pad inward of its finger frame, metres: the free gap between
+  // the pads is 2 * (finger position - pad). 0 compares widths with the finger frames'
+  // travel directly (widowx250s.md: 0.015-0.037 m each).
+  double finger_pad_thickness_m = 0.0;
   // Squeeze effort during CLOSE .. RELEASE, fraction of the gripper's maximum, (0, 1].
   double squeeze_effort_fraction = 0.5;
   // Upper bound on each gripper phase.
@@ -125,9 +129,9 @@ struct GraspPlaceCommand {
 
 // Checks a command without planning: INVALID_ARGUMENT naming the field for non-finite
 // values, an unknown zone, a place point outside its zone or a bad velocity_scale;
-// OUT_OF_RANGE for a width outside the jaws' travel (each finger 0.015-0.037 m from the
-// centre, minus width_clearance_m); FAILED_PRECONDITION when a target is outside the
-// safety envelope.
+// OUT_OF_RANGE for a width outside the jaws' travel: [2 (finger_min - pad),
+// 2 (finger_max - pad - width_clearance_m)] with each finger 0.015-0.037 m from the centre;
+// FAILED_PRECONDITION when a target is outside the safety envelope.
 absl::Status ValidateGraspPlaceCommand(const GraspPlaceCommand& command,
                                        const PlannerConfig& config);
 

@@ -7,7 +7,7 @@ clasp_test(clasp_controller_pix2base_test SOURCES pix2base_test.cc
   LIBS clasp_controller_core TIMEOUT 60)
 clasp_test(clasp_controller_trajectory_test SOURCES trajectory_test.cc
   LIBS clasp_controller_core TIMEOUT 60)
-#clasp_test(clasp_controller_motion_plan_test SOURCES motion_plan_test.cc
-#  LIBS clasp_controller_core TIMEOUT 60)
-#clasp_test(clasp_controller_executor_test SOURCES executor_test.cc
-#  LIBS clasp_controller_core clasp_controller_fake_arm TIMEOUT 60)
+clasp_test(clasp_controller_motion_plan_test SOURCES motion_plan_test.cc
+  LIBS clasp_controller_core TIMEOUT 60)
+clasp_test(clasp_controller_executor_test SOURCES executor_test.cc
+  LIBS clasp_controller_core clasp_controller_fake_arm TIMEOUT 60)

@@ -1,5 +1,7 @@
 #include "services/controller/pix2base.h"
 
+#include "services/controller/motion_controller.h"
+
 #include <cmath>
 #include <limits>
 #include <numbers>
@@ -189,6 +191,35 @@ TEST(Pix2BaseTest, AllInvalidDepthFallsBackToTheAssumedHeight) {
   EXPECT_EQ(out->height_source, HeightSource::kAssumedObjectHeight);
   EXPECT_NEAR(out->top_height_m, 0.05, 1e-12);
   EXPECT_NEAR(out->p_BG.z(), 0.03, 1e-12);
+}
+
+TEST(Pix2BaseTest, DecisionBecomesAGraspPlaceCommand) {
+  const CameraModel camera = TiltedCamera(5 * kDeg);
+  const Box box{{0.26, -0.04, 0.0}, {0.34, 0.05, 0.05}};
+  const cv::Mat depth = RenderDepth(camera, box);
+  GraspDecision decision;
+  decision.grasp.p1_px = Project(camera, {0.30, -0.02, 0.05});
+  decision.grasp.p2_px = Project(camera, {0.30, 0.02, 0.05});
+  decision.category = Category::kBlocks;
+  BaseGrasp base;
+  absl::StatusOr<GraspPlaceCommand> cmd =
+      GraspPlaceCommandFromDecision(decision, camera, depth, {}, std::nullopt, &base);
+  ASSERT_THAT(cmd, IsOk());
+  EXPECT_EQ(cmd->zone, "blocks");
+  EXPECT_NEAR(cmd->width_m, 0.04, 1e-3);  // measured: the decision has no width
+  EXPECT_LT((cmd->p_BG - Eigen::Vector3d(0.30, 0.0, 0.03)).norm(), 1e-3);
+  EXPECT_EQ(cmd->p_BG, base.p_BG);
+  EXPECT_NEAR(std::abs(Fold(cmd->yaw_rad)), 0.0, 0.5 * kDeg);
+  decision.width_m = 0.045;
+  decision.zone = "tools";
+  cmd = GraspPlaceCommandFromDecision(decision, camera, depth);
+  ASSERT_THAT(cmd, IsOk());
+  EXPECT_EQ(cmd->zone, "tools");
+  EXPECT_EQ(cmd->width_m, 0.045);
+  decision.zone.clear();
+  decision.category = Category::kUnknown;
+  EXPECT_THAT(GraspPlaceCommandFromDecision(decision, camera, depth),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("zone")));
 }
 
 TEST(Pix2BaseTest, RejectsBadInputsNamingTheField) {

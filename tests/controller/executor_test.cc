@@ -1,0 +1,387 @@
+#include "services/controller/executor.h"
+
+#include <atomic>
+#include <thread>
+
+#include "gmock/gmock.h"
+#include "gtest/gtest.h"
+#include "services/common/robot/kinematics.h"
+#include "services/controller/motion_controller.h"
+#include "tests/controller/fake_arm.h"
+#include "tests/status_matchers.h"
+
+namespace clasp::controller {
+namespace {
+
+using ::clasp::controller::testing::FakeArm;
+using ::clasp::testing::IsOk;
+using ::clasp::testing::StatusIs;
+using robot::JointVector;
+using ::testing::ElementsAre;
+using ::testing::HasSubstr;
+
+std::vector<Zone> TestZones() {
+  return {Zone{Category::kToys, "toys", {0.10, 0.32}, {0.12, 0.12}, 0.0},
+          Zone{Category::kTools, "tools", {0.28, 0.26}, {0.10, 0.16}, 0.5}};
+}
+
+PlannerConfig TestConfig(absl::Duration period) {
+  PlannerConfig config;
+  config.control_period = period;
+  config.zones = TestZones();
+  return config;
+}
+
+GraspPlaceCommand TestCommand() {
+  GraspPlaceCommand cmd;
+  cmd.p_BG = {0.32, -0.05, 0.03};
+  cmd.yaw_rad = 0.6;
+  cmd.width_m = 0.04;
+  cmd.zone = "toys";
+  return cmd;
+}
+
+FakeArm::Options ArmOptions(absl::Duration period) {
+  FakeArm::Options o;
+  o.control_period = period;
+  return o;
+}
+
+ExecutorOptions BackendPaced() {
+  ExecutorOptions o;
+  o.pacing = ExecutorOptions::Pacing::kBackend;
+  return o;
+}
+
+// Collects phase reports (the callback runs on the Run thread).
+struct Recorder {
+  std::vector<PhaseReport> reports;
+  PhaseCallback callback() {
+    return [this](const PhaseReport& r) { reports.push_back(r); };
+  }
+  std::vector<PhaseKind> finished() const {
+    std::vector<PhaseKind> out;
+    for (const PhaseReport& r : reports) {
+      if (r.event == PhaseReport::Event::kFinished) out.push_back(r.kind);
+    }
+    return out;
+  }
+};
+
+TEST(ExecutorTest, RunsTheWholeGraspAndPlaceWithOrderedCompleteReports) {
+  const absl::Duration period = absl::Milliseconds(200);
+  FakeArm arm(ArmOptions(period));
+  arm.SetObjectWidth(0.04);
+  const PlannerConfig config = TestConfig(period);
+  absl::StatusOr<MotionPlan> plan =
+      PlanGraspAndPlace(TestCommand(), arm.state().position_rad, config);
+  ASSERT_THAT(plan, IsOk());
+  Executor executor(&arm, BackendPaced());
+  Recorder rec;
+  absl::StatusOr<ExecutionResult> result = executor.Run(*plan, rec.callback());
+  ASSERT_THAT(result, IsOk());
+  EXPECT_TRUE(result->completed);
+  EXPECT_TRUE(result->object_grasped);
+  EXPECT_TRUE(result->object_held_at_release);
+  EXPECT_NEAR(result->grasp_finger_position_m, 0.02, 1e-9);
+  // Every phase: started then finished, in plan order, all successful and settled.
+  ASSERT_EQ(rec.reports.size(), 2 * plan->phases.size());
+  for (size_t i = 0; i < plan->phases.size(); ++i) {
+    const PhaseReport& start = rec.reports[2 * i];
+    const PhaseReport& end = rec.reports[2 * i + 1];
+    EXPECT_EQ(start.event, PhaseReport::Event::kStarted);
+    EXPECT_EQ(end.event, PhaseReport::Event::kFinished);
+    EXPECT_EQ(start.kind, plan->phases[i].kind);
+    EXPECT_EQ(end.kind, plan->phases[i].kind);
+    EXPECT_EQ(start.phase_index, static_cast<int>(i));
+    EXPECT_TRUE(end.success) << PhaseName(end.kind) << ": " << end.detail;
+    EXPECT_GE(end.cycles, 1);
+    // Joint states: the phase ends where it was planned to.
+    EXPECT_LT((end.state.position_rad - plan->phases[i].q_end_rad).cwiseAbs().maxCoeff(), 1e-9);
+    if (!plan->phases[i].is_gripper_phase()) {
+      EXPECT_TRUE(end.settled);
+      EXPECT_EQ(end.cycles, static_cast<int>(plan->phases[i].goals.size()));
+    }
+  }
+  EXPECT_TRUE(rec.reports[7].object_grasped);  // CLOSE finished
+  EXPECT_THAT(rec.reports[7].detail, HasSubstr("holding"));
+  // Every planned goal went out, in order, plus the gripper cycles.
+  const std::vector<ArmGoal> goals = arm.goals();
+  EXPECT_EQ(static_cast<int>(goals.size()), result->cycles);
+  int gripper_cycles = 0;
+  for (const PhaseReport& r : rec.reports) {
+    if (r.event == PhaseReport::Event::kFinished &&
+        (r.kind == PhaseKind::kOpen || r.kind == PhaseKind::kClose ||
+         r.kind == PhaseKind::kRelease)) {
+      gripper_cycles += r.cycles;
+    }
+  }
+  EXPECT_EQ(result->cycles, plan->num_goals() + gripper_cycles);
+  EXPECT_LT(result->cycles, 120);  // the paper's step budget at 5 Hz
+  EXPECT_LT((arm.state().position_rad - robot::Wx250s().sleep_pose_rad).norm(), 1e-12);
+  EXPECT_EQ(arm.halt_count(), 0);
+}
+
+TEST(ExecutorTest, ClosingOnNothingLiftsAndGoesToSleep) {
+  const absl::Duration period = absl::Milliseconds(200);
+  FakeArm arm(ArmOptions(period));
+  arm.SetObjectWidth(std::nullopt);
+  absl::StatusOr<MotionPlan> plan =
+      PlanGraspAndPlace(TestCommand(), arm.state().position_rad, TestConfig(period));
+  ASSERT_THAT(plan, IsOk());
+  Executor executor(&arm, BackendPaced());
+  Recorder rec;
+  absl::StatusOr<ExecutionResult> result = executor.Run(*plan, rec.callback());
+  ASSERT_THAT(result, IsOk());
+  EXPECT_FALSE(result->completed);
+  EXPECT_FALSE(result->object_grasped);
+  EXPECT_NEAR(result->grasp_finger_position_m, 0.015, 1e-9);
+  EXPECT_THAT(rec.finished(),
+              ElementsAre(PhaseKind::kOpen, PhaseKind::kPreGrasp, PhaseKind::kDescend,
+                          PhaseKind::kClose, PhaseKind::kLift, PhaseKind::kSleep));
+  EXPECT_FALSE(rec.reports[7].success);
+  EXPECT_THAT(rec.reports[7].detail, HasSubstr("closed on nothing"));
+  EXPECT_LT((arm.state().position_rad - robot::Wx250s().sleep_pose_rad).norm(), 1e-12);
+}
+
+TEST(ExecutorTest, DetectsAnObjectDroppedBeforeRelease) {
+  const absl::Duration period = absl::Milliseconds(200);
+  FakeArm arm(ArmOptions(period));
+  arm.SetObjectWidth(0.05);
+  absl::StatusOr<MotionPlan> plan =
+      PlanGraspAndPlace(TestCommand(), arm.state().position_rad, TestConfig(period));
+  ASSERT_THAT(plan, IsOk());
+  Executor executor(&arm, BackendPaced());
+  // Drop during TRANSPORT.
+  PhaseCallback cb = [&](const PhaseReport& r) {
+    if (r.kind == PhaseKind::kTransport && r.event == PhaseReport::Event::kStarted) {
+      arm.DropObjectAfterGoals(1);
+    }
+  };
+  absl::StatusOr<ExecutionResult> result = executor.Run(*plan, cb);
+  ASSERT_THAT(result, IsOk());
+  EXPECT_TRUE(result->object_grasped);
+  EXPECT_NEAR(result->grasp_finger_position_m, 0.025, 1e-9);
+  EXPECT_FALSE(result->object_held_at_release);
+  EXPECT_TRUE(result->completed);
+}
+
+TEST(ExecutorTest, StopFromAnotherThreadHaltsImmediately) {
+  const absl::Duration period = absl::Milliseconds(20);
+  FakeArm arm(ArmOptions(period));
+  arm.SetObjectWidth(0.04);
+  absl::StatusOr<MotionPlan> plan =
+      PlanGraspAndPlace(TestCommand(), arm.state().position_rad, TestConfig(period));
+  ASSERT_THAT(plan, IsOk());
+  Executor executor(&arm);  // real-time pacing
+  Recorder rec;
+  absl::StatusOr<ExecutionResult> result;
+  std::thread runner([&] { result = executor.Run(*plan, rec.callback()); });
+  ASSERT_TRUE(arm.WaitForGoals(15, absl::Seconds(10)));
+  EXPECT_TRUE(executor.running());
+  const absl::Time stop_at = absl::Now();
+  EXPECT_THAT(executor.Stop(), IsOk());
+  const absl::Time stop_returned = absl::Now();
+  runner.join();
+  EXPECT_THAT(result, StatusIs(absl::StatusCode::kAborted, HasSubstr("stopped during")));
+  ASSERT_EQ(arm.halt_count(), 1);
+  // Halted within one control period of the request, and no goal after the halt.
+  EXPECT_LT(arm.halt_times()[0] - stop_at, period);
+  EXPECT_LT(stop_returned - stop_at, period);
+  EXPECT_EQ(arm.goals_at_halt()[0], arm.num_goals());
+  EXPECT_GE(arm.num_goals(), 15);
+  EXPECT_LT(arm.num_goals(), 15 + 3);
+  // The last report is a failed finish of the interrupted phase.
+  ASSERT_FALSE(rec.reports.empty());
+  EXPECT_EQ(rec.reports.back().event, PhaseReport::Event::kFinished);
+  EXPECT_FALSE(rec.reports.back().success);
+  EXPECT_THAT(rec.reports.back().detail, HasSubstr("stopped"));
+  EXPECT_FALSE(executor.running());
+  // A stop while idle still halts.
+  EXPECT_THAT(executor.Stop(), IsOk());
+  EXPECT_EQ(arm.halt_count(), 2);
+}
+
+TEST(ExecutorTest, CancelFlagHaltsAndReturnsCancelled) {
+  const absl::Duration period = absl::Milliseconds(200);
+  FakeArm arm(ArmOptions(period));
+  arm.SetObjectWidth(0.04);
+  absl::StatusOr<MotionPlan> plan =
+      PlanGraspAndPlace(TestCommand(), arm.state().position_rad, TestConfig(period));
+  ASSERT_THAT(plan, IsOk());
+  Executor executor(&arm, BackendPaced());
+  std::atomic<bool> cancel{false};
+  Recorder rec;
+  int goals_before_cancel = -1;
+  PhaseCallback cb = [&](const PhaseReport& r) {
+    rec.reports.push_back(r);
+    if (r.kind == PhaseKind::kTransport && r.event == PhaseReport::Event::kStarted) {
+      goals_before_cancel = arm.num_goals();
+      cancel = true;
+    }
+  };
+  RunControl control;
+  control.cancel = &cancel;
+  absl::StatusOr<ExecutionResult> result = executor.Run(*plan, cb, control);
+  EXPECT_THAT(result, StatusIs(absl::StatusCode::kCancelled, HasSubstr("TRANSPORT")));
+  EXPECT_EQ(arm.halt_count(), 1);
+  EXPECT_EQ(arm.num_goals(), goals_before_cancel);  // nothing sent after the cancel
+  EXPECT_EQ(rec.reports.back().kind, PhaseKind::kTransport);
+  EXPECT_FALSE(rec.reports.back().success);
+}
+
+TEST(ExecutorTest, DeadlineRefusesUpFrontOrHaltsMidPlan) {
+  const absl::Duration period = absl::Milliseconds(10);
+  FakeArm arm(ArmOptions(period));
+  arm.SetObjectWidth(0.04);
+  absl::StatusOr<MotionPlan> plan =
+      PlanGraspAndPlace(TestCommand(), arm.state().position_rad, TestConfig(period));
+  ASSERT_THAT(plan, IsOk());
+  RunControl control;
+  control.deadline = absl::Now() + absl::Milliseconds(100);
+  {
+    Executor executor(&arm);
+    EXPECT_THAT(executor.Run(*plan, {}, control),
+                StatusIs(absl::StatusCode::kDeadlineExceeded, HasSubstr("the plan needs")));
+    EXPECT_EQ(arm.num_goals(), 0);
+  }
+  ExecutorOptions options;
+  options.refuse_if_deadline_too_short = false;
+  Executor executor(&arm, options);
+  control.deadline = absl::Now() + absl::Milliseconds(100);
+  EXPECT_THAT(executor.Run(*plan, {}, control),
+              StatusIs(absl::StatusCode::kDeadlineExceeded, HasSubstr("deadline passed")));
+  EXPECT_EQ(arm.halt_count(), 1);
+  EXPECT_GT(arm.num_goals(), 3);
+  EXPECT_LT(arm.num_goals(), plan->num_goals());
+}
+
+TEST(ExecutorTest, RealTimePacingSendsOneGoalPerPeriod) {
+  const absl::Duration period = absl::Milliseconds(10);
+  FakeArm arm(ArmOptions(period));
+  JointVector q1 = arm.state().position_rad;
+  q1[robot::kWaist] += 0.6;
+  absl::StatusOr<MotionPlan> plan =
+      PlanMoveToJoints(q1, arm.state().position_rad, TestConfig(period));
+  ASSERT_THAT(plan, IsOk());
+  Executor executor(&arm);
+  const absl::Time t0 = absl::Now();
+  absl::StatusOr<ExecutionResult> result = executor.Run(*plan);
+  const absl::Duration took = absl::Now() - t0;
+  ASSERT_THAT(result, IsOk());
+  const int n = plan->num_goals();
+  EXPECT_EQ(arm.num_goals(), n);
+  EXPECT_GE(took, period * (n - 1));
+  EXPECT_LT(took, period * n + absl::Milliseconds(500));  // generous on a loaded machine
+}
+
+TEST(ExecutorTest, HoldsTheLastGoalUntilALaggingArmSettles) {
+  const absl::Duration period = absl::Milliseconds(200);
+  FakeArm::Options o = ArmOptions(period);
+  o.tracking_fraction = 0.5;
+  FakeArm arm(o);
+  JointVector q1 = arm.state().position_rad;
+  q1[robot::kWaist] += 0.5;
+  absl::StatusOr<MotionPlan> plan =
+      PlanMoveToJoints(q1, arm.state().position_rad, TestConfig(period));
+  ASSERT_THAT(plan, IsOk());
+  Executor executor(&arm, BackendPaced());
+  Recorder rec;
+  absl::StatusOr<ExecutionResult> result = executor.Run(*plan, rec.callback());
+  ASSERT_THAT(result, IsOk());
+  ASSERT_EQ(rec.reports.size(), 2u);
+  EXPECT_TRUE(rec.reports[1].settled);
+  EXPECT_GT(rec.reports[1].cycles, plan->num_goals());
+  EXPECT_LE(std::abs(arm.state().position_rad[0] - q1[0]), 0.02);
+}
+
+TEST(ExecutorTest, RefusesBeforeMovingOnMismatches) {
+  const absl::Duration period = absl::Milliseconds(200);
+  FakeArm arm(ArmOptions(period));
+  const PlannerConfig config = TestConfig(period);
+  JointVector q1 = arm.state().position_rad;
+  q1[0] += 0.3;
+  // Planned from somewhere else.
+  absl::StatusOr<MotionPlan> elsewhere =
+      PlanMoveToJoints(q1, robot::Wx250s().home_pose_rad, config);
+  ASSERT_THAT(elsewhere, IsOk());
+  Executor executor(&arm, BackendPaced());
+  EXPECT_THAT(executor.Run(*elsewhere),
+              StatusIs(absl::StatusCode::kFailedPrecondition, HasSubstr("from the plan's start")));
+  // Sampled at another period.
+  absl::StatusOr<MotionPlan> fast =
+      PlanMoveToJoints(q1, arm.state().position_rad, TestConfig(absl::Milliseconds(10)));
+  ASSERT_THAT(fast, IsOk());
+  EXPECT_THAT(executor.Run(*fast),
+              StatusIs(absl::StatusCode::kFailedPrecondition, HasSubstr("sampled every 10ms")));
+  EXPECT_EQ(arm.num_goals(), 0);
+}
+
+TEST(ExecutorTest, ArmErrorsStopTheRunWithThePhase) {
+  const absl::Duration period = absl::Milliseconds(200);
+  FakeArm arm(ArmOptions(period));
+  arm.SetObjectWidth(0.04);
+  arm.FailWriteAt(4, absl::UnavailableError("bus timeout"));
+  absl::StatusOr<MotionPlan> plan =
+      PlanGraspAndPlace(TestCommand(), arm.state().position_rad, TestConfig(period));
+  ASSERT_THAT(plan, IsOk());
+  Executor executor(&arm, BackendPaced());
+  EXPECT_THAT(executor.Run(*plan),
+              StatusIs(absl::StatusCode::kUnavailable, HasSubstr("bus timeout")));
+  EXPECT_EQ(arm.num_goals(), 4);
+  EXPECT_EQ(arm.halt_count(), 1);
+}
+
+// MotionController: refusals outside the envelope send nothing to the arm.
+TEST(MotionControllerTest, RefusedCommandsSendNothing) {
+  const absl::Duration period = absl::Milliseconds(200);
+  FakeArm arm(ArmOptions(period));
+  MotionController controller(&arm, TestConfig(absl::Milliseconds(50)), BackendPaced());
+  EXPECT_EQ(controller.config().control_period, period);  // follows the arm
+  auto refuse = [&](auto mutate, absl::StatusCode code, const std::string& text) {
+    GraspPlaceCommand cmd = TestCommand();
+    mutate(cmd);
+    EXPECT_THAT(controller.ExecuteGraspAndPlace(cmd), StatusIs(code, HasSubstr(text)));
+    EXPECT_EQ(arm.num_goals(), 0);
+  };
+  refuse([](GraspPlaceCommand& c) { c.p_BG.z() = 0.0; }, absl::StatusCode::kFailedPrecondition,
+         "minimum");
+  refuse([](GraspPlaceCommand& c) { c.p_BG.y() = -0.9; }, absl::StatusCode::kFailedPrecondition,
+         "workspace box");
+  refuse([](GraspPlaceCommand& c) { c.p_BG.x() = std::nan(""); },
+         absl::StatusCode::kInvalidArgument, "p_BG");
+  refuse([](GraspPlaceCommand& c) { c.width_m = 0.08; }, absl::StatusCode::kOutOfRange, "width_m");
+  refuse([](GraspPlaceCommand& c) { c.zone = "nowhere"; }, absl::StatusCode::kInvalidArgument,
+         "unknown zone");
+  refuse(
+      [](GraspPlaceCommand& c) {
+        c.p_BG = {0.60, 0.2, 0.05};
+      },
+      absl::StatusCode::kOutOfRange, "unreachable");
+  JointVector beyond = robot::Wx250s().home_pose_rad;
+  beyond[robot::kShoulder] = 2.5;
+  EXPECT_THAT(controller.MoveToJoints(beyond),
+              StatusIs(absl::StatusCode::kFailedPrecondition, HasSubstr("joint shoulder")));
+  EXPECT_EQ(arm.num_goals(), 0);
+
+  // A valid command then runs, and Sleep brings the arm back.
+  arm.SetObjectWidth(0.04);
+  GraspPlaceCommand cmd = TestCommand();
+  cmd.end_at_sleep = false;
+  absl::StatusOr<ExecutionResult> result = controller.ExecuteGraspAndPlace(cmd);
+  ASSERT_THAT(result, IsOk());
+  EXPECT_TRUE(result->completed);
+  EXPECT_GT(arm.num_goals(), 0);
+  ASSERT_THAT(controller.Sleep(), IsOk());
+  EXPECT_LT((arm.state().position_rad - robot::Wx250s().sleep_pose_rad).norm(), 1e-12);
+  Eigen::Isometry3d X_BF = Eigen::Isometry3d::Identity();
+  X_BF.linear() = robot::TopDownRotation(0.0);
+  X_BF.translation() = Eigen::Vector3d(0.3, 0.0, 0.15);
+  ASSERT_THAT(controller.MoveToPose(X_BF), IsOk());
+  EXPECT_LT(
+      (robot::FingertipPose(arm.state().position_rad).translation() - X_BF.translation()).norm(),
+      1e-3);
+}
+
+}  // namespace
+}  // namespace clasp::controller

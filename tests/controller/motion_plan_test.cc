@@ -1,0 +1,297 @@
+#include "services/controller/motion_plan.h"
+
+#include <cmath>
+#include <limits>
+#include <numbers>
+
+#include "gmock/gmock.h"
+#include "gtest/gtest.h"
+#include "services/common/robot/kinematics.h"
+#include "tests/status_matchers.h"
+
+namespace clasp::controller {
+namespace {
+
+using ::clasp::testing::IsOk;
+using ::clasp::testing::StatusIs;
+using robot::JointVector;
+using ::testing::ElementsAre;
+using ::testing::HasSubstr;
+
+constexpr double kPi = std::numbers::pi;
+
+std::vector<Zone> TestZones() {
+  Zone toys{Category::kToys, "toys", {0.10, 0.32}, {0.12, 0.12}, 0.0};
+  Zone blocks{Category::kBlocks, "blocks", {0.10, -0.32}, {0.12, 0.12}, 0.0};
+  Zone tools{Category::kTools, "tools", {0.28, 0.26}, {0.10, 0.16}, 0.5};
+  return {toys, blocks, tools};
+}
+
+PlannerConfig TestConfig(absl::Duration period = absl::Milliseconds(200)) {
+  PlannerConfig config;
+  config.control_period = period;
+  config.zones = TestZones();
+  return config;
+}
+
+GraspPlaceCommand TestCommand() {
+  GraspPlaceCommand cmd;
+  cmd.p_BG = {0.32, -0.05, 0.03};
+  cmd.yaw_rad = 0.6;
+  cmd.width_m = 0.04;
+  cmd.zone = "toys";
+  return cmd;
+}
+
+std::vector<PhaseKind> Kinds(const std::vector<Phase>& phases) {
+  std::vector<PhaseKind> kinds;
+  for (const Phase& p : phases) kinds.push_back(p.kind);
+  return kinds;
+}
+
+double DistanceToSegment(const Eigen::Vector3d& p, const Eigen::Vector3d& a,
+                         const Eigen::Vector3d& b) {
+  const Eigen::Vector3d ab = b - a;
+  const double t = std::clamp((p - a).dot(ab) / ab.squaredNorm(), 0.0, 1.0);
+  return (a + t * ab - p).norm();
+}
+
+// Angle between a pose's orientation and top-down at yaw (yaw + pi is the same grasp).
+double TopDownError(const Eigen::Isometry3d& X_BF, double yaw_rad) {
+  const Eigen::AngleAxisd err(X_BF.linear().transpose() * robot::TopDownRotation(yaw_rad));
+  return std::min(std::abs(err.angle()), std::abs(kPi - err.angle()));
+}
+
+TEST(MotionPlanTest, GraspAndPlaceHasAllPhasesInOrderAndHitsTheTargets) {
+  const PlannerConfig config = TestConfig();
+  const GraspPlaceCommand cmd = TestCommand();
+  const JointVector q0 = robot::Wx250s().sleep_pose_rad;
+  absl::StatusOr<MotionPlan> plan = PlanGraspAndPlace(cmd, q0, config);
+  ASSERT_THAT(plan, IsOk());
+  EXPECT_THAT(
+      Kinds(plan->phases),
+      ElementsAre(PhaseKind::kOpen, PhaseKind::kPreGrasp, PhaseKind::kDescend, PhaseKind::kClose,
+                  PhaseKind::kLift, PhaseKind::kTransport, PhaseKind::kPlaceDescend,
+                  PhaseKind::kRelease, PhaseKind::kRetreat, PhaseKind::kSleep));
+  EXPECT_THAT(Kinds(plan->on_empty_grasp), ElementsAre(PhaseKind::kSleep));
+  EXPECT_THAT(CheckPlan(*plan, config.envelope), IsOk());
+  const auto& ph = plan->phases;
+  auto fingertip = [](const Phase& p) { return robot::FingertipPose(p.q_end_rad); };
+  // Hover, grasp, lift, place hover, release, retreat positions.
+  const Eigen::Vector3d up = Eigen::Vector3d::UnitZ();
+  EXPECT_LT((fingertip(ph[1]).translation() - (cmd.p_BG + 0.08 * up)).norm(), 1e-4);
+  EXPECT_LT((fingertip(ph[2]).translation() - cmd.p_BG).norm(), 1e-4);
+  EXPECT_LT((fingertip(ph[4]).translation() - (cmd.p_BG + 0.10 * up)).norm(), 1e-4);
+  const Eigen::Vector3d p_release(0.10, 0.32, cmd.p_BG.z() + 0.01);
+  EXPECT_LT((fingertip(ph[5]).translation() - (p_release + 0.08 * up)).norm(), 1e-4);
+  EXPECT_LT((fingertip(ph[6]).translation() - p_release).norm(), 1e-4);
+  EXPECT_LT((fingertip(ph[8]).translation() - (p_release + 0.08 * up)).norm(), 1e-4);
+  EXPECT_LT((ph[9].q_end_rad - robot::Wx250s().sleep_pose_rad).norm(), 1e-12);
+  for (int i : {1, 2, 4, 5, 6, 8}) EXPECT_LT(TopDownError(fingertip(ph[i]), cmd.yaw_rad), 1e-3);
+  // Gripper commands: open until CLOSE, squeeze until RELEASE, open after.
+  EXPECT_EQ(ph[0].gripper.mode, GripperCommand::Mode::kOpen);
+  EXPECT_EQ(ph[2].goals.back().gripper.mode, GripperCommand::Mode::kOpen);
+  EXPECT_EQ(ph[3].gripper.mode, GripperCommand::Mode::kClose);
+  EXPECT_EQ(ph[5].goals.front().gripper.mode, GripperCommand::Mode::kClose);
+  EXPECT_EQ(ph[7].gripper.mode, GripperCommand::Mode::kOpen);
+  EXPECT_TRUE(ph[3].is_gripper_phase());
+  // At 5 Hz the whole motion fits the paper's 120-step budget.
+  EXPECT_LT(plan->num_goals(), 120);
+  EXPECT_GT(plan->num_goals(), 20);
+}
+
+TEST(MotionPlanTest, SampledFastPlanNeverExceedsVelocityOrAccelerationLimits) {
+  // 100 Hz sampling resolves the profiles; second differences approximate accelerations.
+  const PlannerConfig config = TestConfig(absl::Milliseconds(10));
+  absl::StatusOr<MotionPlan> plan =
+      PlanGraspAndPlace(TestCommand(), robot::Wx250s().sleep_pose_rad, config);
+  ASSERT_THAT(plan, IsOk());
+  const JointLimits limits = EnvelopeJointLimits(config.envelope);
+  const double dt = 0.01;
+  for (const Phase& phase : plan->phases) {
+    if (phase.is_gripper_phase()) continue;
+    std::vector<JointVector> q{phase.q_start_rad};
+    for (const ArmGoal& g : phase.goals) q.push_back(g.position_rad);
+    q.push_back(phase.q_end_rad);
+    JointVector vmax = JointVector::Zero();
+    JointVector amax = JointVector::Zero();
+    for (size_t k = 1; k < q.size(); ++k) vmax = vmax.cwiseMax(((q[k] - q[k - 1]) / dt).cwiseAbs());
+    for (size_t k = 1; k + 1 < q.size(); ++k) {
+      amax = amax.cwiseMax(((q[k + 1] - 2 * q[k] + q[k - 1]) / (dt * dt)).cwiseAbs());
+    }
+    for (int i = 0; i < robot::kNumArmJoints; ++i) {
+      EXPECT_LE(vmax[i], limits.max_velocity_rad_s[i] * (1 + 1e-6))
+          << PhaseName(phase.kind) << " joint " << i;
+      EXPECT_LE(amax[i], limits.max_acceleration_rad_s2[i] * 1.02)
+          << PhaseName(phase.kind) << " joint " << i;
+    }
+    // Every phase ends exactly at its last goal.
+    EXPECT_EQ(phase.goals.back().position_rad, phase.q_end_rad);
+  }
+}
+
+TEST(MotionPlanTest, DescentAndLiftStayOnTheirLinesWithinOneMillimetre) {
+  const PlannerConfig config = TestConfig(absl::Milliseconds(50));
+  const GraspPlaceCommand cmd = TestCommand();
+  absl::StatusOr<MotionPlan> plan = PlanGraspAndPlace(cmd, robot::Wx250s().sleep_pose_rad, config);
+  ASSERT_THAT(plan, IsOk());
+  for (int i : {2, 4, 6, 8}) {
+    const Phase& phase = plan->phases[i];
+    const Eigen::Vector3d a = robot::FingertipPose(phase.q_start_rad).translation();
+    const Eigen::Vector3d b = robot::FingertipPose(phase.q_end_rad).translation();
+    EXPECT_NEAR(std::abs(b.z() - a.z()), (b - a).norm(), 1e-9) << "vertical";
+    JointVector prev = phase.q_start_rad;
+    for (const ArmGoal& g : phase.goals) {
+      for (double f : {0.5, 1.0}) {
+        const Eigen::Vector3d p =
+            robot::FingertipPose(prev + f * (g.position_rad - prev)).translation();
+        EXPECT_LT(DistanceToSegment(p, a, b), 1e-3) << PhaseName(phase.kind);
+      }
+      prev = g.position_rad;
+    }
+  }
+}
+
+TEST(MotionPlanTest, PlacePointAndYawOverrides) {
+  const PlannerConfig config = TestConfig();
+  GraspPlaceCommand cmd = TestCommand();
+  cmd.zone = "tools";
+  cmd.p_BPlace_xy = Eigen::Vector2d(0.30, 0.28);
+  cmd.place_yaw_rad = -0.3;
+  cmd.end_at_sleep = false;
+  absl::StatusOr<MotionPlan> plan = PlanGraspAndPlace(cmd, robot::Wx250s().sleep_pose_rad, config);
+  ASSERT_THAT(plan, IsOk());
+  ASSERT_EQ(plan->phases.size(), 9u);
+  EXPECT_TRUE(plan->on_empty_grasp.empty());
+  const Eigen::Isometry3d X = robot::FingertipPose(plan->phases[6].q_end_rad);
+  EXPECT_LT((X.translation() - Eigen::Vector3d(0.30, 0.28, 0.04)).norm(), 1e-4);
+  EXPECT_LT(TopDownError(X, -0.3), 1e-3);
+}
+
+TEST(MotionPlanTest, RefusesBadCommandsByCodeAndReason) {
+  const PlannerConfig config = TestConfig();
+  const JointVector q0 = robot::Wx250s().sleep_pose_rad;
+  auto plan_with = [&](auto mutate) {
+    GraspPlaceCommand cmd = TestCommand();
+    mutate(cmd);
+    return PlanGraspAndPlace(cmd, q0, config);
+  };
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_THAT(plan_with([&](GraspPlaceCommand& c) { c.p_BG.y() = nan; }),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("p_BG")));
+  EXPECT_THAT(plan_with([&](GraspPlaceCommand& c) { c.yaw_rad = INFINITY; }),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("yaw_rad")));
+  EXPECT_THAT(plan_with([&](GraspPlaceCommand& c) { c.width_m = nan; }),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("width_m")));
+  // Jaw travel: each finger 0.015-0.037 m from the centre, 2 mm clearance.
+  EXPECT_THAT(plan_with([&](GraspPlaceCommand& c) { c.width_m = 0.071; }),
+              StatusIs(absl::StatusCode::kOutOfRange, HasSubstr("width_m 0.0710")));
+  EXPECT_THAT(plan_with([&](GraspPlaceCommand& c) { c.width_m = 0.029; }),
+              StatusIs(absl::StatusCode::kOutOfRange, HasSubstr("jaws' travel [0.0300, 0.0700]")));
+  EXPECT_THAT(plan_with([&](GraspPlaceCommand& c) { c.width_m = 0.070; }), IsOk());
+  EXPECT_THAT(plan_with([&](GraspPlaceCommand& c) { c.zone = "kitchen"; }),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("unknown zone \"kitchen\"")));
+  EXPECT_THAT(plan_with([&](GraspPlaceCommand& c) { c.p_BPlace_xy = Eigen::Vector2d(0.3, 0.3); }),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("outside zone \"toys\"")));
+  EXPECT_THAT(plan_with([&](GraspPlaceCommand& c) { c.velocity_scale = 1.5; }),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("velocity_scale")));
+  // The envelope: too low, outside the box.
+  EXPECT_THAT(
+      plan_with([&](GraspPlaceCommand& c) { c.p_BG.z() = 0.005; }),
+      StatusIs(absl::StatusCode::kFailedPrecondition, HasSubstr("below the minimum 0.0100 m")));
+  EXPECT_THAT(plan_with([&](GraspPlaceCommand& c) { c.p_BG.x() = 0.75; }),
+              StatusIs(absl::StatusCode::kFailedPrecondition, HasSubstr("workspace box")));
+  // Inside the box but out of reach for a top-down grasp.
+  EXPECT_THAT(plan_with([&](GraspPlaceCommand& c) {
+                c.p_BG = {0.65, 0.0, 0.02};
+              }),
+              StatusIs(absl::StatusCode::kOutOfRange, HasSubstr("unreachable")));
+  // A non-finite start.
+  JointVector bad = q0;
+  bad[1] = nan;
+  EXPECT_THAT(PlanGraspAndPlace(TestCommand(), bad, config),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("q_start_rad")));
+}
+
+TEST(MotionPlanTest, FingerPadsShiftTheAcceptedWidths) {
+  PlannerConfig config = TestConfig();
+  config.finger_pad_thickness_m = 0.005;  // gap 0.020-0.060 m with the 2 mm clearance
+  GraspPlaceCommand cmd = TestCommand();
+  cmd.width_m = 0.022;
+  EXPECT_THAT(ValidateGraspPlaceCommand(cmd, config), IsOk());
+  cmd.width_m = 0.019;
+  EXPECT_THAT(ValidateGraspPlaceCommand(cmd, config),
+              StatusIs(absl::StatusCode::kOutOfRange, HasSubstr("[0.0200, 0.0600]")));
+  config.finger_pad_thickness_m = 0.02;
+  EXPECT_THAT(PlanGraspAndPlace(cmd, robot::Wx250s().sleep_pose_rad, config),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("finger_pad_thickness_m")));
+}
+
+TEST(MotionPlanTest, MoveToAndSleepPlans) {
+  const PlannerConfig config = TestConfig();
+  const JointVector q0 = robot::Wx250s().sleep_pose_rad;
+  JointVector q1;
+  q1 << 0.5, -0.2, 0.3, 0.0, 0.8, 0.1;
+  absl::StatusOr<MotionPlan> move = PlanMoveToJoints(q1, q0, config);
+  ASSERT_THAT(move, IsOk());
+  ASSERT_EQ(move->phases.size(), 1u);
+  EXPECT_EQ(move->phases[0].kind, PhaseKind::kMove);
+  EXPECT_EQ(move->phases[0].q_end_rad, q1);
+  // Half speed takes longer.
+  absl::StatusOr<MotionPlan> slow = PlanMoveToJoints(q1, q0, config, {}, 0.5);
+  ASSERT_THAT(slow, IsOk());
+  EXPECT_GT(slow->num_goals(), move->num_goals());
+
+  Eigen::Isometry3d X_BF = Eigen::Isometry3d::Identity();
+  X_BF.linear() = robot::TopDownRotation(0.2);
+  X_BF.translation() = Eigen::Vector3d(0.3, 0.1, 0.12);
+  absl::StatusOr<MotionPlan> pose = PlanMoveToPose(X_BF, q0, config);
+  ASSERT_THAT(pose, IsOk());
+  const Eigen::Isometry3d X_end = robot::FingertipPose(pose->phases.back().q_end_rad);
+  EXPECT_LT((X_end.translation() - X_BF.translation()).norm(), 1e-3);
+
+  absl::StatusOr<MotionPlan> sleep = PlanSleep(q1, config);
+  ASSERT_THAT(sleep, IsOk());
+  EXPECT_EQ(sleep->phases[0].kind, PhaseKind::kSleep);
+  EXPECT_EQ(sleep->phases[0].q_end_rad, robot::Wx250s().sleep_pose_rad);
+
+  // Refusals: a joint goal beyond the limits, a pose under the table clearance.
+  JointVector beyond = q1;
+  beyond[robot::kElbow] = 2.0;  // elbow upper limit 92 deg
+  EXPECT_THAT(PlanMoveToJoints(beyond, q0, config),
+              StatusIs(absl::StatusCode::kFailedPrecondition, HasSubstr("joint elbow")));
+  X_BF.translation().z() = 0.0;
+  EXPECT_THAT(PlanMoveToPose(X_BF, q0, config),
+              StatusIs(absl::StatusCode::kFailedPrecondition, HasSubstr("below the minimum")));
+  // A joint goal that drives the fingertip into the table.
+  JointVector down = JointVector::Zero();
+  down[robot::kShoulder] = 1.3;
+  down[robot::kWristAngle] = 0.5;
+  EXPECT_THAT(PlanMoveToJoints(down, q0, config),
+              StatusIs(absl::StatusCode::kFailedPrecondition, HasSubstr("above the table")));
+}
+
+TEST(SafetyEnvelopeTest, ChecksConfigurationsAndGoalSequences) {
+  const SafetyEnvelope envelope;
+  EXPECT_THAT(ValidateEnvelope(envelope), IsOk());
+  EXPECT_THAT(CheckConfiguration(envelope, robot::Wx250s().sleep_pose_rad), IsOk());
+  EXPECT_THAT(CheckConfiguration(envelope, robot::Wx250s().home_pose_rad), IsOk());
+  // Velocity: a 0.5 rad jump in one 0.2 s cycle is 2.5 rad/s > pi/2 rad/s.
+  JointVector q0 = robot::Wx250s().sleep_pose_rad;
+  JointVector q1 = q0;
+  q1[0] += 0.5;
+  EXPECT_THAT(CheckGoalSequence(envelope, q0, {q1}, absl::Milliseconds(200), "test"),
+              StatusIs(absl::StatusCode::kFailedPrecondition, HasSubstr("joint waist would move")));
+  EXPECT_THAT(CheckGoalSequence(envelope, q0, {q1}, absl::Milliseconds(400), "test"), IsOk());
+  JointVector nan = q0;
+  nan[3] = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_THAT(CheckConfiguration(envelope, nan),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("not finite")));
+  SafetyEnvelope bad;
+  bad.velocity_scale = 0.0;
+  EXPECT_THAT(ValidateEnvelope(bad),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("velocity_scale")));
+}
+
+}  // namespace
+}  // namespace clasp::controller
