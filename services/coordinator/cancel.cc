@@ -29,7 +29,7 @@ bool CancelToken::SleepFor(absl::Duration d) const {
   while (!cancelled()) {
     const absl::Duration left = end - absl::Now();
     if (left <= absl::ZeroDuration()) return true;
-    absl::SleepFor(std::min(left, absl::Milliseconds(1)));
+    absl::SleepFor(std::min(left, absl::Milliseconds(5)));
   }
   return false;
 }

@@ -24,7 +24,7 @@ class CancelToken {
   // affecting this one (used for speculative work that a verdict may make stale).
   CancelToken Child() const;
 
-  // Sleeps for `d` unless cancelled first (checked every millisecond at most). Returns true iff
+  // Sleeps for `d` unless cancelled first (checked at least every 5 ms). Returns true iff
   // the full duration elapsed without cancellation.
   bool SleepFor(absl::Duration d) const;
 

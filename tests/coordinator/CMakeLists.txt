@@ -7,3 +7,8 @@ clasp_test(coordinator_closed_loop_test
   SOURCES closed_loop_test.cc
   LIBS clasp_coordinator_core clasp_coordinator_fakes
   TIMEOUT 120)
+
+clasp_test(coordinator_task_manager_test
+  SOURCES task_manager_test.cc
+  LIBS clasp_coordinator_core clasp_coordinator_fakes
+  TIMEOUT 120)

@@ -256,8 +256,8 @@ fakes::FakeLatencies ScaledLatencies() {
   fakes::FakeLatencies l;
   l.capture = fakes::Fixed(absl::Milliseconds(1));
   l.perceive = {absl::Milliseconds(4), absl::Milliseconds(8)};
-  l.reason = {absl::Milliseconds(10), absl::Milliseconds(30)};
-  l.judge = {absl::Milliseconds(10), absl::Milliseconds(30)};
+  l.reason = {absl::Milliseconds(20), absl::Milliseconds(40)};
+  l.judge = {absl::Milliseconds(20), absl::Milliseconds(40)};
   l.approach = l.descend = l.close = l.lift = fakes::Fixed(absl::Milliseconds(4));
   l.transport = l.place = fakes::Fixed(absl::Milliseconds(15));
   l.release = l.retreat = fakes::Fixed(absl::Milliseconds(4));
@@ -285,9 +285,9 @@ TEST(ClosedLoopPolicies, StreamingAndAsyncDecideTheSameAndAsyncIsFaster) {
   EXPECT_EQ(streaming->summary, async->summary);
   EXPECT_EQ(streaming->summary, "placed 4 of 5 object(s); 1 could not be placed");
   EXPECT_EQ(streaming->attempts.size(), 8u);  // 2 + 1 + 1 + 3 + 1
-  // ASYNC hides the judge behind transport and next-object reasoning behind the carry: with
-  // 10-30 ms reasoner/judger latency per call that is several tens of milliseconds. Generous.
-  EXPECT_LT(async->elapsed, streaming->elapsed - absl::Milliseconds(40))
+  // ASYNC hides 3 judgements behind transport and 4 next-object reasonings behind the carry:
+  // with 20-40 ms per call about 200 ms. Asserted generously (half of that).
+  EXPECT_LT(async->elapsed, streaming->elapsed - absl::Milliseconds(100))
       << "streaming " << streaming->elapsed << " async " << async->elapsed;
 
   // Speculative work shows up in the ASYNC event stream only.

@@ -1,0 +1,448 @@
+#include "services/coordinator/task_manager.h"
+
+#include <algorithm>
+#include <random>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "absl/strings/str_join.h"
+#include "absl/time/clock.h"
+
+namespace clasp::coordinator {
+
+struct TaskManager::Entry {
+  TaskRecord record;
+  std::vector<TaskEvent> events;  // every event, sequence 1..n
+  CancelToken cancel;
+  bool cancel_requested = false;
+};
+
+// Routes one task's loop events into the manager.
+class TaskManager::Sink : public EventSink {
+ public:
+  Sink(TaskManager* manager, std::shared_ptr<Entry> entry)
+      : manager_(manager), entry_(std::move(entry)) {}
+  void Emit(TaskEvent event) override {
+    std::lock_guard<std::mutex> lock(manager_->mu_);
+    manager_->AppendEventLocked(*entry_, std::move(event));
+  }
+
+ private:
+  TaskManager* manager_;
+  std::shared_ptr<Entry> entry_;
+};
+
+namespace {
+
+std::string NewTaskId() {
+  static std::mt19937_64 rng(std::random_device{}() ^
+                             static_cast<uint64_t>(absl::ToUnixNanos(absl::Now())));
+  static std::mutex mu;
+  std::lock_guard<std::mutex> lock(mu);
+  return absl::StrFormat("task-%016x", rng());
+}
+
+bool SameSpec(const TaskSpec& a, const TaskSpec& b) {
+  return a.instruction == b.instruction && a.robot == b.robot && a.policy == b.policy &&
+         a.max_attempts == b.max_attempts;
+}
+
+TaskEvent FinishEvent(const std::string& message) {
+  TaskEvent e;
+  e.stage = EventStage::kTaskFinished;
+  e.start = e.end = absl::Now();
+  e.decision = "failed";
+  e.message = message;
+  return e;
+}
+
+}  // namespace
+
+absl::StatusOr<std::unique_ptr<TaskManager>> TaskManager::Create(TaskManagerOptions options,
+                                                                 std::vector<RobotStages> robots) {
+  if (options.data_dir.empty()) return absl::InvalidArgumentError("data_dir is empty");
+  if (robots.empty()) return absl::InvalidArgumentError("robots is empty");
+  if (options.worker_threads < 1 || options.stage_threads < 1 ||
+      options.max_queued_per_client < 1 || options.max_attempts_limit < 1 ||
+      options.max_instruction_chars < 1 || options.max_objects < 1) {
+    return absl::InvalidArgumentError(
+        "worker_threads, stage_threads, max_queued_per_client, max_attempts_limit, "
+        "max_instruction_chars and max_objects must all be >= 1");
+  }
+  absl::StatusOr<std::unique_ptr<TaskStore>> store = TaskStore::Open(options.data_dir);
+  if (!store.ok()) return store.status();
+  std::unique_ptr<TaskManager> m(new TaskManager(std::move(options), std::move(*store)));
+  for (RobotStages& r : robots) {
+    if (absl::Status s = r.Validate(); !s.ok()) return s;
+    if (m->robots_.count(r.robot_name) > 0) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("robot_name '", r.robot_name, "' is configured twice"));
+    }
+    const std::string name = r.robot_name;
+    m->robots_[name].stages = std::move(r);
+  }
+  if (absl::Status s = m->Recover(); !s.ok()) return s;
+  for (int i = 0; i < m->options_.worker_threads; ++i) {
+    m->workers_.emplace_back([mp = m.get()] { mp->WorkerLoop(); });
+  }
+  return m;
+}
+
+TaskManager::TaskManager(TaskManagerOptions options, std::unique_ptr<TaskStore> store)
+    : options_(std::move(options)),
+      store_(std::move(store)),
+      stage_pool_(std::make_unique<WorkerPool>(options_.stage_threads)) {}
+
+TaskManager::~TaskManager() { Shutdown(); }
+
+absl::Status TaskManager::Recover() {
+  absl::StatusOr<std::vector<TaskRecord>> records = store_->LoadTasks();
+  if (!records.ok()) return records.status();
+  std::lock_guard<std::mutex> lock(mu_);
+  for (TaskRecord& r : *records) {
+    auto entry = std::make_shared<Entry>();
+    absl::StatusOr<std::vector<TaskEvent>> events = store_->LoadEvents(r.id, 0);
+    if (!events.ok()) return events.status();
+    entry->events = std::move(*events);
+    next_order_ = std::max(next_order_, r.submit_order + 1);
+    entry->record = std::move(r);
+    TaskRecord& rec = entry->record;
+    rec.last_sequence = entry->events.empty() ? 0 : entry->events.back().sequence;
+    tasks_[rec.id] = entry;
+    order_.push_back(rec.id);
+    if (!rec.spec.idempotency_key.empty()) {
+      idempotency_[{rec.spec.client_id, rec.spec.idempotency_key}] = rec.id;
+    }
+    // A task that was running when the process went away is not resumed.
+    if (rec.state == TaskState::kRunning) {
+      rec.state = TaskState::kFailed;
+      rec.reason = "interrupted by restart";
+      rec.finished = absl::Now();
+      PersistLocked(*entry);
+      AppendEventLocked(*entry, FinishEvent(rec.reason));
+    } else if (rec.state == TaskState::kQueued) {
+      auto robot = robots_.find(rec.spec.robot);
+      if (robot == robots_.end()) {
+        rec.state = TaskState::kFailed;
+        rec.reason = absl::StrCat("robot '", rec.spec.robot, "' is no longer configured");
+        rec.finished = absl::Now();
+        PersistLocked(*entry);
+        AppendEventLocked(*entry, FinishEvent(rec.reason));
+      } else {
+        robot->second.queue.push_back(rec.id);
+      }
+    }
+  }
+  return absl::OkStatus();
+}
+
+void TaskManager::PersistLocked(const Entry& entry) {
+  // The in-memory record stays authoritative if the disk write fails; the next update retries.
+  (void)store_->Update(entry.record);
+}
+
+void TaskManager::AppendEventLocked(Entry& entry, TaskEvent event) {
+  event.task_id = entry.record.id;
+  event.sequence = ++entry.record.last_sequence;
+  (void)store_->AppendEvent(event);
+  entry.events.push_back(std::move(event));
+  event_cv_.notify_all();
+}
+
+absl::Status TaskManager::ValidateSpec(const TaskSpec& spec) const {
+  if (spec.instruction.empty()) return absl::InvalidArgumentError("instruction is empty");
+  if (static_cast<int>(spec.instruction.size()) > options_.max_instruction_chars) {
+    return absl::InvalidArgumentError(absl::StrCat("instruction is ", spec.instruction.size(),
+                                                   " characters long (limit ",
+                                                   options_.max_instruction_chars, ")"));
+  }
+  if (spec.max_attempts < 1 || spec.max_attempts > options_.max_attempts_limit) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "max_attempts must be in [1, ", options_.max_attempts_limit, "], got ", spec.max_attempts));
+  }
+  if (robots_.count(spec.robot) == 0) {
+    std::vector<std::string> names;
+    for (const auto& [name, robot] : robots_) names.push_back(name);
+    return absl::InvalidArgumentError(
+        absl::StrCat("robot '", spec.robot, "' is not one of: ", absl::StrJoin(names, ", ")));
+  }
+  if (spec.policy != Policy::kStreaming && spec.policy != Policy::kAsync) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("policy ", static_cast<int>(spec.policy), " is not known"));
+  }
+  if (spec.deadline <= absl::Now()) return absl::InvalidArgumentError("deadline is in the past");
+  return absl::OkStatus();
+}
+
+absl::StatusOr<std::string> TaskManager::Submit(const TaskSpec& spec) {
+  std::lock_guard<std::mutex> lock(mu_);
+  if (stopping_) return absl::UnavailableError("coordinator is shutting down");
+  // Idempotent resubmission wins over every other check: the task already exists.
+  if (!spec.idempotency_key.empty()) {
+    auto it = idempotency_.find({spec.client_id, spec.idempotency_key});
+    if (it != idempotency_.end()) {
+      if (!SameSpec(tasks_.at(it->second)->record.spec, spec)) {
+        return absl::AlreadyExistsError(absl::StrCat("idempotency_key '", spec.idempotency_key,
+                                                     "' already names task ", it->second,
+                                                     " with a different spec"));
+      }
+      return it->second;
+    }
+  }
+  if (absl::Status s = ValidateSpec(spec); !s.ok()) return s;
+  int queued = 0;
+  for (const auto& [id, entry] : tasks_) {
+    queued +=
+        entry->record.state == TaskState::kQueued && entry->record.spec.client_id == spec.client_id;
+  }
+  if (queued >= options_.max_queued_per_client) {
+    return absl::ResourceExhaustedError(
+        absl::StrCat("client_id '", spec.client_id, "' already has ", queued,
+                     " queued tasks (limit ", options_.max_queued_per_client, ")"));
+  }
+
+  auto entry = std::make_shared<Entry>();
+  TaskRecord& rec = entry->record;
+  do {
+    rec.id = NewTaskId();
+  } while (tasks_.count(rec.id) > 0);
+  rec.submit_order = next_order_++;
+  rec.spec = spec;
+  rec.state = TaskState::kQueued;
+  rec.created = absl::Now();
+  if (absl::Status s = store_->Insert(rec); !s.ok()) return s;
+  tasks_[rec.id] = entry;
+  order_.push_back(rec.id);
+  if (!spec.idempotency_key.empty()) idempotency_[{spec.client_id, spec.idempotency_key}] = rec.id;
+  robots_.at(spec.robot).queue.push_back(rec.id);
+  work_cv_.notify_all();
+  return rec.id;
+}
+
+absl::StatusOr<TaskRecord> TaskManager::Get(const std::string& task_id) const {
+  std::lock_guard<std::mutex> lock(mu_);
+  auto it = tasks_.find(task_id);
+  if (it == tasks_.end())
+    return absl::NotFoundError(absl::StrCat("task_id '", task_id, "' not found"));
+  return it->second->record;
+}
+
+std::vector<TaskRecord> TaskManager::List(std::optional<TaskState> state) const {
+  std::lock_guard<std::mutex> lock(mu_);
+  std::vector<TaskRecord> out;
+  for (const std::string& id : order_) {
+    const TaskRecord& r = tasks_.at(id)->record;
+    if (!state || r.state == *state) out.push_back(r);
+  }
+  return out;
+}
+
+absl::Status TaskManager::Cancel(const std::string& task_id) {
+  std::shared_ptr<Controller> controller;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    auto it = tasks_.find(task_id);
+    if (it == tasks_.end()) {
+      return absl::NotFoundError(absl::StrCat("task_id '", task_id, "' not found"));
+    }
+    Entry& e = *it->second;
+    switch (e.record.state) {
+      case TaskState::kQueued: {
+        auto& queue = robots_.at(e.record.spec.robot).queue;
+        queue.erase(std::remove(queue.begin(), queue.end(), task_id), queue.end());
+        e.record.state = TaskState::kCancelled;
+        e.record.reason = "cancelled by client before start";
+        e.record.finished = absl::Now();
+        PersistLocked(e);
+        TaskEvent ev = FinishEvent(e.record.reason);
+        ev.decision = "cancelled";
+        ev.code = absl::StatusCode::kCancelled;
+        AppendEventLocked(e, std::move(ev));
+        return absl::OkStatus();
+      }
+      case TaskState::kRunning:
+        e.cancel_requested = true;
+        e.cancel.Cancel();
+        controller = robots_.at(e.record.spec.robot).stages.controller;
+        break;
+      default:
+        return absl::FailedPreconditionError(
+            absl::StrCat("task '", task_id, "' already ended: ", TaskStateName(e.record.state)));
+    }
+  }
+  // Halt the arm now rather than at the next step; outside the lock (it is a remote call).
+  (void)controller->Stop();
+  return absl::OkStatus();
+}
+
+absl::Status TaskManager::Watch(const std::string& task_id, int64_t from_sequence,
+                                const std::function<bool(const TaskEvent&)>& on_event,
+                                const CancelToken& stop) const {
+  if (from_sequence < 0) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("from_sequence must be >= 0, got ", from_sequence));
+  }
+  std::shared_ptr<Entry> entry;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    auto it = tasks_.find(task_id);
+    if (it == tasks_.end()) {
+      return absl::NotFoundError(absl::StrCat("task_id '", task_id, "' not found"));
+    }
+    entry = it->second;
+  }
+  int64_t next = std::max<int64_t>(from_sequence, 1);
+  for (;;) {
+    std::vector<TaskEvent> batch;
+    bool ended = false;
+    {
+      std::unique_lock<std::mutex> lock(mu_);
+      // Wake on new events, on the end of the task, and now and then to check `stop`.
+      event_cv_.wait_for(lock, std::chrono::milliseconds(50), [&] {
+        return entry->record.last_sequence >= next || IsTerminal(entry->record.state) ||
+               stop.cancelled();
+      });
+      for (const TaskEvent& e : entry->events) {
+        if (e.sequence >= next) batch.push_back(e);
+      }
+      ended = IsTerminal(entry->record.state);
+    }
+    if (stop.cancelled()) return absl::CancelledError("watch stopped by caller");
+    for (const TaskEvent& e : batch) {
+      if (!on_event(e)) return absl::OkStatus();
+      next = e.sequence + 1;
+    }
+    if (ended && batch.empty()) return absl::OkStatus();
+  }
+}
+
+absl::StatusOr<TaskRecord> TaskManager::WaitUntilDone(const std::string& task_id,
+                                                      absl::Duration timeout) const {
+  std::unique_lock<std::mutex> lock(mu_);
+  auto it = tasks_.find(task_id);
+  if (it == tasks_.end())
+    return absl::NotFoundError(absl::StrCat("task_id '", task_id, "' not found"));
+  std::shared_ptr<Entry> entry = it->second;
+  const bool done = event_cv_.wait_for(lock, absl::ToChronoMilliseconds(timeout),
+                                       [&] { return IsTerminal(entry->record.state); });
+  if (!done) {
+    return absl::DeadlineExceededError(absl::StrCat("task '", task_id, "' still ",
+                                                    TaskStateName(entry->record.state), " after ",
+                                                    absl::FormatDuration(timeout)));
+  }
+  return entry->record;
+}
+
+std::vector<std::string> TaskManager::robot_names() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  std::vector<std::string> names;
+  for (const auto& [name, robot] : robots_) names.push_back(name);
+  return names;
+}
+
+void TaskManager::Shutdown() {
+  std::vector<std::shared_ptr<Controller>> to_stop;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (stopping_ && workers_.empty()) return;
+    stopping_ = true;
+    for (auto& [id, entry] : tasks_) {
+      if (entry->record.state != TaskState::kRunning) continue;
+      entry->cancel.Cancel();
+      to_stop.push_back(robots_.at(entry->record.spec.robot).stages.controller);
+    }
+  }
+  work_cv_.notify_all();
+  for (auto& c : to_stop) (void)c->Stop();
+  for (std::thread& t : workers_) t.join();
+  workers_.clear();
+  stage_pool_.reset();
+}
+
+void TaskManager::WorkerLoop() {
+  for (;;) {
+    std::shared_ptr<Entry> entry;
+    Robot* robot = nullptr;
+    {
+      std::unique_lock<std::mutex> lock(mu_);
+      // The idle robot whose queue head was submitted first.
+      const auto pick = [this]() -> Robot* {
+        Robot* best = nullptr;
+        int64_t best_order = 0;
+        for (auto& [name, r] : robots_) {
+          if (r.busy || r.queue.empty()) continue;
+          const int64_t order = tasks_.at(r.queue.front())->record.submit_order;
+          if (best == nullptr || order < best_order) {
+            best = &r;
+            best_order = order;
+          }
+        }
+        return best;
+      };
+      work_cv_.wait(lock, [&] { return stopping_ || pick() != nullptr; });
+      if (stopping_) return;
+      robot = pick();
+      entry = tasks_.at(robot->queue.front());
+      robot->queue.pop_front();
+      TaskRecord& rec = entry->record;
+      if (rec.spec.deadline <= absl::Now()) {
+        rec.state = TaskState::kFailed;
+        rec.reason = "deadline passed before the task started";
+        rec.finished = absl::Now();
+        PersistLocked(*entry);
+        AppendEventLocked(*entry, FinishEvent(rec.reason));
+        continue;
+      }
+      robot->busy = true;
+      rec.state = TaskState::kRunning;
+      rec.started = absl::Now();
+      PersistLocked(*entry);
+    }
+    RunTask(entry, *robot);
+  }
+}
+
+void TaskManager::RunTask(const std::shared_ptr<Entry>& entry, Robot& robot) {
+  LoopOptions loop;
+  loop.policy = entry->record.spec.policy;
+  loop.max_attempts = entry->record.spec.max_attempts;
+  loop.max_objects = options_.max_objects;
+  loop.timeouts = options_.timeouts;
+  loop.retry = options_.retry;
+  loop.deadline = entry->record.spec.deadline;
+  loop.task_id = entry->record.id;
+  Sink sink(this, entry);
+  absl::StatusOr<LoopResult> result = RunClosedLoop(robot.stages, entry->record.spec.instruction,
+                                                    loop, &sink, stage_pool_.get(), entry->cancel);
+
+  std::lock_guard<std::mutex> lock(mu_);
+  TaskRecord& rec = entry->record;
+  robot.busy = false;
+  work_cv_.notify_all();
+  if (result.ok()) {
+    rec.state = result->succeeded ? TaskState::kSucceeded : TaskState::kFailed;
+    rec.reason = result->summary;
+    rec.attempts = static_cast<int>(result->attempts.size());
+    rec.objects_total = static_cast<int>(result->objects.size());
+    rec.objects_placed = 0;
+    for (const ObjectResult& o : result->objects) {
+      rec.objects_placed += o.outcome == ObjectOutcome::kPlaced;
+    }
+  } else if (entry->cancel_requested) {
+    rec.state = TaskState::kCancelled;
+    rec.reason = "cancelled by client";
+  } else if (stopping_ && result.status().code() == absl::StatusCode::kCancelled) {
+    // Shut down mid-task: leave it RUNNING on disk, as a crash would; the next start fails it.
+    event_cv_.notify_all();
+    return;
+  } else {
+    rec.state = TaskState::kFailed;
+    rec.reason = absl::StrCat(absl::StatusCodeToString(result.status().code()), ": ",
+                              result.status().message());
+  }
+  rec.finished = absl::Now();
+  PersistLocked(*entry);
+  event_cv_.notify_all();
+}
+
+}  // namespace clasp::coordinator

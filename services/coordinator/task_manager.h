@@ -1,0 +1,133 @@
+#pragma once
+// Task management on top of the closed loop: submission with validation, idempotency and
+// per-client limits; one task at a time per robot (a FIFO queue per robot), many robots at once
+// on a bounded worker pool; cancellation; event streaming (replay + live); durability in
+// SQLite. Pure C++ — the gRPC adapter maps each method onto one RPC.
+//
+// Durability: every task and event is written through to `<data_dir>/coordinator.db`. On
+// Create(), QUEUED tasks are queued again in submission order; tasks found RUNNING (the process
+// died or was shut down mid-task) are FAILED with reason "interrupted by restart" — they are
+// not resumed, because a half-executed grasp cannot be resumed safely without re-perceiving.
+
+#include <condition_variable>
+#include <cstdint>
+#include <deque>
+#include <functional>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "absl/time/time.h"
+#include "services/coordinator/cancel.h"
+#include "services/coordinator/closed_loop.h"
+#include "services/coordinator/stages.h"
+#include "services/coordinator/task_event.h"
+#include "services/coordinator/task_store.h"
+#include "services/coordinator/worker_pool.h"
+
+namespace clasp::coordinator {
+
+struct TaskManagerOptions {
+  std::string data_dir;            // required: where coordinator.db lives
+  int worker_threads = 4;          // tasks running at once (across robots), >= 1
+  int stage_threads = 4;           // ASYNC background pool shared by all tasks, >= 1
+  int max_queued_per_client = 16;  // QUEUED tasks one client_id may have, >= 1
+  int max_attempts_limit = 10;     // upper bound accepted for TaskSpec::max_attempts
+  int max_instruction_chars = 500;
+  int max_objects = 30;  // sort-the-table bound (LoopOptions::max_objects)
+  StageTimeouts timeouts;
+  RetryPolicy retry;
+};
+
+class TaskManager {
+ public:
+  // Opens the store, recovers earlier tasks (see the file comment) and starts the workers.
+  // INVALID_ARGUMENT for an empty data_dir, no robots, duplicate robot names, incomplete stages
+  // or non-positive limits; INTERNAL when the store cannot be opened.
+  static absl::StatusOr<std::unique_ptr<TaskManager>> Create(TaskManagerOptions options,
+                                                             std::vector<RobotStages> robots);
+  // Shutdown().
+  ~TaskManager();
+  TaskManager(const TaskManager&) = delete;
+  TaskManager& operator=(const TaskManager&) = delete;
+
+  // Queues a task and returns its id. Same non-empty (client_id, idempotency_key) as an
+  // earlier task with the same instruction, robot, policy and max_attempts → that task's id (also
+  // across restarts); with a different spec → ALREADY_EXISTS. INVALID_ARGUMENT naming the field
+  // for an empty or overlong instruction, an unknown robot, max_attempts outside
+  // [1, max_attempts_limit] or a deadline already past; RESOURCE_EXHAUSTED when the client
+  // already has max_queued_per_client queued tasks; UNAVAILABLE after Shutdown().
+  absl::StatusOr<std::string> Submit(const TaskSpec& spec);
+
+  // The task's current record. NOT_FOUND naming task_id.
+  absl::StatusOr<TaskRecord> Get(const std::string& task_id) const;
+
+  // Every task in submission order, optionally only those in `state`.
+  std::vector<TaskRecord> List(std::optional<TaskState> state = std::nullopt) const;
+
+  // A queued task becomes CANCELLED at once; a running one stops at its next step (its token
+  // is cancelled and the robot's controller Stop() is called) and becomes CANCELLED when the
+  // loop returns. NOT_FOUND for an unknown id; FAILED_PRECONDITION if the task already ended.
+  absl::Status Cancel(const std::string& task_id);
+
+  // Calls on_event for every event of the task with sequence >= from_sequence: stored ones
+  // first, then live ones as they happen, and returns OK once the task has ended and every
+  // event was delivered (or on_event returned false). NOT_FOUND for an unknown id,
+  // INVALID_ARGUMENT for from_sequence < 0, CANCELLED when `stop` fires first (the caller's
+  // stream went away). on_event runs on the calling thread without internal locks held.
+  absl::Status Watch(const std::string& task_id, int64_t from_sequence,
+                     const std::function<bool(const TaskEvent&)>& on_event,
+                     const CancelToken& stop = CancelToken()) const;
+
+  // Blocks until the task has ended; DEADLINE_EXCEEDED after `timeout`, NOT_FOUND if unknown.
+  absl::StatusOr<TaskRecord> WaitUntilDone(const std::string& task_id,
+                                           absl::Duration timeout) const;
+
+  std::vector<std::string> robot_names() const;
+
+  // Stops accepting tasks, cancels running ones (controllers stopped) and joins the workers.
+  // Queued tasks stay QUEUED and running ones stay RUNNING in the store, exactly as after a
+  // crash, so the next Create() re-queues and fails them respectively. Idempotent.
+  void Shutdown();
+
+ private:
+  struct Entry;
+  struct Robot {
+    RobotStages stages;
+    std::deque<std::string> queue;  // task ids, submission order
+    bool busy = false;
+  };
+  class Sink;
+
+  TaskManager(TaskManagerOptions options, std::unique_ptr<TaskStore> store);
+  absl::Status Recover();
+  void WorkerLoop();
+  void RunTask(const std::shared_ptr<Entry>& entry, Robot& robot);
+  // Assigns the next sequence, keeps, persists and broadcasts an event. mu_ held.
+  void AppendEventLocked(Entry& entry, TaskEvent event);
+  void PersistLocked(const Entry& entry);
+  absl::Status ValidateSpec(const TaskSpec& spec) const;
+
+  const TaskManagerOptions options_;
+  std::unique_ptr<TaskStore> store_;
+  std::unique_ptr<WorkerPool> stage_pool_;
+
+  mutable std::mutex mu_;
+  std::condition_variable work_cv_;
+  mutable std::condition_variable event_cv_;
+  std::map<std::string, std::shared_ptr<Entry>> tasks_;
+  std::vector<std::string> order_;  // task ids in submission order
+  std::map<std::pair<std::string, std::string>, std::string> idempotency_;
+  std::map<std::string, Robot> robots_;
+  int64_t next_order_ = 1;
+  bool stopping_ = false;
+  std::vector<std::thread> workers_;
+};
+
+}  // namespace clasp::coordinator

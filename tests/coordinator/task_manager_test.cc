@@ -1,0 +1,452 @@
+#include "services/coordinator/task_manager.h"
+
+#include <atomic>
+#include <filesystem>
+#include <memory>
+
+#include "absl/strings/str_cat.h"
+#include "absl/time/clock.h"
+#include "gmock/gmock.h"
+#include "gtest/gtest.h"
+#include "tests/coordinator/fake_stages.h"
+#include "tests/status_matchers.h"
+
+namespace clasp::coordinator {
+namespace {
+
+using ::clasp::testing::IsOk;
+using ::clasp::testing::StatusIs;
+using fakes::FakeObject;
+using fakes::FakeWorld;
+using fakes::GraspScript;
+using ::testing::HasSubstr;
+
+constexpr char kHammerTask[] = "put the hammer in the tools zone";
+
+std::string FreshDir(const std::string& name) {
+  const std::string dir = absl::StrCat(::testing::TempDir(), "/coord_", name, "_", getpid(), "_",
+                                       absl::ToUnixNanos(absl::Now()));
+  std::filesystem::remove_all(dir);
+  return dir;
+}
+
+FakeObject Hammer(int id = 7) {
+  FakeObject o;
+  o.id = id;
+  o.object_class = ObjectClass::kHammer;
+  o.p_B = Eigen::Vector2d(0.30, -0.10);
+  return o;
+}
+
+// A world whose every pick takes about `motion` of arm time (split over the 8 phases).
+std::shared_ptr<FakeWorld> World(absl::Duration motion = absl::Milliseconds(8),
+                                 std::vector<FakeObject> objects = {Hammer()}) {
+  fakes::FakeLatencies l;
+  l.approach = l.descend = l.close = l.lift = l.transport = l.place = l.release = l.retreat =
+      fakes::Fixed(motion / 8);
+  return std::make_shared<FakeWorld>(std::move(objects), fakes::DefaultZones(), l);
+}
+
+TaskManagerOptions Options(const std::string& dir) {
+  TaskManagerOptions o;
+  o.data_dir = dir;
+  o.worker_threads = 2;
+  o.stage_threads = 2;
+  o.retry.initial_backoff = absl::Milliseconds(1);
+  return o;
+}
+
+TaskSpec Spec(const std::string& robot = "r1", const std::string& client = "c1") {
+  TaskSpec s;
+  s.instruction = kHammerTask;
+  s.robot = robot;
+  s.client_id = client;
+  return s;
+}
+
+// Waits until the task is RUNNING (or ended); false after 5 s.
+bool WaitRunning(const TaskManager& m, const std::string& id) {
+  const absl::Time end = absl::Now() + absl::Seconds(5);
+  while (absl::Now() < end) {
+    absl::StatusOr<TaskRecord> r = m.Get(id);
+    if (r.ok() && r->state != TaskState::kQueued) return true;
+    absl::SleepFor(absl::Milliseconds(1));
+  }
+  return false;
+}
+
+TEST(TaskManager, SubmittedTaskRunsToSuccessAndStreamsEvents) {
+  auto world = World();
+  absl::StatusOr<std::unique_ptr<TaskManager>> m =
+      TaskManager::Create(Options(FreshDir("success")), {world->MakeStages("r1")});
+  ASSERT_TRUE(m.ok()) << m.status();
+  absl::StatusOr<std::string> id = (*m)->Submit(Spec());
+  ASSERT_TRUE(id.ok()) << id.status();
+  absl::StatusOr<TaskRecord> done = (*m)->WaitUntilDone(*id, absl::Seconds(10));
+  ASSERT_TRUE(done.ok()) << done.status();
+  EXPECT_EQ(done->state, TaskState::kSucceeded);
+  EXPECT_EQ(done->reason, "placed hammer in the tools zone after 1 attempt(s)");
+  EXPECT_EQ(done->attempts, 1);
+  EXPECT_EQ(done->objects_placed, 1);
+  EXPECT_LE(done->created, done->started);
+  EXPECT_LE(done->started, done->finished);
+
+  std::vector<TaskEvent> events;
+  ASSERT_THAT((*m)->Watch(*id, 0,
+                          [&](const TaskEvent& e) {
+                            events.push_back(e);
+                            return true;
+                          }),
+              IsOk());
+  ASSERT_GE(events.size(), 10u);
+  for (size_t i = 0; i < events.size(); ++i) {
+    EXPECT_EQ(events[i].sequence, static_cast<int64_t>(i + 1));
+    EXPECT_EQ(events[i].task_id, *id);
+  }
+  EXPECT_EQ(events.front().stage, EventStage::kTaskStarted);
+  EXPECT_EQ(events.back().stage, EventStage::kTaskFinished);
+
+  // From a sequence number: only the tail.
+  std::vector<int64_t> tail;
+  ASSERT_THAT((*m)->Watch(*id, events.size() - 1,
+                          [&](const TaskEvent& e) {
+                            tail.push_back(e.sequence);
+                            return true;
+                          }),
+              IsOk());
+  EXPECT_EQ(tail, (std::vector<int64_t>{static_cast<int64_t>(events.size()) - 1,
+                                        static_cast<int64_t>(events.size())}));
+}
+
+TEST(TaskManager, WatchDeliversLiveEventsUntilTheEnd) {
+  auto world = World(absl::Milliseconds(200));
+  auto m = TaskManager::Create(Options(FreshDir("live")), {world->MakeStages("r1")});
+  ASSERT_TRUE(m.ok()) << m.status();
+  absl::StatusOr<std::string> id = (*m)->Submit(Spec());
+  ASSERT_TRUE(id.ok());
+  std::vector<EventStage> stages;
+  int64_t last = 0;
+  ASSERT_THAT((*m)->Watch(*id, 1,
+                          [&](const TaskEvent& e) {
+                            EXPECT_EQ(e.sequence, last + 1);
+                            last = e.sequence;
+                            stages.push_back(e.stage);
+                            return true;
+                          }),
+              IsOk());
+  ASSERT_FALSE(stages.empty());
+  EXPECT_EQ(stages.back(), EventStage::kTaskFinished);
+  EXPECT_EQ((*m)->Get(*id)->state, TaskState::kSucceeded);
+}
+
+TEST(TaskManager, RejectsBadInputWithoutDisturbingRunningTask) {
+  auto world = World(absl::Milliseconds(150));
+  auto m = TaskManager::Create(Options(FreshDir("bad")), {world->MakeStages("r1")});
+  ASSERT_TRUE(m.ok()) << m.status();
+  absl::StatusOr<std::string> good = (*m)->Submit(Spec());
+  ASSERT_TRUE(good.ok());
+  ASSERT_TRUE(WaitRunning(**m, *good));
+
+  TaskSpec s = Spec();
+  s.instruction = "";
+  EXPECT_THAT((*m)->Submit(s),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("instruction is empty")));
+  s.instruction = std::string(501, 'a');
+  EXPECT_THAT((*m)->Submit(s), StatusIs(absl::StatusCode::kInvalidArgument,
+                                        HasSubstr("instruction is 501 characters")));
+  s = Spec("r9");
+  EXPECT_THAT((*m)->Submit(s), StatusIs(absl::StatusCode::kInvalidArgument,
+                                        HasSubstr("robot 'r9' is not one of: r1")));
+  s = Spec();
+  s.max_attempts = 0;
+  EXPECT_THAT((*m)->Submit(s), StatusIs(absl::StatusCode::kInvalidArgument,
+                                        HasSubstr("max_attempts must be in [1, 10], got 0")));
+  s.max_attempts = 11;
+  EXPECT_THAT((*m)->Submit(s), StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("got 11")));
+  s = Spec();
+  s.deadline = absl::Now() - absl::Seconds(1);
+  EXPECT_THAT((*m)->Submit(s), StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("deadline")));
+  EXPECT_THAT((*m)->Get("task-nope"),
+              StatusIs(absl::StatusCode::kNotFound, HasSubstr("task_id 'task-nope'")));
+  EXPECT_THAT((*m)->Cancel("task-nope"),
+              StatusIs(absl::StatusCode::kNotFound, HasSubstr("task_id")));
+  EXPECT_THAT((*m)->Watch("task-nope", 0, [](const TaskEvent&) { return true; }),
+              StatusIs(absl::StatusCode::kNotFound, HasSubstr("task_id")));
+  EXPECT_THAT((*m)->Watch(*good, -1, [](const TaskEvent&) { return true; }),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("from_sequence")));
+
+  absl::StatusOr<TaskRecord> done = (*m)->WaitUntilDone(*good, absl::Seconds(10));
+  ASSERT_TRUE(done.ok());
+  EXPECT_EQ(done->state, TaskState::kSucceeded);
+  EXPECT_EQ((*m)->List().size(), 1u);  // nothing else was queued
+  EXPECT_EQ(world->stats().executes, 1);
+}
+
+TEST(TaskManager, IdempotentResubmissionReturnsTheSameTask) {
+  auto world = World();
+  auto m = TaskManager::Create(Options(FreshDir("idem")), {world->MakeStages("r1")});
+  ASSERT_TRUE(m.ok()) << m.status();
+  TaskSpec s = Spec();
+  s.idempotency_key = "k-1";
+  absl::StatusOr<std::string> a = (*m)->Submit(s);
+  absl::StatusOr<std::string> b = (*m)->Submit(s);
+  ASSERT_TRUE(a.ok() && b.ok());
+  EXPECT_EQ(*a, *b);
+  // Another client may use the same key for its own task.
+  TaskSpec other = s;
+  other.client_id = "c2";
+  absl::StatusOr<std::string> c = (*m)->Submit(other);
+  ASSERT_TRUE(c.ok());
+  EXPECT_NE(*c, *a);
+  // Same key, different request: refused.
+  TaskSpec changed = s;
+  changed.instruction = "put the hammer in the toys zone";
+  EXPECT_THAT((*m)->Submit(changed),
+              StatusIs(absl::StatusCode::kAlreadyExists, HasSubstr("idempotency_key 'k-1'")));
+  ASSERT_TRUE((*m)->WaitUntilDone(*a, absl::Seconds(10)).ok());
+  ASSERT_TRUE((*m)->WaitUntilDone(*c, absl::Seconds(10)).ok());
+  EXPECT_EQ((*m)->List().size(), 2u);
+}
+
+TEST(TaskManager, PerClientQueueLimit) {
+  auto world = World(absl::Milliseconds(200));
+  TaskManagerOptions o = Options(FreshDir("limit"));
+  o.max_queued_per_client = 2;
+  auto m = TaskManager::Create(o, {world->MakeStages("r1")});
+  ASSERT_TRUE(m.ok()) << m.status();
+  absl::StatusOr<std::string> running = (*m)->Submit(Spec());
+  ASSERT_TRUE(running.ok());
+  ASSERT_TRUE(WaitRunning(**m, *running));
+  ASSERT_TRUE((*m)->Submit(Spec()).ok());
+  ASSERT_TRUE((*m)->Submit(Spec()).ok());
+  EXPECT_THAT((*m)->Submit(Spec()),
+              StatusIs(absl::StatusCode::kResourceExhausted,
+                       HasSubstr("client_id 'c1' already has 2 queued tasks (limit 2)")));
+  EXPECT_TRUE((*m)->Submit(Spec("r1", "c2")).ok());  // other clients unaffected
+  EXPECT_EQ((*m)->List(TaskState::kQueued).size(), 3u);
+  EXPECT_EQ((*m)->List(TaskState::kRunning).size(), 1u);
+  for (const TaskRecord& r : (*m)->List()) (void)(*m)->Cancel(r.id);
+}
+
+TEST(TaskManager, OneTaskPerRobotAndRobotsInParallel) {
+  auto w1 = World(absl::Milliseconds(80), {Hammer(1), Hammer(2)});
+  auto w2 = World(absl::Milliseconds(80), {Hammer(1), Hammer(2)});
+  auto m = TaskManager::Create(Options(FreshDir("robots")),
+                               {w1->MakeStages("r1"), w2->MakeStages("r2")});
+  ASSERT_TRUE(m.ok()) << m.status();
+  std::vector<std::string> ids;
+  for (const char* robot : {"r1", "r2", "r1", "r2"}) {
+    absl::StatusOr<std::string> id = (*m)->Submit(Spec(robot));
+    ASSERT_TRUE(id.ok()) << id.status();
+    ids.push_back(*id);
+  }
+  std::vector<TaskRecord> done;
+  for (const std::string& id : ids) {
+    absl::StatusOr<TaskRecord> r = (*m)->WaitUntilDone(id, absl::Seconds(10));
+    ASSERT_TRUE(r.ok()) << r.status();
+    EXPECT_EQ(r->state, TaskState::kSucceeded) << r->reason;
+    done.push_back(*r);
+  }
+  // Same robot: strictly one after the other, in submission order.
+  EXPECT_LE(done[0].finished, done[2].started);
+  EXPECT_LE(done[1].finished, done[3].started);
+  // Different robots: their first tasks overlapped in time.
+  EXPECT_LT(done[0].started, done[1].finished);
+  EXPECT_LT(done[1].started, done[0].finished);
+  EXPECT_EQ(w1->stats().executes, 2);
+  EXPECT_EQ(w2->stats().executes, 2);
+}
+
+TEST(TaskManager, CancelRunningTaskStopsTheController) {
+  fakes::FakeLatencies l;
+  l.transport = fakes::Fixed(absl::Seconds(20));
+  auto world =
+      std::make_shared<FakeWorld>(std::vector<FakeObject>{Hammer()}, fakes::DefaultZones(), l);
+  auto m = TaskManager::Create(Options(FreshDir("cancel")), {world->MakeStages("r1")});
+  ASSERT_TRUE(m.ok()) << m.status();
+  absl::StatusOr<std::string> id = (*m)->Submit(Spec());
+  ASSERT_TRUE(id.ok());
+  ASSERT_TRUE(WaitRunning(**m, *id));
+  // Let the arm get into its long transport.
+  while (world->stats().executes == 0) absl::SleepFor(absl::Milliseconds(1));
+  absl::SleepFor(absl::Milliseconds(20));
+  const absl::Time start = absl::Now();
+  ASSERT_THAT((*m)->Cancel(*id), IsOk());
+  absl::StatusOr<TaskRecord> r = (*m)->WaitUntilDone(*id, absl::Seconds(5));
+  ASSERT_TRUE(r.ok()) << r.status();
+  EXPECT_LT(absl::Now() - start, absl::Seconds(2));
+  EXPECT_EQ(r->state, TaskState::kCancelled);
+  EXPECT_EQ(r->reason, "cancelled by client");
+  EXPECT_GE(world->stats().stops, 1);
+  EXPECT_EQ(world->stats().sleeps, 0);
+  EXPECT_THAT((*m)->Cancel(*id),
+              StatusIs(absl::StatusCode::kFailedPrecondition, HasSubstr("CANCELLED")));
+}
+
+TEST(TaskManager, CancelQueuedTaskNeverRunsIt) {
+  auto world = World(absl::Milliseconds(150));
+  auto m = TaskManager::Create(Options(FreshDir("cancelq")), {world->MakeStages("r1")});
+  ASSERT_TRUE(m.ok()) << m.status();
+  absl::StatusOr<std::string> first = (*m)->Submit(Spec());
+  absl::StatusOr<std::string> second = (*m)->Submit(Spec());
+  ASSERT_TRUE(first.ok() && second.ok());
+  ASSERT_TRUE(WaitRunning(**m, *first));
+  ASSERT_THAT((*m)->Cancel(*second), IsOk());
+  EXPECT_EQ((*m)->Get(*second)->state, TaskState::kCancelled);
+  ASSERT_TRUE((*m)->WaitUntilDone(*first, absl::Seconds(10)).ok());
+  EXPECT_EQ(world->stats().executes, 1);
+}
+
+TEST(TaskManager, FailedStageGivesClearReason) {
+  auto world = World();
+  world->InjectFailures(fakes::FakeStage::kReason, 1000, absl::StatusCode::kUnavailable);
+  auto m = TaskManager::Create(Options(FreshDir("fail")), {world->MakeStages("r1")});
+  ASSERT_TRUE(m.ok()) << m.status();
+  absl::StatusOr<std::string> id = (*m)->Submit(Spec());
+  ASSERT_TRUE(id.ok());
+  absl::StatusOr<TaskRecord> r = (*m)->WaitUntilDone(*id, absl::Seconds(10));
+  ASSERT_TRUE(r.ok());
+  EXPECT_EQ(r->state, TaskState::kFailed);
+  EXPECT_THAT(r->reason, HasSubstr("UNAVAILABLE: reasoner: unavailable after 4 tries"));
+}
+
+TEST(TaskManager, RestartRequeuesQueuedAndFailsInterruptedTasks) {
+  const std::string dir = FreshDir("restart");
+  std::string running_id, queued_id;
+  {
+    // The first task blocks in a 20 s transport; the second waits behind it.
+    fakes::FakeLatencies l;
+    l.transport = fakes::Fixed(absl::Seconds(20));
+    auto slow =
+        std::make_shared<FakeWorld>(std::vector<FakeObject>{Hammer()}, fakes::DefaultZones(), l);
+    auto m = TaskManager::Create(Options(dir), {slow->MakeStages("r1")});
+    ASSERT_TRUE(m.ok()) << m.status();
+    TaskSpec s = Spec();
+    s.idempotency_key = "first";
+    absl::StatusOr<std::string> a = (*m)->Submit(s);
+    absl::StatusOr<std::string> b = (*m)->Submit(Spec());
+    ASSERT_TRUE(a.ok() && b.ok());
+    running_id = *a;
+    queued_id = *b;
+    ASSERT_TRUE(WaitRunning(**m, running_id));
+    (*m)->Shutdown();  // as if the process went away mid-task
+    EXPECT_EQ((*m)->Get(running_id)->state, TaskState::kRunning);
+  }
+  {
+    auto fast = World();
+    auto m = TaskManager::Create(Options(dir), {fast->MakeStages("r1")});
+    ASSERT_TRUE(m.ok()) << m.status();
+    absl::StatusOr<TaskRecord> interrupted = (*m)->Get(running_id);
+    ASSERT_TRUE(interrupted.ok());
+    EXPECT_EQ(interrupted->state, TaskState::kFailed);
+    EXPECT_EQ(interrupted->reason, "interrupted by restart");
+    absl::StatusOr<TaskRecord> requeued = (*m)->WaitUntilDone(queued_id, absl::Seconds(10));
+    ASSERT_TRUE(requeued.ok()) << requeued.status();
+    EXPECT_EQ(requeued->state, TaskState::kSucceeded);
+    EXPECT_EQ(fast->stats().executes, 1);
+    // The idempotency key survived the restart.
+    TaskSpec s = Spec();
+    s.idempotency_key = "first";
+    EXPECT_EQ(*(*m)->Submit(s), running_id);
+    // Stored events of the interrupted task replay, ending with the restart verdict.
+    std::vector<TaskEvent> events;
+    ASSERT_THAT((*m)->Watch(running_id, 0,
+                            [&](const TaskEvent& e) {
+                              events.push_back(e);
+                              return true;
+                            }),
+                IsOk());
+    ASSERT_GE(events.size(), 3u);
+    EXPECT_EQ(events.front().stage, EventStage::kTaskStarted);
+    EXPECT_EQ(events.back().stage, EventStage::kTaskFinished);
+    EXPECT_EQ(events.back().message, "interrupted by restart");
+    for (size_t i = 0; i < events.size(); ++i) EXPECT_EQ(events[i].sequence, int64_t(i + 1));
+    // New tasks get later submission order than the recovered ones.
+    absl::StatusOr<std::string> next = (*m)->Submit(Spec());
+    ASSERT_TRUE(next.ok());
+    EXPECT_GT((*m)->Get(*next)->submit_order, (*m)->Get(queued_id)->submit_order);
+    ASSERT_TRUE((*m)->WaitUntilDone(*next, absl::Seconds(10)).ok());
+  }
+}
+
+TEST(TaskManager, CreateValidatesOptions) {
+  auto world = World();
+  EXPECT_THAT(TaskManager::Create(Options(""), {world->MakeStages("r1")}),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("data_dir")));
+  EXPECT_THAT(TaskManager::Create(Options(FreshDir("v")), {}),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("robots")));
+  EXPECT_THAT(TaskManager::Create(Options(FreshDir("v2")),
+                                  {world->MakeStages("r1"), world->MakeStages("r1")}),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("'r1' is configured twice")));
+}
+
+TEST(TaskStore, PersistsTasksEventsAndKeys) {
+  const std::string dir = FreshDir("store");
+  TaskRecord r;
+  r.id = "task-a";
+  r.submit_order = 5;
+  r.spec = Spec();
+  r.spec.idempotency_key = "key";
+  r.spec.policy = Policy::kStreaming;
+  r.created = absl::FromUnixMicros(1'700'000'000'000'000);
+  {
+    auto store = TaskStore::Open(dir);
+    ASSERT_TRUE(store.ok()) << store.status();
+    ASSERT_THAT((*store)->Insert(r), IsOk());
+    EXPECT_THAT((*store)->Insert(r),
+                StatusIs(absl::StatusCode::kAlreadyExists, HasSubstr("sqlite")));
+    TaskRecord dup = r;
+    dup.id = "task-b";
+    EXPECT_THAT((*store)->Insert(dup), StatusIs(absl::StatusCode::kAlreadyExists, HasSubstr("")));
+    TaskEvent e;
+    e.task_id = "task-a";
+    e.sequence = 1;
+    e.stage = EventStage::kJudge;
+    e.verdict = Verdict::kAdjustmentNeeded;
+    e.rationale = "shift \"left\"";
+    e.image_ids = {"img-1", "img-2"};
+    e.start = absl::FromUnixMicros(10);
+    e.end = absl::FromUnixMicros(20);
+    e.speculative = true;
+    ASSERT_THAT((*store)->AppendEvent(e), IsOk());
+    EXPECT_THAT((*store)->AppendEvent(e),
+                StatusIs(absl::StatusCode::kAlreadyExists, HasSubstr("")));
+    r.state = TaskState::kSucceeded;
+    r.reason = "done";
+    ASSERT_THAT((*store)->Update(r), IsOk());
+    TaskRecord unknown = r;
+    unknown.id = "task-z";
+    EXPECT_THAT((*store)->Update(unknown),
+                StatusIs(absl::StatusCode::kNotFound, HasSubstr("task-z")));
+  }
+  auto store = TaskStore::Open(dir);
+  ASSERT_TRUE(store.ok());
+  absl::StatusOr<std::vector<TaskRecord>> tasks = (*store)->LoadTasks();
+  ASSERT_TRUE(tasks.ok());
+  ASSERT_EQ(tasks->size(), 1u);
+  const TaskRecord& t = tasks->front();
+  EXPECT_EQ(t.state, TaskState::kSucceeded);
+  EXPECT_EQ(t.reason, "done");
+  EXPECT_EQ(t.spec.policy, Policy::kStreaming);
+  EXPECT_EQ(t.spec.deadline, absl::InfiniteFuture());
+  EXPECT_EQ(t.created, r.created);
+  EXPECT_EQ(t.last_sequence, 1);
+  absl::StatusOr<std::vector<TaskEvent>> events = (*store)->LoadEvents("task-a", 0);
+  ASSERT_TRUE(events.ok());
+  ASSERT_EQ(events->size(), 1u);
+  EXPECT_EQ(events->front().stage, EventStage::kJudge);
+  EXPECT_EQ(events->front().verdict, Verdict::kAdjustmentNeeded);
+  EXPECT_EQ(events->front().rationale, "shift \"left\"");
+  EXPECT_EQ(events->front().image_ids, (std::vector<std::string>{"img-1", "img-2"}));
+  EXPECT_EQ(events->front().end, absl::FromUnixMicros(20));
+  EXPECT_TRUE(events->front().speculative);
+  EXPECT_EQ(*(*store)->FindByIdempotencyKey("c1", "key"), std::optional<std::string>("task-a"));
+  EXPECT_FALSE((*store)->FindByIdempotencyKey("c2", "key")->has_value());
+  EXPECT_THAT(TaskStore::Open(""),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("data_dir")));
+  // WAL mode is on: the write-ahead log sits beside the open database.
+  EXPECT_TRUE(std::filesystem::exists(dir + "/coordinator.db-wal"));
+}
+
+}  // namespace
+}  // namespace clasp::coordinator
