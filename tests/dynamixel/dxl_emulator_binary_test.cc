@@ -41,9 +41,9 @@ std::pair<std::string, int> RunCommand(const std::string& command) {
 TEST(DxlEmulatorBinary, HelpListsTheFaultFlags) {
   auto [out, code] = RunCommand(EmulatorPath() + " --helpfull 2>&1");
   EXPECT_EQ(code, 1);  // absl exits 1 after printing help
-  for (const char* flag :
-       {"--drop_fraction", "--corrupt_fraction", "--hardware_error_id", "--reply_delay_us",
-        "--silent_after_s", "--seed", "--device", "--time_constant_s"}) {
+  for (const char* flag : {"--drop_fraction", "--corrupt_fraction", "--hardware_error_id",
+                           "--reply_delay_us", "--silent_after_s", "--seed", "--device",
+                           "--time_constant_s", "--missing_id", "--wrong_model_id"}) {
     EXPECT_THAT(out, HasSubstr(flag));
   }
 }

@@ -307,6 +307,44 @@ TEST(DynamixelArm, SilentBusFailsUnavailableWithinBoundedTime) {
   EXPECT_FALSE(rig.arm->connected());
 }
 
+TEST(DynamixelArm, MissingOrWrongServoNamesIt) {
+  dxl::EmulatorOptions missing;
+  missing.missing_id = 5;
+  Rig rig = MakeRig(missing);
+  EXPECT_THAT(rig.arm->Connect(),
+              StatusIs(absl::StatusCode::kUnavailable,
+                       HasSubstr("servo 5 (elbow_shadow) did not answer PING")));
+  EXPECT_FALSE(rig.arm->connected());
+
+  dxl::EmulatorOptions wrong;
+  wrong.wrong_model_id = 8;
+  Rig rig2 = MakeRig(wrong);
+  EXPECT_THAT(rig2.arm->Connect(),
+              StatusIs(absl::StatusCode::kFailedPrecondition,
+                       HasSubstr("servo 8 (wrist_rotate) has model number 1020, expected 1060")));
+}
+
+TEST(DynamixelArm, OneSyncReadAndOneSyncWritePerCycle) {
+  Rig rig = MakeRig();
+  ASSERT_THAT(rig.arm->Connect(), IsOk());
+  const auto packets = [&] {
+    return rig.server->WithEmulator(
+        [](const dxl::Wx250sBusEmulator& e) { return e.stats().packets; });
+  };
+  const int64_t tx0 = rig.arm->bus().stats().transactions;
+  const int64_t pk0 = packets();
+  ArmGoal goal;
+  goal.position_rad = SleepPose();
+  for (int i = 0; i < 10; ++i) {
+    ASSERT_THAT(rig.arm->ReadState(), IsOk());
+    ASSERT_THAT(rig.arm->WriteGoal(goal), IsOk());
+  }
+  ASSERT_THAT(rig.arm->ReadState(), IsOk());  // a round trip: the last SYNC_WRITE has landed
+  EXPECT_EQ(rig.arm->bus().stats().transactions - tx0, 21);
+  EXPECT_EQ(rig.arm->bus().stats().retries, 0);
+  EXPECT_EQ(packets() - pk0, 21);
+}
+
 TEST(DynamixelArm, NoServosAnsweringNamesTheFirstServo) {
   dxl::EmulatorOptions faults;
   faults.silent_after = absl::ZeroDuration();

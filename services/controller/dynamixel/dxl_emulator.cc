@@ -144,13 +144,17 @@ double LogicalFromPhysical(const EmulatedServo& s, double physical) {
 Wx250sBusEmulator::Wx250sBusEmulator(const EmulatorOptions& options, absl::Time start)
     : options_(options), start_(start), last_advance_(start), rng_(options.seed) {
   for (const ServoSpec& spec : Wx250sServos()) {
+    if (spec.id == options.missing_id) continue;
     EmulatedServo s;
     s.primary_id = spec.id;
     s.model_number = spec.model_number;
+    if (spec.id == options.wrong_model_id) {
+      s.model_number = spec.model_number == kModelXm430W350 ? kModelXl430W250 : kModelXm430W350;
+    }
     for (const Field& f : kFields) {
-      if (f.xm430_only && spec.model_number != kModelXm430W350) continue;
+      if (f.xm430_only && s.model_number != kModelXm430W350) continue;
       Put(s.table, f.address, f.size,
-          spec.model_number == kModelXm430W350 ? f.xm430_default : f.xl430_default);
+          s.model_number == kModelXm430W350 ? f.xm430_default : f.xl430_default);
     }
     s.table[ct::kId] = spec.id;
     // Power-up pose: joint angle → physical shaft position per the mounting.

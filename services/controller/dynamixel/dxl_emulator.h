@@ -41,6 +41,10 @@ struct EmulatorOptions {
   absl::Duration silent_after = absl::InfiniteDuration();
   // Seed of the fault randomness.
   uint32_t seed = 1;
+  // Wiring faults: this servo is absent from the bus (never answers) / reports the other
+  // model's number (XM430 ⇄ XL430). 0 = none.
+  int missing_id = 0;
+  int wrong_model_id = 0;
   // Initial joint angles (rad) of the arm at power-up (the sleep pose by default).
   std::array<double, 6> initial_joint_rad = {0, -1.80, 1.55, 0, 0.8, 0};
 };

@@ -27,6 +27,9 @@ ABSL_FLAG(int, reply_delay_us, 0, "Delay before each reply, microseconds.");
 ABSL_FLAG(double, silent_after_s, -1.0,
           "The bus goes silent (no replies) this many seconds after start; < 0 = never.");
 ABSL_FLAG(uint32_t, seed, 1, "Seed of the fault-injection randomness.");
+ABSL_FLAG(int, missing_id, 0, "This servo is absent from the bus (never answers); 0 = none.");
+ABSL_FLAG(int, wrong_model_id, 0,
+          "This servo reports the other model number (XM430 <-> XL430); 0 = none.");
 
 namespace {
 std::atomic<bool> g_stop{false};
@@ -49,6 +52,8 @@ int main(int argc, char** argv) {
   const double silent = absl::GetFlag(FLAGS_silent_after_s);
   options.silent_after = silent < 0 ? absl::InfiniteDuration() : absl::Seconds(silent);
   options.seed = absl::GetFlag(FLAGS_seed);
+  options.missing_id = absl::GetFlag(FLAGS_missing_id);
+  options.wrong_model_id = absl::GetFlag(FLAGS_wrong_model_id);
   for (double f : {options.drop_fraction, options.corrupt_fraction}) {
     if (!(f >= 0.0 && f <= 1.0)) {
       std::cerr << "--drop_fraction and --corrupt_fraction must be in [0, 1]\n";
