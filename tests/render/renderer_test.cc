@@ -1,5 +1,7 @@
 #include "services/simulator/render/renderer.h"
 
+#include "services/simulator/render/pooled_mat_allocator.h"
+
 #include <cmath>
 #include <cstring>
 #include <limits>
@@ -622,6 +624,30 @@ TEST(RendererTest, RenderIntoReusesMatchingImagesAndEqualsRender) {
   EXPECT_THAT(Renderer().RenderInto(shapes, bad, {}, frame),
               StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("fy_px")));
   EXPECT_TRUE(BytesEqual(frame.depth, expected.depth));
+}
+
+TEST(RendererTest, ReleasedFrameBuffersAreRecycled) {
+  const CameraModel camera = OverheadCamera(200, 100, {0.0, 0.0, 1.0});
+  const std::uint8_t* first_rgb = nullptr;
+  {
+    const RenderedFrame f = MustRender({Table()}, camera);
+    first_rgb = f.rgb.data;
+    // Copies of a frame keep their data alive independently of the pool.
+    cv::Mat copy = f.depth;
+    EXPECT_EQ(copy.data, f.depth.data);
+  }
+  const size_t pooled = internal::PooledMatAllocator::Get()->pooled_bytes();
+  EXPECT_GE(pooled, 200u * 100u * (3 + 4 + 4));
+  const RenderedFrame again = MustRender({Table()}, camera);
+  EXPECT_EQ(again.rgb.data, first_rgb);
+  EXPECT_EQ(internal::PooledMatAllocator::Get()->pooled_bytes(), pooled - 200u * 100u * 11);
+  EXPECT_NEAR(again.depth.at<float>(50, 100), 1.0, 1e-6);
+  // A frame kept alive while another is rendered gets distinct memory.
+  const RenderedFrame other = MustRender({Table()}, camera);
+  EXPECT_NE(other.rgb.data, again.rgb.data);
+  EXPECT_NE(other.depth.data, again.depth.data);
+  EXPECT_NE(other.instance.data, again.instance.data);
+  EXPECT_NE(other.depth.data, other.instance.data);
 }
 
 TEST(RendererTest, NoiseIsOffByDefaultAndSeededWhenOn) {

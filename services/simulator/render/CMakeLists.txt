@@ -1,4 +1,4 @@
 # Headless deterministic CPU rasteriser for the simulator camera (RGB, depth, instance ids).
 clasp_library(clasp_render
-  SOURCES renderer.cc tessellation.cc
+  SOURCES renderer.cc tessellation.cc pooled_mat_allocator.cc
   LIBS clasp_common Eigen3::Eigen ${OpenCV_LIBS} absl::status absl::statusor absl::strings)

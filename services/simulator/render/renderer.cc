@@ -9,6 +9,7 @@
 
 #include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
+#include "services/simulator/render/pooled_mat_allocator.h"
 #include "services/simulator/render/tessellation.h"
 
 namespace clasp::render {
@@ -545,6 +546,10 @@ absl::Status Renderer::RenderInto(const std::vector<Shape>& shapes, const Camera
 
   // Resolve into the outputs, each written once: 1/z → z (NaN where empty), shape index →
   // instance id, intensity → shaded colour. An empty pixel has 1/z = 0 and a stale index.
+  // New images come from the recycling allocator (create() keeps matching ones as they are).
+  for (cv::Mat* image : {&frame.rgb, &frame.depth, &frame.instance}) {
+    image->allocator = internal::PooledMatAllocator::Get();
+  }
   frame.rgb.create(height, width, CV_8UC3);
   frame.depth.create(height, width, CV_32FC1);
   frame.instance.create(height, width, CV_32SC1);
