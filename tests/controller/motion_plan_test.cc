@@ -152,6 +152,26 @@ TEST(MotionPlanTest, DescentAndLiftStayOnTheirLinesWithinOneMillimetre) {
   }
 }
 
+TEST(MotionPlanTest, TransportKeepsTheLoadAboveTheHoverHeights) {
+  const PlannerConfig config = TestConfig(absl::Milliseconds(20));
+  for (const char* zone : {"toys", "blocks", "tools"}) {
+    GraspPlaceCommand cmd = TestCommand();
+    cmd.zone = zone;
+    absl::StatusOr<MotionPlan> plan =
+        PlanGraspAndPlace(cmd, robot::Wx250s().sleep_pose_rad, config);
+    ASSERT_THAT(plan, IsOk());
+    const Phase& transport = plan->phases[5];
+    ASSERT_EQ(transport.kind, PhaseKind::kTransport);
+    const double z0 = robot::FingertipPose(transport.q_start_rad).translation().z();
+    const double z1 = robot::FingertipPose(transport.q_end_rad).translation().z();
+    double z_min = std::min(z0, z1);
+    for (const ArmGoal& g : transport.goals) {
+      z_min = std::min(z_min, robot::FingertipPose(g.position_rad).translation().z());
+    }
+    EXPECT_GT(z_min, std::min(z0, z1) - 0.02) << zone;
+  }
+}
+
 TEST(MotionPlanTest, PlacePointAndYawOverrides) {
   const PlannerConfig config = TestConfig();
   GraspPlaceCommand cmd = TestCommand();
