@@ -120,12 +120,13 @@ bool Reversed(const std::array<uint8_t, ct::kTableSize>& t) {
   return (t[ct::kDriveMode] & kDriveModeReverse) != 0;
 }
 
-// The servo map says how each servo is mounted: a servo whose nominal drive mode is
-// reversed turns the opposite way for the same joint angle.
+// How the arm is built, independent of the servo map the client uses (so a wrong map is
+// caught): servos 3, 5 and 7 are mounted mirrored (widowx250s.md: drive mode reverse), and
+// 3 and 5 are bolted to 2 and 4.
 bool MountedReversed(uint8_t primary_id) {
-  const ServoSpec* spec = FindServo(primary_id);
-  return spec != nullptr && (spec->drive_mode & kDriveModeReverse) != 0;
+  return primary_id == 3 || primary_id == 5 || primary_id == 7;
 }
+uint8_t MechanicalPrimary(uint8_t id) { return id == 3 ? 2 : id == 5 ? 4 : 0; }
 
 double JointTickToPhysical(double joint_tick, bool mounted_reversed) {
   return mounted_reversed ? 4096.0 - joint_tick : joint_tick;
@@ -251,11 +252,11 @@ void Wx250sBusEmulator::Advance(absl::Time now) {
   // Shadows are bolted to their primary: the primary's joint angle drives their shaft. A
   // shadow with torque on whose goal disagrees with its primary's fights it and overloads.
   for (EmulatedServo& shadow : servos_) {
-    const ServoSpec* spec = FindServo(shadow.primary_id);
-    if (spec == nullptr || spec->primary()) continue;
+    const uint8_t primary_id = MechanicalPrimary(shadow.primary_id);
+    if (primary_id == 0) continue;
     EmulatedServo* primary = nullptr;
     for (EmulatedServo& p : servos_) {
-      if (p.primary_id == spec->secondary_id) primary = &p;
+      if (p.primary_id == primary_id) primary = &p;
     }
     if (primary == nullptr) continue;
     const double joint_tick =
