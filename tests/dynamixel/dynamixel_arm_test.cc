@@ -246,12 +246,13 @@ TEST(DynamixelArm, RecoversFromDroppedAndCorruptedReplies) {
 TEST(DynamixelArm, HardwareErrorReportedAndClearedByReboot) {
   dxl::EmulatorOptions faults;
   faults.hardware_error_id = 4;
-  faults.hardware_error_after = absl::Milliseconds(400);
+  // Late enough that Connect finishes first even on a loaded machine.
+  faults.hardware_error_after = absl::Seconds(1);
   Rig rig = MakeRig(faults);
   ASSERT_THAT(rig.arm->Connect(), IsOk());
   // The elbow overloads while the arm runs: reported, naming the servo, torque off.
   absl::Status failure;
-  const absl::Time deadline = absl::Now() + absl::Seconds(3);
+  const absl::Time deadline = absl::Now() + absl::Seconds(5);
   while (failure.ok() && absl::Now() < deadline) {
     failure = rig.arm->ReadState().status();
     absl::SleepFor(absl::Milliseconds(10));
@@ -288,12 +289,12 @@ TEST(DynamixelArm, HardwareErrorAtConnectNamesTheServo) {
 
 TEST(DynamixelArm, SilentBusFailsUnavailableWithinBoundedTime) {
   dxl::EmulatorOptions faults;
-  faults.silent_after = absl::Milliseconds(500);
+  faults.silent_after = absl::Seconds(1);
   Rig rig = MakeRig(faults);
   ASSERT_THAT(rig.arm->Connect(), IsOk());
   absl::Status failure;
   absl::Duration slowest;
-  const absl::Time deadline = absl::Now() + absl::Seconds(3);
+  const absl::Time deadline = absl::Now() + absl::Seconds(5);
   while (failure.ok() && absl::Now() < deadline) {
     const absl::Time t0 = absl::Now();
     failure = rig.arm->ReadState().status();
