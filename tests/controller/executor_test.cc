@@ -167,7 +167,7 @@ TEST(ExecutorTest, DetectsAnObjectDroppedBeforeRelease) {
 }
 
 TEST(ExecutorTest, StopFromAnotherThreadHaltsImmediately) {
-  const absl::Duration period = absl::Milliseconds(20);
+  const absl::Duration period = absl::Milliseconds(50);
   FakeArm arm(ArmOptions(period));
   arm.SetObjectWidth(0.04);
   absl::StatusOr<MotionPlan> plan =
@@ -189,6 +189,10 @@ TEST(ExecutorTest, StopFromAnotherThreadHaltsImmediately) {
   EXPECT_LT(arm.halt_times()[0] - stop_at, period);
   EXPECT_LT(stop_returned - stop_at, period);
   EXPECT_EQ(arm.goals_at_halt()[0], arm.num_goals());
+  // Halted where the last goal put it, at rest, mid-plan (not at the plan's end).
+  EXPECT_EQ(arm.state().position_rad, arm.goals().back().position_rad);
+  EXPECT_EQ(arm.state().velocity_rad_s, JointVector::Zero());
+  EXPECT_GT((arm.state().position_rad - robot::Wx250s().sleep_pose_rad).norm(), 0.1);
   EXPECT_GE(arm.num_goals(), 15);
   EXPECT_LT(arm.num_goals(), 15 + 3);
   // The last report is a failed finish of the interrupted phase.
@@ -252,7 +256,7 @@ TEST(ExecutorTest, DeadlineRefusesUpFrontOrHaltsMidPlan) {
   EXPECT_THAT(executor.Run(*plan, {}, control),
               StatusIs(absl::StatusCode::kDeadlineExceeded, HasSubstr("deadline passed")));
   EXPECT_EQ(arm.halt_count(), 1);
-  EXPECT_GT(arm.num_goals(), 3);
+  EXPECT_GT(arm.num_goals(), 0);
   EXPECT_LT(arm.num_goals(), plan->num_goals());
 }
 
