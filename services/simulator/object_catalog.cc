@@ -87,7 +87,14 @@ PartSpec Prism(std::string name, const std::vector<Eigen::Vector2d>& section_xz,
     const int j = (i + 1) % n;
     p.faces.push_back({i, n + i, n + j, j});
   }
+  // Put the part origin at the vertex centroid, strictly inside the hull (ODE's convex
+  // collider expects an interior origin).
+  Eigen::Vector3d centroid = Eigen::Vector3d::Zero();
+  for (const auto& v : p.vertices_m) centroid += v;
+  centroid /= static_cast<double>(p.vertices_m.size());
+  for (auto& v : p.vertices_m) v -= centroid;
   p.X_OP = X;
+  p.X_OP.translation() += X.linear() * centroid;
   p.mass_kg = mass;
   p.rgb = rgb;
   return p;
@@ -146,13 +153,14 @@ ObjectModel MakeModel(ObjectClass c) {
       break;
     }
     case ObjectClass::kDuck: {
+      // A toy duck 6.3 cm tall: flat base, body, head and beak.
       const cv::Vec3b yellow{255, 200, 0};
-      m.parts.push_back(Box("base", {0.046, 0.034, 0.008}, At(0, 0, 0.004), 0.008, yellow));
-      m.parts.push_back(Sphere("body", 0.025, At(0, 0, 0.027), 0.035, yellow));
-      m.parts.push_back(Sphere("head", 0.016, At(0.016, 0, 0.062), 0.012, yellow));
-      m.parts.push_back(Box("beak", {0.016, 0.012, 0.006}, At(0.036, 0, 0.060), 0.002,
+      m.parts.push_back(Box("base", {0.04, 0.03, 0.006}, At(0, 0, 0.003), 0.006, yellow));
+      m.parts.push_back(Sphere("body", 0.022, At(0, 0, 0.024), 0.03, yellow));
+      m.parts.push_back(Sphere("head", 0.013, At(0.014, 0, 0.050), 0.008, yellow));
+      m.parts.push_back(Box("beak", {0.014, 0.01, 0.005}, At(0.031, 0, 0.049), 0.001,
                             cv::Vec3b{255, 110, 0}));
-      m.grasp = {Eigen::Vector3d(0.002, 0, 0.012), 0.0, 0.05};
+      m.grasp = {Eigen::Vector3d(0.002, 0, 0.014), 0.0, 0.044};
       break;
     }
     case ObjectClass::kLego: {
@@ -168,29 +176,31 @@ ObjectModel MakeModel(ObjectClass c) {
       break;
     }
     case ObjectClass::kPear: {
+      // A toy pear 7 cm tall with a flattened bottom.
       const cv::Vec3b green{170, 200, 60};
-      m.parts.push_back(Round("bottom", GeomKind::kCylinder, 0.016, 0.008, At(0, 0, 0.004),
+      m.parts.push_back(Round("bottom", GeomKind::kCylinder, 0.015, 0.008, At(0, 0, 0.004),
                               0.01, green));
-      m.parts.push_back(Sphere("lower", 0.026, At(0, 0, 0.028), 0.105, green));
-      m.parts.push_back(Sphere("upper", 0.018, At(0, 0, 0.064), 0.035, green));
-      m.parts.push_back(Round("stem", GeomKind::kCylinder, 0.003, 0.014, At(0, 0, 0.087),
-                              0.001, cv::Vec3b{110, 70, 30}));
-      m.grasp = {Eigen::Vector3d(0, 0, 0.012), 0.0, 0.052};
+      m.parts.push_back(Sphere("lower", 0.025, At(0, 0, 0.027), 0.1, green));
+      m.parts.push_back(Sphere("upper", 0.016, At(0, 0, 0.050), 0.03, green));
+      m.parts.push_back(Round("stem", GeomKind::kCylinder, 0.0025, 0.004, At(0, 0, 0.067), 0.001,
+                              cv::Vec3b{110, 70, 30}));
+      m.grasp = {Eigen::Vector3d(0, 0, 0.020), 0.0, 0.05};
       break;
     }
     case ObjectClass::kTeddy: {
+      // A sitting teddy 6.4 cm tall: body on the table with two legs, head, ears, arms.
       const cv::Vec3b brown{150, 95, 55};
-      m.parts.push_back(Sphere("body", 0.024, At(0, 0, 0.024), 0.04, brown));
-      m.parts.push_back(Sphere("head", 0.019, At(-0.004, 0, 0.062), 0.02, brown));
-      for (double y : {-0.013, 0.013}) {
-        m.parts.push_back(Sphere("ear", 0.007, At(-0.004, y, 0.080), 0.001, brown));
-        m.parts.push_back(Sphere("leg", 0.011, At(0.02, y, 0.011), 0.006, brown));
-        m.parts.push_back(Sphere("arm", 0.009, At(0.006, y * 1.9, 0.036), 0.003, brown));
+      m.parts.push_back(Sphere("body", 0.022, At(0, 0, 0.022), 0.04, brown));
+      m.parts.push_back(Sphere("head", 0.015, At(-0.003, 0, 0.049), 0.02, brown));
+      for (double y : {-0.011, 0.011}) {
+        m.parts.push_back(Sphere("ear", 0.005, At(-0.004, y, 0.059), 0.001, brown));
+        m.parts.push_back(Sphere("leg", 0.010, At(0.018, y * 1.1, 0.010), 0.006, brown));
+        m.parts.push_back(Sphere("arm", 0.008, At(0.006, y * 2.2, 0.030), 0.003, brown));
       }
-      m.parts.push_back(Sphere("muzzle", 0.007, At(0.014, 0, 0.058), 0.001,
+      m.parts.push_back(Sphere("muzzle", 0.006, At(0.011, 0, 0.046), 0.001,
                                cv::Vec3b{220, 190, 150}));
       // Jaws close front-to-back (along O's x) across the body.
-      m.grasp = {Eigen::Vector3d(0, 0, 0.014), kPi / 2, 0.048};
+      m.grasp = {Eigen::Vector3d(0, 0, 0.014), kPi / 2, 0.044};
       break;
     }
     case ObjectClass::kCuboid: {
@@ -240,8 +250,8 @@ ObjectModel MakeModel(ObjectClass c) {
     }
     case ObjectClass::kScissors: {
       const cv::Vec3b blade{190, 190, 200}, ring{220, 40, 40};
-      m.parts.push_back(Box("blades", {0.10, 0.016, 0.006}, At(0.05, 0, 0.003), 0.03, blade));
-      m.parts.push_back(Box("pivot", {0.014, 0.02, 0.008}, At(0.0, 0, 0.004), 0.004, blade));
+      m.parts.push_back(Box("blades", {0.10, 0.018, 0.008}, At(0.05, 0, 0.004), 0.03, blade));
+      m.parts.push_back(Box("pivot", {0.014, 0.02, 0.010}, At(0.0, 0, 0.005), 0.004, blade));
       for (double y : {-0.018, 0.018}) {
         // Each finger ring as a square loop of four bars.
         m.parts.push_back(Box("ring", {0.036, 0.006, 0.008}, At(-0.03, y + 0.012, 0.004),

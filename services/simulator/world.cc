@@ -27,6 +27,13 @@ constexpr double kFriction = 0.5;
 const double kDampingPerStep = 1.0 - std::exp(-0.1 * kPhysicsDt_s);
 constexpr int kMaxContactsPerPair = 8;
 constexpr double kPadPatchRadius_m = 0.004;
+// Pad compliance: k = 2e4 N/m, c = 20 N s/m per contact point -> ERP = hk / (hk + c),
+// CFM = 1 / (hk + c).
+constexpr double kPadStiffness_n_m = 2e4;
+constexpr double kPadDamping_n_s_m = 20.0;
+constexpr double kPadErp = kPhysicsDt_s * kPadStiffness_n_m /
+                           (kPhysicsDt_s * kPadStiffness_n_m + kPadDamping_n_s_m);
+constexpr double kPadCfm = 1.0 / (kPhysicsDt_s * kPadStiffness_n_m + kPadDamping_n_s_m);
 constexpr double kFingerMass_kg = 0.03;
 constexpr double kFingerCloseSpeed_m_s = 0.15;
 constexpr double kFingerOpenSpeed_m_s = 0.3;
@@ -144,10 +151,18 @@ struct VisualGeom {
 };
 
 struct ConvexData {
-  std::vector<dReal> planes;
   std::vector<dReal> points;
-  std::vector<unsigned int> polygons;
+  std::vector<dTriIndex> indices;
+  dTriMeshDataID data = nullptr;
 };
+
+// Debian's ODE is built without ODE_EXT_mt_collisions: the trimesh colliders share global
+// caches, so collision detection of all worlds is serialised by this mutex (the solver step,
+// the bulk of the time, runs in parallel).
+std::mutex& CollisionMutex() {
+  static std::mutex* const mu = new std::mutex();
+  return *mu;
+}
 
 struct SimObject {
   ObjectClass object_class = ObjectClass::kUnknown;
@@ -264,6 +279,7 @@ Sim::~Sim() {
   EnsureOdeThreadData();
   dJointGroupDestroy(contacts_);
   dSpaceDestroy(space_);  // destroys the geoms too
+  for (ConvexData& d : convex_) dGeomTriMeshDataDestroy(d.data);
   dWorldDestroy(world_);
 }
 
@@ -278,19 +294,22 @@ dGeomID Sim::MakeGeom(const PartSpec& part) {
     case GeomKind::kCapsule:
       return dCreateCapsule(space_, part.radius_m, part.length_m);
     case GeomKind::kConvex: {
+      // Convex hulls collide as triangle meshes: ODE 0.16's convex-box collider lets a hull
+      // resting on the table spin (PHYSICS.md); OPCODE's trimesh-box contacts are stable.
       ConvexData& d = convex_.emplace_back();
       for (const auto& v : part.vertices_m) d.points.insert(d.points.end(), {v.x(), v.y(), v.z()});
       for (const auto& f : part.faces) {
-        const Eigen::Vector3d a = part.vertices_m[f[0]], b = part.vertices_m[f[1]],
-                              c = part.vertices_m[f[2]];
-        const Eigen::Vector3d n = (b - a).cross(c - a).normalized();
-        d.planes.insert(d.planes.end(), {n.x(), n.y(), n.z(), n.dot(a)});
-        d.polygons.push_back(static_cast<unsigned int>(f.size()));
-        for (int i : f) d.polygons.push_back(static_cast<unsigned int>(i));
+        for (size_t i = 1; i + 1 < f.size(); ++i) {
+          d.indices.insert(d.indices.end(), {static_cast<dTriIndex>(f[0]),
+                                             static_cast<dTriIndex>(f[i]),
+                                             static_cast<dTriIndex>(f[i + 1])});
+        }
       }
-      return dCreateConvex(space_, d.planes.data(), static_cast<unsigned int>(part.faces.size()),
-                           d.points.data(), static_cast<unsigned int>(part.vertices_m.size()),
-                           d.polygons.data());
+      d.data = dGeomTriMeshDataCreate();
+      dGeomTriMeshDataBuildDouble(d.data, d.points.data(), 3 * sizeof(dReal),
+                                  static_cast<int>(part.vertices_m.size()), d.indices.data(),
+                                  static_cast<int>(d.indices.size()), 3 * sizeof(dTriIndex));
+      return dCreateTriMesh(space_, d.data, nullptr, nullptr, nullptr);
     }
   }
   return nullptr;
@@ -321,7 +340,8 @@ void Sim::BuildArm() {
   const double fore2 = arm.joints[robot::kWristAngle].origin_m.x();
   const double wrist = arm.joints[robot::kWristRotate].origin_m.x();
   const double tip = arm.wrist_to_fingertip_m;
-  const double palm_len = tip - kPadLength_m - 0.0036;
+  // Palm up to ee_arm (0.043 m from wrist_rotate); the pads hang below it.
+  const double palm_len = tip - kPadLength_m - 0.0005;
   pad_centre_x_ = tip - kPadLength_m / 2;
   const std::vector<LinkBox> boxes = {
       {robot::kWaist, {0.09, 0.09, 0.035}, {0, 0, 0.018}, 0.0},
@@ -518,6 +538,12 @@ void Sim::Collide(dGeomID a, dGeomID b) {
     dContact c{};
     c.geom = g;
     c.surface.mode = dContactApprox1;
+    if (pad) {
+      // Rubber pads: compliant contact (stiffness and damping per contact point, PHYSICS.md).
+      c.surface.mode |= dContactSoftERP | dContactSoftCFM;
+      c.surface.soft_erp = kPadErp;
+      c.surface.soft_cfm = kPadCfm;
+    }
     c.surface.mu = kFriction;
     c.surface.bounce = 0.0;
     dJointID j = dJointCreateContact(world_, contacts_, &c);
@@ -591,7 +617,10 @@ void Sim::PhysicsStep() {
   if (step_in_control_ == kPhysicsStepsPerControl - kContactWindowSteps) {
     for (SimObject& o : objects_) o.touch_left = o.touch_right = o.touch_table = 0;
   }
-  dSpaceCollide(space_, this, &Sim::NearCallback);
+  {
+    std::lock_guard<std::mutex> lock(CollisionMutex());
+    dSpaceCollide(space_, this, &Sim::NearCallback);
+  }
   dWorldStep(world_, kPhysicsDt_s);
   dJointGroupEmpty(contacts_);
   q_ = q_next;

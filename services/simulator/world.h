@@ -158,8 +158,8 @@ const TableLayout& DefaultTableLayout();
 std::vector<Zone> DefaultZones();
 
 // Gripper geometry (pads are boxes between the finger frames' centres).
-inline constexpr double kPadThickness_m = 0.014;  // along the jaw axis
-inline constexpr double kPadLength_m = 0.045;     // along the approach axis, up from the tip
+inline constexpr double kPadThickness_m = 0.016;  // along the jaw axis
+inline constexpr double kPadLength_m = 0.050;     // along the approach axis, up from the tip
 inline constexpr double kPadWidth_m = 0.02;
 inline constexpr double kMaxSqueezeForce_n = 20.0;
 
@@ -203,10 +203,8 @@ class World {
   absl::Status SetObjectPose(int object_id, const Eigen::Isometry3d& X_BO);
 
   // Everything visible, as renderer shapes in B (table, zones, arm, fingers, objects).
+  // Rendering itself: RenderWorld in world_render.h (target clasp_simulator_view).
   std::vector<render::Shape> RenderShapes() const;
-
-  // Renders the scene with `camera`. INVALID_ARGUMENT for bad intrinsics (see Renderer).
-  absl::StatusOr<render::RenderedFrame> Render(const CameraModel& camera) const;
 
   // Simulated seconds since the episode started.
   double episode_time_s() const;

@@ -1,20 +1,10 @@
-// World::Render lives apart so that the core builds before the renderer exists.
-#include "services/simulator/world.h"
-
-#if CLASP_HAVE_RENDER
-#include "services/simulator/render/renderer.h"
-#endif
+#include "services/simulator/world_render.h"
 
 namespace clasp::sim {
 
-absl::StatusOr<render::RenderedFrame> World::Render(const CameraModel& camera) const {
-#if CLASP_HAVE_RENDER
+absl::StatusOr<render::RenderedFrame> RenderWorld(const World& world, const CameraModel& camera) {
   const render::Renderer renderer;
-  return renderer.Render(RenderShapes(), camera);
-#else
-  (void)camera;
-  return absl::UnimplementedError("render: clasp_render is not built");
-#endif
+  return renderer.Render(world.RenderShapes(), camera);
 }
 
 }  // namespace clasp::sim

@@ -1,0 +1,17 @@
+#pragma once
+// Camera rendering of a simulated world (RGB with the arm visible and occluding, metric
+// depth, instance ids; see world.h for the instance-id scheme). Separate target
+// clasp_simulator_view so that the physics core does not depend on the renderer.
+
+#include "absl/status/statusor.h"
+#include "services/common/camera.h"
+#include "services/simulator/render/renderer.h"
+#include "services/simulator/world.h"
+
+namespace clasp::sim {
+
+// Renders `world` as seen by `camera` (any size up to 4096 px a side). INVALID_ARGUMENT
+// naming the field for bad intrinsics or a non-finite camera pose (see render::Renderer).
+absl::StatusOr<render::RenderedFrame> RenderWorld(const World& world, const CameraModel& camera);
+
+}  // namespace clasp::sim
