@@ -209,13 +209,18 @@ absl::StatusOr<ExecutionResult> Executor::Run(const MotionPlan& plan, const Phas
     };
     auto interrupted = [&](const absl::StatusOr<Interrupt>& why) -> std::optional<absl::Status> {
       if (!why.ok()) {
+        // An arm error: try to halt, keep the original error (noting a failed halt).
         absl::Status halt;
         {
           absl::MutexLock lock(&arm_mu_);
           halt = arm_->Halt();
         }
-        (void)halt;
-        return fail(Prefixed(phase.kind, why.status()));
+        absl::Status error = Prefixed(phase.kind, why.status());
+        if (!halt.ok()) {
+          error = absl::Status(
+              error.code(), absl::StrCat(error.message(), " (halt failed: ", halt.message(), ")"));
+        }
+        return fail(error);
       }
       if (*why != Interrupt::kNone) return fail(InterruptStatus(*why, phase.kind));
       return std::nullopt;

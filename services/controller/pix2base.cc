@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <numbers>
 #include <string>
 #include <vector>
@@ -175,10 +176,16 @@ absl::StatusOr<BaseGrasp> Pix2Base(const CameraModel& camera, const cv::Mat& dep
     return absl::InvalidArgumentError(
         absl::StrCat("object_height_m must be finite and >= 0, got ", *object_height_m));
   }
+  cv::Mat depth_m = depth;
   if (!depth.empty()) {
-    if (depth.type() != CV_32FC1) {
-      return absl::InvalidArgumentError(
-          absl::StrCat("depth must be CV_32FC1 (metres), got OpenCV type ", depth.type()));
+    if (depth.type() == CV_16UC1) {
+      // 16-bit millimetres, 0 = invalid (the sensor_msgs convention).
+      depth.convertTo(depth_m, CV_32FC1, 1e-3);
+      depth_m.setTo(std::numeric_limits<float>::quiet_NaN(), depth == 0);
+    } else if (depth.type() != CV_32FC1) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "depth must be CV_32FC1 (metres) or CV_16UC1 (millimetres), got OpenCV type ",
+          depth.type()));
     }
     if (depth.cols != camera.intrinsics.width_px || depth.rows != camera.intrinsics.height_px) {
       return absl::InvalidArgumentError(
@@ -190,7 +197,7 @@ absl::StatusOr<BaseGrasp> Pix2Base(const CameraModel& camera, const cv::Mat& dep
   BaseGrasp out;
   // Top surface: a high percentile of the sampled heights, or the assumed object height.
   std::vector<double> heights;
-  if (!depth.empty()) heights = SampleHeights(camera, depth, grasp, options);
+  if (!depth_m.empty()) heights = SampleHeights(camera, depth_m, grasp, options);
   if (!heights.empty()) {
     out.top_height_m = std::max(0.0, Percentile(heights, options.height_percentile));
     out.height_source = HeightSource::kDepth;

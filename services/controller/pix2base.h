@@ -3,7 +3,8 @@
 // grasp in the robot base frame B (paper, Algorithm 1: x = Pix2Base(g.center)).
 //
 // Frames: B = base (table plane z = table_z_m, z up); C = camera optical frame (camera.h).
-// Depth images are CV_32FC1, metres along the optical axis (camera z), NaN = invalid.
+// Depth images are CV_32FC1, metres along the optical axis (camera z), NaN = invalid; CV_16UC1
+// millimetres (0 = invalid) are accepted too.
 
 #include <optional>
 
@@ -75,7 +76,8 @@ absl::StatusOr<double> ImageAngleToBaseYaw(const CameraModel& camera, const Eige
 //    table_z_m + object_height_m (fallback_object_height_m if nullopt).
 //  - Width: distance between the rays of p1 and p2 on the top surface plane.
 // Errors: INVALID_ARGUMENT naming the field for bad intrinsics, a non-finite X_BC, non-finite
-// or off-image p1/p2, a depth image that is not CV_32FC1 of the intrinsics' size, bad options,
+// or off-image p1/p2, a depth image that is not CV_32FC1/CV_16UC1 of the
+// intrinsics' size, bad options,
 // or a ray that never meets the table (camera looking up/sideways).
 absl::StatusOr<BaseGrasp> Pix2Base(const CameraModel& camera, const cv::Mat& depth,
                                    const ImageGrasp& grasp, const Pix2BaseOptions& options = {},

@@ -178,6 +178,22 @@ TEST(Pix2BaseTest, HeightIsRobustToMissingAndNoisyDepth) {
   EXPECT_NEAR(out->p_BG.z(), 0.04, 3e-3);
 }
 
+TEST(Pix2BaseTest, AcceptsSixteenBitMillimetreDepth) {
+  const CameraModel camera = TiltedCamera(0.0);
+  const Box box{{0.26, -0.04, 0.0}, {0.34, 0.04, 0.05}};
+  cv::Mat depth_m = RenderDepth(camera, box);
+  cv::Mat depth_mm;
+  depth_m.convertTo(depth_mm, CV_16UC1, 1000.0);
+  depth_mm(cv::Rect(318, 238, 4, 4)).setTo(0);  // a hole in the middle
+  ImageGrasp g;
+  g.p1_px = Project(camera, {0.28, 0.0, 0.05});
+  g.p2_px = Project(camera, {0.32, 0.0, 0.05});
+  absl::StatusOr<BaseGrasp> out = Pix2Base(camera, depth_mm, g);
+  ASSERT_THAT(out, IsOk());
+  EXPECT_EQ(out->height_source, HeightSource::kDepth);
+  EXPECT_NEAR(out->top_height_m, 0.05, 1.5e-3);  // millimetre quantisation
+}
+
 TEST(Pix2BaseTest, AllInvalidDepthFallsBackToTheAssumedHeight) {
   const CameraModel camera = TiltedCamera(0.0);
   cv::Mat depth(480, 640, CV_32FC1, cv::Scalar(std::numeric_limits<float>::quiet_NaN()));
@@ -247,7 +263,7 @@ TEST(Pix2BaseTest, RejectsBadInputsNamingTheField) {
   EXPECT_THAT(Pix2Base(camera, depth, off),
               StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("coincide")));
 
-  EXPECT_THAT(Pix2Base(camera, cv::Mat(480, 640, CV_16UC1, cv::Scalar(600)), g),
+  EXPECT_THAT(Pix2Base(camera, cv::Mat(480, 640, CV_8UC1, cv::Scalar(60)), g),
               StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("depth must be CV_32FC1")));
   EXPECT_THAT(Pix2Base(camera, cv::Mat(240, 320, CV_32FC1, cv::Scalar(0.6f)), g),
               StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("depth is 320x240")));
