@@ -360,22 +360,42 @@ cv::Mat LabelInstances(const cv::Mat& rgb, const cv::Mat& foreground, const Fram
       queue.push_back(q);
     }
   }
-  // Merge neighbours of the same colour (or all neighbours when colour does not split):
-  // parts of one object separated only by a depth step (a duck's head over its body).
+  // Merge neighbours that meet on a continuous surface (no depth step along most of their
+  // shared boundary: a multi-coloured tool) or that have the same colour (parts of one
+  // object separated by a depth step: a duck's head over its body).
   std::vector<cv::Vec3d> chroma_sum(next + 1, cv::Vec3d(0, 0, 0));
-  std::map<std::pair<int, int>, int> shared;
+  std::map<std::pair<int, int>, std::pair<int, int>> shared;  // (pairs, pairs with a step)
+  auto note = [&](int a, int b, float ha, float hb) {
+    auto& e = shared[std::minmax(a, b)];
+    ++e.first;
+    if (has_height && !(std::abs(ha - hb) <= jump)) ++e.second;
+  };
   for (int v = 0; v < rows; ++v) {
     const int* l = labels.ptr<int>(v);
     const int* l1 = v + 1 < rows ? labels.ptr<int>(v + 1) : nullptr;
+    const float* h = has_height ? g.height_m.ptr<float>(v) : nullptr;
+    const float* h1 = has_height && l1 ? g.height_m.ptr<float>(v + 1) : nullptr;
     const cv::Vec3b* c = rgb.ptr<cv::Vec3b>(v);
     for (int u = 0; u < cols; ++u) {
       if (l[u] == 0) continue;
       const cv::Vec2f ch = Chroma(c[u]);
       chroma_sum[l[u]] += cv::Vec3d(ch[0], ch[1], 1.0);
       if (u + 1 < cols && l[u + 1] > 0 && l[u + 1] != l[u]) {
-        ++shared[std::minmax(l[u], l[u + 1])];
+        note(l[u], l[u + 1], h ? h[u] : 0.0f, h ? h[u + 1] : 0.0f);
       }
-      if (l1 && l1[u] > 0 && l1[u] != l[u]) ++shared[std::minmax(l[u], l1[u])];
+      if (l1 && l1[u] > 0 && l1[u] != l[u]) note(l[u], l1[u], h ? h[u] : 0.0f, h1 ? h1[u] : 0.0f);
+    }
+  }
+  // Outline length (border pixels) of every segment.
+  std::vector<int> outline(next + 1, 0);
+  for (int v = 0; v < rows; ++v) {
+    for (int u = 0; u < cols; ++u) {
+      const int l = lab[v * cols + u];
+      if (l == 0) continue;
+      const bool border = u == 0 || u + 1 == cols || v == 0 || v + 1 == rows ||
+                          lab[v * cols + u - 1] != l || lab[v * cols + u + 1] != l ||
+                          lab[(v - 1) * cols + u] != l || lab[(v + 1) * cols + u] != l;
+      outline[l] += border;
     }
   }
   std::vector<int> parent(next + 1);
@@ -384,12 +404,18 @@ cv::Mat LabelInstances(const cv::Mat& rgb, const cv::Mat& foreground, const Fram
     while (parent[x] != x) x = parent[x] = parent[parent[x]];
     return x;
   };
-  for (const auto& [pair, count] : shared) {
-    if (count < 2) continue;
+  for (const auto& [pair, counts] : shared) {
+    if (counts.first < 2) continue;
     const cv::Vec3d& a = chroma_sum[pair.first];
     const cv::Vec3d& b = chroma_sum[pair.second];
     const double dr = a[0] / a[2] - b[0] / b[2], dg = a[1] / a[2] - b[1] / b[2];
-    if (!options.split_by_colour || std::abs(dr) + std::abs(dg) < 0.6 * chroma_cut) {
+    const bool same_colour = std::abs(dr) + std::abs(dg) < 0.6 * chroma_cut;
+    // Without depth: a short shared boundary relative to the smaller outline (a hammer's
+    // head on its handle) rather than a long contact (two boxes side by side).
+    const bool continuous =
+        has_height ? counts.second < 0.5 * counts.first
+                   : counts.first < 0.15 * std::min(outline[pair.first], outline[pair.second]);
+    if (!options.split_by_colour || same_colour || continuous) {
       parent[find(pair.first)] = find(pair.second);
     }
   }

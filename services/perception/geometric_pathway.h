@@ -72,7 +72,10 @@ struct TableColourModel {
 struct SegmentationOptions {
   double min_object_height_m = 0.004;  // lower: table or zone marking (flat, ~3 mm)
   double max_object_height_m = 0.30;   // higher: the arm; components touching it are dropped
-  double depth_jump_m = 0.015;         // neighbour height step that separates two instances
+  // Neighbour height step that separates two instances. Differently coloured segments that
+  // meet without such a step along most of their boundary are merged (one multi-coloured
+  // object), so touching objects need a step of at least this to stay apart.
+  double depth_jump_m = 0.012;
   bool split_by_colour = true;         // also cut at chromaticity edges
   double colour_edge_threshold = 0.10;  // chromaticity (r, g of r+g+b) difference for a cut
   double min_area_m2 = 3.0e-4;         // smaller components are noise (absorbed or dropped)

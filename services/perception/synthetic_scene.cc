@@ -100,7 +100,7 @@ SyntheticObject MakeObject(ObjectClass cls, const Eigen::Vector2d& p_BO, double 
   };
   // Terraces of a round cross-section: widths cos(theta), heights sin(theta).
   auto terraces = [&](auto footprint_at, double base, double radius, const cv::Vec3b& c) {
-    for (double th : {0.15, 0.55, 0.95, 1.3}) {
+    for (double th : {0.25, 0.6, 0.95, 1.3}) {
       add(footprint_at(std::cos(th)), base + radius * std::sin(th), Shade(c, 0.7 + 0.3 * std::sin(th)));
     }
   };
@@ -194,19 +194,19 @@ SyntheticObject MakeObject(ObjectClass cls, const Eigen::Vector2d& p_BO, double 
     case ObjectClass::kScissors: {
       const cv::Vec3b grey = Jitter({150, 150, 160}, rng);
       const cv::Vec3b handle = PaletteColour(rng);
-      add({{0.0, 0.012}, {0.11, 0.002}, {0.11, -0.002}, {0.0, -0.004}}, 0.008, grey);
-      add({{0.0, -0.012}, {0.11, -0.002}, {0.11, 0.002}, {0.0, 0.004}}, 0.008, grey);
-      add(EllipsePolygon(0.022, 0.017, -0.03, 0.021, 24), 0.01, handle);
-      add(EllipsePolygon(0.022, 0.017, -0.03, -0.021, 24), 0.01, handle);
-      o.parts.push_back({Scale(EllipsePolygon(0.012, 0.008, -0.032, 0.021, 16), s, s), 0.0,
+      add({{-0.01, 0.016}, {0.11, 0.002}, {0.11, -0.002}, {-0.01, -0.006}}, 0.008, grey);
+      add({{-0.01, -0.016}, {0.11, -0.002}, {0.11, 0.002}, {-0.01, 0.006}}, 0.008, grey);
+      add(EllipsePolygon(0.022, 0.017, -0.018, 0.02, 24), 0.01, handle);
+      add(EllipsePolygon(0.022, 0.017, -0.018, -0.02, 24), 0.01, handle);
+      o.parts.push_back({Scale(EllipsePolygon(0.012, 0.008, -0.02, 0.021, 16), s, s), 0.0,
                          handle, true});
-      o.parts.push_back({Scale(EllipsePolygon(0.012, 0.008, -0.032, -0.021, 16), s, s), 0.0,
+      o.parts.push_back({Scale(EllipsePolygon(0.012, 0.008, -0.02, -0.021, 16), s, s), 0.0,
                          handle, true});
       break;
     }
     case ObjectClass::kScrewdriver: {
       const cv::Vec3b c = PaletteColour(rng);
-      terraces([](double f) { return RectPolygon(0.1, 0.03 * f, -0.05, 0); }, 0.0, 0.015, c);
+      terraces([](double f) { return RectPolygon(0.1, 0.03 * f, -0.05, 0); }, 0.015, 0.015, c);
       add(RectPolygon(0.1, 0.007, 0.05, 0), 0.01, Jitter({160, 160, 170}, rng));
       break;
     }
@@ -218,8 +218,8 @@ SyntheticObject MakeObject(ObjectClass cls, const Eigen::Vector2d& p_BO, double 
     case ObjectClass::kPliers: {
       const cv::Vec3b c = PaletteColour(rng);
       add(EllipsePolygon(0.03, 0.014, 0.055, 0, 24), 0.014, Jitter({130, 130, 140}, rng));
-      add(RectPolygon(0.12, 0.015, -0.03, 0.017, 0.12), 0.012, c);
-      add(RectPolygon(0.12, 0.015, -0.03, -0.017, -0.12), 0.012, c);
+      add({{-0.09, 0.012}, {0.035, 0.0}, {0.035, 0.008}, {-0.09, 0.027}}, 0.012, c);
+      add({{-0.09, -0.012}, {0.035, 0.0}, {0.035, -0.008}, {-0.09, -0.027}}, 0.012, c);
       break;
     }
     case ObjectClass::kUnknown:

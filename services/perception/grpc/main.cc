@@ -1,18 +1,50 @@
-// clasp-perception: dual-pathway perception from RGB-D
+// clasp-perception: dual-pathway perception from RGB-D (or RGB only) and calibration.
 
 #include <cstdio>
 
 #include "absl/flags/flag.h"
-#include "services/perception/grpc/perception_service.h"
 #include "services/common/grpc/server.h"
+#include "services/perception/grpc/perception_service.h"
+#include "spdlog/spdlog.h"
 
 ABSL_FLAG(int, port, 50053, "Port to listen on (0 = any free port)");
+ABSL_FLAG(std::string, backend, "geometric",
+          "Default backend: geometric (RGB-D + calibration only) or oracle (simulator ground "
+          "truth, for ablations)");
+ABSL_FLAG(std::string, model, "",
+          "Object classifier model file (empty = the model built into the binary's data "
+          "directory, see services/perception/README.md)");
+ABSL_FLAG(int, max_image_side_px, 2048, "Larger images are rejected with INVALID_ARGUMENT");
 
 int main(int argc, char** argv) {
   clasp::BlockTerminationSignals();
   clasp::InitBinary(argc, argv, "clasp-perception",
-                    "clasp-perception: dual-pathway perception from RGB-D\nUsage: clasp-perception [--host=127.0.0.1] [--port=50053]");
-  clasp::perception::PerceptionServiceImpl service;
+                    "clasp-perception: dual-pathway perception from RGB-D\n"
+                    "Usage: clasp-perception [--port=50053] [--backend=geometric|oracle] "
+                    "[--model=FILE]");
+  using clasp::perception::PerceptionBackend;
+  const std::string backend_name = absl::GetFlag(FLAGS_backend);
+  if (backend_name != "geometric" && backend_name != "oracle") {
+    std::fprintf(stderr, "error: --backend must be geometric or oracle, got '%s'\n",
+                 backend_name.c_str());
+    return 1;
+  }
+  clasp::perception::Perceiver perceiver;
+  if (const std::string model = absl::GetFlag(FLAGS_model); !model.empty()) {
+    auto loaded = clasp::perception::Perceiver::FromModelFile(model);
+    if (!loaded.ok()) {
+      std::fprintf(stderr, "error: --model: %s\n", std::string(loaded.status().message()).c_str());
+      return 1;
+    }
+    perceiver = std::move(loaded).value();
+    spdlog::info("classifier model {}", model);
+  }
+  clasp::perception::PerceiveOptions options;
+  options.max_image_side_px = absl::GetFlag(FLAGS_max_image_side_px);
+  clasp::perception::PerceptionServiceImpl service(
+      std::move(perceiver),
+      backend_name == "oracle" ? PerceptionBackend::kOracle : PerceptionBackend::kGeometric,
+      options);
   clasp::GrpcServer server(clasp::ServerOptionsFromFlags(absl::GetFlag(FLAGS_port)));
   server.AddService(&service, "clasp.v1.PerceptionService");
   if (absl::Status s = server.Start(); !s.ok()) {

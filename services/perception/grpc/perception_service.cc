@@ -1,0 +1,144 @@
+#include "services/perception/grpc/perception_service.h"
+
+#include <algorithm>
+#include <string>
+
+#include "absl/strings/str_cat.h"
+#include "absl/time/clock.h"
+#include "services/common/grpc/proto_conversions.h"
+#include "services/common/grpc/status_conversion.h"
+#include "services/common/status_macros.h"
+
+namespace clasp::perception {
+namespace {
+
+v1::ParsedInstruction ToProtoParsed(const ParsedInstruction& parsed,
+                                    const std::optional<Zone>& destination) {
+  v1::ParsedInstruction out;
+  const ObjectReference& obj = parsed.target.object;
+  if (obj.kind == TargetKind::kClass) out.set_target_label(ObjectClassName(obj.object_class));
+  out.set_target_category(ToProtoCategory(obj.category));
+  out.set_all_objects(obj.all);
+  if (obj.colour != ColourName::kNone) out.add_attributes(ColourNameString(obj.colour));
+  if (obj.size != SizeAttribute::kNone) out.add_attributes(SizeAttributeString(obj.size));
+  if (obj.superlative != Superlative::kNone) {
+    out.add_attributes(SuperlativeString(obj.superlative));
+  }
+  if (parsed.target.relation != SpatialRelation::kNone) {
+    out.set_relation(SpatialRelationString(parsed.target.relation));
+  }
+  if (destination.has_value()) out.set_destination_zone(destination->name);
+  out.set_description(parsed.Describe());
+  return out;
+}
+
+// The oracle's per-object classes from the request's id -> label map.
+absl::StatusOr<OracleInput> OracleFrom(const v1::PerceiveRequest& request) {
+  OracleInput oracle;
+  if (!request.frame().has_instance_ids()) {
+    return absl::InvalidArgumentError("frame.instance_ids is required by the oracle backend");
+  }
+  ASSIGN_OR_RETURN(oracle.instance_ids,
+                   FromProtoInstanceIds(request.frame().instance_ids(), "frame.instance_ids"));
+  int max_id = 0;
+  for (const auto& [id, label] : request.oracle_labels()) max_id = std::max(max_id, id);
+  oracle.classes.assign(max_id, ObjectClass::kUnknown);
+  for (const auto& [id, label] : request.oracle_labels()) {
+    if (id <= 0 || id > 99) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("oracle_labels: object id ", id, " must be in 1..99"));
+    }
+    const ObjectClass c = ObjectClassFromName(label);
+    if (c == ObjectClass::kUnknown) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("oracle_labels[", id, "]: unknown class '", label, "'"));
+    }
+    oracle.classes[id - 1] = c;
+  }
+  return oracle;
+}
+
+}  // namespace
+
+PerceptionServiceImpl::PerceptionServiceImpl(Perceiver perceiver,
+                                             PerceptionBackend default_backend,
+                                             PerceiveOptions base_options)
+    : perceiver_(std::move(perceiver)),
+      default_backend_(default_backend),
+      base_options_(std::move(base_options)) {}
+
+grpc::Status PerceptionServiceImpl::PerceiveOne(const v1::PerceiveRequest& request,
+                                                StreamState* state,
+                                                v1::PerceiveResponse* response) const {
+  const absl::Time start = absl::Now();
+  absl::StatusOr<Scene> frame = FromProtoFrame(request.frame(), "frame");
+  if (!frame.ok()) return ToGrpcStatus(frame.status());
+  PerceiveOptions options = base_options_;
+  options.backend = default_backend_;
+  if (request.backend() == v1::PERCEPTION_BACKEND_GEOMETRIC) {
+    options.backend = PerceptionBackend::kGeometric;
+  }
+  if (request.backend() == v1::PERCEPTION_BACKEND_ORACLE) {
+    options.backend = PerceptionBackend::kOracle;
+  }
+  for (int i = 0; i < request.zones_size(); ++i) {
+    absl::StatusOr<Zone> z = FromProtoZone(request.zones(i), absl::StrCat("zones[", i, "]"));
+    if (!z.ok()) return ToGrpcStatus(z.status());
+    options.zones.push_back(*z);
+  }
+  OracleInput oracle;
+  if (options.backend == PerceptionBackend::kOracle) {
+    absl::StatusOr<OracleInput> o = OracleFrom(request);
+    if (!o.ok()) return ToGrpcStatus(o.status());
+    oracle = std::move(o).value();
+    options.oracle = &oracle;
+  }
+
+  StreamState unary_state;
+  absl::StatusOr<PerceptionResult> result = perceiver_.PerceiveWithState(
+      frame->rgb, frame->depth, frame->camera, request.instruction(), options,
+      state != nullptr ? state : &unary_state);
+  if (!result.ok()) return ToGrpcStatus(result.status());
+  // An instruction whose target matches nothing is NOT_FOUND, naming what was seen.
+  if (!request.instruction().empty() && !result->target_status.ok()) {
+    return ToGrpcStatus(result->target_status);
+  }
+
+  absl::StatusOr<v1::Scene> scene = ToProtoScene(result->scene);
+  if (!scene.ok()) return ToGrpcStatus(scene.status());
+  *response->mutable_scene() = std::move(scene).value();
+  for (const TargetCandidate& c : result->candidates) {
+    v1::TargetCandidate* out = response->add_candidates();
+    out->set_object_id(c.object_id);
+    out->set_score(c.score);
+    out->set_reason(c.reason);
+  }
+  if (result->instruction.has_value()) {
+    *response->mutable_parsed() = ToProtoParsed(*result->instruction, result->destination);
+  }
+  response->set_latency_s(absl::ToDoubleSeconds(absl::Now() - start));
+  return grpc::Status::OK;
+}
+
+grpc::Status PerceptionServiceImpl::Perceive(grpc::ServerContext* /*context*/,
+                                             const v1::PerceiveRequest* request,
+                                             v1::PerceiveResponse* response) {
+  return PerceiveOne(*request, nullptr, response);
+}
+
+grpc::Status PerceptionServiceImpl::StreamPerceive(
+    grpc::ServerContext* context,
+    grpc::ServerReaderWriter<v1::PerceiveResponse, v1::PerceiveRequest>* stream) {
+  StreamState state;
+  v1::PerceiveRequest request;
+  while (!context->IsCancelled() && stream->Read(&request)) {
+    v1::PerceiveResponse response;
+    // A bad frame ends the stream with its error; the client may open a new one.
+    if (grpc::Status s = PerceiveOne(request, &state, &response); !s.ok()) return s;
+    if (!stream->Write(response)) break;
+  }
+  return context->IsCancelled() ? grpc::Status(grpc::StatusCode::CANCELLED, "cancelled")
+                                : grpc::Status::OK;
+}
+
+}  // namespace clasp::perception
