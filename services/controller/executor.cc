@@ -80,9 +80,15 @@ absl::StatusOr<Executor::Interrupt> Executor::Write(const ArmGoal& goal) {
   return Interrupt::kNone;
 }
 
-void Executor::WaitUntil(absl::Time until) {
+void Executor::WaitUntil(absl::Time until, const std::atomic<bool>* cancel) {
+  // Wakes at once on Stop; the cancel flag is polled every kCancelPollPeriod.
+  constexpr absl::Duration kCancelPollPeriod = absl::Milliseconds(5);
   absl::MutexLock lock(&mu_);
-  mu_.AwaitWithDeadline(absl::Condition(&stop_requested_), until);
+  while (!stop_requested_ && absl::Now() < until) {
+    if (cancel != nullptr && cancel->load()) return;
+    mu_.AwaitWithDeadline(absl::Condition(&stop_requested_),
+                          std::min(until, absl::Now() + kCancelPollPeriod));
+  }
 }
 
 Executor::Interrupt Executor::Poll(const RunControl& control) {
@@ -179,7 +185,7 @@ absl::StatusOr<ExecutionResult> Executor::Run(const MotionPlan& plan, const Phas
     ++result.cycles;
     if (options_.pacing == ExecutorOptions::Pacing::kRealTime) {
       next_tick = std::max(next_tick + period, absl::Now() - period);
-      WaitUntil(std::min(next_tick, control.deadline));
+      WaitUntil(std::min(next_tick, control.deadline), control.cancel);
     }
     ASSIGN_OR_RETURN(state, ReadState());
     return Poll(control);

@@ -77,8 +77,8 @@ using PhaseCallback = std::function<void(const PhaseReport&)>;
 struct RunControl {
   // The run halts the arm and returns DEADLINE_EXCEEDED once this passes.
   absl::Time deadline = absl::InfiniteFuture();
-  // Polled every cycle (and while waiting); when it becomes true the run halts the arm and
-  // returns CANCELLED. May be null.
+  // Polled every cycle and every 5 ms while waiting for the next cycle; when it becomes true
+  // the run halts the arm and returns CANCELLED. May be null.
   const std::atomic<bool>* cancel = nullptr;
 };
 
@@ -132,8 +132,8 @@ class Executor {
 
   // Writes one goal unless a stop was requested (then returns kStop without writing).
   absl::StatusOr<Interrupt> Write(const ArmGoal& goal);
-  // Waits until `until` (real-time pacing), returning early on Stop.
-  void WaitUntil(absl::Time until);
+  // Waits until `until` (real-time pacing), returning early on Stop or cancel.
+  void WaitUntil(absl::Time until, const std::atomic<bool>* cancel);
   Interrupt Poll(const RunControl& control);
   absl::Status InterruptStatus(Interrupt why, PhaseKind kind);
 

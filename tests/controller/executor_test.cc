@@ -234,6 +234,48 @@ TEST(ExecutorTest, CancelFlagHaltsAndReturnsCancelled) {
   EXPECT_FALSE(rec.reports.back().success);
 }
 
+TEST(ExecutorTest, CancelFromAnotherThreadInterruptsTheWait) {
+  const absl::Duration period = absl::Milliseconds(500);
+  FakeArm arm(ArmOptions(period));
+  JointVector q1 = arm.state().position_rad;
+  q1[robot::kWaist] += 1.0;
+  absl::StatusOr<MotionPlan> plan =
+      PlanMoveToJoints(q1, arm.state().position_rad, TestConfig(period));
+  ASSERT_THAT(plan, IsOk());
+  Executor executor(&arm);
+  std::atomic<bool> cancel{false};
+  RunControl control;
+  control.cancel = &cancel;
+  absl::StatusOr<ExecutionResult> result;
+  std::thread runner([&] { result = executor.Run(*plan, {}, control); });
+  ASSERT_TRUE(arm.WaitForGoals(1, absl::Seconds(10)));
+  const absl::Time t0 = absl::Now();
+  cancel = true;
+  runner.join();
+  EXPECT_LT(absl::Now() - t0, period / 2);  // not a whole control period
+  EXPECT_THAT(result, StatusIs(absl::StatusCode::kCancelled, HasSubstr("MOVE")));
+  EXPECT_EQ(arm.halt_count(), 1);
+  EXPECT_EQ(arm.goals_at_halt()[0], arm.num_goals());
+}
+
+TEST(ExecutorTest, EmptyGraspCanCarryOnWithTheWholePlan) {
+  const absl::Duration period = absl::Milliseconds(200);
+  FakeArm arm(ArmOptions(period));
+  absl::StatusOr<MotionPlan> plan =
+      PlanGraspAndPlace(TestCommand(), arm.state().position_rad, TestConfig(period));
+  ASSERT_THAT(plan, IsOk());
+  ExecutorOptions options = BackendPaced();
+  options.abort_on_empty_grasp = false;
+  Executor executor(&arm, options);
+  Recorder rec;
+  absl::StatusOr<ExecutionResult> result = executor.Run(*plan, rec.callback());
+  ASSERT_THAT(result, IsOk());
+  EXPECT_TRUE(result->completed);
+  EXPECT_FALSE(result->object_grasped);
+  EXPECT_FALSE(result->object_held_at_release);
+  EXPECT_EQ(rec.finished().size(), plan->phases.size());
+}
+
 TEST(ExecutorTest, DeadlineRefusesUpFrontOrHaltsMidPlan) {
   const absl::Duration period = absl::Milliseconds(10);
   FakeArm arm(ArmOptions(period));
