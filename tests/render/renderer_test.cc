@@ -502,6 +502,20 @@ TEST(RendererTest, RejectsMalformedShapesNamingTheField) {
   nan_pose.X_BS.linear()(0, 0) = std::nan("");
   EXPECT_THAT(renderer.Render({Table(), nan_pose}, camera),
               StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("shapes[1].X_BS")));
+  Shape scaled = Table();
+  scaled.X_BS.linear() *= 2.0;
+  EXPECT_THAT(renderer.Render({scaled}, camera),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("shapes[0].X_BS")));
+  Shape unknown = Table();
+  unknown.kind = static_cast<ShapeKind>(42);
+  EXPECT_THAT(renderer.Render({unknown}, camera),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("shapes[0].kind")));
+  Shape bad_vertex;
+  bad_vertex.kind = ShapeKind::kMesh;
+  bad_vertex.mesh_vertices_m = {{0, 0, std::nan("")}};
+  EXPECT_THAT(
+      renderer.Render({bad_vertex}, camera),
+      StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("shapes[0].mesh_vertices_m[0]")));
   Shape negative = Table();
   negative.box_size_m.y() = -0.1;
   EXPECT_THAT(renderer.Render({negative}, camera),

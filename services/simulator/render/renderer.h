@@ -74,11 +74,15 @@ class Renderer {
  public:
   Renderer() = default;
 
-  // Renders `shapes` seen by `camera` with default RenderOptions. Returns INVALID_ARGUMENT
-  // naming the field for bad intrinsics (clasp::ValidateIntrinsics: size 0 or > 4096,
-  // focal <= 0, non-finite), a non-finite camera pose, or malformed shapes (negative or NaN
-  // sizes, non-finite pose, mesh index out of range). Deterministic bit for bit;
-  // thread-safe (const, no shared mutable state).
+  // Renders `shapes` seen by `camera` with default RenderOptions. Shapes are drawn in order;
+  // where two surfaces have the same depth the earlier shape wins. Back faces are culled, so
+  // a camera inside a closed shape sees through it. Returns INVALID_ARGUMENT naming the field
+  // for bad intrinsics (clasp::ValidateIntrinsics: size 0 or > 4096, focal <= 0,
+  // non-finite), a camera pose that is non-finite or not a rotation, or malformed shapes
+  // (negative or NaN sizes, non-finite or non-rigid X_BS, non-finite mesh vertices, mesh
+  // index out of range, unknown kind). Deterministic bit for bit for a given build;
+  // thread-safe (const; per-thread scratch buffers). Output images come from a recycling
+  // allocator, so releasing a frame makes its memory available to the next render.
   absl::StatusOr<RenderedFrame> Render(const std::vector<Shape>& shapes,
                                        const CameraModel& camera) const;
 
@@ -89,8 +93,8 @@ class Renderer {
 
   // As Render with options, but writes into `frame`, reusing its images' memory when their
   // size and type already match (cv::Mat::create semantics: other Mat headers sharing that
-  // memory see the new image). Saves the page faults of fresh output buffers when a caller
-  // renders a stream of frames. On error `frame` is left unchanged.
+  // memory see the new image): a caller streaming frames can keep one frame and avoid any
+  // allocation. On error `frame` is left unchanged.
   absl::Status RenderInto(const std::vector<Shape>& shapes, const CameraModel& camera,
                           const RenderOptions& options, RenderedFrame& frame) const;
 };
