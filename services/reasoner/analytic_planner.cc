@@ -274,8 +274,8 @@ absl::StatusOr<std::vector<ScoredCandidate>> ScoreCandidates(const TargetView& v
       e.antipodal = Clamp01(0.5 * (b1 + b2) / alpha);
       e.contact = 1.0 - 0.5 * (PadContactFraction(view, grasp.p1_px, dir, g) +
                                PadContactFraction(view, grasp.p2_px, -dir, g));
-      const FootprintCheck f1 = CheckFootprint(view, grasp.p1_px, -dir, g);
-      const FootprintCheck f2 = CheckFootprint(view, grasp.p2_px, dir, g);
+      const FootprintCheck f1 = CheckFootprint(view, grasp.p1_px, -dir, g, 1.0);
+      const FootprintCheck f2 = CheckFootprint(view, grasp.p2_px, dir, g, 1.0);
       const double blocked = std::max(f1.blocked_fraction, f2.blocked_fraction) +
                              (f1.neighbour_hits + f2.neighbour_hits > 0 ? 1.0 : 0.0);
       const double near_m =

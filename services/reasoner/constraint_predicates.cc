@@ -30,7 +30,8 @@ const char* PredicateName(Predicate p) {
 }
 
 FootprintCheck CheckFootprint(const TargetView& view, const Eigen::Vector2d& contact_px,
-                              const Eigen::Vector2d& outward, const GripperConfig& gripper) {
+                              const Eigen::Vector2d& outward, const GripperConfig& gripper,
+                              double step_px) {
   FootprintCheck out;
   const double mpp = view.metres_per_px;
   const Eigen::Vector2d across(-outward.y(), outward.x());
@@ -44,8 +45,8 @@ FootprintCheck CheckFootprint(const TargetView& view, const Eigen::Vector2d& con
   int samples = 0;
   int blocked = 0;
   // Sampled at half a pixel, half a pixel beyond the pad's edges, so no covered pixel is missed.
-  for (double s = 1.0; s <= reach_px + 0.5 + 1e-9; s += 0.5) {
-    for (double t = -half_w_px - 0.5; t <= half_w_px + 0.5 + 1e-9; t += 0.5) {
+  for (double s = 1.0; s <= reach_px + 0.5 + 1e-9; s += step_px) {
+    for (double t = -half_w_px - 0.5; t <= half_w_px + 0.5 + 1e-9; t += step_px) {
       const Eigen::Vector2d p = contact_px + s * outward + t * across;
       ++samples;
       if (!view.InImage(p)) {

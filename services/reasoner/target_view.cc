@@ -175,12 +175,12 @@ absl::StatusOr<TargetView> BuildTargetView(const Scene& scene, int target_id) {
   if (cv::countNonZero(view.mask) == 0) {
     return absl::InvalidArgumentError(absl::StrCat("target ", target_id, " has an empty mask"));
   }
-  cv::distanceTransform(view.mask, view.dist_in, cv::DIST_L2, cv::DIST_MASK_PRECISE);
+  cv::distanceTransform(view.mask, view.dist_in, cv::DIST_L2, cv::DIST_MASK_5);
   cv::Mat inv;
   cv::bitwise_not(view.mask, inv);
-  cv::distanceTransform(inv, view.dist_out, cv::DIST_L2, cv::DIST_MASK_PRECISE);
+  cv::distanceTransform(inv, view.dist_out, cv::DIST_L2, cv::DIST_MASK_5);
   cv::bitwise_not(view.others, inv);
-  cv::distanceTransform(inv, view.dist_others, cv::DIST_L2, cv::DIST_MASK_PRECISE);
+  cv::distanceTransform(inv, view.dist_others, cv::DIST_L2, cv::DIST_MASK_5);
 
   // Contour with outward normals (the largest external boundary).
   std::vector<std::vector<cv::Point>> contours;

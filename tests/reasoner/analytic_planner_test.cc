@@ -152,6 +152,8 @@ std::string IndependentCheck(const Scene& s, const GraspDecision& d, const Reaso
 }
 
 TEST(AnalyticPlanner, EveryDecisionSatisfiesEveryPredicateOnRandomScenes) {
+  // One OpenCV thread: the test measures the planner, not the thread pool on a shared machine.
+  cv::setNumThreads(1);
   std::mt19937 rng(20261213);
   const ReasonerConfig cfg;
   constexpr int kScenes = 1000;

@@ -1,14 +1,20 @@
 #pragma once
-// gRPC adapter of the judger: translates clasp.v1.JudgerService calls to the pure library.
+// gRPC adapter of the judger: clasp.v1.JudgerService over clasp::judger::Judge.
 
 #include "clasp/v1/judger.grpc.pb.h"
+#include "services/judger/judger.h"
 
 namespace clasp::judger {
 
-// The JudgerService. RPCs not implemented yet answer UNIMPLEMENTED.
 class JudgerServiceImpl final : public v1::JudgerService::Service {
  public:
-  JudgerServiceImpl() = default;
+  explicit JudgerServiceImpl(JudgerConfig config = {}) : config_(config) {}
+
+  grpc::Status Judge(grpc::ServerContext* context, const v1::JudgeRequest* request,
+                     v1::JudgeResponse* response) override;
+
+ private:
+  JudgerConfig config_;
 };
 
 }  // namespace clasp::judger

@@ -1,0 +1,38 @@
+#include "services/judger/grpc/judger_service.h"
+
+#include "services/common/grpc/proto_conversions.h"
+#include "services/common/grpc/status_conversion.h"
+#include "services/common/status_macros.h"
+
+namespace clasp::judger {
+namespace {
+
+absl::StatusOr<Judgement> JudgeProto(const v1::JudgeRequest& request, const JudgerConfig& config) {
+  if (!request.has_before()) return absl::InvalidArgumentError("before is required");
+  if (!request.has_after()) return absl::InvalidArgumentError("after is required");
+  ASSIGN_OR_RETURN(const Scene before, FromProtoScene(request.before(), "before"));
+  ASSIGN_OR_RETURN(const Scene after, FromProtoScene(request.after(), "after"));
+  JudgeInput input;
+  input.before = &before;
+  input.after = &after;
+  ASSIGN_OR_RETURN(input.decision, FromProtoDecision(request.decision(), "decision"));
+  if (request.final_opening_m() > 0.0) input.final_opening_m = request.final_opening_m();
+  for (int i = 0; i < request.zones_size(); ++i) {
+    ASSIGN_OR_RETURN(Zone z, FromProtoZone(request.zones(i), "zones[" + std::to_string(i) + "]"));
+    input.zones.push_back(std::move(z));
+  }
+  return clasp::judger::Judge(input, config);
+}
+
+}  // namespace
+
+grpc::Status JudgerServiceImpl::Judge(grpc::ServerContext* /*context*/,
+                                      const v1::JudgeRequest* request,
+                                      v1::JudgeResponse* response) {
+  absl::StatusOr<Judgement> judgement = JudgeProto(*request, config_);
+  if (!judgement.ok()) return ToGrpcStatus(judgement.status());
+  *response->mutable_judgement() = ToProtoJudgement(*judgement);
+  return grpc::Status::OK;
+}
+
+}  // namespace clasp::judger
