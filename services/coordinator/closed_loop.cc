@@ -636,6 +636,7 @@ absl::StatusOr<LoopResult> Runner::Run() {
   } else {
     std::set<int> given_up;
     std::optional<NextPlan> next;
+    absl::Time previous_end = start;
     for (int obj = 1; obj <= options_.max_objects && status.ok(); ++obj) {
       std::shared_ptr<Speculation> next_spec;
       absl::StatusOr<ObjectResult> r = RunObject(obj, std::move(next), given_up, &next_spec);
@@ -648,6 +649,10 @@ absl::StatusOr<LoopResult> Runner::Run() {
         nothing_left = true;
         break;
       }
+      // Per-object time includes any wait for the plan adopted from the previous object.
+      const absl::Time now = absl::Now();
+      r->elapsed = now - previous_end;
+      previous_end = now;
       result.objects.push_back(*r);
       if (r->outcome != ObjectOutcome::kPlaced) given_up.insert(r->target_id);
       // ASYNC: adopt the next object planned while this one was carried.

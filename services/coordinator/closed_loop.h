@@ -100,7 +100,9 @@ struct ObjectResult {
   int target_id = 0;
   ObjectOutcome outcome = ObjectOutcome::kTargetNotFound;
   int attempts = 0;
-  absl::Duration elapsed;  // wall time of this object's loop
+  // Wall time of this object: from the end of the previous object (or the task start) to the
+  // end of this object's loop, so the objects' times add up to the task's (less ArmSleep).
+  absl::Duration elapsed;
 };
 
 struct LoopResult {

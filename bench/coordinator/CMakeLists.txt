@@ -1,0 +1,4 @@
+# Table IV of the paper: STREAMING vs ASYNC sort-the-table latency on modelled fake stages.
+clasp_bench(coordinator_latency_bench
+  SOURCES latency_bench.cc
+  LIBS clasp_coordinator_core clasp_coordinator_fakes)
