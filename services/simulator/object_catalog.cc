@@ -146,8 +146,8 @@ ObjectModel MakeModel(ObjectClass c) {
         const Eigen::Vector2d mid = (a + b) / 2;
         const double heading = std::atan2(b.y() - a.y(), b.x() - a.x());
         m.parts.push_back(Round("segment", GeomKind::kCapsule, kRadius, (b - a).norm(),
-                                AtRotated(mid.x(), mid.y(), kRadius, AxisHorizontal(heading)),
-                                0.03, i == 0 ? cv::Vec3b{120, 140, 40} : yellow));
+                                AtRotated(mid.x(), mid.y(), kRadius, AxisHorizontal(heading)), 0.03,
+                                i == 0 ? cv::Vec3b{120, 140, 40} : yellow));
       }
       m.grasp = {Eigen::Vector3d(0, 0, 0.006), 0.0, 2 * kRadius};
       break;
@@ -158,8 +158,8 @@ ObjectModel MakeModel(ObjectClass c) {
       m.parts.push_back(Box("base", {0.04, 0.03, 0.006}, At(0, 0, 0.003), 0.006, yellow));
       m.parts.push_back(Sphere("body", 0.022, At(0, 0, 0.024), 0.03, yellow));
       m.parts.push_back(Sphere("head", 0.013, At(0.014, 0, 0.050), 0.008, yellow));
-      m.parts.push_back(Box("beak", {0.014, 0.01, 0.005}, At(0.031, 0, 0.049), 0.001,
-                            cv::Vec3b{255, 110, 0}));
+      m.parts.push_back(
+          Box("beak", {0.014, 0.01, 0.005}, At(0.031, 0, 0.049), 0.001, cv::Vec3b{255, 110, 0}));
       m.grasp = {Eigen::Vector3d(0.002, 0, 0.014), 0.0, 0.044};
       break;
     }
@@ -178,8 +178,8 @@ ObjectModel MakeModel(ObjectClass c) {
     case ObjectClass::kPear: {
       // A toy pear 7 cm tall with a flattened bottom.
       const cv::Vec3b green{170, 200, 60};
-      m.parts.push_back(Round("bottom", GeomKind::kCylinder, 0.015, 0.008, At(0, 0, 0.004),
-                              0.01, green));
+      m.parts.push_back(
+          Round("bottom", GeomKind::kCylinder, 0.015, 0.008, At(0, 0, 0.004), 0.01, green));
       m.parts.push_back(Sphere("lower", 0.025, At(0, 0, 0.027), 0.1, green));
       m.parts.push_back(Sphere("upper", 0.016, At(0, 0, 0.050), 0.03, green));
       m.parts.push_back(Round("stem", GeomKind::kCylinder, 0.0025, 0.004, At(0, 0, 0.067), 0.001,
@@ -197,8 +197,8 @@ ObjectModel MakeModel(ObjectClass c) {
         m.parts.push_back(Sphere("leg", 0.010, At(0.018, y * 1.1, 0.010), 0.006, brown));
         m.parts.push_back(Sphere("arm", 0.008, At(0.006, y * 2.2, 0.030), 0.003, brown));
       }
-      m.parts.push_back(Sphere("muzzle", 0.006, At(0.011, 0, 0.046), 0.001,
-                               cv::Vec3b{220, 190, 150}));
+      m.parts.push_back(
+          Sphere("muzzle", 0.006, At(0.011, 0, 0.046), 0.001, cv::Vec3b{220, 190, 150}));
       // Jaws close front-to-back (along O's x) across the body.
       m.grasp = {Eigen::Vector3d(0, 0, 0.014), kPi / 2, 0.044};
       break;
@@ -234,8 +234,8 @@ ObjectModel MakeModel(ObjectClass c) {
     }
     case ObjectClass::kTriangular: {
       const double h = 0.045 * std::sqrt(3.0) / 2;
-      m.parts.push_back(Prism("block", {{0.0225, 0}, {0, h}, {-0.0225, 0}}, 0.05, At(0, 0, 0),
-                              0.04, cv::Vec3b{40, 180, 90}));
+      m.parts.push_back(Prism("block", {{0.0225, 0}, {0, h}, {-0.0225, 0}}, 0.05, At(0, 0, 0), 0.04,
+                              cv::Vec3b{40, 180, 90}));
       m.grasp = {Eigen::Vector3d(0, 0, 0.003), 0.0, 0.05};
       break;
     }
@@ -254,10 +254,10 @@ ObjectModel MakeModel(ObjectClass c) {
       m.parts.push_back(Box("pivot", {0.014, 0.02, 0.010}, At(0.0, 0, 0.005), 0.004, blade));
       for (double y : {-0.018, 0.018}) {
         // Each finger ring as a square loop of four bars.
-        m.parts.push_back(Box("ring", {0.036, 0.006, 0.008}, At(-0.03, y + 0.012, 0.004),
-                              0.004, ring));
-        m.parts.push_back(Box("ring", {0.036, 0.006, 0.008}, At(-0.03, y - 0.012, 0.004),
-                              0.004, ring));
+        m.parts.push_back(
+            Box("ring", {0.036, 0.006, 0.008}, At(-0.03, y + 0.012, 0.004), 0.004, ring));
+        m.parts.push_back(
+            Box("ring", {0.036, 0.006, 0.008}, At(-0.03, y - 0.012, 0.004), 0.004, ring));
         m.parts.push_back(Box("ring", {0.006, 0.03, 0.008}, At(-0.009, y, 0.004), 0.003, ring));
         m.parts.push_back(Box("ring", {0.006, 0.03, 0.008}, At(-0.051, y, 0.004), 0.003, ring));
       }
@@ -338,8 +338,8 @@ std::vector<Eigen::Vector3d> PartOutlinePoints(const PartSpec& part,
       for (double z : {-part.length_m / 2, part.length_m / 2}) {
         for (int i = 0; i < kCircle; ++i) {
           const double t = 2 * kPi * i / kCircle;
-          out.push_back(X_OP * Eigen::Vector3d(part.radius_m * std::cos(t),
-                                               part.radius_m * std::sin(t), z));
+          out.push_back(
+              X_OP * Eigen::Vector3d(part.radius_m * std::cos(t), part.radius_m * std::sin(t), z));
         }
       }
       break;

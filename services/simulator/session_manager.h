@@ -53,8 +53,8 @@ class SessionManager {
   };
 
   // `clock` is injectable for tests.
-  explicit SessionManager(SessionOptions options = {},
-                          std::function<absl::Time()> clock = [] { return absl::Now(); });
+  explicit SessionManager(
+      SessionOptions options = {}, std::function<absl::Time()> clock = [] { return absl::Now(); });
 
   // Creates a session with an empty world (Reset it through a lease). Returns its id
   // ("session-<n>"). RESOURCE_EXHAUSTED when max_sessions are open (after expiring idle ones).

@@ -31,8 +31,8 @@ constexpr double kPadPatchRadius_m = 0.004;
 // CFM = 1 / (hk + c).
 constexpr double kPadStiffness_n_m = 2e4;
 constexpr double kPadDamping_n_s_m = 20.0;
-constexpr double kPadErp = kPhysicsDt_s * kPadStiffness_n_m /
-                           (kPhysicsDt_s * kPadStiffness_n_m + kPadDamping_n_s_m);
+constexpr double kPadErp =
+    kPhysicsDt_s * kPadStiffness_n_m / (kPhysicsDt_s * kPadStiffness_n_m + kPadDamping_n_s_m);
 constexpr double kPadCfm = 1.0 / (kPhysicsDt_s * kPadStiffness_n_m + kPadDamping_n_s_m);
 constexpr double kFingerMass_kg = 0.03;
 constexpr double kFingerCloseSpeed_m_s = 0.15;
@@ -96,7 +96,8 @@ struct FootprintBox {
     std::array<Eigen::Vector2d, 4> c;
     int k = 0;
     for (double sx : {-1.0, 1.0})
-      for (double sy : {-1.0, 1.0}) c[k++] = centre + R * Eigen::Vector2d(sx * half.x(), sy * half.y());
+      for (double sy : {-1.0, 1.0})
+        c[k++] = centre + R * Eigen::Vector2d(sx * half.x(), sy * half.y());
     return c;
   }
 };
@@ -300,9 +301,9 @@ dGeomID Sim::MakeGeom(const PartSpec& part) {
       for (const auto& v : part.vertices_m) d.points.insert(d.points.end(), {v.x(), v.y(), v.z()});
       for (const auto& f : part.faces) {
         for (size_t i = 1; i + 1 < f.size(); ++i) {
-          d.indices.insert(d.indices.end(), {static_cast<dTriIndex>(f[0]),
-                                             static_cast<dTriIndex>(f[i]),
-                                             static_cast<dTriIndex>(f[i + 1])});
+          d.indices.insert(d.indices.end(),
+                           {static_cast<dTriIndex>(f[0]), static_cast<dTriIndex>(f[i]),
+                            static_cast<dTriIndex>(f[i + 1])});
         }
       }
       d.data = dGeomTriMeshDataCreate();
@@ -482,9 +483,7 @@ void Sim::SetObjectPose(int index, const Eigen::Isometry3d& X_BO) {
   dBodyEnable(o.body);
 }
 
-void Sim::NearCallback(void* data, dGeomID a, dGeomID b) {
-  static_cast<Sim*>(data)->Collide(a, b);
-}
+void Sim::NearCallback(void* data, dGeomID a, dGeomID b) { static_cast<Sim*>(data)->Collide(a, b); }
 
 void Sim::Collide(dGeomID a, dGeomID b) {
   const dBodyID ba = dGeomGetBody(a);
@@ -568,7 +567,8 @@ void Sim::UpdateArmBodies(const robot::JointVector& q, const robot::JointVector&
     // Exact pose now; the velocity that carries it to the next pose in one step, so that
     // contacts see the motion.
     SetBodyPose(links_[i], now.X_BL[i]);
-    const Eigen::Vector3d v = (next.X_BL[i].translation() - now.X_BL[i].translation()) / kPhysicsDt_s;
+    const Eigen::Vector3d v =
+        (next.X_BL[i].translation() - now.X_BL[i].translation()) / kPhysicsDt_s;
     const Eigen::AngleAxisd aa(next.X_BL[i].linear() * now.X_BL[i].linear().transpose());
     const Eigen::Vector3d w = aa.angle() * aa.axis() / kPhysicsDt_s;
     dBodySetLinearVel(links_[i], v.x(), v.y(), v.z());
@@ -581,9 +581,8 @@ void Sim::PhysicsStep() {
   // Servo model: every joint tracks its goal within its velocity and acceleration limits.
   robot::JointVector q_next, v_next;
   for (int i = 0; i < robot::kNumArmJoints; ++i) {
-    const ServoState s =
-        StepServo({q_[i], v_[i]}, goal_[i], arm.joints[i].max_velocity_rad_s,
-                  arm.joints[i].max_acceleration_rad_s2, kPhysicsDt_s);
+    const ServoState s = StepServo({q_[i], v_[i]}, goal_[i], arm.joints[i].max_velocity_rad_s,
+                                   arm.joints[i].max_acceleration_rad_s2, kPhysicsDt_s);
     q_next[i] = s.position_rad;
     v_next[i] = s.velocity_rad_s;
   }
@@ -599,8 +598,8 @@ void Sim::PhysicsStep() {
       0.5 * (dJointGetSliderPositionRate(sliders_[0]) - dJointGetSliderPositionRate(sliders_[1]));
   if (gripper_.mode == GripperCommand::Mode::kClose) {
     const double f = gripper_.effort_fraction * kMaxSqueezeForce_n;
-    const double balance = std::clamp(kBalanceKp_n_m * offset + kBalanceKd_n_s_m * offset_rate,
-                                      -0.8 * f, 0.8 * f);
+    const double balance =
+        std::clamp(kBalanceKp_n_m * offset + kBalanceKd_n_s_m * offset_rate, -0.8 * f, 0.8 * f);
     squeeze_force_n_ = f;
     for (int k = 0; k < 2; ++k) {
       dJointSetSliderParam(sliders_[k], dParamVel, -kFingerCloseSpeed_m_s);
@@ -662,8 +661,8 @@ JointState Sim::State() const {
   s.finger_left_m = s_open + dJointGetSliderPosition(sliders_[0]);
   s.finger_right_m = s_open + dJointGetSliderPosition(sliders_[1]);
   s.finger_position_m = 0.5 * (s.finger_left_m + s.finger_right_m);
-  s.finger_velocity_m_s = 0.5 * (dJointGetSliderPositionRate(sliders_[0]) +
-                                 dJointGetSliderPositionRate(sliders_[1]));
+  s.finger_velocity_m_s =
+      0.5 * (dJointGetSliderPositionRate(sliders_[0]) + dJointGetSliderPositionRate(sliders_[1]));
   s.squeeze_force_n = squeeze_force_n_;
   s.sim_time_s = time_s_;
   return s;
@@ -694,8 +693,8 @@ ObjectState Sim::ObjectStateOf(int index) const {
   s.held = o.held;
   s.was_held = o.was_held;
   s.dropped = o.was_held && !o.held;
-  const bool outside = p[0] < t.table_min.x() || p[0] > t.table_max.x() ||
-                       p[1] < t.table_min.y() || p[1] > t.table_max.y();
+  const bool outside = p[0] < t.table_min.x() || p[0] > t.table_max.x() || p[1] < t.table_min.y() ||
+                       p[1] > t.table_max.y();
   s.off_table = p[2] < -0.02 || (outside && p[2] < 0.0);
   s.lift_m = p[2] - o.start_cm_z;
   return s;
@@ -729,7 +728,8 @@ render::Shape ToShape(const PartSpec& spec, const Eigen::Isometry3d& X_BS, int i
       s.kind = render::ShapeKind::kMesh;
       s.mesh_vertices_m = spec.vertices_m;
       for (const auto& f : spec.faces) {
-        for (size_t i = 1; i + 1 < f.size(); ++i) s.mesh_triangles.push_back({f[0], f[i], f[i + 1]});
+        for (size_t i = 1; i + 1 < f.size(); ++i)
+          s.mesh_triangles.push_back({f[0], f[i], f[i + 1]});
       }
       break;
   }
@@ -741,16 +741,15 @@ std::vector<render::Shape> Sim::Shapes() const {
   // Zones: thin coloured boxes lying on the table.
   const std::vector<Zone> zones = DefaultZones();
   const std::array<cv::Vec3b, 3> zone_rgb = {cv::Vec3b{250, 225, 200}, cv::Vec3b{205, 225, 250},
-                                              cv::Vec3b{210, 245, 210}};
+                                             cv::Vec3b{210, 245, 210}};
   for (size_t i = 0; i < zones.size(); ++i) {
     PartSpec spec;
     spec.kind = GeomKind::kBox;
     spec.box_size_m = Eigen::Vector3d(zones[i].size_m.x(), zones[i].size_m.y(), 0.001);
     spec.rgb = zone_rgb[i];
-    shapes.push_back(ToShape(spec,
-                             PlanarPose(zones[i].center_B.x(), zones[i].center_B.y(), 0.0005,
-                                        zones[i].yaw_rad),
-                             kInstanceZoneFirst + static_cast<int>(i)));
+    shapes.push_back(ToShape(
+        spec, PlanarPose(zones[i].center_B.x(), zones[i].center_B.y(), 0.0005, zones[i].yaw_rad),
+        kInstanceZoneFirst + static_cast<int>(i)));
   }
   for (const VisualGeom& v : visuals_) {
     shapes.push_back(ToShape(v.spec, GeomPose(v.geom), v.instance_id));
@@ -776,6 +775,40 @@ std::vector<std::vector<Eigen::Vector2d>> FootprintPolygons(const ObjectModel& m
     polys.push_back(poly);
   }
   return polys;
+}
+
+// Marks the cells whose centres lie inside a convex polygon given in cell units (cell (c, r)
+// has its centre at (c + 0.5, r + 0.5)): an unbiased sampling of the area.
+void FillConvexCentres(cv::Mat& mask, const std::vector<Eigen::Vector2d>& poly) {
+  if (poly.size() < 3) return;
+  double ymin = 1e18, ymax = -1e18;
+  for (const auto& p : poly) {
+    ymin = std::min(ymin, p.y());
+    ymax = std::max(ymax, p.y());
+  }
+  const int r0 = std::max(0, static_cast<int>(std::ceil(ymin - 0.5)));
+  const int r1 = std::min(mask.rows - 1, static_cast<int>(std::floor(ymax - 0.5)));
+  for (int r = r0; r <= r1; ++r) {
+    const double y = r + 0.5;
+    double x0 = 1e18, x1 = -1e18;
+    for (size_t i = 0; i < poly.size(); ++i) {
+      const Eigen::Vector2d& a = poly[i];
+      const Eigen::Vector2d& b = poly[(i + 1) % poly.size()];
+      if ((a.y() <= y && b.y() >= y) || (b.y() <= y && a.y() >= y)) {
+        if (a.y() == b.y()) {
+          x0 = std::min({x0, a.x(), b.x()});
+          x1 = std::max({x1, a.x(), b.x()});
+        } else {
+          const double x = a.x() + (y - a.y()) / (b.y() - a.y()) * (b.x() - a.x());
+          x0 = std::min(x0, x);
+          x1 = std::max(x1, x);
+        }
+      }
+    }
+    const int c0 = std::max(0, static_cast<int>(std::ceil(x0 - 0.5)));
+    const int c1 = std::min(mask.cols - 1, static_cast<int>(std::floor(x1 - 0.5)));
+    if (c1 >= c0) mask.row(r).colRange(c0, c1 + 1).setTo(255);
+  }
 }
 
 std::vector<Eigen::Vector2d> ZoneCorners(const Zone& z) {
@@ -870,9 +903,9 @@ absl::StatusOr<std::vector<ObjectState>> World::Reset(const ResetRequest& reques
       }
       const FootprintBox box = FootprintOf(CatalogModel(c), s.x_m, s.y_m, s.yaw_rad, 0.0);
       if (!InsideRect(box, t.table_min, t.table_max)) {
-        return absl::InvalidArgumentError(absl::StrFormat(
-            "objects[%d]: pose (x_m %.3f, y_m %.3f) puts the %s off the table", i, s.x_m, s.y_m,
-            s.class_name));
+        return absl::InvalidArgumentError(
+            absl::StrFormat("objects[%d]: pose (x_m %.3f, y_m %.3f) puts the %s off the table", i,
+                            s.x_m, s.y_m, s.class_name));
       }
       for (size_t j = 0; j < boxes.size(); ++j) {
         if (Overlap(box, boxes[j])) {
@@ -889,14 +922,14 @@ absl::StatusOr<std::vector<ObjectState>> World::Reset(const ResetRequest& reques
     std::vector<ObjectClass> classes;
     if (!request.class_names.empty()) {
       if (request.class_names.size() > kMaxObjects) {
-        return absl::InvalidArgumentError(absl::StrCat(
-            "class_names: ", request.class_names.size(), " classes, at most ", kMaxObjects));
+        return absl::InvalidArgumentError(absl::StrCat("class_names: ", request.class_names.size(),
+                                                       " classes, at most ", kMaxObjects));
       }
       for (size_t i = 0; i < request.class_names.size(); ++i) {
         const ObjectClass c = ObjectClassFromName(request.class_names[i]);
         if (c == ObjectClass::kUnknown) {
-          return absl::InvalidArgumentError(absl::StrCat("class_names[", i, "]: unknown class '",
-                                                         request.class_names[i], "'"));
+          return absl::InvalidArgumentError(
+              absl::StrCat("class_names[", i, "]: unknown class '", request.class_names[i], "'"));
         }
         classes.push_back(c);
       }
@@ -923,28 +956,38 @@ absl::StatusOr<std::vector<ObjectState>> World::Reset(const ResetRequest& reques
              CatalogModel(classes[b]).footprint_half_extents_m.norm();
     });
     std::vector<std::optional<Placement>> placed(classes.size());
-    std::vector<FootprintBox> boxes;
     std::uniform_real_distribution<double> ux(t.spawn_min.x(), t.spawn_max.x());
     std::uniform_real_distribution<double> uy(t.spawn_min.y(), t.spawn_max.y());
     std::uniform_real_distribution<double> uyaw(-kPi, kPi);
-    for (int idx : order) {
-      const ObjectModel& m = CatalogModel(classes[idx]);
-      for (int attempt = 0; attempt < 500 && !placed[idx]; ++attempt) {
-        const double x = ux(rng), y = uy(rng), yaw = uyaw(rng);
-        const FootprintBox box = FootprintOf(m, x, y, yaw, 0.006);
-        if (!InsideRect(box, t.spawn_min, t.spawn_max)) continue;
-        if (std::any_of(boxes.begin(), boxes.end(),
-                        [&](const FootprintBox& o) { return Overlap(box, o); })) {
-          continue;
+    // Rejection sampling; a dead end restarts the whole layout.
+    bool complete = false;
+    for (int restart = 0; restart < 50 && !complete; ++restart) {
+      std::vector<FootprintBox> boxes;
+      std::fill(placed.begin(), placed.end(), std::nullopt);
+      complete = true;
+      for (int idx : order) {
+        const ObjectModel& m = CatalogModel(classes[idx]);
+        for (int attempt = 0; attempt < 300 && !placed[idx]; ++attempt) {
+          const double x = ux(rng), y = uy(rng), yaw = uyaw(rng);
+          const FootprintBox box = FootprintOf(m, x, y, yaw, 0.006);
+          if (!InsideRect(box, t.spawn_min, t.spawn_max)) continue;
+          if (std::any_of(boxes.begin(), boxes.end(),
+                          [&](const FootprintBox& o) { return Overlap(box, o); })) {
+            continue;
+          }
+          boxes.push_back(box);
+          placed[idx] = Placement{classes[idx], x, y, yaw};
         }
-        boxes.push_back(box);
-        placed[idx] = Placement{classes[idx], x, y, yaw};
+        if (!placed[idx]) {
+          complete = false;
+          break;
+        }
       }
-      if (!placed[idx]) {
-        return absl::ResourceExhaustedError(absl::StrCat(
-            "seed ", request.seed, ": no collision-free place found for the ",
-            ObjectClassName(classes[idx]), " among ", classes.size(), " objects"));
-      }
+    }
+    if (!complete) {
+      return absl::ResourceExhaustedError(absl::StrCat("seed ", request.seed,
+                                                       ": no collision-free layout found for ",
+                                                       classes.size(), " objects"));
     }
     for (const auto& p : placed) placements.push_back(*p);
   }
@@ -955,8 +998,8 @@ absl::StatusOr<std::vector<ObjectState>> World::Reset(const ResetRequest& reques
       if (placements[i].c == c) target_id = static_cast<int>(i) + 1;
     }
     if (c == ObjectClass::kUnknown || target_id == 0) {
-      return absl::InvalidArgumentError(absl::StrCat(
-          "target_class: '", request.target_class, "' is not a class in the scene"));
+      return absl::InvalidArgumentError(
+          absl::StrCat("target_class: '", request.target_class, "' is not a class in the scene"));
     }
   }
 
@@ -973,7 +1016,8 @@ absl::StatusOr<std::vector<ObjectState>> World::Reset(const ResetRequest& reques
   impl_->budget = StepBudget(request.episode);
   impl_->target_object_id = target_id;
   std::vector<ObjectState> states;
-  for (int i = 0; i < impl_->sim->num_objects(); ++i) states.push_back(impl_->sim->ObjectStateOf(i));
+  for (int i = 0; i < impl_->sim->num_objects(); ++i)
+    states.push_back(impl_->sim->ObjectStateOf(i));
   return states;
 }
 
@@ -1047,53 +1091,59 @@ absl::StatusOr<PlacementScore> World::ScorePlacement(int object_id) const {
   const auto polys = FootprintPolygons(model, state.X_BO);
   const std::vector<Zone> zones = DefaultZones();
 
-  // Rasterise the footprint and each zone over their common bounding box.
-  Eigen::Vector2d lo = Eigen::Vector2d::Constant(1e9), hi = Eigen::Vector2d::Constant(-1e9);
-  for (const auto& poly : polys)
-    for (const auto& p : poly) {
-      lo = lo.cwiseMin(p);
-      hi = hi.cwiseMax(p);
-    }
-  for (const Zone& z : zones)
-    for (const auto& p : ZoneCorners(z)) {
-      lo = lo.cwiseMin(p);
-      hi = hi.cwiseMax(p);
-    }
-  lo -= Eigen::Vector2d::Constant(0.002);
-  hi += Eigen::Vector2d::Constant(0.002);
-  const int cols = static_cast<int>(std::ceil((hi.x() - lo.x()) / kScoreCell_m));
-  const int rows = static_cast<int>(std::ceil((hi.y() - lo.y()) / kScoreCell_m));
-  constexpr int kShift = 8;
-  auto to_px = [&](const std::vector<Eigen::Vector2d>& poly) {
-    std::vector<cv::Point> pts;
-    for (const auto& p : poly) {
-      // Cell centres at (i + 0.5): map a point to sub-pixel coordinates minus half a cell.
-      pts.emplace_back(static_cast<int>(std::lround(((p.x() - lo.x()) / kScoreCell_m - 0.5) * (1 << kShift))),
-                       static_cast<int>(std::lround(((p.y() - lo.y()) / kScoreCell_m - 0.5) * (1 << kShift))));
-    }
-    return pts;
+  // Footprint area and centre on a grid over the footprint; IoU per zone on a grid over
+  // the footprint and that zone.
+  auto box_of = [](const std::vector<std::vector<Eigen::Vector2d>>& sets, Eigen::Vector2d& lo,
+                   Eigen::Vector2d& hi) {
+    lo = Eigen::Vector2d::Constant(1e9);
+    hi = Eigen::Vector2d::Constant(-1e9);
+    for (const auto& poly : sets)
+      for (const auto& p : poly) {
+        lo = lo.cwiseMin(p);
+        hi = hi.cwiseMax(p);
+      }
+    lo -= Eigen::Vector2d::Constant(0.002);
+    hi += Eigen::Vector2d::Constant(0.002);
   };
-  cv::Mat footprint = cv::Mat::zeros(rows, cols, CV_8UC1);
-  for (const auto& poly : polys) {
-    const auto pts = to_px(poly);
-    cv::fillConvexPoly(footprint, pts, cv::Scalar(255), cv::LINE_8, kShift);
-  }
-  const cv::Moments mom = cv::moments(footprint, true);
+  auto raster = [](const std::vector<std::vector<Eigen::Vector2d>>& sets, const Eigen::Vector2d& lo,
+                   int rows, int cols) {
+    cv::Mat mask = cv::Mat::zeros(rows, cols, CV_8UC1);
+    for (const auto& poly : sets) {
+      std::vector<Eigen::Vector2d> cells;
+      for (const auto& p : poly) cells.push_back((p - lo) / kScoreCell_m);
+      FillConvexCentres(mask, cells);
+    }
+    return mask;
+  };
   const double cell_area = kScoreCell_m * kScoreCell_m;
-  score.footprint_area_m2 = mom.m00 * cell_area;
-  if (mom.m00 > 0) {
-    score.footprint_center_B = lo + kScoreCell_m * Eigen::Vector2d(mom.m10 / mom.m00 + 0.5,
-                                                                    mom.m01 / mom.m00 + 0.5);
+  {
+    Eigen::Vector2d lo, hi;
+    box_of(polys, lo, hi);
+    const int cols = static_cast<int>(std::ceil((hi.x() - lo.x()) / kScoreCell_m));
+    const int rows = static_cast<int>(std::ceil((hi.y() - lo.y()) / kScoreCell_m));
+    const cv::Mat footprint = raster(polys, lo, rows, cols);
+    const cv::Moments mom = cv::moments(footprint, true);
+    score.footprint_area_m2 = mom.m00 * cell_area;
+    if (mom.m00 > 0) {
+      score.footprint_center_B =
+          lo + kScoreCell_m * Eigen::Vector2d(mom.m10 / mom.m00 + 0.5, mom.m01 / mom.m00 + 0.5);
+    }
   }
   for (size_t i = 0; i < zones.size(); ++i) {
-    cv::Mat zone = cv::Mat::zeros(rows, cols, CV_8UC1);
-    cv::fillConvexPoly(zone, to_px(ZoneCorners(zones[i])), cv::Scalar(255), cv::LINE_8, kShift);
+    std::vector<std::vector<Eigen::Vector2d>> both = polys;
+    both.push_back(ZoneCorners(zones[i]));
+    Eigen::Vector2d lo, hi;
+    box_of(both, lo, hi);
+    const int cols = static_cast<int>(std::ceil((hi.x() - lo.x()) / kScoreCell_m));
+    const int rows = static_cast<int>(std::ceil((hi.y() - lo.y()) / kScoreCell_m));
+    const cv::Mat footprint = raster(polys, lo, rows, cols);
+    const cv::Mat zone = raster({ZoneCorners(zones[i])}, lo, rows, cols);
     cv::Mat inter, uni;
     cv::bitwise_and(zone, footprint, inter);
     cv::bitwise_or(zone, footprint, uni);
     const int u = cv::countNonZero(uni);
-    score.zone_iou[i] = (u > 0 && !score.removed) ? cv::countNonZero(inter) / static_cast<double>(u)
-                                                  : 0.0;
+    score.zone_iou[i] =
+        (u > 0 && !score.removed) ? cv::countNonZero(inter) / static_cast<double>(u) : 0.0;
     if (zones[i].category == score.category) {
       score.correct_zone_iou = score.zone_iou[i];
       const Eigen::Vector2d local =

@@ -30,7 +30,7 @@
 
 namespace clasp::sim {
 
-inline constexpr double kPhysicsDt_s = 0.002;       // 500 Hz
+inline constexpr double kPhysicsDt_s = 0.002;        // 500 Hz
 inline constexpr int kPhysicsStepsPerControl = 100;  // 5 Hz control
 inline constexpr double kControlDt_s = kPhysicsDt_s * kPhysicsStepsPerControl;
 inline constexpr int kMaxObjects = 10;
@@ -99,7 +99,7 @@ struct JointState {
 
 struct StepResult {
   JointState joints;
-  int control_step = 0;   // steps taken in this episode, including this one
+  int control_step = 0;  // steps taken in this episode, including this one
   int steps_remaining = 0;
 };
 
@@ -124,7 +124,7 @@ struct ObjectState {
 struct GroundTruth {
   std::vector<ObjectState> objects;
   std::vector<Zone> zones;
-  int held_object_id = 0;  // 0 if none
+  int held_object_id = 0;    // 0 if none
   int target_object_id = 0;  // first object of the target class, 0 if none named
   int control_step = 0;
   int step_budget = 0;
@@ -135,8 +135,8 @@ struct GroundTruth {
 // the table plane; IoU computed on a 0.5 mm grid.
 struct PlacementScore {
   int object_id = 0;
-  Category category = Category::kUnknown;      // of the object's class
-  std::array<double, 3> zone_iou{};            // toys, blocks, tools
+  Category category = Category::kUnknown;  // of the object's class
+  std::array<double, 3> zone_iou{};        // toys, blocks, tools
   double correct_zone_iou = 0.0;
   Eigen::Vector2d footprint_center_B = Eigen::Vector2d::Zero();
   double footprint_area_m2 = 0.0;
@@ -150,8 +150,8 @@ struct PlacementScore {
 struct TableLayout {
   Eigen::Vector2d table_min{-0.30, -0.60};
   Eigen::Vector2d table_max{0.90, 0.60};
-  Eigen::Vector2d spawn_min{0.15, -0.17};
-  Eigen::Vector2d spawn_max{0.42, 0.17};
+  Eigen::Vector2d spawn_min{0.12, -0.21};
+  Eigen::Vector2d spawn_max{0.46, 0.21};
 };
 const TableLayout& DefaultTableLayout();
 // The three zones (toys, blocks, tools), within reach, clear of the spawn area.

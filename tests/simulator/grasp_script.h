@@ -29,7 +29,8 @@ class Scripter {
                       GripperCommand gripper, int settle_steps = 1) {
     const Eigen::Vector3d start = current_;
     const double distance = (p_BF - start).norm();
-    const int steps = std::max(1, static_cast<int>(std::ceil(distance / (speed_m_s * kControlDt_s))));
+    const int steps =
+        std::max(1, static_cast<int>(std::ceil(distance / (speed_m_s * kControlDt_s))));
     for (int k = 1; k <= steps + settle_steps; ++k) {
       const double t = std::min(1.0, static_cast<double>(k) / steps);
       const Eigen::Vector3d p = start + t * (p_BF - start);

@@ -13,9 +13,9 @@
 namespace clasp::sim {
 namespace {
 
-using ::clasp::testing::IsOk;
 using ::clasp::sim::testing::PickOutcome;
 using ::clasp::sim::testing::ScriptedPick;
+using ::clasp::testing::IsOk;
 
 constexpr double kPi = 3.14159265358979323846;
 
@@ -36,13 +36,14 @@ TEST(GraspTest, EveryClassLiftsHoldsAndTransports) {
       absl::StatusOr<PickOutcome> out =
           ScriptedPick(world, 1, model.grasp.p_OF, model.grasp.jaw_yaw_O_rad);
       ASSERT_THAT(out, IsOk());
-      if (!out->failure.empty()) std::printf("  %s trial %d: %s\n", ObjectClassName(cls), trial, out->failure.c_str());
+      if (!out->failure.empty())
+        std::printf("  %s trial %d: %s\n", ObjectClassName(cls), trial, out->failure.c_str());
       lifted += out->lifted;
       held += out->held_after_hold;
       transported += out->held_after_transport;
     }
-    std::printf("%-14s lifted %2d/10  held 2 s %2d/10  transported %2d/10\n",
-                ObjectClassName(cls), lifted, held, transported);
+    std::printf("%-14s lifted %2d/10  held 2 s %2d/10  transported %2d/10\n", ObjectClassName(cls),
+                lifted, held, transported);
     EXPECT_GE(transported, 9) << ObjectClassName(cls);
     total_failures += 10 - transported;
   }

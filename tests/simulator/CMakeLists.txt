@@ -1,0 +1,3 @@
+# Simulator tests. The grasp test runs 150 scripted picks (~30 s of CPU on one core).
+clasp_test(simulator_grasp_test SOURCES grasp_test.cc LIBS clasp_simulator_core TIMEOUT 120)
+clasp_test(simulator_world_test SOURCES world_test.cc LIBS clasp_simulator_core TIMEOUT 120)
