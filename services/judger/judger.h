@@ -6,6 +6,7 @@
 // correction for the reasoner's heuristic H (shift toward the centre of mass, rotation, width).
 
 #include <cmath>
+#include <numbers>
 #include <optional>
 #include <string>
 #include <vector>
@@ -24,7 +25,7 @@ struct JudgerConfig {
   double table_max_y_m = 0.50;
   // Below these the target counts as not moved.
   double still_distance_m = 0.005;
-  double still_angle_rad = 5.0 * M_PI / 180.0;
+  double still_angle_rad = 5.0 * std::numbers::pi / 180.0;
   // Target matching: the largest cost still accepted (see MatchCost in judger.cc).
   double max_match_cost = 1.0;
   // Placement: fraction of the target's footprint inside the zone to count as placed.

@@ -447,11 +447,12 @@ PoseBias CorrectedPose(const FailedAttempt& a, const TargetView& view, const Heu
   const double rotate = std::clamp(corr.rotate_rad, -h.max_rotate_rad, h.max_rotate_rad);
   const Eigen::Vector2d wanted_before = a.decision.grasp.center_px() + shift_px;
   // Map through the object frames: the object may have moved since.
-  const Eigen::Vector2d q_m = a.frame.ToFrame(wanted_before) * a.metres_per_px;
+  // The principal axis has no sign: when its folded direction flipped between the frames (the
+  // object turned across +-90 deg), map through the opposite axis, assuming it turned < 90 deg.
+  const double sign = a.frame.axis().dot(view.frame.axis()) >= 0.0 ? 1.0 : -1.0;
+  const Eigen::Vector2d q_m = sign * a.frame.ToFrame(wanted_before) * a.metres_per_px;
   PoseBias bias;
   bias.center_px = view.frame.FromFrame(q_m / view.metres_per_px);
-  // Mirror-symmetric alternative when the axis flipped sign: keep the one nearer the centroid of
-  // the mapped previous grasp is not knowable, so prefer the direct mapping.
   const double rel_angle = a.decision.grasp.angle_rad() - a.frame.axis_rad + rotate;
   bias.angle_rad = FoldAngle(view.frame.axis_rad + rel_angle);
   bias.width_change_m =

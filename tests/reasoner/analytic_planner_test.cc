@@ -475,3 +475,48 @@ TEST(FeedbackMemory, RecognisesAFailedGraspAfterTheObjectMoved) {
 
 }  // namespace
 }  // namespace clasp::reasoner
+
+namespace clasp::reasoner {
+namespace {
+
+TEST(HeuristicCorrection, FollowsTheObjectWhenItsFoldedAxisFlips) {
+  // The banana lies along base x, i.e. along the image's v axis (axis angle near +-90 deg); it
+  // turns by -0.09 rad so the folded principal angle jumps from about +88 to about -87 deg.
+  const auto scene_at = [](Eigen::Vector2d c, double yaw) {
+    SceneBuilder b;
+    b.Add(Obj(ObjectClass::kBanana, testing::EllipseFootprint(0.16, 0.035), c, yaw, 0.03));
+    return b.Build();
+  };
+  const Eigen::Vector2d c0(0.30, 0.0), c1(0.31, 0.01);
+  const double yaw0 = 0.03, yaw1 = -0.06;
+  const Scene before = scene_at(c0, yaw0);
+  const Scene after = scene_at(c1, yaw1);
+  const auto px = [](const Scene& s, Eigen::Vector2d p_B) {
+    return *ProjectToPixel(s.camera.intrinsics,
+                           s.camera.X_BC.inverse() * Eigen::Vector3d(p_B.x(), p_B.y(), 0.03));
+  };
+  const auto local = [](Eigen::Vector2d c, double yaw, double x, double y) {
+    return Eigen::Vector2d(c.x() + std::cos(yaw) * x - std::sin(yaw) * y,
+                           c.y() + std::sin(yaw) * x + std::cos(yaw) * y);
+  };
+  auto vb = BuildTargetView(before, 1);
+  auto va = BuildTargetView(after, 1);
+  ASSERT_TRUE(vb.ok() && va.ok());
+  ASSERT_LT(vb->frame.axis().dot(va->frame.axis()), 0.0) << "the folded axis should flip";
+  FailedAttempt a;
+  a.decision.target_id = 1;
+  a.decision.grasp.p1_px = px(before, local(c0, yaw0, 0.04, -0.017));
+  a.decision.grasp.p2_px = px(before, local(c0, yaw0, 0.04, 0.017));
+  a.frame = vb->frame;
+  a.metres_per_px = vb->metres_per_px;
+  // 1.5 cm toward the centre of mass.
+  a.judgement.correction.shift_px =
+      (px(before, local(c0, yaw0, 0.025, 0.0)) - a.decision.grasp.center_px());
+  const PoseBias bias = CorrectedPose(a, *va, HeuristicConfig{});
+  const Eigen::Vector2d expected = px(after, local(c1, yaw1, 0.025, 0.0));
+  EXPECT_LT((bias.center_px - expected).norm(), 2.5)
+      << bias.center_px.transpose() << " vs " << expected.transpose();
+}
+
+}  // namespace
+}  // namespace clasp::reasoner
