@@ -82,7 +82,7 @@ RunFigures RunOnce(Policy policy) {
   LoopOptions options;
   options.policy = policy;
   options.max_attempts = 3;
-  WorkerPool pool(2);
+  WorkerPool pool(3);
   absl::StatusOr<LoopResult> r =
       RunClosedLoop(stages, "put every object in its zone", options, nullptr, &pool, CancelToken());
   RunFigures f;

@@ -84,6 +84,12 @@ struct Speculation {
   std::future<absl::StatusOr<NextPlan>> next;
 };
 
+// ASYNC: Q = DetectOnly(Capture()) started when the gripper has released the object.
+struct EarlyObservation {
+  CancelToken token;
+  std::future<absl::StatusOr<std::pair<Frame, PerceptionResult>>> result;
+};
+
 enum class Step { kContinue, kBreak };
 
 class Runner {
@@ -165,6 +171,7 @@ class Runner {
   std::shared_ptr<Speculation> StartSpeculation(const Detection& before, const GraspDecision& g,
                                                 double opening_m, std::set<int> exclude, int obj,
                                                 int attempt);
+  std::shared_ptr<EarlyObservation> ObserveAfterRelease(int obj, int attempt);
   void DiscardJudge(const std::shared_ptr<Speculation>& spec, int obj, int attempt,
                     const std::string& why);
   void DiscardNext(const std::shared_ptr<Speculation>& spec, int obj, int attempt,
@@ -364,6 +371,21 @@ std::shared_ptr<Speculation> Runner::StartSpeculation(const Detection& before,
   return spec;
 }
 
+std::shared_ptr<EarlyObservation> Runner::ObserveAfterRelease(int obj, int attempt) {
+  auto early = std::make_shared<EarlyObservation>();
+  early->token = cancel_.Child();
+  CancelToken token = early->token;
+  early->result = pool_->Submit(
+      [this, token, obj, attempt]() -> absl::StatusOr<std::pair<Frame, PerceptionResult>> {
+        absl::StatusOr<Frame> frame = Capture(obj, attempt, token, false);
+        if (!frame.ok()) return frame.status();
+        absl::StatusOr<PerceptionResult> q = Perceive(*frame, obj, attempt, token, false);
+        if (!q.ok()) return q.status();
+        return std::make_pair(std::move(*frame), std::move(*q));
+      });
+  return early;
+}
+
 void Runner::DiscardJudge(const std::shared_ptr<Speculation>& spec, int obj, int attempt,
                           const std::string& why) {
   if (!spec) return;
@@ -451,12 +473,19 @@ absl::StatusOr<Step> Runner::RunAttempt(int obj, int attempt, AttemptState& s,
   RETURN_IF_ERROR(CheckProgress("execution"));
   std::shared_ptr<Speculation> spec;
   ExecutionCallbacks callbacks;
-  callbacks.on_phase = [this, obj, attempt](const PhaseReport& phase) {
+  // ASYNC: the object is in the zone once released, so Q is captured and perceived while the
+  // arm retreats.
+  std::shared_ptr<EarlyObservation> early;
+  const bool async = options_.policy == Policy::kAsync;
+  callbacks.on_phase = [this, obj, attempt, async, &early](const PhaseReport& phase) {
     TaskEvent e = MakeEvent(EventStage::kMotionPhase, obj, attempt, phase.start, false);
     e.end = phase.end;
     e.decision = MotionPhaseName(phase.phase);
     if (!phase.ok) e.code = absl::StatusCode::kAborted;
     Emit(std::move(e));
+    if (async && phase.ok && phase.phase == MotionPhase::kRelease && !early) {
+      early = ObserveAfterRelease(obj, attempt);
+    }
   };
   if (options_.policy == Policy::kAsync) {
     std::set<int> next_exclude = exclude;
@@ -485,20 +514,39 @@ absl::StatusOr<Step> Runner::RunAttempt(int obj, int attempt, AttemptState& s,
     }
     Emit(std::move(e));
   }
-  if (!exec.ok()) return exec.status();
+  // An early observation is only used after a successful motion; never left running.
+  const auto drop_early = [&early] {
+    if (!early) return;
+    early->token.Cancel();
+    early->result.wait();
+  };
+  if (!exec.ok()) {
+    drop_early();
+    return exec.status();
+  }
   rec.executed = true;
   rec.execution_success = exec->success;
   if (!exec->success) {
+    drop_early();
     DiscardJudge(spec, obj, attempt, "execution failed");
     DiscardNext(spec, obj, attempt, "execution failed");
     return Step::kContinue;
   }
 
   // Q = DetectOnly(Capture()).
-  RETURN_IF_ERROR(CheckProgress("capture"));
-  ASSIGN_OR_RETURN(Frame frame_q, Capture(obj, attempt, cancel_, false));
-  RETURN_IF_ERROR(CheckProgress("perception"));
-  ASSIGN_OR_RETURN(PerceptionResult q, Perceive(frame_q, obj, attempt, cancel_, false));
+  Frame frame_q;
+  PerceptionResult q;
+  if (early) {
+    absl::StatusOr<std::pair<Frame, PerceptionResult>> observed = early->result.get();
+    if (!observed.ok()) return observed.status();
+    frame_q = std::move(observed->first);
+    q = std::move(observed->second);
+  } else {
+    RETURN_IF_ERROR(CheckProgress("capture"));
+    ASSIGN_OR_RETURN(frame_q, Capture(obj, attempt, cancel_, false));
+    RETURN_IF_ERROR(CheckProgress("perception"));
+    ASSIGN_OR_RETURN(q, Perceive(frame_q, obj, attempt, cancel_, false));
+  }
   const int q_id = TrackTarget(q, label, s.p->target_id);
 
   // Done if Q is none or PlacementOK(t, g.label).
@@ -613,7 +661,7 @@ absl::StatusOr<LoopResult> Runner::Run() {
   }
   std::unique_ptr<WorkerPool> own_pool;
   if (options_.policy == Policy::kAsync && pool_ == nullptr) {
-    own_pool = std::make_unique<WorkerPool>(2);
+    own_pool = std::make_unique<WorkerPool>(3);
     pool_ = own_pool.get();
   }
   const absl::Time start = absl::Now();

@@ -116,7 +116,8 @@ struct LoopResult {
 
 // Runs the task `instruction` on `stages` to completion, emitting an event after every step to
 // `sink` (may be null; must be thread-safe under ASYNC). `pool` runs ASYNC background work;
-// if null, ASYNC makes a private 2-thread pool. A failed task is still an OK result with
+// if null, ASYNC makes a private 3-thread pool (judgement, next-object plan
+// and the after-release observation can run at once). A failed task is still an OK result with
 // succeeded = false. Errors: INVALID_ARGUMENT for empty stages or max_attempts < 1; CANCELLED
 // when `cancel` fires (checked before every step and inside stage calls; ArmSleep is skipped);
 // DEADLINE_EXCEEDED when options.deadline passes; a stage's own error (after retries), its
