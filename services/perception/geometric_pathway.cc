@@ -3,7 +3,6 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
-#include <deque>
 #include <limits>
 #include <map>
 #include <numeric>
@@ -228,9 +227,22 @@ cv::Mat ForegroundMask(const cv::Mat& rgb, const FrameGeometry& g,
   cv::Mat fg;
   if (!g.height_m.empty()) {
     // Between the height limits; everything connected to something taller is the arm.
-    fg = (g.height_m > options.min_object_height_m) & (g.height_m < options.max_object_height_m);
-    cv::Mat arm = g.height_m >= options.max_object_height_m;
-    if (cv::countNonZero(arm) > 0) {
+    fg.create(g.height_m.size(), CV_8UC1);
+    cv::Mat arm(g.height_m.size(), CV_8UC1);
+    const float lo = static_cast<float>(options.min_object_height_m);
+    const float hi = static_cast<float>(options.max_object_height_m);
+    int arm_pixels = 0;
+    for (int v = 0; v < fg.rows; ++v) {
+      const float* h = g.height_m.ptr<float>(v);
+      std::uint8_t* f = fg.ptr<std::uint8_t>(v);
+      std::uint8_t* a = arm.ptr<std::uint8_t>(v);
+      for (int u = 0; u < fg.cols; ++u) {
+        f[u] = h[u] > lo && h[u] < hi ? 255 : 0;  // NaN: neither
+        a[u] = h[u] >= hi ? 255 : 0;
+        arm_pixels += a[u] != 0;
+      }
+    }
+    if (arm_pixels > 0) {
       cv::dilate(arm, arm, cv::Mat(), cv::Point(-1, -1), 2);
       cv::Mat labels;
       const int n = cv::connectedComponents(fg, labels, 8, CV_32S);
@@ -293,6 +305,16 @@ cv::Mat LabelInstances(const cv::Mat& rgb, const cv::Mat& foreground, const Fram
   const bool has_height = !g.height_m.empty();
   const float jump = static_cast<float>(options.depth_jump_m);
   const float chroma_cut = static_cast<float>(options.colour_edge_threshold);
+  // Chromaticity of the foreground, computed once.
+  cv::Mat chroma(rows, cols, CV_32FC2);
+  for (int v = 0; v < rows; ++v) {
+    const std::uint8_t* f = foreground.ptr<std::uint8_t>(v);
+    const cv::Vec3b* c = rgb.ptr<cv::Vec3b>(v);
+    cv::Vec2f* out = chroma.ptr<cv::Vec2f>(v);
+    for (int u = 0; u < cols; ++u) {
+      if (f[u]) out[u] = Chroma(c[u]);
+    }
+  }
   // Cut pixels: one side of every depth step and colour edge between foreground neighbours.
   cv::Mat cut = foreground.clone();
   for (int v = 0; v < rows; ++v) {
@@ -300,8 +322,8 @@ cv::Mat LabelInstances(const cv::Mat& rgb, const cv::Mat& foreground, const Fram
     const std::uint8_t* f1 = v + 1 < rows ? foreground.ptr<std::uint8_t>(v + 1) : nullptr;
     const float* h = has_height ? g.height_m.ptr<float>(v) : nullptr;
     const float* h1 = has_height && f1 ? g.height_m.ptr<float>(v + 1) : nullptr;
-    const cv::Vec3b* c = rgb.ptr<cv::Vec3b>(v);
-    const cv::Vec3b* c1 = f1 ? rgb.ptr<cv::Vec3b>(v + 1) : nullptr;
+    const cv::Vec2f* c = chroma.ptr<cv::Vec2f>(v);
+    const cv::Vec2f* c1 = f1 ? chroma.ptr<cv::Vec2f>(v + 1) : nullptr;
     std::uint8_t* out = cut.ptr<std::uint8_t>(v);
     for (int u = 0; u < cols; ++u) {
       if (!f[u]) continue;
@@ -313,13 +335,13 @@ cv::Mat LabelInstances(const cv::Mat& rgb, const cv::Mat& foreground, const Fram
         if (down && std::abs(h[u] - h1[u]) > jump) edge = true;
       }
       if (!edge && options.split_by_colour) {
-        const cv::Vec2f a = Chroma(c[u]);
+        const cv::Vec2f& a = c[u];
         if (right) {
-          const cv::Vec2f b = Chroma(c[u + 1]);
+          const cv::Vec2f& b = c[u + 1];
           edge |= std::abs(a[0] - b[0]) + std::abs(a[1] - b[1]) > chroma_cut;
         }
         if (down && !edge) {
-          const cv::Vec2f b = Chroma(c1[u]);
+          const cv::Vec2f& b = c1[u];
           edge |= std::abs(a[0] - b[0]) + std::abs(a[1] - b[1]) > chroma_cut;
         }
       }
@@ -338,26 +360,35 @@ cv::Mat LabelInstances(const cv::Mat& rgb, const cv::Mat& foreground, const Fram
     if (stats.at<int>(i, cv::CC_STAT_AREA) >= std::max(2, min_area / 4)) remap[i] = ++next;
   }
   // Multi-source BFS: every unlabelled foreground pixel joins the nearest component.
-  std::deque<int> queue;
-  for (int v = 0; v < rows; ++v) {
-    int* l = labels.ptr<int>(v);
-    for (int u = 0; u < cols; ++u) {
-      l[u] = remap[l[u]];
-      if (l[u] > 0) queue.push_back(v * cols + u);
-    }
-  }
+  // Seeds are the labelled pixels next to an unlabelled foreground pixel.
+  std::vector<int> queue;
   int* lab = labels.ptr<int>(0);
   const std::uint8_t* fgp = foreground.ptr<std::uint8_t>(0);
-  while (!queue.empty()) {
-    const int p = queue.front();
-    queue.pop_front();
-    const int u = p % cols, v = p / cols;
+  for (int p = 0; p < rows * cols; ++p) lab[p] = remap[lab[p]];
+  for (int p = 0; p < rows * cols; ++p) {
+    if (lab[p] > 0 || !fgp[p]) continue;
+    const int u = p % cols;
+    if ((u > 0 && lab[p - 1] > 0) || (u + 1 < cols && lab[p + 1] > 0) ||
+        (p >= cols && lab[p - cols] > 0) || (p + cols < rows * cols && lab[p + cols] > 0)) {
+      queue.push_back(p);  // an unlabelled pixel touching a component: expand from it
+    }
+  }
+  // Assign the frontier to a neighbouring label, then keep growing breadth first.
+  for (size_t head = 0; head < queue.size(); ++head) {
+    const int p = queue[head];
+    if (lab[p] != 0) continue;
+    const int u = p % cols;
+    int l = 0;
+    if (u > 0 && lab[p - 1] > 0) l = lab[p - 1];
+    else if (u + 1 < cols && lab[p + 1] > 0) l = lab[p + 1];
+    else if (p >= cols && lab[p - cols] > 0) l = lab[p - cols];
+    else if (p + cols < rows * cols && lab[p + cols] > 0) l = lab[p + cols];
+    lab[p] = l;
+    const int v = p / cols;
     const int nb[4] = {u > 0 ? p - 1 : -1, u + 1 < cols ? p + 1 : -1, v > 0 ? p - cols : -1,
                        v + 1 < rows ? p + cols : -1};
     for (int q : nb) {
-      if (q < 0 || lab[q] != 0 || !fgp[q]) continue;
-      lab[q] = lab[p];
-      queue.push_back(q);
+      if (q >= 0 && lab[q] == 0 && fgp[q]) queue.push_back(q);
     }
   }
   // Merge neighbours that meet on a continuous surface (no depth step along most of their
@@ -366,7 +397,7 @@ cv::Mat LabelInstances(const cv::Mat& rgb, const cv::Mat& foreground, const Fram
   std::vector<cv::Vec3d> chroma_sum(next + 1, cv::Vec3d(0, 0, 0));
   std::map<std::pair<int, int>, std::pair<int, int>> shared;  // (pairs, pairs with a step)
   auto note = [&](int a, int b, float ha, float hb) {
-    auto& e = shared[std::minmax(a, b)];
+    auto& e = shared[a < b ? std::make_pair(a, b) : std::make_pair(b, a)];
     ++e.first;
     if (has_height && !(std::abs(ha - hb) <= jump)) ++e.second;
   };
@@ -375,10 +406,10 @@ cv::Mat LabelInstances(const cv::Mat& rgb, const cv::Mat& foreground, const Fram
     const int* l1 = v + 1 < rows ? labels.ptr<int>(v + 1) : nullptr;
     const float* h = has_height ? g.height_m.ptr<float>(v) : nullptr;
     const float* h1 = has_height && l1 ? g.height_m.ptr<float>(v + 1) : nullptr;
-    const cv::Vec3b* c = rgb.ptr<cv::Vec3b>(v);
+    const cv::Vec2f* c = chroma.ptr<cv::Vec2f>(v);
     for (int u = 0; u < cols; ++u) {
       if (l[u] == 0) continue;
-      const cv::Vec2f ch = Chroma(c[u]);
+      const cv::Vec2f& ch = c[u];
       chroma_sum[l[u]] += cv::Vec3d(ch[0], ch[1], 1.0);
       if (u + 1 < cols && l[u + 1] > 0 && l[u + 1] != l[u]) {
         note(l[u], l[u + 1], h ? h[u] : 0.0f, h ? h[u + 1] : 0.0f);
@@ -445,8 +476,18 @@ absl::StatusOr<ObjectInstance> DescribeInstance(const cv::Mat& mask_in, const cv
   }
   ObjectInstance o;
   o.id = id;
-  o.mask = cv::Mat::zeros(mask_in.size(), CV_8UC1);
-  o.mask.setTo(255, mask_in);
+  // Share the caller's mask when it is already 0/255 (the pipeline's masks are), else copy.
+  bool binary = mask_in.type() == CV_8UC1;
+  for (int v = roi.y; binary && v < roi.y + roi.height; ++v) {
+    const std::uint8_t* mk = mask_in.ptr<std::uint8_t>(v);
+    for (int u = roi.x; u < roi.x + roi.width; ++u) binary &= mk[u] == 0 || mk[u] == 255;
+  }
+  if (binary) {
+    o.mask = mask_in;
+  } else {
+    o.mask = cv::Mat::zeros(mask_in.size(), CV_8UC1);
+    o.mask.setTo(255, mask_in);
+  }
   const cv::Mat roi_mask = o.mask(roi);
   o.box = {roi.x, roi.y, roi.width, roi.height};
 
