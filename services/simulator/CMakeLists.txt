@@ -3,11 +3,13 @@
 add_subdirectory(render)
 
 # The pure simulator library: ODE world, object catalogue, scenes, ground truth, scoring,
-# sessions. Uses only the renderer's plain Shape types (header), not its code.
+# sessions. Its code uses only the renderer's Shape types; clasp_render is linked so that
+# users rendering RenderShapes() (the gRPC adapter) get it too.
 clasp_library(clasp_simulator_core
   SOURCES object_catalog.cc servo_model.cc world.cc session_manager.cc
-  LIBS clasp_robot clasp_common PkgConfig::ODE Eigen3::Eigen absl::status absl::statusor
-       absl::strings absl::time absl::synchronization ${OpenCV_LIBS} Threads::Threads)
+  LIBS clasp_robot clasp_common clasp_render PkgConfig::ODE Eigen3::Eigen absl::status
+       absl::statusor absl::strings absl::time absl::synchronization ${OpenCV_LIBS}
+       Threads::Threads)
 
 # Camera rendering of a world (RenderWorld) on top of clasp_render.
 clasp_library(clasp_simulator_view

@@ -1,3 +1,5 @@
 # Simulator tests. The grasp test runs 150 scripted picks (~30 s of CPU on one core).
 clasp_test(simulator_grasp_test SOURCES grasp_test.cc LIBS clasp_simulator_core TIMEOUT 120)
 clasp_test(simulator_world_test SOURCES world_test.cc LIBS clasp_simulator_core TIMEOUT 120)
+clasp_test(simulator_session_test SOURCES session_test.cc LIBS clasp_simulator_core TIMEOUT 60)
+clasp_test(simulator_render_test SOURCES render_test.cc LIBS clasp_simulator_view TIMEOUT 60)
