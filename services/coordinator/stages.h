@@ -83,7 +83,8 @@ struct ExecutionResult {
 };
 
 // Progress notifications during ExecuteGrasp. They run on the controller's calling thread and
-// must return quickly (post work elsewhere). Either may be empty.
+// must return quickly (post work elsewhere); they are only called during the ExecuteGrasp call.
+// Either may be empty.
 struct ExecutionCallbacks {
   // After each phase completes.
   std::function<void(const PhaseReport&)> on_phase;
