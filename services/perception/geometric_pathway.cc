@@ -223,7 +223,7 @@ TableColourModel LearnTableColourModel(const cv::Mat& rgb) {
 
 cv::Mat ForegroundMask(const cv::Mat& rgb, const FrameGeometry& g,
                        const SegmentationOptions& options, const cv::Mat& exclusion_mask,
-                       TableColourModel* colour_model) {
+                       TableColourModel* colour_model, const std::vector<Zone>& zones) {
   cv::Mat fg;
   if (!g.height_m.empty()) {
     // Between the height limits; everything connected to something taller is the arm.
@@ -265,7 +265,40 @@ cv::Mat ForegroundMask(const cv::Mat& rgb, const FrameGeometry& g,
   } else {
     // RGB only: not the table's colour; large components are zone markings, whose colour
     // joins the background model.
-    if (!colour_model->learnt()) *colour_model = LearnTableColourModel(rgb);
+    if (!colour_model->learnt()) {
+      *colour_model = LearnTableColourModel(rgb);
+      // Known zones: the dominant colour inside each (inner 80%) rectangle.
+      const Eigen::Isometry3d X_CB = g.camera.X_BC.inverse();
+      for (const Zone& z : zones) {
+        std::vector<cv::Point> poly;
+        const double c = std::cos(z.yaw_rad), s = std::sin(z.yaw_rad);
+        for (const auto& [fx, fy] : {std::pair{-0.4, -0.4}, {0.4, -0.4}, {0.4, 0.4}, {-0.4, 0.4}}) {
+          const double x = fx * z.size_m.x(), y = fy * z.size_m.y();
+          const Eigen::Vector3d p_B(z.center_B.x() + c * x - s * y, z.center_B.y() + s * x + c * y, 0);
+          const auto uv = ProjectToPixel(g.camera.intrinsics, X_CB * p_B);
+          if (uv) poly.emplace_back(cvRound(uv->x() - 0.5), cvRound(uv->y() - 0.5));
+        }
+        if (poly.size() != 4) continue;
+        cv::Mat inside = cv::Mat::zeros(rgb.size(), CV_8UC1);
+        cv::fillConvexPoly(inside, poly, cv::Scalar(255));
+        std::vector<int> bins(4096, 0);
+        int count = 0;
+        for (int v = 0; v < rgb.rows; ++v) {
+          const std::uint8_t* m = inside.ptr<std::uint8_t>(v);
+          const cv::Vec3b* px = rgb.ptr<cv::Vec3b>(v);
+          for (int u = 0; u < rgb.cols; ++u) {
+            if (!m[u]) continue;
+            ++bins[ColourBin(px[u])];
+            ++count;
+          }
+        }
+        for (int bin = 0; bin < 4096; ++bin) {
+          if (count > 0 && bins[bin] > 0.2 * count) {
+            MarkBinNeighbourhood(bin, &colour_model->background_bin);
+          }
+        }
+      }
+    }
     const double pixel_area = std::pow(PixelSizeAtTable(g), 2);
     for (int pass = 0; pass < 4; ++pass) {
       fg = ForegroundFromColourModel(rgb, *colour_model);
@@ -273,10 +306,18 @@ cv::Mat ForegroundMask(const cv::Mat& rgb, const FrameGeometry& g,
       const int n = cv::connectedComponentsWithStats(fg, labels, stats, centroids, 8, CV_32S);
       bool changed = false;
       for (int i = 1; i < n; ++i) {
-        if (stats.at<int>(i, cv::CC_STAT_AREA) * pixel_area <= options.max_object_area_m2) continue;
-        std::map<int, int> bins;
+        const double area_m2 = stats.at<int>(i, cv::CC_STAT_AREA) * pixel_area;
+        if (area_m2 <= options.min_zone_area_m2) continue;
         const cv::Rect r(stats.at<int>(i, cv::CC_STAT_LEFT), stats.at<int>(i, cv::CC_STAT_TOP),
                          stats.at<int>(i, cv::CC_STAT_WIDTH), stats.at<int>(i, cv::CC_STAT_HEIGHT));
+        if (area_m2 <= options.max_object_area_m2) {
+          // A zone-sized component must fill its minimum-area rectangle.
+          std::vector<cv::Point> pts;
+          cv::findNonZero(labels(r) == i, pts);
+          const cv::RotatedRect box = cv::minAreaRect(pts);
+          if (stats.at<int>(i, cv::CC_STAT_AREA) < 0.85 * box.size.area()) continue;
+        }
+        std::map<int, int> bins;
         int count = 0;
         for (int v = r.y; v < r.y + r.height; ++v) {
           for (int u = r.x; u < r.x + r.width; ++u) {

@@ -80,9 +80,11 @@ struct SegmentationOptions {
   double colour_edge_threshold = 0.10;  // chromaticity (r, g of r+g+b) difference for a cut
   double min_area_m2 = 3.0e-4;         // smaller components are noise (absorbed or dropped)
   int min_area_px = 8;
-  // RGB-only: components larger than this are zone markings / table; their dominant colour
-  // is learnt as background and the foreground recomputed.
+  // RGB-only: components larger than this are the table or zone markings (also those above
+  // min_zone_area_m2 that fill their min-area rectangle); their dominant colour is learnt as
+  // background and the foreground recomputed.
   double max_object_area_m2 = 0.05;
+  double min_zone_area_m2 = 0.012;
   int profile_stations = 16;
   int max_dominant_colours = 3;
   // Height assumed for RGB-only projection onto the table (metres above z = 0).
@@ -105,9 +107,11 @@ TableColourModel LearnTableColourModel(const cv::Mat& rgb);
 // limits, minus components touching the arm) or, when height is empty, from the colour
 // model (updating it with zone-marking colours, see max_object_area_m2). Pixels where
 // `exclusion_mask` (optional CV_8UC1) is non-zero are never foreground.
+// In RGB-only mode the dominant colour inside each known zone rectangle (`zones`, in B) and
+// of large rectangular components (zone markings not given) joins the background.
 cv::Mat ForegroundMask(const cv::Mat& rgb, const FrameGeometry& geometry,
                        const SegmentationOptions& options, const cv::Mat& exclusion_mask,
-                       TableColourModel* colour_model);
+                       TableColourModel* colour_model, const std::vector<Zone>& zones = {});
 
 // Splits the foreground into instances: CV_32SC1 labels 0 (background) and 1..N.
 cv::Mat LabelInstances(const cv::Mat& rgb, const cv::Mat& foreground,

@@ -169,7 +169,7 @@ absl::StatusOr<PerceptionResult> Perceiver::PerceiveWithState(
 
     if (options.backend == PerceptionBackend::kGeometric) {
       const cv::Mat fg =
-          ForegroundMask(rgb, g, seg, options.exclusion_mask, &state->colour_model);
+          ForegroundMask(rgb, g, seg, options.exclusion_mask, &state->colour_model, options.zones);
       int n = 0;
       const cv::Mat labels = LabelInstances(rgb, fg, g, seg, &n);
       for (auto& [id, mask] : MasksFromLabels(labels, 1, n, 1)) {

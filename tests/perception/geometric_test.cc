@@ -39,6 +39,8 @@ SyntheticScene TestScene(const CameraModel& camera, std::vector<Truth>* truth) {
   SyntheticScene s;
   s.camera = camera;
   s.zones = synthetic::DefaultZones();
+  // A fourth marking in the middle of the table, not passed to perception as a zone.
+  s.zones.push_back({Category::kUnknown, {0.17, -0.05}, {0.16, 0.12}, 0.2, 0.002, {170, 120, 200}});
   s.objects.push_back(Box(0.08, 0.04, 0.05, {0.25, 0.10}, 0.5, {200, 40, 40}));
   truth->push_back({0.08, 0.04, 0.05, 0.5});
   SyntheticObject cyl;
@@ -120,6 +122,7 @@ TEST_P(SegmentationTest, FindsEveryObjectWithMetricDescriptors) {
   PerceiveOptions options;
   options.extrinsics_known = c.extrinsics_known;
   options.zones = synthetic::ToZones(scene.zones);
+  options.zones.pop_back();
   const Perceiver perceiver;
   const auto result =
       perceiver.Perceive(frame.rgb, c.depth ? frame.depth : cv::Mat(), cam, "", options);
