@@ -482,11 +482,12 @@ cv::Mat LabelInstances(const cv::Mat& rgb, const cv::Mat& foreground, const Fram
     const cv::Vec3d& b = chroma_sum[pair.second];
     const double dr = a[0] / a[2] - b[0] / b[2], dg = a[1] / a[2] - b[1] / b[2];
     const bool same_colour = std::abs(dr) + std::abs(dg) < 0.6 * chroma_cut;
-    // Without depth: a short shared boundary relative to the smaller outline (a hammer's
-    // head on its handle) rather than a long contact (two boxes side by side).
-    const bool continuous =
-        has_height ? counts.second < 0.5 * counts.first
-                   : counts.first < 0.15 * std::min(outline[pair.first], outline[pair.second]);
+    // A short shared boundary relative to the smaller outline (a hammer's head on its
+    // handle, a screwdriver's shaft) rather than a long contact (two boxes side by side), or
+    // with depth, no step along most of the boundary.
+    const bool attached =
+        counts.first < 0.15 * std::min(outline[pair.first], outline[pair.second]);
+    const bool continuous = attached || (has_height && counts.second < 0.5 * counts.first);
     if (!options.split_by_colour || same_colour || continuous) {
       parent[find(pair.first)] = find(pair.second);
     }
