@@ -2,6 +2,7 @@
 
 #include <cmath>
 #include <numbers>
+#include <random>
 
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
@@ -176,6 +177,117 @@ TEST(Judger, ValidatesItsInput) {
               StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("decision.target_id 42")));
   in.after = nullptr;
   EXPECT_THAT(Judge(in), StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("after")));
+}
+
+}  // namespace
+}  // namespace clasp::judger
+
+namespace clasp::judger {
+namespace {
+
+// Random synthetic attempts with known outcomes: the verdict must match the outcome.
+TEST(Judger, VerdictAccuracyOnRandomSyntheticAttempts) {
+  std::mt19937 rng(300);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  const ObjectClass classes[] = {ObjectClass::kBanana, ObjectClass::kCuboid, ObjectClass::kHammer,
+                                 ObjectClass::kDuck, ObjectClass::kCylinder};
+  struct Placed {
+    testing::SyntheticObject obj;
+    Eigen::Vector2d c;
+    double yaw;
+  };
+  const auto make = [](ObjectClass cls, Eigen::Vector2d c, double yaw, double len, double wid,
+                       cv::Vec3b colour) {
+    testing::SyntheticObject o;
+    o.cls = cls;
+    o.footprint_B = testing::Transform(testing::EllipseFootprint(len, wid), c, yaw);
+    o.height_m = 0.03;
+    o.colour_rgb = colour;
+    return o;
+  };
+  const auto with_zones = [](testing::SceneBuilder& b) {
+    b.AddZone(Category::kToys, {0.12, 0.21}, {0.16, 0.14});
+    b.AddZone(Category::kBlocks, {0.30, 0.21}, {0.16, 0.14});
+    b.AddZone(Category::kTools, {0.48, 0.21}, {0.16, 0.14});
+  };
+  constexpr int kAttempts = 300;
+  int correct = 0;
+  for (int i = 0; i < kAttempts; ++i) {
+    // 1-3 objects in a row along x, away from the zones (y < 0.06).
+    const int n = 1 + static_cast<int>(rng() % 3);
+    std::vector<Placed> objs;
+    std::vector<double> lens, wids;
+    std::vector<ObjectClass> cls;
+    std::vector<cv::Vec3b> cols;
+    for (int k = 0; k < n; ++k) {
+      cls.push_back(classes[rng() % 5]);
+      lens.push_back(0.05 + 0.06 * u(rng));
+      wids.push_back(0.025 + 0.015 * u(rng));
+      cols.push_back(cv::Vec3b(static_cast<uchar>(rng() % 256), static_cast<uchar>(rng() % 256),
+                               static_cast<uchar>(rng() % 256)));
+      const Eigen::Vector2d c(0.12 + 0.16 * k + 0.03 * u(rng), -0.15 + 0.12 * u(rng));
+      objs.push_back({make(cls[k], c, 0, lens[k], wids[k], cols[k]), c, 3.0 * u(rng)});
+      objs.back().obj = make(cls[k], c, objs.back().yaw, lens[k], wids[k], cols[k]);
+    }
+    testing::SceneBuilder bb;
+    with_zones(bb);
+    for (const Placed& p : objs) bb.Add(p.obj);
+    const Scene before = bb.Build();
+
+    // Outcome for object 1.
+    const int outcome = static_cast<int>(rng() % 5);  // 0 removed 1 placed 2 wrong 3 moved 4 same
+    const Category cat = CategoryOf(cls[0]);
+    const double zone_x[] = {0.0, 0.12, 0.30, 0.48};
+    testing::SceneBuilder ab;
+    with_zones(ab);
+    std::vector<testing::SyntheticObject> after_objs;
+    for (int k = 1; k < n; ++k) after_objs.push_back(objs[k].obj);
+    Verdict expected = Verdict::kAdjustmentNeeded;
+    if (outcome == 0) {
+      expected = Verdict::kObjectRemoved;
+    } else {
+      Eigen::Vector2d c = objs[0].c;
+      double yaw = objs[0].yaw;
+      if (outcome == 1 || outcome == 2) {
+        int z = static_cast<int>(cat);
+        if (outcome == 2) z = 1 + (z % 3);
+        c = Eigen::Vector2d(zone_x[z] + 0.01 * (u(rng) - 0.5), 0.21 + 0.01 * (u(rng) - 0.5));
+        yaw = (u(rng) - 0.5) * 0.4;  // roughly along x: fits the 0.16 m zone
+        expected = outcome == 1 ? Verdict::kSuccess : Verdict::kAdjustmentNeeded;
+      } else if (outcome == 3) {
+        c += Eigen::Vector2d(0.02 * (u(rng) - 0.5), 0.02 * (u(rng) - 0.5));
+        yaw += 0.3 * (u(rng) - 0.5);
+      }
+      // Shuffle: the target is not always first after the attempt.
+      auto moved = make(cls[0], c, yaw, lens[0], wids[0], cols[0]);
+      after_objs.insert(after_objs.begin() + static_cast<long>(rng() % (after_objs.size() + 1)),
+                        moved);
+    }
+    for (const auto& o : after_objs) ab.Add(o);
+    const Scene after = ab.Build();
+
+    JudgeInput in;
+    in.before = &before;
+    in.after = &after;
+    in.decision.target_id = 1;
+    in.decision.target_class = cls[0];
+    in.decision.category = cat;
+    in.decision.zone = CategoryName(cat);
+    in.decision.grasp.p1_px = before.objects[0].centroid_px - Eigen::Vector2d(5, 0);
+    in.decision.grasp.p2_px = before.objects[0].centroid_px + Eigen::Vector2d(5, 0);
+    auto j = Judge(in);
+    ASSERT_TRUE(j.ok()) << j.status();
+    if (j->verdict == expected) {
+      ++correct;
+    } else {
+      ADD_FAILURE() << "attempt " << i << " outcome " << outcome << ": got "
+                    << VerdictName(j->verdict) << ", expected " << VerdictName(expected) << ": "
+                    << j->rationale;
+    }
+  }
+  std::printf("verdict accuracy on %d synthetic attempts: %.1f%%\n", kAttempts,
+              100.0 * correct / kAttempts);
+  EXPECT_GE(correct, kAttempts * 97 / 100);
 }
 
 }  // namespace

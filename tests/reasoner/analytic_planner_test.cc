@@ -64,8 +64,8 @@ SyntheticObject RandomObject(std::mt19937& rng) {
 }
 
 // Random cluttered scene: 1-4 objects whose masks are at least 2 px apart.
-Scene RandomScene(std::mt19937& rng) {
-  SceneBuilder b;
+Scene RandomScene(std::mt19937& rng, int size_px = 256) {
+  SceneBuilder b(testing::TopDownCamera(size_px));
   std::vector<cv::Mat> masks;
   const int n = 1 + static_cast<int>(rng() % 4);
   for (int tries = 0; static_cast<int>(masks.size()) < n && tries < 40; ++tries) {
@@ -190,6 +190,27 @@ TEST(AnalyticPlanner, EveryDecisionSatisfiesEveryPredicateOnRandomScenes) {
   std::printf("random scenes: %d decided, %d without a feasible grasp\n", decided, infeasible);
   // The shapes are sized so that nearly all have a graspable part.
   EXPECT_GT(decided, kScenes * 85 / 100);
+}
+
+TEST(AnalyticPlanner, WorksAtTheObservationCameraResolution) {
+  // The paper's observation camera is 128x128: about 4.5 mm per pixel here.
+  cv::setNumThreads(1);
+  std::mt19937 rng(128);
+  const ReasonerConfig cfg;
+  int decided = 0;
+  constexpr int kScenes = 300;
+  for (int i = 0; i < kScenes; ++i) {
+    const Scene s = RandomScene(rng, 128);
+    auto view = BuildTargetView(s, 1);
+    ASSERT_TRUE(view.ok()) << view.status();
+    auto d = PlanAnalytic(*view, cfg, {});
+    if (!d.ok()) continue;
+    ++decided;
+    ASSERT_TRUE(CheckDecision(*view, *d, cfg).empty()) << "scene " << i;
+    ASSERT_EQ(IndependentCheck(s, *d, cfg), "") << "scene " << i << " " << d->rationale;
+  }
+  std::printf("128x128 scenes: %d of %d decided\n", decided, kScenes);
+  EXPECT_GT(decided, kScenes * 80 / 100);
 }
 
 TEST(AnalyticPlanner, IsDeterministic) {
