@@ -72,9 +72,12 @@ struct PhaseReport {
   bool ok = true;
 };
 
-// Outcome of ExecuteGrasp. `success` is false when the motion could not be carried out (target
-// unreachable, pre-empted, object slipped as measured by the gripper); the loop then moves on to
-// its next attempt (Algorithm 1: "if not ExecuteGrasp: continue").
+// Outcome of ExecuteGrasp. `success` means the motion was carried out (reached, closed, carried,
+// released), whether or not the jaws held the object: a missed grasp must come back as success
+// = true with final_finger_opening_m ~ 0 so the judger diagnoses it and its feedback reaches the
+// next attempt. success = false is for a motion that could not be carried out (target
+// unreachable, IK failure, pre-empted); the loop then moves on to its next attempt without
+// feedback (Algorithm 1: "if not ExecuteGrasp: continue").
 struct ExecutionResult {
   bool success = false;
   double final_finger_opening_m = 0.0;  // each finger's distance from the centre after closing

@@ -12,3 +12,8 @@ clasp_test(coordinator_task_manager_test
   SOURCES task_manager_test.cc
   LIBS clasp_coordinator_core clasp_coordinator_fakes
   TIMEOUT 120)
+
+clasp_test(coordinator_resilience_test
+  SOURCES resilience_test.cc
+  LIBS clasp_coordinator_core
+  TIMEOUT 60)
