@@ -95,9 +95,10 @@ absl::StatusOr<std::string> ChatClient::Complete(const nlohmann::json& messages,
     curl_easy_setopt(curl, CURLOPT_WRITEFUNCTION, WriteBody);
     curl_easy_setopt(curl, CURLOPT_WRITEDATA, &response);
     curl_easy_setopt(curl, CURLOPT_NOSIGNAL, 1L);
-    curl_easy_setopt(
-        curl, CURLOPT_CONNECTTIMEOUT_MS,
-        static_cast<long>(absl::ToInt64Milliseconds(std::min(config_.connect_timeout, budget))));
+    curl_easy_setopt(curl, CURLOPT_CONNECTTIMEOUT_MS,
+                     // 0 would mean "no timeout" to curl: at least 1 ms.
+                     std::max(1L, static_cast<long>(absl::ToInt64Milliseconds(
+                                      std::min(config_.connect_timeout, budget)))));
     curl_easy_setopt(curl, CURLOPT_TIMEOUT_MS,
                      std::max(1L, static_cast<long>(absl::ToInt64Milliseconds(budget))));
     curl_easy_setopt(curl, CURLOPT_NOPROGRESS, 0L);

@@ -165,7 +165,6 @@ absl::StatusOr<nlohmann::json> Reasoner::BuildVlmMessages(const Scene& scene, in
       instruction, target_id, ObjectClassName(view.target->best_class), view.width_px,
       view.height_px, 1000 * view.metres_per_px);
   if (config_.vlm.include_perception_prior) absl::StrAppend(&text, PerceptionPriorText(scene));
-  const std::vector<const FailedAttempt*> attempts = memory.AttemptsFor(view);
   if (!memory.empty()) {
     absl::StrAppend(&text, "Feedback from previous attempts (do not repeat a failed grasp):\n",
                     memory.Describe());
