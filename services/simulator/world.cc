@@ -42,6 +42,9 @@ constexpr double kBalanceKp_n_m = 2000.0;
 constexpr double kBalanceKd_n_s_m = 40.0;
 constexpr int kContactWindowSteps = 10;
 constexpr int kMaxSettleSteps = 1500;
+constexpr double kSleepLinear_m_s = 0.002;
+constexpr double kSleepAngular_rad_s = 0.02;
+constexpr int kSleepSteps = 50;
 constexpr double kTableThickness_m = 0.04;
 constexpr double kFloorZ_m = -0.75;
 
@@ -175,6 +178,7 @@ struct SimObject {
   int touch_left = 0, touch_right = 0, touch_table = 0;
   bool held = false;
   bool was_held = false;
+  int slow_steps = 0;
 };
 
 // All ODE state of one scene. Built fresh by each Reset.
@@ -503,30 +507,34 @@ void Sim::Collide(dGeomID a, dGeomID b) {
   // need nothing; a disabled body touched by anything else wakes up.
   if ((ba == nullptr || !dBodyIsEnabled(ba)) && (bb == nullptr || !dBodyIsEnabled(bb))) return;
 
+  const bool pad = ia->kind == GeomInfo::kFingerLeft || ia->kind == GeomInfo::kFingerRight ||
+                   ib->kind == GeomInfo::kFingerLeft || ib->kind == GeomInfo::kFingerRight;
+  // Three well-spread points support a pad face fully; more only grow the LCP (its cost
+  // grows with the cube of the rows). ODE's box-box culls to the best spread points.
   dContact raw[kMaxContactsPerPair];
-  const int n = dCollide(a, b, kMaxContactsPerPair, &raw[0].geom, sizeof(dContact));
+  const int max_contacts = pad ? 3 : kMaxContactsPerPair;
+  const int n = dCollide(a, b, max_contacts, &raw[0].geom, sizeof(dContact));
   if (n == 0) return;
   if (ba != nullptr && dyn_a) dBodyEnable(ba);
   if (bb != nullptr && dyn_b) dBodyEnable(bb);
 
-  // A finger pad deforms into a small patch: a single or double contact point is spread
-  // over a patch of radius kPadPatchRadius_m so that the pad resists twisting about the
-  // grasp axis (soft-finger model; ODE's point contacts carry no torsional friction).
-  const bool pad = ia->kind == GeomInfo::kFingerLeft || ia->kind == GeomInfo::kFingerRight ||
-                   ib->kind == GeomInfo::kFingerLeft || ib->kind == GeomInfo::kFingerRight;
+  // A finger pad deforms into a small patch: a single contact point (sphere, capsule) is
+  // spread over three points on a circle of radius kPadPatchRadius_m so that the pad resists
+  // twisting about the grasp axis (soft-finger model; ODE's point contacts carry no torsional
+  // friction). Two or more points already resist it.
   std::vector<dContactGeom> points;
   for (int i = 0; i < n; ++i) {
-    if (pad && n <= 2) {
+    if (pad && n == 1) {
       const Eigen::Vector3d normal(raw[i].geom.normal[0], raw[i].geom.normal[1],
                                    raw[i].geom.normal[2]);
-      Eigen::Vector3d t1 = normal.unitOrthogonal();
-      Eigen::Vector3d t2 = normal.cross(t1);
-      const std::array<Eigen::Vector3d, 4> offsets = {
-          Eigen::Vector3d(t1 * kPadPatchRadius_m), Eigen::Vector3d(-t1 * kPadPatchRadius_m),
-          Eigen::Vector3d(t2 * kPadPatchRadius_m), Eigen::Vector3d(-t2 * kPadPatchRadius_m)};
-      for (const Eigen::Vector3d& offset : offsets) {
+      const Eigen::Vector3d t1 = normal.unitOrthogonal();
+      const Eigen::Vector3d t2 = normal.cross(t1);
+      for (int k = 0; k < 3; ++k) {
+        const double angle = 2.0 * std::numbers::pi * k / 3.0;
+        const Eigen::Vector3d offset =
+            kPadPatchRadius_m * (std::cos(angle) * t1 + std::sin(angle) * t2);
         dContactGeom g = raw[i].geom;
-        for (int k = 0; k < 3; ++k) g.pos[k] += offset[k];
+        for (int j = 0; j < 3; ++j) g.pos[j] += offset[j];
         points.push_back(g);
       }
     } else {
@@ -625,6 +633,23 @@ void Sim::PhysicsStep() {
   q_ = q_next;
   v_ = v_next;
   time_s_ += kPhysicsDt_s;
+  // Sleeping: an object slower than the thresholds for kSleepSteps steps is disabled (the
+  // solver skips it) until something enabled touches it (see Collide).
+  for (SimObject& o : objects_) {
+    if (!dBodyIsEnabled(o.body)) continue;
+    const dReal* v = dBodyGetLinearVel(o.body);
+    const dReal* w = dBodyGetAngularVel(o.body);
+    const bool slow =
+        v[0] * v[0] + v[1] * v[1] + v[2] * v[2] < kSleepLinear_m_s * kSleepLinear_m_s &&
+        w[0] * w[0] + w[1] * w[1] + w[2] * w[2] < kSleepAngular_rad_s * kSleepAngular_rad_s;
+    o.slow_steps = slow ? o.slow_steps + 1 : 0;
+    if (o.slow_steps >= kSleepSteps) {
+      dBodySetLinearVel(o.body, 0, 0, 0);
+      dBodySetAngularVel(o.body, 0, 0, 0);
+      dBodyDisable(o.body);
+      o.slow_steps = 0;
+    }
+  }
   step_in_control_ = (step_in_control_ + 1) % kPhysicsStepsPerControl;
 }
 

@@ -1,0 +1,1 @@
+clasp_bench(simulator_step_bench SOURCES step_bench.cc LIBS clasp_simulator_core)
