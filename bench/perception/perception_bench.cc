@@ -87,7 +87,8 @@ BENCHMARK(BM_PerceiveOracle)->Arg(128)->Arg(512)->Unit(benchmark::kMillisecond);
 
 void BM_ParseInstruction(benchmark::State& state) {
   for (auto _ : state) {
-    auto r = ParseInstruction("please put the biggest red bal left of the teddy bear into the toys zone");
+    auto r = ParseInstruction(
+        "please put the biggest red bal left of the teddy bear into the toys zone");
     benchmark::DoNotOptimize(r);
   }
 }

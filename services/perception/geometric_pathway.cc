@@ -20,7 +20,9 @@ constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
 inline bool ValidDepth(float z) { return std::isfinite(z) && z > 0.0f; }
 
 // Quantised RGB bin (16 levels a channel) of one pixel.
-inline int ColourBin(const cv::Vec3b& c) { return (c[0] >> 4) << 8 | (c[1] >> 4) << 4 | (c[2] >> 4); }
+inline int ColourBin(const cv::Vec3b& c) {
+  return (c[0] >> 4) << 8 | (c[1] >> 4) << 4 | (c[2] >> 4);
+}
 
 // Marks a bin and its 26 neighbours as background.
 void MarkBinNeighbourhood(int bin, std::vector<std::uint8_t>* flags) {
@@ -91,8 +93,7 @@ Eigen::Isometry3d BaseFrameFromPlane(const TablePlane& plane) {
   return X_CB.inverse();
 }
 
-absl::StatusOr<TablePlane> FitTablePlaneRansac(const cv::Mat& depth_m,
-                                               const PinholeIntrinsics& k,
+absl::StatusOr<TablePlane> FitTablePlaneRansac(const cv::Mat& depth_m, const PinholeIntrinsics& k,
                                                const RansacOptions& options) {
   if (depth_m.empty() || depth_m.type() != CV_32FC1) {
     return absl::InvalidArgumentError("depth for the plane fit must be a non-empty CV_32FC1");
@@ -274,7 +275,8 @@ cv::Mat ForegroundMask(const cv::Mat& rgb, const FrameGeometry& g,
         const double c = std::cos(z.yaw_rad), s = std::sin(z.yaw_rad);
         for (const auto& [fx, fy] : {std::pair{-0.4, -0.4}, {0.4, -0.4}, {0.4, 0.4}, {-0.4, 0.4}}) {
           const double x = fx * z.size_m.x(), y = fy * z.size_m.y();
-          const Eigen::Vector3d p_B(z.center_B.x() + c * x - s * y, z.center_B.y() + s * x + c * y, 0);
+          const Eigen::Vector3d p_B(z.center_B.x() + c * x - s * y, z.center_B.y() + s * x + c * y,
+                                    0);
           const auto uv = ProjectToPixel(g.camera.intrinsics, X_CB * p_B);
           if (uv) poly.emplace_back(cvRound(uv->x() - 0.5), cvRound(uv->y() - 0.5));
         }
@@ -420,10 +422,14 @@ cv::Mat LabelInstances(const cv::Mat& rgb, const cv::Mat& foreground, const Fram
     if (lab[p] != 0) continue;
     const int u = p % cols;
     int l = 0;
-    if (u > 0 && lab[p - 1] > 0) l = lab[p - 1];
-    else if (u + 1 < cols && lab[p + 1] > 0) l = lab[p + 1];
-    else if (p >= cols && lab[p - cols] > 0) l = lab[p - cols];
-    else if (p + cols < rows * cols && lab[p + cols] > 0) l = lab[p + cols];
+    if (u > 0 && lab[p - 1] > 0)
+      l = lab[p - 1];
+    else if (u + 1 < cols && lab[p + 1] > 0)
+      l = lab[p + 1];
+    else if (p >= cols && lab[p - cols] > 0)
+      l = lab[p - cols];
+    else if (p + cols < rows * cols && lab[p + cols] > 0)
+      l = lab[p + cols];
     lab[p] = l;
     const int v = p / cols;
     const int nb[4] = {u > 0 ? p - 1 : -1, u + 1 < cols ? p + 1 : -1, v > 0 ? p - cols : -1,
@@ -485,8 +491,7 @@ cv::Mat LabelInstances(const cv::Mat& rgb, const cv::Mat& foreground, const Fram
     // A short shared boundary relative to the smaller outline (a hammer's head on its
     // handle, a screwdriver's shaft) rather than a long contact (two boxes side by side), or
     // with depth, no step along most of the boundary.
-    const bool attached =
-        counts.first < 0.15 * std::min(outline[pair.first], outline[pair.second]);
+    const bool attached = counts.first < 0.15 * std::min(outline[pair.first], outline[pair.second]);
     const bool continuous = attached || (has_height && counts.second < 0.5 * counts.first);
     if (!options.split_by_colour || same_colour || continuous) {
       parent[find(pair.first)] = find(pair.second);
@@ -538,8 +543,7 @@ absl::StatusOr<ObjectInstance> DescribeInstance(const cv::Mat& mask_in, const cv
   o.area_px = m.m00;
   o.centroid_px = Eigen::Vector2d(roi.x + m.m10 / m.m00 + 0.5, roi.y + m.m01 / m.m00 + 0.5);
   std::vector<std::vector<cv::Point>> contours;
-  cv::findContours(roi_mask.clone(), contours, cv::RETR_EXTERNAL, cv::CHAIN_APPROX_NONE,
-                   roi.tl());
+  cv::findContours(roi_mask.clone(), contours, cv::RETR_EXTERNAL, cv::CHAIN_APPROX_NONE, roi.tl());
   std::vector<cv::Point> outline;
   for (const auto& c : contours) outline.insert(outline.end(), c.begin(), c.end());
   o.min_area_rect = cv::minAreaRect(outline);
@@ -585,9 +589,8 @@ absl::StatusOr<ObjectInstance> DescribeInstance(const cv::Mat& mask_in, const cv
     std::nth_element(zs.begin(), zs.begin() + k, zs.end());
     o.height_m = std::max(0.0, zs[k]);
   }
-  const double pixel_m = depth_count > 0
-                             ? depth_sum / depth_count / g.camera.intrinsics.fx_px
-                             : PixelSizeAtTable(g);
+  const double pixel_m =
+      depth_count > 0 ? depth_sum / depth_count / g.camera.intrinsics.fx_px : PixelSizeAtTable(g);
 
   // Principal axis of the footprint in B (PCA of x, y).
   Eigen::Matrix2d cov = Eigen::Matrix2d::Zero();
@@ -600,7 +603,8 @@ absl::StatusOr<ObjectInstance> DescribeInstance(const cv::Mat& mask_in, const cv
   // Orient the axis so that it runs toward +u in the image (angle in (-pi/2, pi/2]).
   const Eigen::Isometry3d X_CB = g.camera.X_BC.inverse();
   auto project = [&](const Eigen::Vector2d& xy) {
-    const auto uv = ProjectToPixel(g.camera.intrinsics, X_CB * Eigen::Vector3d(xy.x(), xy.y(), mean.z()));
+    const auto uv =
+        ProjectToPixel(g.camera.intrinsics, X_CB * Eigen::Vector3d(xy.x(), xy.y(), mean.z()));
     return uv.value_or(Eigen::Vector2d::Zero());
   };
   Eigen::Vector2d duv = project(mean.head<2>() + 0.01 * a) - project(mean.head<2>() - 0.01 * a);
@@ -639,8 +643,10 @@ absl::StatusOr<ObjectInstance> DescribeInstance(const cv::Mat& mask_in, const cv
   for (int k = 0; k < stations; ++k) {
     int src = -1;
     for (int d = 0; d < stations && src < 0; ++d) {
-      if (k - d >= 0 && hi[k - d] >= lo[k - d]) src = k - d;
-      else if (k + d < stations && hi[k + d] >= lo[k + d]) src = k + d;
+      if (k - d >= 0 && hi[k - d] >= lo[k - d])
+        src = k - d;
+      else if (k + d < stations && hi[k + d] >= lo[k + d])
+        src = k + d;
     }
     if (src >= 0) o.width_profile_m[k] = hi[src] - lo[src] + pixel_m;
   }

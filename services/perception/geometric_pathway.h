@@ -76,9 +76,9 @@ struct SegmentationOptions {
   // meet without such a step along most of their boundary are merged (one multi-coloured
   // object), so touching objects need a step of at least this to stay apart.
   double depth_jump_m = 0.012;
-  bool split_by_colour = true;         // also cut at chromaticity edges
+  bool split_by_colour = true;          // also cut at chromaticity edges
   double colour_edge_threshold = 0.10;  // chromaticity (r, g of r+g+b) difference for a cut
-  double min_area_m2 = 3.0e-4;         // smaller components are noise (absorbed or dropped)
+  double min_area_m2 = 3.0e-4;          // smaller components are noise (absorbed or dropped)
   int min_area_px = 8;
   // RGB-only: components larger than this are the table or zone markings (also those above
   // min_zone_area_m2 that fill their min-area rectangle); their dominant colour is learnt as
@@ -93,10 +93,10 @@ struct SegmentationOptions {
 
 // Per-pixel inputs shared by segmentation and description.
 struct FrameGeometry {
-  CameraModel camera;    // X_BC: camera in the base frame (given, or from BaseFrameFromPlane)
-  TablePlane plane;      // the table in C
-  cv::Mat height_m;      // CV_32FC1 height above the table, NaN invalid; empty: RGB only
-  cv::Mat depth_m;       // CV_32FC1 metres; empty: RGB only
+  CameraModel camera;  // X_BC: camera in the base frame (given, or from BaseFrameFromPlane)
+  TablePlane plane;    // the table in C
+  cv::Mat height_m;    // CV_32FC1 height above the table, NaN invalid; empty: RGB only
+  cv::Mat depth_m;     // CV_32FC1 metres; empty: RGB only
 };
 
 // Learns the table colour model from the image border (outer 5%) and the dominant colours
@@ -114,9 +114,8 @@ cv::Mat ForegroundMask(const cv::Mat& rgb, const FrameGeometry& geometry,
                        TableColourModel* colour_model, const std::vector<Zone>& zones = {});
 
 // Splits the foreground into instances: CV_32SC1 labels 0 (background) and 1..N.
-cv::Mat LabelInstances(const cv::Mat& rgb, const cv::Mat& foreground,
-                       const FrameGeometry& geometry, const SegmentationOptions& options,
-                       int* num_labels);
+cv::Mat LabelInstances(const cv::Mat& rgb, const cv::Mat& foreground, const FrameGeometry& geometry,
+                       const SegmentationOptions& options, int* num_labels);
 
 // Fills every geometric field of an ObjectInstance (all but the class fields) for the
 // instance `mask` (CV_8UC1, non-zero inside, image size). Metric quantities use the depth

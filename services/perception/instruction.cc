@@ -113,29 +113,64 @@ const std::vector<std::pair<std::vector<std::string>, std::string>>& Phrases() {
 // Single-word synonyms onto canonical words.
 const std::map<std::string, std::string>& WordSynonyms() {
   static const auto* kMap = new std::map<std::string, std::string>{
-      {"bananna", "banana"}, {"plantain", "banana"},
-      {"duckie", "duck"}, {"ducky", "duck"}, {"duckling", "duck"},
-      {"legos", "lego"}, {"duplo", "lego"},
-      {"bear", "teddy"}, {"teddybear", "teddy"}, {"plush", "teddy"}, {"plushie", "teddy"},
-      {"plushy", "teddy"}, {"teddie", "teddy"},
-      {"cube", "cuboid"}, {"box", "cuboid"}, {"brick", "cuboid"}, {"plank", "cuboid"},
-      {"tube", "cylinder"}, {"column", "cylinder"}, {"cylindrical", "cylinder"},
-      {"semicylinder", "semi_cylinder"}, {"halfcylinder", "semi_cylinder"},
+      {"bananna", "banana"},
+      {"plantain", "banana"},
+      {"duckie", "duck"},
+      {"ducky", "duck"},
+      {"duckling", "duck"},
+      {"legos", "lego"},
+      {"duplo", "lego"},
+      {"bear", "teddy"},
+      {"teddybear", "teddy"},
+      {"plush", "teddy"},
+      {"plushie", "teddy"},
+      {"plushy", "teddy"},
+      {"teddie", "teddy"},
+      {"cube", "cuboid"},
+      {"box", "cuboid"},
+      {"brick", "cuboid"},
+      {"plank", "cuboid"},
+      {"tube", "cylinder"},
+      {"column", "cylinder"},
+      {"cylindrical", "cylinder"},
+      {"semicylinder", "semi_cylinder"},
+      {"halfcylinder", "semi_cylinder"},
       {"arch", "semi_cylinder"},
-      {"sphere", "ball"}, {"orb", "ball"}, {"globe", "ball"},
-      {"wedge", "triangular"}, {"triangle", "triangular"}, {"prism", "triangular"},
+      {"sphere", "ball"},
+      {"orb", "ball"},
+      {"globe", "ball"},
+      {"wedge", "triangular"},
+      {"triangle", "triangular"},
+      {"prism", "triangular"},
       {"ramp", "triangular"},
       {"mallet", "hammer"},
-      {"shears", "scissors"}, {"scissor", "scissors"},
+      {"shears", "scissors"},
+      {"scissor", "scissors"},
       {"driver", "screwdriver"},
-      {"turner", "spatula"}, {"flipper", "spatula"}, {"spatular", "spatula"},
-      {"plier", "pliers"}, {"pincers", "pliers"}, {"pincer", "pliers"},
-      {"violet", "purple"}, {"gray", "grey"}, {"silver", "grey"}, {"gold", "yellow"},
-      {"golden", "yellow"}, {"wooden", "brown"},
-      {"utensil", "tool"}, {"toolbox", "tools zone"}, {"toybox", "toys zone"},
-      {"centre", "middle"}, {"center", "middle"}, {"central", "middle"},
-      {"organize", "sort"}, {"organise", "sort"}, {"tidy", "sort"}, {"clear", "sort"},
-      {"arrange", "sort"}, {"declutter", "sort"},
+      {"turner", "spatula"},
+      {"flipper", "spatula"},
+      {"spatular", "spatula"},
+      {"plier", "pliers"},
+      {"pincers", "pliers"},
+      {"pincer", "pliers"},
+      {"violet", "purple"},
+      {"gray", "grey"},
+      {"silver", "grey"},
+      {"gold", "yellow"},
+      {"golden", "yellow"},
+      {"wooden", "brown"},
+      {"utensil", "tool"},
+      {"toolbox", "tools zone"},
+      {"toybox", "toys zone"},
+      {"centre", "middle"},
+      {"center", "middle"},
+      {"central", "middle"},
+      {"organize", "sort"},
+      {"organise", "sort"},
+      {"tidy", "sort"},
+      {"clear", "sort"},
+      {"arrange", "sort"},
+      {"declutter", "sort"},
   };
   return *kMap;
 }
@@ -154,27 +189,27 @@ const std::map<std::string, ColourName>& ColourWords() {
 
 const std::map<std::string, SizeAttribute>& SizeWords() {
   static const auto* kMap = new std::map<std::string, SizeAttribute>{
-      {"big", SizeAttribute::kLarge},    {"large", SizeAttribute::kLarge},
-      {"huge", SizeAttribute::kLarge},   {"giant", SizeAttribute::kLarge},
-      {"small", SizeAttribute::kSmall},  {"little", SizeAttribute::kSmall},
-      {"tiny", SizeAttribute::kSmall},   {"mini", SizeAttribute::kSmall},
-      {"long", SizeAttribute::kLong},    {"short", SizeAttribute::kShort},
-      {"tall", SizeAttribute::kTall},    {"high", SizeAttribute::kTall},
-      {"flat", SizeAttribute::kFlat},    {"thin", SizeAttribute::kFlat},
+      {"big", SizeAttribute::kLarge},   {"large", SizeAttribute::kLarge},
+      {"huge", SizeAttribute::kLarge},  {"giant", SizeAttribute::kLarge},
+      {"small", SizeAttribute::kSmall}, {"little", SizeAttribute::kSmall},
+      {"tiny", SizeAttribute::kSmall},  {"mini", SizeAttribute::kSmall},
+      {"long", SizeAttribute::kLong},   {"short", SizeAttribute::kShort},
+      {"tall", SizeAttribute::kTall},   {"high", SizeAttribute::kTall},
+      {"flat", SizeAttribute::kFlat},   {"thin", SizeAttribute::kFlat},
   };
   return *kMap;
 }
 
 const std::map<std::string, Superlative>& SuperlativeWords() {
   static const auto* kMap = new std::map<std::string, Superlative>{
-      {"biggest", Superlative::kLargest},   {"largest", Superlative::kLargest},
-      {"smallest", Superlative::kSmallest}, {"tiniest", Superlative::kSmallest},
-      {"littlest", Superlative::kSmallest}, {"longest", Superlative::kLongest},
-      {"shortest", Superlative::kShortest}, {"tallest", Superlative::kTallest},
-      {"highest", Superlative::kTallest},   {"lowest", Superlative::kLowest},
-      {"flattest", Superlative::kLowest},   {"leftmost", Superlative::kLeftmost},
+      {"biggest", Superlative::kLargest},     {"largest", Superlative::kLargest},
+      {"smallest", Superlative::kSmallest},   {"tiniest", Superlative::kSmallest},
+      {"littlest", Superlative::kSmallest},   {"longest", Superlative::kLongest},
+      {"shortest", Superlative::kShortest},   {"tallest", Superlative::kTallest},
+      {"highest", Superlative::kTallest},     {"lowest", Superlative::kLowest},
+      {"flattest", Superlative::kLowest},     {"leftmost", Superlative::kLeftmost},
       {"rightmost", Superlative::kRightmost}, {"nearest", Superlative::kNearest},
-      {"closest", Superlative::kNearest},   {"farthest", Superlative::kFarthest},
+      {"closest", Superlative::kNearest},     {"farthest", Superlative::kFarthest},
       {"furthest", Superlative::kFarthest},
   };
   return *kMap;
@@ -190,9 +225,8 @@ const std::map<std::string, int>& OrdinalWords() {
 
 const std::map<std::string, Category>& CategoryWords() {
   static const auto* kMap = new std::map<std::string, Category>{
-      {"toy", Category::kToys},     {"toys", Category::kToys},
-      {"block", Category::kBlocks}, {"blocks", Category::kBlocks},
-      {"shape", Category::kBlocks}, {"tool", Category::kTools},
+      {"toy", Category::kToys},      {"toys", Category::kToys},    {"block", Category::kBlocks},
+      {"blocks", Category::kBlocks}, {"shape", Category::kBlocks}, {"tool", Category::kTools},
       {"tools", Category::kTools},
   };
   return *kMap;
@@ -205,8 +239,8 @@ const std::set<std::string>& AnyWords() {
 }
 
 const std::set<std::string>& AllWords() {
-  static const auto* kSet = new std::set<std::string>{"all", "every", "each", "everything",
-                                                      "both", "whole"};
+  static const auto* kSet =
+      new std::set<std::string>{"all", "every", "each", "everything", "both", "whole"};
   return *kSet;
 }
 
@@ -218,19 +252,18 @@ const std::set<std::string>& TableWords() {
 
 const std::set<std::string>& ZoneNouns() {
   static const auto* kSet = new std::set<std::string>{
-      "zone", "area", "region", "bin", "section", "tray", "basket", "container", "corner",
-      "pile", "spot", "box", "square", "rectangle", "patch", "mat", "target", "destination",
-      "place"};
+      "zone",      "area",   "region", "bin",         "section", "tray",   "basket",
+      "container", "corner", "pile",   "spot",        "box",     "square", "rectangle",
+      "patch",     "mat",    "target", "destination", "place"};
   return *kSet;
 }
 
 const std::map<std::string, ZoneSide>& SideWords() {
   static const auto* kMap = new std::map<std::string, ZoneSide>{
-      {"left", ZoneSide::kLeft},     {"leftmost", ZoneSide::kLeft},
-      {"right", ZoneSide::kRight},   {"rightmost", ZoneSide::kRight},
-      {"middle", ZoneSide::kMiddle}, {"front", ZoneSide::kFront},
-      {"near", ZoneSide::kFront},    {"back", ZoneSide::kBack},
-      {"far", ZoneSide::kBack},      {"rear", ZoneSide::kBack},
+      {"left", ZoneSide::kLeft},       {"leftmost", ZoneSide::kLeft}, {"right", ZoneSide::kRight},
+      {"rightmost", ZoneSide::kRight}, {"middle", ZoneSide::kMiddle}, {"front", ZoneSide::kFront},
+      {"near", ZoneSide::kFront},      {"back", ZoneSide::kBack},     {"far", ZoneSide::kBack},
+      {"rear", ZoneSide::kBack},
   };
   return *kMap;
 }
@@ -244,31 +277,44 @@ const std::set<std::string>& DestinationPrepositions() {
 // Words that carry no object meaning (verbs, determiners, politeness, prepositions).
 const std::set<std::string>& StopWords() {
   static const auto* kSet = new std::set<std::string>{
-      "a", "an", "the", "this", "that", "these", "those", "please", "can", "could", "would",
-      "will", "you", "me", "my", "i", "we", "us", "its", "them", "their", "there", "here", "up",
-      "down", "pick", "grab", "take", "get", "put", "place", "move", "bring", "lift", "carry",
-      "hand", "give", "set", "drop", "fetch", "select", "find", "locate", "choose", "grasp",
-      "hold", "transfer", "relocate", "push", "and", "then", "also", "now", "of", "from", "for",
-      "over", "onto", "with", "thanks", "thank", "kindly", "just", "go", "robot", "arm",
-      "gripper", "which", "is", "are", "be", "located", "sitting", "lying", "standing",
-      "placed", "into", "in", "to", "on", "at", "inside", "toward", "towards", "let", "lets",
-      "want", "like", "need", "some", "any", "other", "correct", "proper", "appropriate",
-      "right", "left", "side", "front", "back", "middle", "far", "rear", "see", "seen", "visible",
-      "should", "must", "away", "where", "belongs", "belong", "goes", "go", "own", "matching",
-      "respective", "category", "categories", "zone", "zones", "area", "areas", "region",
-      "bin", "tray", "basket", "container", "corner", "pile", "spot", "very", "most", "way",
-      "quickly", "carefully", "gently", "now", "again", "too", "as", "well", "what", "do",
-      "does", "thats", "is", "it", "coloured", "colored", "color", "colour", "looking", "looks",
-      "sized", "size", "shaped", "one", "ones", "out", "off", "by", "sort", "pick", "okay",
-      "ok", "hey", "robot", "kind", "type", "sorts", "section", "square", "rectangle", "patch",
-      "mat", "target", "destination", "single", "whole", "just", "only", "currently", "lying",
-      "somewhere", "next", "close"};
+      "a",       "an",        "the",        "this",        "that",        "these",
+      "those",   "please",    "can",        "could",       "would",       "will",
+      "you",     "me",        "my",         "i",           "we",          "us",
+      "its",     "them",      "their",      "there",       "here",        "up",
+      "down",    "pick",      "grab",       "take",        "get",         "put",
+      "place",   "move",      "bring",      "lift",        "carry",       "hand",
+      "give",    "set",       "drop",       "fetch",       "select",      "find",
+      "locate",  "choose",    "grasp",      "hold",        "transfer",    "relocate",
+      "push",    "and",       "then",       "also",        "now",         "of",
+      "from",    "for",       "over",       "onto",        "with",        "thanks",
+      "thank",   "kindly",    "just",       "go",          "robot",       "arm",
+      "gripper", "which",     "is",         "are",         "be",          "located",
+      "sitting", "lying",     "standing",   "placed",      "into",        "in",
+      "to",      "on",        "at",         "inside",      "toward",      "towards",
+      "let",     "lets",      "want",       "like",        "need",        "some",
+      "any",     "other",     "correct",    "proper",      "appropriate", "right",
+      "left",    "side",      "front",      "back",        "middle",      "far",
+      "rear",    "see",       "seen",       "visible",     "should",      "must",
+      "away",    "where",     "belongs",    "belong",      "goes",        "go",
+      "own",     "matching",  "respective", "category",    "categories",  "zone",
+      "zones",   "area",      "areas",      "region",      "bin",         "tray",
+      "basket",  "container", "corner",     "pile",        "spot",        "very",
+      "most",    "way",       "quickly",    "carefully",   "gently",      "now",
+      "again",   "too",       "as",         "well",        "what",        "do",
+      "does",    "thats",     "is",         "it",          "coloured",    "colored",
+      "color",   "colour",    "looking",    "looks",       "sized",       "size",
+      "shaped",  "one",       "ones",       "out",         "off",         "by",
+      "sort",    "pick",      "okay",       "ok",          "hey",         "robot",
+      "kind",    "type",      "sorts",      "section",     "square",      "rectangle",
+      "patch",   "mat",       "target",     "destination", "single",      "whole",
+      "just",    "only",      "currently",  "lying",       "somewhere",   "next",
+      "close"};
   return *kSet;
 }
 
-const char* const kClassWords[] = {"banana", "duck", "lego", "pear", "teddy", "cuboid",
-                                   "cylinder", "semi_cylinder", "ball", "triangular", "hammer",
-                                   "scissors", "screwdriver", "spatula", "pliers"};
+const char* const kClassWords[] = {"banana", "duck",     "lego",          "pear",    "teddy",
+                                   "cuboid", "cylinder", "semi_cylinder", "ball",    "triangular",
+                                   "hammer", "scissors", "screwdriver",   "spatula", "pliers"};
 
 // Every word the parser knows (canonical and synonyms), for spelling correction.
 const std::vector<std::string>& Vocabulary() {
@@ -310,8 +356,8 @@ std::optional<std::string> CorrectSpelling(const std::string& w) {
   std::string best_word;
   bool tie = false;
   for (const auto& v : Vocabulary()) {
-    if (v.size() < 4 || std::abs(static_cast<int>(v.size()) - static_cast<int>(w.size())) >
-                            max_distance) {
+    if (v.size() < 4 ||
+        std::abs(static_cast<int>(v.size()) - static_cast<int>(w.size())) > max_distance) {
       continue;
     }
     const int d = EditDistance(w, v);
@@ -474,8 +520,8 @@ std::optional<Destination> ParseDestination(const std::vector<Token>& clause) {
     if (ZoneNouns().count(t.word) || StopWords().count(t.word)) continue;
     ++content_words;
   }
-  if (has_zone_noun && (dest.category != Category::kUnknown || dest.side != ZoneSide::kNone ||
-                        content_words == 0)) {
+  if (has_zone_noun &&
+      (dest.category != Category::kUnknown || dest.side != ZoneSide::kNone || content_words == 0)) {
     return dest;
   }
   if (!has_zone_noun && dest.category != Category::kUnknown && content_words == 1) return dest;
@@ -572,9 +618,15 @@ ObjectReference ParseReference(const std::vector<Token>& clause, bool sort_verb,
 std::string DescribeReference(const ObjectReference& r) {
   std::string s;
   switch (r.kind) {
-    case TargetKind::kAny: s = "any"; break;
-    case TargetKind::kClass: s = absl::StrCat("class:", ObjectClassName(r.object_class)); break;
-    case TargetKind::kCategory: s = absl::StrCat("category:", CategoryName(r.category)); break;
+    case TargetKind::kAny:
+      s = "any";
+      break;
+    case TargetKind::kClass:
+      s = absl::StrCat("class:", ObjectClassName(r.object_class));
+      break;
+    case TargetKind::kCategory:
+      s = absl::StrCat("category:", CategoryName(r.category));
+      break;
   }
   if (r.colour != ColourName::kNone) absl::StrAppend(&s, " colour=", ColourNameString(r.colour));
   if (r.size != SizeAttribute::kNone) absl::StrAppend(&s, " size=", SizeAttributeString(r.size));
@@ -589,9 +641,8 @@ std::string DescribeReference(const ObjectReference& r) {
 }  // namespace
 
 const char* ColourNameString(ColourName c) {
-  static constexpr const char* kNames[] = {"none",   "red",   "orange", "yellow",
-                                           "green",  "blue",  "purple", "pink",
-                                           "brown",  "black", "white",  "grey"};
+  static constexpr const char* kNames[] = {"none",   "red",  "orange", "yellow", "green", "blue",
+                                           "purple", "pink", "brown",  "black",  "white", "grey"};
   const int i = static_cast<int>(c);
   return i >= 0 && i < 12 ? kNames[i] : "none";
 }
@@ -618,20 +669,20 @@ ColourName ColourOf(const cv::Vec3b& rgb) {
 }
 
 const char* SizeAttributeString(SizeAttribute s) {
-  static constexpr const char* kNames[] = {"none", "large", "small", "long",
-                                           "short", "tall", "flat"};
+  static constexpr const char* kNames[] = {"none",  "large", "small", "long",
+                                           "short", "tall",  "flat"};
   return kNames[static_cast<int>(s)];
 }
 
 const char* SuperlativeString(Superlative s) {
-  static constexpr const char* kNames[] = {"none",     "largest",   "smallest", "longest",
-                                           "shortest", "tallest",   "lowest",   "leftmost",
-                                           "rightmost", "nearest",  "farthest"};
+  static constexpr const char* kNames[] = {"none",      "largest", "smallest", "longest",
+                                           "shortest",  "tallest", "lowest",   "leftmost",
+                                           "rightmost", "nearest", "farthest"};
   return kNames[static_cast<int>(s)];
 }
 
 const char* SpatialRelationString(SpatialRelation r) {
-  static constexpr const char* kNames[] = {"none",          "left_of", "right_of", "nearest_to",
+  static constexpr const char* kNames[] = {"none",          "left_of", "right_of",   "nearest_to",
                                            "farthest_from", "behind",  "in_front_of"};
   return kNames[static_cast<int>(r)];
 }

@@ -24,7 +24,17 @@ enum class TargetKind {
 // Basic colour names an instance's dominant colour is mapped to (ColourOf).
 enum class ColourName {
   kNone = 0,
-  kRed, kOrange, kYellow, kGreen, kBlue, kPurple, kPink, kBrown, kBlack, kWhite, kGrey,
+  kRed,
+  kOrange,
+  kYellow,
+  kGreen,
+  kBlue,
+  kPurple,
+  kPink,
+  kBrown,
+  kBlack,
+  kWhite,
+  kGrey,
 };
 // Lower-case name ("red", ..., "grey"; "none").
 const char* ColourNameString(ColourName c);
@@ -40,15 +50,29 @@ const char* SizeAttributeString(SizeAttribute s);
 // base origin.
 enum class Superlative {
   kNone = 0,
-  kLargest, kSmallest, kLongest, kShortest, kTallest, kLowest,
-  kLeftmost, kRightmost, kNearest, kFarthest,
+  kLargest,
+  kSmallest,
+  kLongest,
+  kShortest,
+  kTallest,
+  kLowest,
+  kLeftmost,
+  kRightmost,
+  kNearest,
+  kFarthest,
 };
 const char* SuperlativeString(Superlative s);
 
 // A spatial relation of the target to an anchor object, in the base frame B: left of =
 // larger y_B, behind = larger x_B (farther from the robot), in front of = smaller x_B.
 enum class SpatialRelation {
-  kNone = 0, kLeftOf, kRightOf, kNearestTo, kFarthestFrom, kBehind, kInFrontOf,
+  kNone = 0,
+  kLeftOf,
+  kRightOf,
+  kNearestTo,
+  kFarthestFrom,
+  kBehind,
+  kInFrontOf,
 };
 const char* SpatialRelationString(SpatialRelation r);
 
@@ -60,9 +84,9 @@ struct ObjectReference {
   ColourName colour = ColourName::kNone;
   SizeAttribute size = SizeAttribute::kNone;
   Superlative superlative = Superlative::kNone;
-  int ordinal = 0;    // 1-based ("second" = 2) in the superlative's order (left to right if
-                      // none); 0 = not given
-  bool all = false;   // "all", "every", "each", plural nouns: every match, not one
+  int ordinal = 0;   // 1-based ("second" = 2) in the superlative's order (left to right if
+                     // none); 0 = not given
+  bool all = false;  // "all", "every", "each", plural nouns: every match, not one
 };
 
 // The target of an instruction: a reference, optionally related to an anchor reference.
@@ -83,8 +107,8 @@ struct Destination {
 };
 
 struct ParsedInstruction {
-  std::string text;           // the instruction as given
-  std::string normalized;     // lower-case tokens after synonym and spelling correction
+  std::string text;        // the instruction as given
+  std::string normalized;  // lower-case tokens after synonym and spelling correction
   TargetSpec target;
   std::optional<Destination> destination;  // nullopt: place by the object's own category
   // One line describing the parse, e.g. "target=class:ball size=large dest=blocks".

@@ -88,13 +88,13 @@ FeatureVector ExtractFeatures(const ObjectInstance& o, const cv::Mat& rgb,
   double hu[7];
   cv::HuMoments(m, hu);
   for (int i = 0; i < 7; ++i) {
-    f[25 + i] = static_cast<float>(hu[i] == 0 ? 0.0
-                                              : -std::copysign(1.0, hu[i]) *
-                                                    std::log10(std::abs(hu[i])));
+    f[25 + i] = static_cast<float>(
+        hu[i] == 0 ? 0.0 : -std::copysign(1.0, hu[i]) * std::log10(std::abs(hu[i])));
   }
   double hue_total = 0;
   for (double h : hue) hue_total += h;
-  for (int i = 0; i < 12; ++i) f[32 + i] = static_cast<float>(hue_total > 0 ? hue[i] / hue_total : 0);
+  for (int i = 0; i < 12; ++i)
+    f[32 + i] = static_cast<float>(hue_total > 0 ? hue[i] / hue_total : 0);
   f[44] = static_cast<float>(n ? sat_sum / n : 0);
   f[45] = static_cast<float>(n ? val_sum / n : 0);
   f[46] = static_cast<float>(n ? grey / n : 0);
@@ -132,8 +132,7 @@ absl::StatusOr<ObjectClassifier> ObjectClassifier::Train(const std::vector<Train
     c.model_->setMinSampleCount(options.min_sample_count);
     c.model_->setCalculateVarImportance(false);
     c.model_->setActiveVarCount(0);
-    c.model_->setTermCriteria(
-        cv::TermCriteria(cv::TermCriteria::MAX_ITER, options.num_trees, 0.0));
+    c.model_->setTermCriteria(cv::TermCriteria(cv::TermCriteria::MAX_ITER, options.num_trees, 0.0));
     // Response type: categorical.
     cv::Mat var_type(kFeatureCount + 1, 1, CV_8U, cv::Scalar(cv::ml::VAR_ORDERED));
     var_type.at<uchar>(kFeatureCount) = cv::ml::VAR_CATEGORICAL;
@@ -154,7 +153,8 @@ absl::StatusOr<ObjectClassifier> ObjectClassifier::Load(const std::string& path)
   try {
     c.model_ = cv::Algorithm::load<cv::ml::RTrees>(path);
   } catch (const cv::Exception& e) {
-    return absl::NotFoundError(absl::StrCat("cannot read classifier model '", path, "': ", e.what()));
+    return absl::NotFoundError(
+        absl::StrCat("cannot read classifier model '", path, "': ", e.what()));
   }
   if (c.model_.empty() || !c.model_->isTrained()) {
     return absl::InvalidArgumentError(
@@ -173,7 +173,8 @@ absl::Status ObjectClassifier::Save(const std::string& path) const {
   try {
     model_->save(path);
   } catch (const cv::Exception& e) {
-    return absl::InternalError(absl::StrCat("cannot write classifier model '", path, "': ", e.what()));
+    return absl::InternalError(
+        absl::StrCat("cannot write classifier model '", path, "': ", e.what()));
   }
   if (!std::filesystem::exists(path)) {
     return absl::InternalError(absl::StrCat("cannot write classifier model '", path, "'"));
@@ -202,7 +203,8 @@ absl::StatusOr<ClassScores> ObjectClassifier::Score(const FeatureVector& feature
   return scores;
 }
 
-absl::StatusOr<double> ObjectClassifier::Accuracy(const std::vector<TrainingSample>& samples) const {
+absl::StatusOr<double> ObjectClassifier::Accuracy(
+    const std::vector<TrainingSample>& samples) const {
   if (samples.empty()) return absl::InvalidArgumentError("no samples to evaluate");
   int correct = 0;
   for (const auto& s : samples) {

@@ -17,13 +17,13 @@ absl::Status ValidateInputs(const cv::Mat& rgb, const CameraModel& camera,
                             const PerceiveOptions& options) {
   if (rgb.empty()) return absl::InvalidArgumentError("rgb is empty");
   if (rgb.type() != CV_8UC3) {
-    return absl::InvalidArgumentError(absl::StrCat("rgb must be CV_8UC3 (8-bit RGB), got ",
-                                                   cv::typeToString(rgb.type())));
+    return absl::InvalidArgumentError(
+        absl::StrCat("rgb must be CV_8UC3 (8-bit RGB), got ", cv::typeToString(rgb.type())));
   }
   if (rgb.cols > options.max_image_side_px || rgb.rows > options.max_image_side_px) {
-    return absl::InvalidArgumentError(absl::StrCat("rgb is ", SizeString(rgb.size()),
-                                                   " px, larger than max_image_side_px=",
-                                                   options.max_image_side_px));
+    return absl::InvalidArgumentError(
+        absl::StrCat("rgb is ", SizeString(rgb.size()),
+                     " px, larger than max_image_side_px=", options.max_image_side_px));
   }
   RETURN_IF_ERROR(ValidateIntrinsics(camera.intrinsics));
   if (camera.intrinsics.width_px != rgb.cols || camera.intrinsics.height_px != rgb.rows) {
@@ -36,10 +36,10 @@ absl::Status ValidateInputs(const cv::Mat& rgb, const CameraModel& camera,
   }
   if (!options.exclusion_mask.empty() &&
       (options.exclusion_mask.type() != CV_8UC1 || options.exclusion_mask.size() != rgb.size())) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "exclusion_mask must be CV_8UC1 of the rgb size ", SizeString(rgb.size()), ", got ",
-        cv::typeToString(options.exclusion_mask.type()), " ",
-        SizeString(options.exclusion_mask.size())));
+    return absl::InvalidArgumentError(
+        absl::StrCat("exclusion_mask must be CV_8UC1 of the rgb size ", SizeString(rgb.size()),
+                     ", got ", cv::typeToString(options.exclusion_mask.type()), " ",
+                     SizeString(options.exclusion_mask.size())));
   }
   if (options.backend == PerceptionBackend::kOracle) {
     if (options.oracle == nullptr) {
@@ -48,8 +48,8 @@ absl::Status ValidateInputs(const cv::Mat& rgb, const CameraModel& camera,
     const cv::Mat& ids = options.oracle->instance_ids;
     if (ids.type() != CV_32SC1 || ids.size() != rgb.size()) {
       return absl::InvalidArgumentError(absl::StrCat(
-          "oracle.instance_ids must be CV_32SC1 of the rgb size ", SizeString(rgb.size()),
-          ", got ", cv::typeToString(ids.type()), " ", SizeString(ids.size())));
+          "oracle.instance_ids must be CV_32SC1 of the rgb size ", SizeString(rgb.size()), ", got ",
+          cv::typeToString(ids.type()), " ", SizeString(ids.size())));
     }
   }
   return absl::OkStatus();
@@ -185,9 +185,9 @@ absl::StatusOr<PerceptionResult> Perceiver::PerceiveWithState(
       const OracleInput& oracle = *options.oracle;
       for (auto& [id, mask] : MasksFromLabels(oracle.instance_ids, 1, 99, seg.min_area_px)) {
         if (id > static_cast<int>(oracle.classes.size())) {
-          return absl::InvalidArgumentError(absl::StrCat(
-              "oracle.classes has ", oracle.classes.size(), " entries but instance id ", id,
-              " is in oracle.instance_ids"));
+          return absl::InvalidArgumentError(
+              absl::StrCat("oracle.classes has ", oracle.classes.size(),
+                           " entries but instance id ", id, " is in oracle.instance_ids"));
         }
         ASSIGN_OR_RETURN(ObjectInstance o, DescribeInstance(mask, rgb, g, seg, id));
         ClassScores scores{};

@@ -87,8 +87,7 @@ class Perceiver {
   // NOT_FOUND when the RANSAC plane fit finds no table. An unresolvable instruction is not
   // an error of Perceive: see PerceptionResult::target_status.
   absl::StatusOr<PerceptionResult> Perceive(const cv::Mat& rgb, const cv::Mat& depth,
-                                            const CameraModel& camera,
-                                            std::string_view instruction,
+                                            const CameraModel& camera, std::string_view instruction,
                                             const PerceiveOptions& options = {}) const;
 
   // As Perceive, reusing and updating per-stream state.

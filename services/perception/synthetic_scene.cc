@@ -47,7 +47,7 @@ Poly ArcBand(double r, double span_rad, double thickness, double scale) {
   return band;
 }
 
-const cv::Vec3b kPalette[] = {{200, 40, 40}, {40, 80, 200},  {40, 160, 60},
+const cv::Vec3b kPalette[] = {{200, 40, 40},  {40, 80, 200},  {40, 160, 60},
                               {230, 200, 40}, {150, 100, 60}, {230, 120, 30}};
 
 cv::Vec3b PaletteColour(std::mt19937_64& rng) {
@@ -101,7 +101,8 @@ SyntheticObject MakeObject(ObjectClass cls, const Eigen::Vector2d& p_BO, double 
   // Terraces of a round cross-section: widths cos(theta), heights sin(theta).
   auto terraces = [&](auto footprint_at, double base, double radius, const cv::Vec3b& c) {
     for (double th : {0.25, 0.6, 0.95, 1.3}) {
-      add(footprint_at(std::cos(th)), base + radius * std::sin(th), Shade(c, 0.7 + 0.3 * std::sin(th)));
+      add(footprint_at(std::cos(th)), base + radius * std::sin(th),
+          Shade(c, 0.7 + 0.3 * std::sin(th)));
     }
   };
   switch (cls) {
@@ -116,10 +117,10 @@ SyntheticObject MakeObject(ObjectClass cls, const Eigen::Vector2d& p_BO, double 
     }
     case ObjectClass::kDuck: {
       const cv::Vec3b c = Jitter({235, 205, 35}, rng);
-      terraces([](double f) { return EllipsePolygon(0.045 * f, 0.032 * f, -0.01, 0); }, 0.0,
-               0.055, c);
-      terraces([](double f) { return EllipsePolygon(0.024 * f, 0.024 * f, 0.03, 0); }, 0.06,
-               0.025, c);
+      terraces([](double f) { return EllipsePolygon(0.045 * f, 0.032 * f, -0.01, 0); }, 0.0, 0.055,
+               c);
+      terraces([](double f) { return EllipsePolygon(0.024 * f, 0.024 * f, 0.03, 0); }, 0.06, 0.025,
+               c);
       add(RectPolygon(0.022, 0.012, 0.058, 0), 0.07, Jitter({240, 120, 20}, rng));
       break;
     }
@@ -136,19 +137,19 @@ SyntheticObject MakeObject(ObjectClass cls, const Eigen::Vector2d& p_BO, double 
     }
     case ObjectClass::kPear: {
       const cv::Vec3b c = Jitter({170, 200, 60}, rng);
-      terraces([](double f) { return EllipsePolygon(0.035 * f, 0.035 * f, -0.015, 0); }, 0.0,
-               0.06, c);
-      terraces([](double f) { return EllipsePolygon(0.025 * f, 0.025 * f, 0.028, 0); }, 0.0,
-               0.068, c);
+      terraces([](double f) { return EllipsePolygon(0.035 * f, 0.035 * f, -0.015, 0); }, 0.0, 0.06,
+               c);
+      terraces([](double f) { return EllipsePolygon(0.025 * f, 0.025 * f, 0.028, 0); }, 0.0, 0.068,
+               c);
       add(RectPolygon(0.014, 0.004, 0.058, 0), 0.07, Jitter({110, 70, 30}, rng));
       break;
     }
     case ObjectClass::kTeddy: {
       const cv::Vec3b c = Jitter({150, 100, 60}, rng);
-      terraces([](double f) { return EllipsePolygon(0.042 * f, 0.036 * f, -0.022, 0); }, 0.0,
-               0.06, c);
-      terraces([](double f) { return EllipsePolygon(0.03 * f, 0.03 * f, 0.045, 0); }, 0.02,
-               0.05, c);
+      terraces([](double f) { return EllipsePolygon(0.042 * f, 0.036 * f, -0.022, 0); }, 0.0, 0.06,
+               c);
+      terraces([](double f) { return EllipsePolygon(0.03 * f, 0.03 * f, 0.045, 0); }, 0.02, 0.05,
+               c);
       add(EllipsePolygon(0.012, 0.012, 0.065, 0.03, 16), 0.07, c);
       add(EllipsePolygon(0.012, 0.012, 0.065, -0.03, 16), 0.07, c);
       add(EllipsePolygon(0.02, 0.012, -0.01, 0.045, 16), 0.035, c);
@@ -198,10 +199,10 @@ SyntheticObject MakeObject(ObjectClass cls, const Eigen::Vector2d& p_BO, double 
       add({{-0.01, -0.016}, {0.11, -0.002}, {0.11, 0.002}, {-0.01, 0.006}}, 0.008, grey);
       add(EllipsePolygon(0.022, 0.017, -0.018, 0.02, 24), 0.01, handle);
       add(EllipsePolygon(0.022, 0.017, -0.018, -0.02, 24), 0.01, handle);
-      o.parts.push_back({Scale(EllipsePolygon(0.012, 0.008, -0.02, 0.021, 16), s, s), 0.0,
-                         handle, true});
-      o.parts.push_back({Scale(EllipsePolygon(0.012, 0.008, -0.02, -0.021, 16), s, s), 0.0,
-                         handle, true});
+      o.parts.push_back(
+          {Scale(EllipsePolygon(0.012, 0.008, -0.02, 0.021, 16), s, s), 0.0, handle, true});
+      o.parts.push_back(
+          {Scale(EllipsePolygon(0.012, 0.008, -0.02, -0.021, 16), s, s), 0.0, handle, true});
       break;
     }
     case ObjectClass::kScrewdriver: {
@@ -288,7 +289,8 @@ SyntheticFrame Render(const SyntheticScene& scene, double depth_noise_m, std::ui
   const cv::Size size(k.width_px, k.height_px);
   const Eigen::Isometry3d X_CB = scene.camera.X_BC.inverse();
   cv::Mat height(size, CV_64FC1, cv::Scalar(0.0));
-  cv::Mat rgb(size, CV_8UC3, cv::Scalar(scene.table_rgb[0], scene.table_rgb[1], scene.table_rgb[2]));
+  cv::Mat rgb(size, CV_8UC3,
+              cv::Scalar(scene.table_rgb[0], scene.table_rgb[1], scene.table_rgb[2]));
   cv::Mat ids(size, CV_32SC1, cv::Scalar(kTableId));
 
   // Rasterises a polygon given in B at height z: the pixels whose viewing ray (through the
@@ -346,14 +348,15 @@ SyntheticFrame Render(const SyntheticScene& scene, double depth_noise_m, std::ui
   auto to_base = [](const Poly& p, const Eigen::Vector2d& t, double yaw) {
     const double c = std::cos(yaw), s = std::sin(yaw);
     Poly out;
-    for (const auto& q : p) out.emplace_back(t.x() + c * q.x() - s * q.y(), t.y() + s * q.x() + c * q.y());
+    for (const auto& q : p)
+      out.emplace_back(t.x() + c * q.x() - s * q.y(), t.y() + s * q.x() + c * q.y());
     return out;
   };
 
   for (size_t i = 0; i < scene.zones.size(); ++i) {
     const auto& z = scene.zones[i];
-    paint(to_base(RectPolygon(z.size_m.x(), z.size_m.y()), z.center_B, z.yaw_rad),
-          z.thickness_m, z.rgb, kFirstZoneId + static_cast<int>(i));
+    paint(to_base(RectPolygon(z.size_m.x(), z.size_m.y()), z.center_B, z.yaw_rad), z.thickness_m,
+          z.rgb, kFirstZoneId + static_cast<int>(i));
   }
   // The floor layer (table and zones) restores pixels under holes.
   const cv::Mat floor_rgb = rgb.clone(), floor_h = height.clone(), floor_ids = ids.clone();

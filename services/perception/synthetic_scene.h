@@ -72,8 +72,8 @@ CameraModel TopDownCamera(int size_px, double height_m = 0.9, double fov_rad = 0
                           double tilt_rad = 0.0, double target_x_m = 0.35);
 
 // A class stand-in with typical sizes and colours, jittered by `rng` (size ±10%, colour).
-SyntheticObject MakeObject(ObjectClass object_class, const Eigen::Vector2d& p_BO,
-                           double yaw_rad, std::mt19937_64& rng);
+SyntheticObject MakeObject(ObjectClass object_class, const Eigen::Vector2d& p_BO, double yaw_rad,
+                           std::mt19937_64& rng);
 
 // The three zones (toys, blocks, tools) along the far edge of the workspace.
 std::vector<SyntheticZone> DefaultZones();

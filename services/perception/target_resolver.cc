@@ -48,33 +48,48 @@ double Footprint(const ObjectInstance& o) { return o.length_m * o.width_m; }
 // Sort key for a superlative: the candidate with the largest key is the pick.
 std::function<double(const ObjectInstance&)> SuperlativeKey(Superlative s) {
   switch (s) {
-    case Superlative::kLargest: return [](const ObjectInstance& o) { return Footprint(o); };
-    case Superlative::kSmallest: return [](const ObjectInstance& o) { return -Footprint(o); };
-    case Superlative::kLongest: return [](const ObjectInstance& o) { return o.length_m; };
-    case Superlative::kShortest: return [](const ObjectInstance& o) { return -o.length_m; };
-    case Superlative::kTallest: return [](const ObjectInstance& o) { return o.height_m; };
-    case Superlative::kLowest: return [](const ObjectInstance& o) { return -o.height_m; };
-    case Superlative::kLeftmost: return [](const ObjectInstance& o) { return o.p_BCentroid.y(); };
+    case Superlative::kLargest:
+      return [](const ObjectInstance& o) { return Footprint(o); };
+    case Superlative::kSmallest:
+      return [](const ObjectInstance& o) { return -Footprint(o); };
+    case Superlative::kLongest:
+      return [](const ObjectInstance& o) { return o.length_m; };
+    case Superlative::kShortest:
+      return [](const ObjectInstance& o) { return -o.length_m; };
+    case Superlative::kTallest:
+      return [](const ObjectInstance& o) { return o.height_m; };
+    case Superlative::kLowest:
+      return [](const ObjectInstance& o) { return -o.height_m; };
+    case Superlative::kLeftmost:
+      return [](const ObjectInstance& o) { return o.p_BCentroid.y(); };
     case Superlative::kRightmost:
       return [](const ObjectInstance& o) { return -o.p_BCentroid.y(); };
     case Superlative::kNearest:
       return [](const ObjectInstance& o) { return -o.p_BCentroid.head<2>().norm(); };
     case Superlative::kFarthest:
       return [](const ObjectInstance& o) { return o.p_BCentroid.head<2>().norm(); };
-    case Superlative::kNone: break;
+    case Superlative::kNone:
+      break;
   }
   return nullptr;
 }
 
 Superlative SizeAsSuperlative(SizeAttribute s) {
   switch (s) {
-    case SizeAttribute::kLarge: return Superlative::kLargest;
-    case SizeAttribute::kSmall: return Superlative::kSmallest;
-    case SizeAttribute::kLong: return Superlative::kLongest;
-    case SizeAttribute::kShort: return Superlative::kShortest;
-    case SizeAttribute::kTall: return Superlative::kTallest;
-    case SizeAttribute::kFlat: return Superlative::kLowest;
-    case SizeAttribute::kNone: break;
+    case SizeAttribute::kLarge:
+      return Superlative::kLargest;
+    case SizeAttribute::kSmall:
+      return Superlative::kSmallest;
+    case SizeAttribute::kLong:
+      return Superlative::kLongest;
+    case SizeAttribute::kShort:
+      return Superlative::kShortest;
+    case SizeAttribute::kTall:
+      return Superlative::kTallest;
+    case SizeAttribute::kFlat:
+      return Superlative::kLowest;
+    case SizeAttribute::kNone:
+      break;
   }
   return Superlative::kNone;
 }
@@ -83,9 +98,15 @@ std::string DescribeRef(const ObjectReference& r) {
   std::string s;
   if (r.colour != ColourName::kNone) absl::StrAppend(&s, ColourNameString(r.colour), " ");
   switch (r.kind) {
-    case TargetKind::kAny: absl::StrAppend(&s, "object"); break;
-    case TargetKind::kClass: absl::StrAppend(&s, ObjectClassName(r.object_class)); break;
-    case TargetKind::kCategory: absl::StrAppend(&s, "object of category ", CategoryName(r.category)); break;
+    case TargetKind::kAny:
+      absl::StrAppend(&s, "object");
+      break;
+    case TargetKind::kClass:
+      absl::StrAppend(&s, ObjectClassName(r.object_class));
+      break;
+    case TargetKind::kCategory:
+      absl::StrAppend(&s, "object of category ", CategoryName(r.category));
+      break;
   }
   return s;
 }
@@ -98,17 +119,15 @@ struct Match {
 
 // Matches one reference; ranked best first. Empty when nothing matches.
 absl::StatusOr<std::vector<Match>> MatchReference(const ObjectReference& r, const Scene& scene,
-                                                  const ResolverOptions& options,
-                                                  int exclude_id) {
+                                                  const ResolverOptions& options, int exclude_id) {
   std::vector<Match> matches;
   for (const auto& o : scene.objects) {
     if (o.id == exclude_id) continue;
     const auto s = NounScore(r, o, options);
     if (!s || !ColourMatches(r.colour, o)) continue;
-    std::string reason =
-        r.kind == TargetKind::kAny
-            ? std::string("any object")
-            : absl::StrFormat("%s p=%.2f", DescribeRef(r), *s);
+    std::string reason = r.kind == TargetKind::kAny
+                             ? std::string("any object")
+                             : absl::StrFormat("%s p=%.2f", DescribeRef(r), *s);
     matches.push_back({&o, *s, reason});
   }
   std::stable_sort(matches.begin(), matches.end(),
@@ -127,12 +146,11 @@ absl::StatusOr<std::vector<Match>> MatchReference(const ObjectReference& r, cons
     }
     if (r.ordinal > 0) {
       if (static_cast<size_t>(r.ordinal) > matches.size()) {
-        return absl::NotFoundError(absl::StrCat("asked for number ", r.ordinal, " ",
-                                                DescribeRef(r), " but only ", matches.size(),
+        return absl::NotFoundError(absl::StrCat("asked for number ", r.ordinal, " ", DescribeRef(r),
+                                                " but only ", matches.size(),
                                                 " seen; seen: ", DescribeSeen(scene)));
       }
-      std::rotate(matches.begin(), matches.begin() + (r.ordinal - 1),
-                  matches.begin() + r.ordinal);
+      std::rotate(matches.begin(), matches.begin() + (r.ordinal - 1), matches.begin() + r.ordinal);
     }
   }
   return matches;
@@ -168,9 +186,9 @@ absl::StatusOr<std::vector<TargetCandidate>> ResolveTarget(const TargetSpec& spe
     auto anchors = MatchReference(*spec.anchor, scene, options, -1);
     if (!anchors.ok()) return anchors.status();
     if (anchors->empty()) {
-      return absl::NotFoundError(absl::StrCat("no ", DescribeRef(*spec.anchor),
-                                              " (the relation's anchor) in the scene; seen: ",
-                                              DescribeSeen(scene)));
+      return absl::NotFoundError(
+          absl::StrCat("no ", DescribeRef(*spec.anchor),
+                       " (the relation's anchor) in the scene; seen: ", DescribeSeen(scene)));
     }
     const ObjectInstance& anchor = *anchors->front().object;
     auto m = MatchReference(spec.object, scene, options, anchor.id);
@@ -181,11 +199,20 @@ absl::StatusOr<std::vector<TargetCandidate>> ResolveTarget(const TargetSpec& spe
       const Eigen::Vector2d p = match.object->p_BCentroid.head<2>();
       bool ok = true;
       switch (spec.relation) {
-        case SpatialRelation::kLeftOf: ok = p.y() > a.y(); break;
-        case SpatialRelation::kRightOf: ok = p.y() < a.y(); break;
-        case SpatialRelation::kBehind: ok = p.x() > a.x(); break;
-        case SpatialRelation::kInFrontOf: ok = p.x() < a.x(); break;
-        default: break;
+        case SpatialRelation::kLeftOf:
+          ok = p.y() > a.y();
+          break;
+        case SpatialRelation::kRightOf:
+          ok = p.y() < a.y();
+          break;
+        case SpatialRelation::kBehind:
+          ok = p.x() > a.x();
+          break;
+        case SpatialRelation::kInFrontOf:
+          ok = p.x() < a.x();
+          break;
+        default:
+          break;
       }
       if (!ok) continue;
       absl::StrAppendFormat(&match.reason, "; %s %d:%s, %.1f cm away",
@@ -223,8 +250,7 @@ absl::StatusOr<std::vector<TargetCandidate>> ResolveTarget(const TargetSpec& spe
 }
 
 absl::StatusOr<Zone> ResolveDestination(const std::optional<Destination>& destination,
-                                        ObjectClass target_class,
-                                        const std::vector<Zone>& zones) {
+                                        ObjectClass target_class, const std::vector<Zone>& zones) {
   auto list = [&] {
     std::string s;
     for (const auto& z : zones) {
@@ -249,10 +275,13 @@ absl::StatusOr<Zone> ResolveDestination(const std::optional<Destination>& destin
     // Sorted: by_x front → back; else left → right.
     switch (side) {
       case ZoneSide::kLeft:
-      case ZoneSide::kFront: return *sorted.front();
+      case ZoneSide::kFront:
+        return *sorted.front();
       case ZoneSide::kRight:
-      case ZoneSide::kBack: return *sorted.back();
-      default: return *sorted[sorted.size() / 2];
+      case ZoneSide::kBack:
+        return *sorted.back();
+      default:
+        return *sorted[sorted.size() / 2];
     }
   } else {
     category = CategoryOf(target_class);
@@ -264,8 +293,8 @@ absl::StatusOr<Zone> ResolveDestination(const std::optional<Destination>& destin
   for (const auto& z : zones) {
     if (z.category == category) return z;
   }
-  return absl::NotFoundError(absl::StrCat("no ", CategoryName(category),
-                                          " zone in the scene; zones: ", list()));
+  return absl::NotFoundError(
+      absl::StrCat("no ", CategoryName(category), " zone in the scene; zones: ", list()));
 }
 
 }  // namespace clasp::perception

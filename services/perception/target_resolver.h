@@ -13,9 +13,9 @@ namespace clasp::perception {
 
 // One object that may be the target, best first in a ranked list.
 struct TargetCandidate {
-  int object_id = 0;    // ObjectInstance::id in the scene
-  double score = 0.0;   // in [0, 1]: how well the object matches the noun (class score)
-  std::string reason;   // e.g. "class ball p=0.93; largest (footprint 0.0031 m^2)"
+  int object_id = 0;   // ObjectInstance::id in the scene
+  double score = 0.0;  // in [0, 1]: how well the object matches the noun (class score)
+  std::string reason;  // e.g. "class ball p=0.93; largest (footprint 0.0031 m^2)"
 };
 
 struct ResolverOptions {
@@ -39,8 +39,7 @@ absl::StatusOr<std::vector<TargetCandidate>> ResolveTarget(const TargetSpec& spe
 // Errors: NOT_FOUND when the scene has no such zone (message lists the zones there are);
 // FAILED_PRECONDITION when no destination is given and the class is unknown.
 absl::StatusOr<Zone> ResolveDestination(const std::optional<Destination>& destination,
-                                        ObjectClass target_class,
-                                        const std::vector<Zone>& zones);
+                                        ObjectClass target_class, const std::vector<Zone>& zones);
 
 // "1:duck(0.91) yellow at (30.1, -5.2) cm; 2:..." — what the scene holds, for messages.
 std::string DescribeSeen(const Scene& scene);

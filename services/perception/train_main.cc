@@ -46,15 +46,24 @@ int main(int argc, char** argv) {
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto value = [&]() -> std::string { return i + 1 < argc ? argv[++i] : ""; };
-    if (a == "--out") out = value();
-    else if (a == "--data") data_dirs.push_back(value());
-    else if (a == "--synthetic") synthetic = std::atoi(value().c_str());
-    else if (a == "--trees") trees = std::atoi(value().c_str());
-    else if (a == "--holdout") holdout = std::atof(value().c_str());
-    else if (a == "--seed") seed = std::strtoull(value().c_str(), nullptr, 10);
-    else if (a == "--write_synthetic") write_dir = value();
-    else if (a == "--eval_data") eval_dir = value();
-    else if (a == "--eval_synthetic") eval_synthetic = std::atoi(value().c_str());
+    if (a == "--out")
+      out = value();
+    else if (a == "--data")
+      data_dirs.push_back(value());
+    else if (a == "--synthetic")
+      synthetic = std::atoi(value().c_str());
+    else if (a == "--trees")
+      trees = std::atoi(value().c_str());
+    else if (a == "--holdout")
+      holdout = std::atof(value().c_str());
+    else if (a == "--seed")
+      seed = std::strtoull(value().c_str(), nullptr, 10);
+    else if (a == "--write_synthetic")
+      write_dir = value();
+    else if (a == "--eval_data")
+      eval_dir = value();
+    else if (a == "--eval_synthetic")
+      eval_synthetic = std::atoi(value().c_str());
     else if (a == "--sizes") {
       sizes.clear();
       for (const auto& s : absl::StrSplit(value(), ',')) {
@@ -182,11 +191,12 @@ int main(int argc, char** argv) {
     }
   }
   for (const auto& [size, t] : by_size) {
-    std::printf("eval %dpx: %d objects, recall %.3f, IoU>=0.85 %.3f, mean IoU %.3f, "
-                "class accuracy %.3f\n",
-                size, t.objects, t.objects ? 1.0 * t.found / t.objects : 0.0,
-                t.objects ? 1.0 * t.tight / t.objects : 0.0, t.found ? t.iou / t.found : 0.0,
-                t.found ? 1.0 * t.correct / t.found : 0.0);
+    std::printf(
+        "eval %dpx: %d objects, recall %.3f, IoU>=0.85 %.3f, mean IoU %.3f, "
+        "class accuracy %.3f\n",
+        size, t.objects, t.objects ? 1.0 * t.found / t.objects : 0.0,
+        t.objects ? 1.0 * t.tight / t.objects : 0.0, t.found ? t.iou / t.found : 0.0,
+        t.found ? 1.0 * t.correct / t.found : 0.0);
     std::printf("  below IoU 0.85:");
     for (const auto& [name, n] : t.loose) std::printf(" %s %d", name.c_str(), n);
     std::printf("\n");

@@ -147,9 +147,9 @@ absl::Status WriteLabelledFrame(const LabelledFrame& frame, const std::string& d
   for (int r = 0; r < 4; ++r) {
     for (int c = 0; c < 4; ++c) X[r * 4 + c] = frame.camera.X_BC.matrix()(r, c);
   }
-  j["camera"] = {{"width_px", k.width_px}, {"height_px", k.height_px}, {"fx_px", k.fx_px},
-                 {"fy_px", k.fy_px},       {"cx_px", k.cx_px},         {"cy_px", k.cy_px},
-                 {"X_BC", X}};
+  j["camera"] = {
+      {"width_px", k.width_px}, {"height_px", k.height_px}, {"fx_px", k.fx_px}, {"fy_px", k.fy_px},
+      {"cx_px", k.cx_px},       {"cy_px", k.cy_px},         {"X_BC", X}};
   std::vector<std::string> classes;
   for (ObjectClass c : frame.classes) classes.push_back(ObjectClassName(c));
   j["classes"] = classes;
@@ -182,11 +182,13 @@ absl::StatusOr<LabelledFrame> ReadLabelledFrame(const std::string& dir, const st
                            c.at("fx_px").get<double>(), c.at("fy_px").get<double>(),
                            c.at("cx_px").get<double>(), c.at("cy_px").get<double>()};
     const auto X = c.at("X_BC").get<std::vector<double>>();
-    if (X.size() != 16) return absl::InvalidArgumentError(absl::StrCat(base, ": X_BC needs 16 numbers"));
+    if (X.size() != 16)
+      return absl::InvalidArgumentError(absl::StrCat(base, ": X_BC needs 16 numbers"));
     for (int r = 0; r < 4; ++r) {
       for (int col = 0; col < 4; ++col) f.camera.X_BC.matrix()(r, col) = X[r * 4 + col];
     }
-    for (const auto& n : j.at("classes")) f.classes.push_back(ObjectClassFromName(n.get<std::string>()));
+    for (const auto& n : j.at("classes"))
+      f.classes.push_back(ObjectClassFromName(n.get<std::string>()));
     const double scale = j.value("depth_scale_m", kDepthScaleM);
     const cv::Mat bgr = cv::imread(base + ".rgb.png", cv::IMREAD_COLOR);
     if (bgr.empty()) return absl::NotFoundError(absl::StrCat("missing '", base, ".rgb.png'"));

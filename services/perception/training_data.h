@@ -30,10 +30,10 @@
 namespace clasp::perception {
 
 struct LabelledFrame {
-  cv::Mat rgb;           // CV_8UC3 RGB
-  cv::Mat depth;         // CV_32FC1 metres, or empty
+  cv::Mat rgb;    // CV_8UC3 RGB
+  cv::Mat depth;  // CV_32FC1 metres, or empty
   CameraModel camera;
-  cv::Mat instance_ids;  // CV_32SC1
+  cv::Mat instance_ids;              // CV_32SC1
   std::vector<ObjectClass> classes;  // classes[k] for id k + 1
 };
 

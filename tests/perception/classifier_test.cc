@@ -24,8 +24,7 @@ using ::clasp::testing::StatusIs;
 using ::testing::HasSubstr;
 
 std::string TempPath(const std::string& name) {
-  return (std::filesystem::temp_directory_path() /
-          (name + "_" + std::to_string(::getpid())))
+  return (std::filesystem::temp_directory_path() / (name + "_" + std::to_string(::getpid())))
       .string();
 }
 

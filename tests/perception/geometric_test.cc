@@ -46,13 +46,14 @@ SyntheticScene TestScene(const CameraModel& camera, std::vector<Truth>* truth) {
   SyntheticObject cyl;
   cyl.object_class = ObjectClass::kCylinder;
   cyl.p_BO = {0.33, -0.12};
-  cyl.parts.push_back({synthetic::EllipsePolygon(0.03, 0.03, 0, 0, 64), 0.07, {40, 80, 200}, false});
+  cyl.parts.push_back(
+      {synthetic::EllipsePolygon(0.03, 0.03, 0, 0, 64), 0.07, {40, 80, 200}, false});
   s.objects.push_back(cyl);
   truth->push_back({0.06, 0.06, 0.07, 0.0});
   s.objects.push_back(Box(0.06, 0.05, 0.04, {0.40, 0.12}, 0.0, {40, 160, 60}));
   truth->push_back({0.06, 0.05, 0.04, 0.0});
-  s.objects.push_back(Box(0.07, 0.04, 0.025, {0.40, 0.12 - 0.025 - 0.035}, M_PI / 2,
-                          {230, 200, 40}));
+  s.objects.push_back(
+      Box(0.07, 0.04, 0.025, {0.40, 0.12 - 0.025 - 0.035}, M_PI / 2, {230, 200, 40}));
   truth->push_back({0.07, 0.04, 0.025, M_PI / 2});
   return s;
 }

@@ -16,8 +16,8 @@ namespace clasp::perception {
 namespace {
 
 using ::clasp::testing::StatusIs;
-using ::testing::HasSubstr;
 using synthetic::SyntheticObject;
+using ::testing::HasSubstr;
 
 SyntheticObject Disc(ObjectClass c, double r, double h, const Eigen::Vector2d& p,
                      const cv::Vec3b& rgb) {
@@ -78,7 +78,8 @@ TEST_F(PerceiverTest, RejectsBadInputsNamingTheField) {
   const auto kInvalid = absl::StatusCode::kInvalidArgument;
   EXPECT_THAT(bad(cv::Mat(), frame_.depth, camera_), StatusIs(kInvalid, HasSubstr("rgb is empty")));
   cv::Mat grey(frame_.rgb.size(), CV_8UC1, cv::Scalar(0));
-  EXPECT_THAT(bad(grey, frame_.depth, camera_), StatusIs(kInvalid, HasSubstr("rgb must be CV_8UC3")));
+  EXPECT_THAT(bad(grey, frame_.depth, camera_),
+              StatusIs(kInvalid, HasSubstr("rgb must be CV_8UC3")));
   cv::Mat rgbf;
   frame_.rgb.convertTo(rgbf, CV_32FC3);
   EXPECT_THAT(bad(rgbf, frame_.depth, camera_), StatusIs(kInvalid, HasSubstr("CV_32FC3")));
@@ -86,7 +87,8 @@ TEST_F(PerceiverTest, RejectsBadInputsNamingTheField) {
               StatusIs(kInvalid, HasSubstr("depth size 64x64 differs from the rgb size 256x256")));
   cv::Mat d64;
   frame_.depth.convertTo(d64, CV_64FC1);
-  EXPECT_THAT(bad(frame_.rgb, d64, camera_), StatusIs(kInvalid, HasSubstr("depth must be CV_32FC1")));
+  EXPECT_THAT(bad(frame_.rgb, d64, camera_),
+              StatusIs(kInvalid, HasSubstr("depth must be CV_32FC1")));
   const cv::Mat nan(frame_.rgb.size(), CV_32FC1,
                     cv::Scalar(std::numeric_limits<float>::quiet_NaN()));
   EXPECT_THAT(bad(frame_.rgb, nan, camera_), StatusIs(kInvalid, HasSubstr("no valid pixel")));
@@ -94,14 +96,16 @@ TEST_F(PerceiverTest, RejectsBadInputsNamingTheField) {
   EXPECT_THAT(bad(frame_.rgb, negative, camera_), StatusIs(kInvalid, HasSubstr("no valid pixel")));
   CameraModel zero_f = camera_;
   zero_f.intrinsics.fx_px = 0.0;
-  EXPECT_THAT(bad(frame_.rgb, frame_.depth, zero_f), StatusIs(kInvalid, HasSubstr("intrinsics.fx_px")));
+  EXPECT_THAT(bad(frame_.rgb, frame_.depth, zero_f),
+              StatusIs(kInvalid, HasSubstr("intrinsics.fx_px")));
   CameraModel other_size = camera_;
   other_size.intrinsics.width_px = 640;
   EXPECT_THAT(bad(frame_.rgb, frame_.depth, other_size),
               StatusIs(kInvalid, HasSubstr("intrinsics.width_px")));
   CameraModel nan_pose = camera_;
   nan_pose.X_BC.translation().x() = std::nan("");
-  EXPECT_THAT(bad(frame_.rgb, frame_.depth, nan_pose), StatusIs(kInvalid, HasSubstr("camera.X_BC")));
+  EXPECT_THAT(bad(frame_.rgb, frame_.depth, nan_pose),
+              StatusIs(kInvalid, HasSubstr("camera.X_BC")));
   PerceiveOptions small;
   small.max_image_side_px = 200;
   EXPECT_THAT(bad(frame_.rgb, frame_.depth, camera_, small),
