@@ -241,6 +241,7 @@ class Sim {
   robot::JointVector goal_ = robot::Wx250s().sleep_pose_rad;
   GripperCommand gripper_{GripperCommand::Mode::kOpen, 1.0};
   double squeeze_force_n_ = 0.0;
+  bool arm_table_contact_ = false;  // any arm link touched the table in this control step
   double time_s_ = 0.0;
   int step_in_control_ = 0;
 };
@@ -495,9 +496,20 @@ void Sim::Collide(dGeomID a, dGeomID b) {
   if (ba != nullptr && ba == bb) return;
   const bool dyn_a = ba != nullptr && !dBodyIsKinematic(ba);
   const bool dyn_b = bb != nullptr && !dBodyIsKinematic(bb);
-  if (!dyn_a && !dyn_b) return;
   const auto* ia = static_cast<const GeomInfo*>(dGeomGetData(a));
   const auto* ib = static_cast<const GeomInfo*>(dGeomGetData(b));
+  if (!dyn_a && !dyn_b) {
+    // The kinematic arm gets no contact response from the static table, but touching it is
+    // reported (ground truth) so that a controller driving into the table is visible.
+    const bool link_a = ba != nullptr && ia->kind == GeomInfo::kArm;
+    const bool link_b = bb != nullptr && ib->kind == GeomInfo::kArm;
+    const bool table_a = ia->kind == GeomInfo::kTable, table_b = ib->kind == GeomInfo::kTable;
+    if ((link_a && table_b) || (link_b && table_a)) {
+      dContactGeom g;
+      if (dCollide(a, b, 1, &g, sizeof(dContactGeom)) > 0) arm_table_contact_ = true;
+    }
+    return;
+  }
   auto is_arm = [](const GeomInfo* i) {
     return i->kind == GeomInfo::kArm || i->kind == GeomInfo::kFingerLeft ||
            i->kind == GeomInfo::kFingerRight;
@@ -621,6 +633,7 @@ void Sim::PhysicsStep() {
     }
   }
 
+  if (step_in_control_ == 0) arm_table_contact_ = false;
   if (step_in_control_ == kPhysicsStepsPerControl - kContactWindowSteps) {
     for (SimObject& o : objects_) o.touch_left = o.touch_right = o.touch_table = 0;
   }
@@ -689,6 +702,7 @@ JointState Sim::State() const {
   s.finger_velocity_m_s =
       0.5 * (dJointGetSliderPositionRate(sliders_[0]) + dJointGetSliderPositionRate(sliders_[1]));
   s.squeeze_force_n = squeeze_force_n_;
+  s.arm_touching_table = arm_table_contact_;
   s.sim_time_s = time_s_;
   return s;
 }
@@ -857,7 +871,16 @@ void EnsureOdeThreadData() {
   }
 }
 
-int StepBudget(EpisodeKind kind) { return kind == EpisodeKind::kPutOn ? 120 : 80; }
+int StepBudget(EpisodeKind kind) {
+  switch (kind) {
+    case EpisodeKind::kPutOn:
+      return 120;
+    case EpisodeKind::kTask:
+      return std::numeric_limits<int>::max();
+    default:
+      return 80;
+  }
+}
 
 const TableLayout& DefaultTableLayout() {
   static const TableLayout kLayout;

@@ -41,7 +41,9 @@ inline constexpr int kInstanceTable = 200;
 inline constexpr int kInstanceZoneFirst = 201;
 
 // Episode kinds and their control-step budgets (paper: 80 grasp-type, 120 put-on/stack-type).
-enum class EpisodeKind { kGrasp = 0, kPutOn = 1 };
+// kTask: a coordinator task of several attempts or objects, with no step budget (the task
+// has its own deadline).
+enum class EpisodeKind { kGrasp = 0, kPutOn = 1, kTask = 2 };
 int StepBudget(EpisodeKind kind);
 
 // One explicitly placed object: class name (ObjectClassName), footprint centre on the table
@@ -94,6 +96,9 @@ struct JointState {
   double finger_position_m = 0.0;
   double finger_velocity_m_s = 0.0;
   double squeeze_force_n = 0.0;  // force limit of the closing motor this step
+  // An arm link (not a finger: fingers get contact forces) touched the table during the last
+  // control step. The kinematic arm passes through the table; this reports it.
+  bool arm_touching_table = false;
   double sim_time_s = 0.0;
 };
 

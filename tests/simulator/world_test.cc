@@ -393,6 +393,27 @@ TEST(BadInputTest, StepRejectsBadGoalsAndEnforcesTheBudget) {
   EXPECT_EQ(world.GetGroundTruth().value().step_budget, 120);
 }
 
+TEST(ArmContactTest, ArmDrivenIntoTheTableIsReported) {
+  World world;
+  ResetRequest req;
+  req.objects = {{"ball", 0.30, 0.15, 0.0}};
+  ASSERT_THAT(world.Reset(req), IsOk());
+  ControlCommand cmd = SleepCommand();
+  auto r = world.StepControl(cmd);
+  ASSERT_THAT(r, IsOk());
+  EXPECT_FALSE(r->joints.arm_touching_table);
+  // Shoulder pitched fully forward with the elbow straight: the forearm is under the table.
+  cmd.position_goal_rad = robot::JointVector::Zero();
+  cmd.position_goal_rad[robot::kShoulder] = 1.9;
+  bool touched = false;
+  for (int k = 0; k < 10; ++k) {
+    r = world.StepControl(cmd);
+    ASSERT_THAT(r, IsOk());
+    touched |= r->joints.arm_touching_table;
+  }
+  EXPECT_TRUE(touched);
+}
+
 TEST(CameraTest, DefaultCameraLooksDownAndValidates) {
   auto cam = DefaultCamera(128, 128);
   ASSERT_THAT(cam, IsOk());
