@@ -6,6 +6,8 @@
 
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
+#include "services/judger/vlm_judger.h"
+#include "tests/reasoner/fake_openai_server.h"
 #include "tests/reasoner/synthetic_scene.h"
 #include "tests/status_matchers.h"
 
@@ -288,6 +290,66 @@ TEST(Judger, VerdictAccuracyOnRandomSyntheticAttempts) {
   std::printf("verdict accuracy on %d synthetic attempts: %.1f%%\n", kAttempts,
               100.0 * correct / kAttempts);
   EXPECT_GE(correct, kAttempts * 97 / 100);
+}
+
+}  // namespace
+}  // namespace clasp::judger
+
+namespace clasp::judger {
+namespace {
+
+using ::clasp::testing::ChatEnvelope;
+using ::clasp::testing::FakeOpenAiServer;
+
+class VlmJudgerTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    before_ = MakeScene({Banana({0.3, 0.0}, 0.0)});
+    after_ = MakeScene({Banana({0.3, 0.02}, 0.2)});
+    input_.before = &before_;
+    input_.after = &after_;
+    input_.decision = GraspOn(before_, 0.04);
+    cfg_.base_url = server_.base_url();
+    cfg_.max_retries = 0;
+    cfg_.api_key_env = "";
+  }
+  FakeOpenAiServer server_;
+  Scene before_, after_;
+  JudgeInput input_;
+  reasoner::VlmConfig cfg_;
+};
+
+TEST_F(VlmJudgerTest, AcceptsAValidVerdictAndBoundsItsCorrection) {
+  server_.Push({200, ChatEnvelope("```json\n{\"verdict\": \"ADJUSTMENT_NEEDED\", \"rationale\": "
+                                  "\"slid along the jaws\", \"shift_px\": [-80, 0], "
+                                  "\"rotate_rad\": 2.0}\n```")});
+  reasoner::ChatClient client(cfg_);
+  auto j = JudgeWithVlm(input_, {}, client, {});
+  ASSERT_TRUE(j.ok()) << j.status();
+  EXPECT_EQ(j->verdict, Verdict::kAdjustmentNeeded);
+  EXPECT_EQ(j->rationale, "slid along the jaws");
+  EXPECT_NEAR(j->correction.shift_m.norm(), 0.02, 1e-6);
+  EXPECT_NEAR(j->correction.rotate_rad, 0.5, 1e-12);
+  const auto reqs = server_.requests();
+  ASSERT_EQ(reqs.size(), 1u);
+  EXPECT_THAT(reqs[0].body, HasSubstr("BEFORE, then AFTER"));
+  EXPECT_THAT(reqs[0].body, HasSubstr("data:image/png;base64,"));
+}
+
+TEST_F(VlmJudgerTest, InvalidReplyOrDeadEndpointFallsBackToTheGeometry) {
+  server_.Push({200, ChatEnvelope("{\"verdict\": \"MAYBE\", \"rationale\": \"?\"}")});
+  server_.Push({500, "{}"});
+  reasoner::ChatClient client(cfg_);
+  for (const char* why : {"\"verdict\" must be", "HTTP 500"}) {
+    auto j = JudgeWithVlm(input_, {}, client, {});
+    ASSERT_TRUE(j.ok()) << j.status();
+    EXPECT_EQ(j->verdict, Verdict::kAdjustmentNeeded);
+    EXPECT_THAT(j->rationale, HasSubstr("VLM judge fallback"));
+    EXPECT_THAT(j->rationale, HasSubstr(why));
+  }
+  EXPECT_THAT(VerdictFromJson("{\"verdict\": \"SUCCESS\", \"rationale\": \"ok\", "
+                              "\"rotate_rad\": \"x\"}"),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("\"rotate_rad\"")));
 }
 
 }  // namespace
