@@ -392,8 +392,14 @@ cv::Mat LabelInstances(const cv::Mat& rgb, const cv::Mat& foreground, const Fram
     }
   }
   // Components of the cut foreground; small ones are dropped (their pixels reassigned).
-  cv::Mat labels, stats, centroids;
-  const int n = cv::connectedComponentsWithStats(cut, labels, stats, centroids, 4, CV_32S);
+  // (Only inside the foreground's bounding box: most of the image is table.)
+  cv::Mat labels = cv::Mat::zeros(rows, cols, CV_32SC1), stats, centroids;
+  const cv::Rect fg_box = cv::boundingRect(foreground);
+  int n = 1;
+  if (fg_box.area() > 0) {
+    cv::Mat roi_labels = labels(fg_box);
+    n = cv::connectedComponentsWithStats(cut(fg_box), roi_labels, stats, centroids, 4, CV_32S);
+  }
   const double pixel_area = std::pow(PixelSizeAtTable(g), 2);
   const int min_area =
       std::max(options.min_area_px, static_cast<int>(options.min_area_m2 / pixel_area));
@@ -516,8 +522,9 @@ cv::Mat LabelInstances(const cv::Mat& rgb, const cv::Mat& foreground, const Fram
 
 absl::StatusOr<ObjectInstance> DescribeInstance(const cv::Mat& mask_in, const cv::Mat& rgb,
                                                 const FrameGeometry& g,
-                                                const SegmentationOptions& options, int id) {
-  const cv::Rect roi = cv::boundingRect(mask_in);
+                                                const SegmentationOptions& options, int id,
+                                                const cv::Rect& box_hint) {
+  const cv::Rect roi = box_hint.area() > 0 ? box_hint : cv::boundingRect(mask_in);
   if (roi.area() == 0) {
     return absl::InvalidArgumentError(absl::StrCat("instance ", id, " has an empty mask"));
   }

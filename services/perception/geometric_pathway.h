@@ -120,11 +120,12 @@ cv::Mat LabelInstances(const cv::Mat& rgb, const cv::Mat& foreground, const Fram
 // Fills every geometric field of an ObjectInstance (all but the class fields) for the
 // instance `mask` (CV_8UC1, non-zero inside, image size). Metric quantities use the depth
 // when present (3D points of the visible surface in B) and otherwise the ray through each
-// pixel cut with the plane z = rgb_only_projection_height_m. Errors: INVALID_ARGUMENT for an
-// empty mask.
+// pixel cut with the plane z = rgb_only_projection_height_m. `box_hint`, when given, must be
+// the mask's exact bounding box (saves a scan). Errors: INVALID_ARGUMENT for an empty mask.
 absl::StatusOr<ObjectInstance> DescribeInstance(const cv::Mat& mask, const cv::Mat& rgb,
                                                 const FrameGeometry& geometry,
-                                                const SegmentationOptions& options, int id);
+                                                const SegmentationOptions& options, int id,
+                                                const cv::Rect& box_hint = cv::Rect());
 
 // The metric size of one pixel (metres) at the table's distance along the optical axis.
 double PixelSizeAtTable(const FrameGeometry& geometry);

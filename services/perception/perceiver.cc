@@ -56,8 +56,13 @@ absl::Status ValidateInputs(const cv::Mat& rgb, const CameraModel& camera,
 }
 
 // Instance masks from a label image: (id, full-size mask) for labels with >= min_area pixels.
-std::vector<std::pair<int, cv::Mat>> MasksFromLabels(const cv::Mat& labels, int min_label,
-                                                     int max_label, int min_area) {
+struct LabelMask {
+  int id;
+  cv::Mat mask;
+  cv::Rect box;
+};
+std::vector<LabelMask> MasksFromLabels(const cv::Mat& labels, int min_label, int max_label,
+                                       int min_area) {
   std::vector<cv::Rect> boxes(max_label + 1);
   std::vector<int> area(max_label + 1, 0);
   for (int v = 0; v < labels.rows; ++v) {
@@ -72,13 +77,13 @@ std::vector<std::pair<int, cv::Mat>> MasksFromLabels(const cv::Mat& labels, int 
       }
     }
   }
-  std::vector<std::pair<int, cv::Mat>> out;
+  std::vector<LabelMask> out;
   for (int id = min_label; id <= max_label; ++id) {
     if (area[id] < std::max(1, min_area)) continue;
     cv::Mat mask = cv::Mat::zeros(labels.size(), CV_8UC1);
     cv::Mat roi = mask(boxes[id]);
     cv::compare(labels(boxes[id]), id, roi, cv::CMP_EQ);
-    out.emplace_back(id, mask);
+    out.push_back({id, mask, boxes[id]});
   }
   return out;
 }
@@ -172,8 +177,8 @@ absl::StatusOr<PerceptionResult> Perceiver::PerceiveWithState(
           ForegroundMask(rgb, g, seg, options.exclusion_mask, &state->colour_model, options.zones);
       int n = 0;
       const cv::Mat labels = LabelInstances(rgb, fg, g, seg, &n);
-      for (auto& [id, mask] : MasksFromLabels(labels, 1, n, 1)) {
-        ASSIGN_OR_RETURN(ObjectInstance o, DescribeInstance(mask, rgb, g, seg, id));
+      for (auto& [id, mask, box] : MasksFromLabels(labels, 1, n, 1)) {
+        ASSIGN_OR_RETURN(ObjectInstance o, DescribeInstance(mask, rgb, g, seg, id, box));
         if (classifier_.trained()) {
           ASSIGN_OR_RETURN(const ClassScores scores,
                            classifier_.Score(ExtractFeatures(o, rgb, g.height_m)));
@@ -183,13 +188,13 @@ absl::StatusOr<PerceptionResult> Perceiver::PerceiveWithState(
       }
     } else {
       const OracleInput& oracle = *options.oracle;
-      for (auto& [id, mask] : MasksFromLabels(oracle.instance_ids, 1, 99, seg.min_area_px)) {
+      for (auto& [id, mask, box] : MasksFromLabels(oracle.instance_ids, 1, 99, seg.min_area_px)) {
         if (id > static_cast<int>(oracle.classes.size())) {
           return absl::InvalidArgumentError(
               absl::StrCat("oracle.classes has ", oracle.classes.size(),
                            " entries but instance id ", id, " is in oracle.instance_ids"));
         }
-        ASSIGN_OR_RETURN(ObjectInstance o, DescribeInstance(mask, rgb, g, seg, id));
+        ASSIGN_OR_RETURN(ObjectInstance o, DescribeInstance(mask, rgb, g, seg, id, box));
         ClassScores scores{};
         const ObjectClass c = oracle.classes[id - 1];
         if (c != ObjectClass::kUnknown) scores[static_cast<int>(c) - 1] = 1.0;
