@@ -215,7 +215,7 @@ TableColourModel LearnTableColourModel(const cv::Mat& rgb) {
   }
   const double total = static_cast<double>(rgb.total());
   for (int bin = 0; bin < 4096; ++bin) {
-    if (border[bin] > 0.01 * border_count || all[bin] > 0.12 * total) {
+    if (border[bin] > 0.03 * border_count || all[bin] > 0.12 * total) {
       MarkBinNeighbourhood(bin, &model.background_bin);
     }
   }
