@@ -1,9 +1,11 @@
 # Command-line programs: the health probe, the all-in-one stack, the client CLI.
 clasp_binary(clasp-health-probe SOURCES health_probe.cc
   LIBS clasp_probe_proto absl::flags absl::flags_parse absl::flags_usage absl::time)
-# Generated code is not ours to keep warning-free.
-target_compile_options(clasp-health-probe PRIVATE -Wno-error)
 
 clasp_binary(clasp-stack SOURCES stack_main.cc
   LIBS clasp_simulator_grpc clasp_controller_grpc clasp_perception_grpc clasp_reasoner_grpc
        clasp_judger_grpc clasp_coordinator_grpc)
+
+clasp_binary(clasp SOURCES clasp_cli.cc
+  LIBS clasp_proto absl::flags absl::flags_parse absl::flags_usage absl::strings absl::time
+       absl::str_format_internal)

@@ -1,41 +1,107 @@
 // clasp-stack: all six CLASP services in one process on one port, the embedded default for
-// local use. The coordinator reaches the other services through the same gRPC interfaces
-// over an in-process channel.
+// local use. The coordinator and the controller reach the other services through the same
+// gRPC interfaces, over an in-process channel to this server.
 
+#include <signal.h>
+#include <unistd.h>
+
+#include <atomic>
 #include <cstdio>
+#include <thread>
 
 #include "absl/flags/flag.h"
 #include "services/common/grpc/server.h"
+#include "services/common/status_macros.h"
 #include "services/controller/grpc/controller_service.h"
+#include "services/controller/grpc/sim_arm.h"
 #include "services/coordinator/grpc/coordinator_service.h"
+#include "services/coordinator/grpc/grpc_stages.h"
 #include "services/judger/grpc/judger_service.h"
 #include "services/perception/grpc/perception_service.h"
 #include "services/reasoner/grpc/reasoner_service.h"
 #include "services/simulator/grpc/simulator_service.h"
+#include "spdlog/spdlog.h"
 
 ABSL_FLAG(int, port, 50060, "Port to listen on (0 = any free port)");
+ABSL_FLAG(std::string, data_dir, "./clasp-data", "Directory of the coordinator's task store");
+ABSL_FLAG(int, sim_robots, 1, "Simulated robots sim-0 .. sim-N-1");
+ABSL_FLAG(int, camera_px, 512, "Observation size (square) the robots capture at");
+ABSL_FLAG(std::string, perception_model, "", "Object classifier model file for perception");
+ABSL_FLAG(absl::Duration, default_deadline, absl::Minutes(10), "Deadline of a task that sets none");
 
 int main(int argc, char** argv) {
   clasp::BlockTerminationSignals();
   clasp::InitBinary(argc, argv, "clasp-stack",
                     "clasp-stack: every CLASP service in one process\n"
-                    "Usage: clasp-stack [--host=127.0.0.1] [--port=50060]");
-  clasp::simulator::SimulatorServiceImpl simulator;
-  clasp::controller::ControllerServiceImpl controller;
-  clasp::perception::PerceptionServiceImpl perception;
-  clasp::reasoner::ReasonerServiceImpl reasoner;
+                    "Usage: clasp-stack [--host=127.0.0.1] [--port=50060] [--data_dir=DIR]");
+  clasp::perception::Perceiver perceiver;
+  if (const std::string model = absl::GetFlag(FLAGS_perception_model); !model.empty()) {
+    auto loaded = clasp::perception::Perceiver::FromModelFile(model);
+    if (!loaded.ok()) {
+      std::fprintf(stderr, "error: --perception_model: %s\n",
+                   std::string(loaded.status().message()).c_str());
+      return 1;
+    }
+    perceiver = std::move(loaded).value();
+  }
+
+  // The in-process channel exists once the server runs; the controller's arms are created
+  // lazily, on their first request, so they can use it.
+  std::shared_ptr<grpc::Channel> self;
+  clasp::controller::ControllerServiceOptions controller_options;
+  controller_options.executor.pacing = clasp::controller::ExecutorOptions::Pacing::kBackend;
+  controller_options.planner.finger_pad_thickness_m = 0.016;
+  clasp::controller::ControllerServiceImpl controller(
+      [&self](const std::string& session)
+          -> absl::StatusOr<std::unique_ptr<clasp::controller::Arm>> {
+        auto arm = std::make_unique<clasp::controller::SimArm>(self, session);
+        RETURN_IF_ERROR(arm->Connect());
+        return arm;
+      },
+      controller_options);
+  clasp::sim::SimulatorServiceImpl simulator;
+  clasp::perception::PerceptionServiceImpl perception(
+      std::move(perceiver), clasp::perception::PerceptionBackend::kGeometric);
+  auto reasoner = clasp::reasoner::ReasonerServiceImpl::AnalyticOnly();
   clasp::judger::JudgerServiceImpl judger;
-  clasp::coordinator::CoordinatorServiceImpl coordinator;
+  clasp::coordinator::CoordinatorServiceImpl coordinator(absl::GetFlag(FLAGS_default_deadline));
+
   clasp::GrpcServer server(clasp::ServerOptionsFromFlags(absl::GetFlag(FLAGS_port)));
   server.AddService(&simulator, "clasp.v1.SimulatorService");
   server.AddService(&controller, "clasp.v1.ControllerService");
   server.AddService(&perception, "clasp.v1.PerceptionService");
-  server.AddService(&reasoner, "clasp.v1.ReasonerService");
+  server.AddService(reasoner.get(), "clasp.v1.ReasonerService");
   server.AddService(&judger, "clasp.v1.JudgerService");
   server.AddService(&coordinator, "clasp.v1.CoordinatorService");
   if (absl::Status s = server.Start(); !s.ok()) {
     std::fprintf(stderr, "error: %s\n", std::string(s.message()).c_str());
     return 1;
   }
-  return clasp::ServeUntilSignal(server, "clasp-stack");
+  self = server.InProcessChannel();
+
+  clasp::coordinator::CoordinatorSetup setup;
+  setup.sim_robots = absl::GetFlag(FLAGS_sim_robots);
+  setup.camera_px = absl::GetFlag(FLAGS_camera_px);
+  setup.manager.data_dir = absl::GetFlag(FLAGS_data_dir);
+  std::atomic<bool> stopping{false};
+  std::atomic<bool> failed{false};
+  std::unique_ptr<clasp::coordinator::TaskManager> manager;
+  std::thread builder([&] {
+    auto built = clasp::coordinator::BuildSimTaskManager({self, self, self, self, self}, setup,
+                                                         &stopping);
+    if (built.ok()) {
+      manager = std::move(built).value();
+      coordinator.SetManager(manager.get());
+      spdlog::info("{} simulated robot(s) ready", setup.sim_robots);
+    } else if (!stopping.load()) {
+      spdlog::error("cannot set up the robots: {}", built.status().ToString());
+      failed.store(true);
+      kill(getpid(), SIGTERM);
+    }
+  });
+  const int code = clasp::ServeUntilSignal(server, "clasp-stack");
+  stopping.store(true);
+  builder.join();
+  if (manager != nullptr) manager->Shutdown();
+  return failed.load() ? 1 : code;
 }

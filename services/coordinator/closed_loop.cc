@@ -597,8 +597,9 @@ absl::StatusOr<Step> Runner::RunAttempt(int obj, int attempt, AttemptState& s,
     return Step::kBreak;
   }
   if (judgement->verdict != Verdict::kSuccess) {
-    s.memory.push_back(
-        Feedback{attempt, judgement->verdict, judgement->rationale, judgement->correction});
+    s.memory.push_back(Feedback{attempt, judgement->verdict, judgement->rationale,
+                                judgement->correction, g,
+                                std::make_shared<const Scene>(s.p->perception.scene)});
   }
   // P = Q.
   Detection next_p;

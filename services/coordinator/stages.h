@@ -48,6 +48,10 @@ struct Feedback {
   Verdict verdict = Verdict::kUnspecified;
   std::string rationale;
   GraspCorrection correction;
+  // The judged grasp and the scene it was reasoned on: the reasoner's memory of failed
+  // grasps is kept in that scene's image.
+  GraspDecision decision;
+  std::shared_ptr<const Scene> before;
 };
 // Every diagnosis so far for the current object, oldest first.
 using FeedbackMemory = std::vector<Feedback>;
@@ -167,6 +171,9 @@ struct RobotStages {
   std::shared_ptr<Reasoner> reasoner;
   std::shared_ptr<Judger> judger;
   std::shared_ptr<Controller> controller;
+  // Applies a task's TaskSpec::setup before its loop starts (a simulated robot resets its
+  // world to the task's scene). Null: the robot takes no setup.
+  std::function<absl::Status(const std::string& setup, absl::Time deadline)> prepare;
 
   // INVALID_ARGUMENT naming the first empty field.
   absl::Status Validate() const;

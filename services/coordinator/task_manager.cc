@@ -412,8 +412,21 @@ void TaskManager::RunTask(const std::shared_ptr<Entry>& entry, Robot& robot) {
   loop.deadline = entry->record.spec.deadline;
   loop.task_id = entry->record.id;
   Sink sink(this, entry);
-  absl::StatusOr<LoopResult> result = RunClosedLoop(robot.stages, entry->record.spec.instruction,
-                                                    loop, &sink, stage_pool_.get(), entry->cancel);
+  // The robot's setup (a simulated robot's scene) comes first; its failure fails the task.
+  absl::StatusOr<LoopResult> result = absl::UnknownError("not run");
+  const std::string& setup = entry->record.spec.setup;
+  absl::Status prepared = absl::OkStatus();
+  if (!setup.empty()) {
+    prepared = robot.stages.prepare
+                   ? robot.stages.prepare(setup, loop.deadline)
+                   : absl::FailedPreconditionError("this robot takes no scene setup");
+  }
+  if (prepared.ok()) {
+    result = RunClosedLoop(robot.stages, entry->record.spec.instruction, loop, &sink,
+                           stage_pool_.get(), entry->cancel);
+  } else {
+    result = absl::Status(prepared.code(), absl::StrCat("scene setup: ", prepared.message()));
+  }
 
   std::lock_guard<std::mutex> lock(mu_);
   TaskRecord& rec = entry->record;

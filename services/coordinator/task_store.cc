@@ -5,6 +5,7 @@
 #include <filesystem>
 #include <system_error>
 
+#include "absl/strings/escaping.h"
 #include "absl/strings/str_cat.h"
 
 namespace clasp::coordinator {
@@ -96,7 +97,8 @@ CREATE TABLE IF NOT EXISTS tasks (
   finished_us INTEGER NOT NULL,
   objects_placed INTEGER NOT NULL,
   objects_total INTEGER NOT NULL,
-  attempts INTEGER NOT NULL);
+  attempts INTEGER NOT NULL,
+  setup_b64 TEXT NOT NULL DEFAULT '');
 CREATE UNIQUE INDEX IF NOT EXISTS tasks_idempotency
   ON tasks(client_id, idempotency_key) WHERE idempotency_key != '';
 CREATE TABLE IF NOT EXISTS events (
@@ -152,8 +154,8 @@ absl::Status TaskStore::Insert(const TaskRecord& r) {
   Statement st(db_,
                "INSERT INTO tasks (id, submit_order, instruction, max_attempts, policy, robot, "
                "client_id, idempotency_key, deadline_us, state, reason, created_us, started_us, "
-               "finished_us, objects_placed, objects_total, attempts) VALUES "
-               "(?1,?2,?3,?4,?5,?6,?7,?8,?9,?10,?11,?12,?13,?14,?15,?16,?17)");
+               "finished_us, objects_placed, objects_total, attempts, setup_b64) VALUES "
+               "(?1,?2,?3,?4,?5,?6,?7,?8,?9,?10,?11,?12,?13,?14,?15,?16,?17,?18)");
   if (!st.ok()) return SqliteError(db_, "prepare insert");
   st.Bind(1, r.id);
   st.Bind(2, r.submit_order);
@@ -172,6 +174,8 @@ absl::Status TaskStore::Insert(const TaskRecord& r) {
   st.Bind(15, static_cast<int64_t>(r.objects_placed));
   st.Bind(16, static_cast<int64_t>(r.objects_total));
   st.Bind(17, static_cast<int64_t>(r.attempts));
+  // Base64: the setup is binary and this column is TEXT.
+  st.Bind(18, absl::Base64Escape(r.spec.setup));
   if (sqlite3_step(st.get()) != SQLITE_DONE) return SqliteError(db_, "insert task");
   return absl::OkStatus();
 }
@@ -212,7 +216,8 @@ absl::StatusOr<std::vector<TaskRecord>> TaskStore::LoadTasks() const {
                "SELECT id, submit_order, instruction, max_attempts, policy, robot, client_id, "
                "idempotency_key, deadline_us, state, reason, created_us, started_us, finished_us, "
                "objects_placed, objects_total, attempts, "
-               "(SELECT COALESCE(MAX(sequence), 0) FROM events WHERE events.task_id = tasks.id) "
+               "(SELECT COALESCE(MAX(sequence), 0) FROM events WHERE events.task_id = tasks.id), "
+               "setup_b64 "
                "FROM tasks ORDER BY submit_order");
   if (!st.ok()) return SqliteError(db_, "prepare load");
   std::vector<TaskRecord> out;
@@ -237,6 +242,9 @@ absl::StatusOr<std::vector<TaskRecord>> TaskStore::LoadTasks() const {
     r.objects_total = static_cast<int>(st.Int(15));
     r.attempts = static_cast<int>(st.Int(16));
     r.last_sequence = st.Int(17);
+    if (!absl::Base64Unescape(st.Text(18), &r.spec.setup)) {
+      return absl::InternalError(absl::StrCat("stored task '", r.id, "': corrupt setup"));
+    }
     out.push_back(std::move(r));
   }
   if (rc != SQLITE_DONE) return SqliteError(db_, "load tasks");

@@ -32,6 +32,9 @@ struct TaskSpec {
   std::string client_id;        // for per-client limits; may be empty ("anonymous")
   std::string idempotency_key;  // optional; same (client_id, key) gives the same task
   absl::Time deadline = absl::InfiniteFuture();  // whole task, absolute
+  // Robot-specific setup applied when the task starts (a simulated robot's scene, as the
+  // serialized clasp.v1.RobotSpec); empty = none. Opaque to the manager.
+  std::string setup;
 };
 
 struct TaskRecord {

@@ -10,3 +10,10 @@ clasp_test(service_binaries_test
 target_compile_options(service_binaries_test PRIVATE -Wno-error)
 add_dependencies(service_binaries_test clasp-simulator clasp-controller clasp-perception
   clasp-reasoner clasp-judger clasp-coordinator clasp-stack clasp-health-probe)
+
+clasp_test(closed_loop_e2e_test
+  SOURCES closed_loop_e2e_test.cc
+  LIBS clasp_test_subprocess clasp_proto clasp_probe_proto
+  TIMEOUT 600)
+add_dependencies(closed_loop_e2e_test clasp-simulator clasp-controller clasp-perception
+  clasp-reasoner clasp-judger clasp-coordinator)

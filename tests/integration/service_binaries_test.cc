@@ -1,5 +1,6 @@
 // Starts every service binary as its own process on a free localhost port, waits for health
-// SERVING, lists its services through reflection, calls one RPC, then sends SIGTERM and
+// SERVING, lists its services through reflection, calls one RPC with a malformed request
+// (checking the code and that the message names the field), then sends SIGTERM and
 // checks for a clean exit. Also checks the binaries' handling of bad command lines.
 
 #include <signal.h>
@@ -93,6 +94,7 @@ struct ServiceCase {
   // Calls one RPC with a request that is empty or malformed; returns the status.
   std::function<grpc::Status(const std::shared_ptr<grpc::Channel>&)> probe;
   grpc::StatusCode expected;
+  std::string message;  // a part of the expected error message
 };
 
 template <typename Stub, typename Req, typename Resp>
@@ -108,25 +110,26 @@ grpc::Status CallUnary(const std::shared_ptr<grpc::Channel>& ch,
 
 std::vector<ServiceCase> Cases() {
   using namespace v1;  // NOLINT
+  // Each probe sends an empty request: the server must name what is missing.
   return {
       {"clasp-simulator", "clasp.v1.SimulatorService",
        [](auto& ch) { return CallUnary(ch, &SimulatorService::Stub::GetGroundTruth); },
-       grpc::StatusCode::UNIMPLEMENTED},
+       grpc::StatusCode::NOT_FOUND, "session"},
       {"clasp-controller", "clasp.v1.ControllerService",
        [](auto& ch) { return CallUnary(ch, &ControllerService::Stub::MoveTo); },
-       grpc::StatusCode::UNIMPLEMENTED},
+       grpc::StatusCode::INVALID_ARGUMENT, "target"},
       {"clasp-perception", "clasp.v1.PerceptionService",
        [](auto& ch) { return CallUnary(ch, &PerceptionService::Stub::Perceive); },
-       grpc::StatusCode::UNIMPLEMENTED},
+       grpc::StatusCode::INVALID_ARGUMENT, "frame.rgb"},
       {"clasp-reasoner", "clasp.v1.ReasonerService",
        [](auto& ch) { return CallUnary(ch, &ReasonerService::Stub::Reason); },
-       grpc::StatusCode::UNIMPLEMENTED},
+       grpc::StatusCode::INVALID_ARGUMENT, "scene"},
       {"clasp-judger", "clasp.v1.JudgerService",
        [](auto& ch) { return CallUnary(ch, &JudgerService::Stub::Judge); },
-       grpc::StatusCode::UNIMPLEMENTED},
+       grpc::StatusCode::INVALID_ARGUMENT, "before"},
       {"clasp-coordinator", "clasp.v1.CoordinatorService",
        [](auto& ch) { return CallUnary(ch, &CoordinatorService::Stub::GetTask); },
-       grpc::StatusCode::UNIMPLEMENTED},
+       grpc::StatusCode::INVALID_ARGUMENT, "task_id"},
   };
 }
 
@@ -148,6 +151,7 @@ TEST_P(ServiceBinaryTest, ServesHealthReflectionAnRpcAndStopsCleanly) {
 
   const grpc::Status status = c.probe(channel);
   EXPECT_EQ(status.error_code(), c.expected) << status.error_message();
+  EXPECT_THAT(status.error_message(), HasSubstr(c.message));
 
   // Close our connection first: gRPC's drain waits for connected clients to go away.
   channel.reset();

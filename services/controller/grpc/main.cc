@@ -1,18 +1,92 @@
-// clasp-controller: arm motion for the simulated or the real WidowX 250S
+// clasp-controller: arm motion (Pix2Base, grasp-and-place trajectories, safety envelope) for
+// simulated WidowX 250S arms (one per simulator session) or one real arm on its Dynamixel bus.
 
 #include <cstdio>
 
 #include "absl/flags/flag.h"
-#include "services/controller/grpc/controller_service.h"
 #include "services/common/grpc/server.h"
+#include "services/controller/dynamixel/dynamixel_arm.h"
+#include "services/controller/grpc/controller_service.h"
+#include "services/controller/grpc/serialized_arm.h"
+#include "services/controller/grpc/sim_arm.h"
+#include "services/common/status_macros.h"
+#include "spdlog/spdlog.h"
 
 ABSL_FLAG(int, port, 50052, "Port to listen on (0 = any free port)");
+ABSL_FLAG(std::string, arm, "sim", "Arm backend: sim (a simulator session) or dynamixel");
+ABSL_FLAG(std::string, sim, "127.0.0.1:50051", "--arm=sim: the simulator service address");
+ABSL_FLAG(std::string, sim_session, "",
+          "--arm=sim: session driven when a request names none");
+ABSL_FLAG(std::string, serial, "/dev/ttyDXL", "--arm=dynamixel: serial port of the U2D2");
+ABSL_FLAG(int, baud, 1000000, "--arm=dynamixel: bus baud rate");
+ABSL_FLAG(absl::Duration, control_period, absl::Milliseconds(20),
+          "--arm=dynamixel: control period (the simulator always steps 0.2 s, 5 Hz)");
+ABSL_FLAG(double, velocity_scale, 0.5, "Scale of the arm's velocity limits (pi rad/s), (0, 1]");
+ABSL_FLAG(double, finger_pad_thickness_m, 0.016,
+          "Each finger pad's thickness inward of its finger frame (the simulated gripper's)");
 
 int main(int argc, char** argv) {
   clasp::BlockTerminationSignals();
   clasp::InitBinary(argc, argv, "clasp-controller",
-                    "clasp-controller: arm motion for the simulated or the real WidowX 250S\nUsage: clasp-controller [--host=127.0.0.1] [--port=50052]");
-  clasp::controller::ControllerServiceImpl service;
+                    "clasp-controller: arm motion for the simulated or the real WidowX 250S\n"
+                    "Usage: clasp-controller [--port=50052] (--arm=sim --sim=ADDR | "
+                    "--arm=dynamixel --serial=/dev/ttyUSB0 --baud=1000000)");
+  using namespace clasp::controller;  // NOLINT
+  const std::string backend = absl::GetFlag(FLAGS_arm);
+  ControllerServiceOptions options;
+  options.default_session = absl::GetFlag(FLAGS_sim_session);
+  options.planner.finger_pad_thickness_m = absl::GetFlag(FLAGS_finger_pad_thickness_m);
+  const double scale = absl::GetFlag(FLAGS_velocity_scale);
+  if (!(scale > 0.0 && scale <= 1.0)) {
+    std::fprintf(stderr, "error: --velocity_scale must be in (0, 1], got %g\n", scale);
+    return 1;
+  }
+  options.planner.envelope.velocity_scale = scale;
+
+  ArmFactory factory;
+  if (backend == "sim") {
+    auto channel = clasp::MakeChannel(absl::GetFlag(FLAGS_sim));
+    options.executor.pacing = ExecutorOptions::Pacing::kBackend;
+    options.planner.control_period = absl::Milliseconds(200);
+    factory = [channel](const std::string& session) -> absl::StatusOr<std::unique_ptr<Arm>> {
+      if (session.empty()) {
+        return absl::InvalidArgumentError(
+            "sim_session_id: name the simulator session to drive (or start with --sim_session)");
+      }
+      auto arm = std::make_unique<SimArm>(channel, session);
+      RETURN_IF_ERROR(arm->Connect());
+      return arm;
+    };
+  } else if (backend == "dynamixel") {
+    DynamixelArmOptions arm_options;
+    arm_options.device = absl::GetFlag(FLAGS_serial);
+    arm_options.baud = absl::GetFlag(FLAGS_baud);
+    arm_options.control_period = absl::GetFlag(FLAGS_control_period);
+    options.planner.control_period = arm_options.control_period;
+    options.executor.pacing = ExecutorOptions::Pacing::kRealTime;
+    // The real arm is opened and checked at startup: a missing port or a silent servo is a
+    // startup error, not a surprise at the first motion.
+    auto opened = DynamixelArm::Open(arm_options);
+    if (!opened.ok()) {
+      std::fprintf(stderr, "error: %s\n", std::string(opened.status().message()).c_str());
+      return 1;
+    }
+    auto arm = std::make_shared<std::unique_ptr<Arm>>(
+        std::make_unique<SerializedArm>(std::move(opened).value()));
+    if (absl::Status s = (*arm)->Connect(); !s.ok()) {
+      std::fprintf(stderr, "error: %s\n", std::string(s.message()).c_str());
+      return 1;
+    }
+    factory = [arm](const std::string&) -> absl::StatusOr<std::unique_ptr<Arm>> {
+      if (*arm == nullptr) return absl::FailedPreconditionError("the real arm is already in use");
+      return std::move(*arm);
+    };
+  } else {
+    std::fprintf(stderr, "error: --arm must be sim or dynamixel, got '%s'\n", backend.c_str());
+    return 1;
+  }
+
+  ControllerServiceImpl service(factory, options);
   clasp::GrpcServer server(clasp::ServerOptionsFromFlags(absl::GetFlag(FLAGS_port)));
   server.AddService(&service, "clasp.v1.ControllerService");
   if (absl::Status s = server.Start(); !s.ok()) {

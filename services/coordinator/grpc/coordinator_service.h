@@ -1,14 +1,45 @@
 #pragma once
-// gRPC adapter of the coordinator: translates clasp.v1.CoordinatorService calls to the pure library.
+// gRPC adapter of the coordinator: clasp.v1.CoordinatorService over TaskManager.
+
+#include <atomic>
+#include <memory>
 
 #include "clasp/v1/coordinator.grpc.pb.h"
+#include "services/coordinator/task_manager.h"
 
 namespace clasp::coordinator {
 
-// The CoordinatorService. RPCs not implemented yet answer UNIMPLEMENTED.
 class CoordinatorServiceImpl final : public v1::CoordinatorService::Service {
  public:
-  CoordinatorServiceImpl() = default;
+  // `default_deadline` applies to tasks that set none. Until SetManager() every call is
+  // UNAVAILABLE ("starting"): the stack starts its server before the coordinator's robots
+  // (simulator sessions) exist.
+  explicit CoordinatorServiceImpl(absl::Duration default_deadline);
+
+  // The task manager to serve; must outlive the service.
+  void SetManager(TaskManager* manager) { manager_.store(manager); }
+
+  grpc::Status SubmitTask(grpc::ServerContext* context, const v1::SubmitTaskRequest* request,
+                          v1::SubmitTaskResponse* response) override;
+  grpc::Status WatchTask(grpc::ServerContext* context, const v1::WatchTaskRequest* request,
+                         grpc::ServerWriter<v1::TaskEvent>* writer) override;
+  grpc::Status RunTask(grpc::ServerContext* context, const v1::SubmitTaskRequest* request,
+                       grpc::ServerWriter<v1::TaskEvent>* writer) override;
+  grpc::Status GetTask(grpc::ServerContext* context, const v1::GetTaskRequest* request,
+                       v1::Task* response) override;
+  grpc::Status ListTasks(grpc::ServerContext* context, const v1::ListTasksRequest* request,
+                         v1::ListTasksResponse* response) override;
+  grpc::Status CancelTask(grpc::ServerContext* context, const v1::CancelTaskRequest* request,
+                          v1::Task* response) override;
+
+ private:
+  absl::StatusOr<TaskManager*> Manager() const;
+  absl::StatusOr<std::string> Submit(const v1::SubmitTaskRequest& request, bool* existed);
+  absl::Status Stream(grpc::ServerContext* context, const std::string& task_id,
+                      int64_t from_sequence, grpc::ServerWriter<v1::TaskEvent>* writer);
+
+  std::atomic<TaskManager*> manager_{nullptr};
+  const absl::Duration default_deadline_;
 };
 
 }  // namespace clasp::coordinator

@@ -1,10 +1,18 @@
-// clasp-coordinator: runs grasp tasks as the closed loop over the other services
+// clasp-coordinator: accepts grasp tasks in plain language and runs each as the paper's
+// closed loop (Algorithm 1) over the simulator, perception, reasoner, judger and controller.
 
+#include <signal.h>
+#include <unistd.h>
+
+#include <atomic>
 #include <cstdio>
+#include <thread>
 
 #include "absl/flags/flag.h"
-#include "services/coordinator/grpc/coordinator_service.h"
 #include "services/common/grpc/server.h"
+#include "services/coordinator/grpc/coordinator_service.h"
+#include "services/coordinator/grpc/grpc_stages.h"
+#include "spdlog/spdlog.h"
 
 ABSL_FLAG(int, port, 50050, "Port to listen on (0 = any free port)");
 ABSL_FLAG(std::string, simulator, "127.0.0.1:50051", "Simulator service address");
@@ -12,18 +20,62 @@ ABSL_FLAG(std::string, controller, "127.0.0.1:50052", "Controller service addres
 ABSL_FLAG(std::string, perception, "127.0.0.1:50053", "Perception service address");
 ABSL_FLAG(std::string, reasoner, "127.0.0.1:50054", "Reasoner service address");
 ABSL_FLAG(std::string, judger, "127.0.0.1:50055", "Judger service address");
-ABSL_FLAG(std::string, data_dir, "./clasp-data", "Directory of the task store (SQLite)");
+ABSL_FLAG(std::string, data_dir, "./clasp-data", "Directory of the task store (SQLite, WAL)");
+ABSL_FLAG(int, sim_robots, 1, "Simulated robots sim-0 .. sim-N-1 (one simulator session each)");
+ABSL_FLAG(int, camera_px, 512, "Observation size (square) the robots capture at");
+ABSL_FLAG(int, workers, 4, "Tasks running at once across robots");
+ABSL_FLAG(int, max_queued_per_client, 16, "Queued tasks one client may have");
+ABSL_FLAG(absl::Duration, default_deadline, absl::Minutes(10),
+          "Deadline of a task that sets none");
 
 int main(int argc, char** argv) {
   clasp::BlockTerminationSignals();
   clasp::InitBinary(argc, argv, "clasp-coordinator",
-                    "clasp-coordinator: runs grasp tasks as the closed loop over the other services\nUsage: clasp-coordinator [--host=127.0.0.1] [--port=50050] [--simulator=ADDR] ...");
-  clasp::coordinator::CoordinatorServiceImpl service;
+                    "clasp-coordinator: runs grasp tasks as the closed loop over the other "
+                    "services\nUsage: clasp-coordinator [--port=50050] [--simulator=ADDR] "
+                    "[--controller=ADDR] [--perception=ADDR] [--reasoner=ADDR] [--judger=ADDR] "
+                    "[--data_dir=DIR]");
+  using namespace clasp::coordinator;  // NOLINT
+  ServiceChannels channels{clasp::MakeChannel(absl::GetFlag(FLAGS_simulator)),
+                           clasp::MakeChannel(absl::GetFlag(FLAGS_controller)),
+                           clasp::MakeChannel(absl::GetFlag(FLAGS_perception)),
+                           clasp::MakeChannel(absl::GetFlag(FLAGS_reasoner)),
+                           clasp::MakeChannel(absl::GetFlag(FLAGS_judger))};
+  CoordinatorSetup setup;
+  setup.sim_robots = absl::GetFlag(FLAGS_sim_robots);
+  setup.camera_px = absl::GetFlag(FLAGS_camera_px);
+  setup.manager.data_dir = absl::GetFlag(FLAGS_data_dir);
+  setup.manager.worker_threads = absl::GetFlag(FLAGS_workers);
+  setup.manager.max_queued_per_client = absl::GetFlag(FLAGS_max_queued_per_client);
+
+  CoordinatorServiceImpl service(absl::GetFlag(FLAGS_default_deadline));
   clasp::GrpcServer server(clasp::ServerOptionsFromFlags(absl::GetFlag(FLAGS_port)));
   server.AddService(&service, "clasp.v1.CoordinatorService");
   if (absl::Status s = server.Start(); !s.ok()) {
     std::fprintf(stderr, "error: %s\n", std::string(s.message()).c_str());
     return 1;
   }
-  return clasp::ServeUntilSignal(server, "clasp-coordinator");
+  // The robots (simulator sessions) are set up in the background, so that health, SIGTERM
+  // and "starting" answers work while the simulator is still coming up.
+  std::atomic<bool> stopping{false};
+  std::atomic<bool> failed{false};
+  std::unique_ptr<TaskManager> manager;
+  std::thread builder([&] {
+    absl::StatusOr<std::unique_ptr<TaskManager>> built =
+        BuildSimTaskManager(channels, setup, &stopping);
+    if (built.ok()) {
+      manager = std::move(built).value();
+      service.SetManager(manager.get());
+      spdlog::info("{} simulated robot(s) ready", setup.sim_robots);
+    } else if (!stopping.load()) {
+      spdlog::error("cannot set up the robots: {}", built.status().ToString());
+      failed.store(true);
+      kill(getpid(), SIGTERM);
+    }
+  });
+  const int code = clasp::ServeUntilSignal(server, "clasp-coordinator");
+  stopping.store(true);
+  builder.join();
+  if (manager != nullptr) manager->Shutdown();
+  return failed.load() ? 1 : code;
 }

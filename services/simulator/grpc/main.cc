@@ -12,7 +12,7 @@ int main(int argc, char** argv) {
   clasp::BlockTerminationSignals();
   clasp::InitBinary(argc, argv, "clasp-simulator",
                     "clasp-simulator: the ODE tabletop world with a simulated WidowX 250S and RGB-D camera\nUsage: clasp-simulator [--host=127.0.0.1] [--port=50051]");
-  clasp::simulator::SimulatorServiceImpl service;
+  clasp::sim::SimulatorServiceImpl service;
   clasp::GrpcServer server(clasp::ServerOptionsFromFlags(absl::GetFlag(FLAGS_port)));
   server.AddService(&service, "clasp.v1.SimulatorService");
   if (absl::Status s = server.Start(); !s.ok()) {

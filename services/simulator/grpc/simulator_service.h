@@ -1,14 +1,60 @@
 #pragma once
-// gRPC adapter of the simulator: translates clasp.v1.SimulatorService calls to the pure library.
+// gRPC adapter of the simulator: clasp.v1.SimulatorService over clasp::sim::SessionManager.
+// Each session is one ODE world with its own camera; a session is leased for the length of
+// one call (or one step of a stream), so sessions run in parallel and never interleave.
+
+#include <map>
+#include <mutex>
+#include <string>
 
 #include "clasp/v1/simulator.grpc.pb.h"
+#include "services/common/camera.h"
+#include "services/simulator/render/renderer.h"
+#include "services/simulator/session_manager.h"
 
-namespace clasp::simulator {
+namespace clasp::sim {
 
-// The SimulatorService. RPCs not implemented yet answer UNIMPLEMENTED.
 class SimulatorServiceImpl final : public v1::SimulatorService::Service {
  public:
-  SimulatorServiceImpl() = default;
+  explicit SimulatorServiceImpl(SessionOptions options = {});
+
+  grpc::Status Reset(grpc::ServerContext* context, const v1::ResetRequest* request,
+                     v1::ResetResponse* response) override;
+  grpc::Status Step(grpc::ServerContext* context, const v1::StepRequest* request,
+                    v1::StepResponse* response) override;
+  grpc::Status StreamSteps(
+      grpc::ServerContext* context,
+      grpc::ServerReaderWriter<v1::StepResponse, v1::StepRequest>* stream) override;
+  grpc::Status Render(grpc::ServerContext* context, const v1::RenderRequest* request,
+                      v1::RenderResponse* response) override;
+  grpc::Status StreamFrames(grpc::ServerContext* context, const v1::StreamFramesRequest* request,
+                            grpc::ServerWriter<v1::RenderResponse>* writer) override;
+  grpc::Status GetGroundTruth(grpc::ServerContext* context,
+                              const v1::GetGroundTruthRequest* request,
+                              v1::GetGroundTruthResponse* response) override;
+  grpc::Status ScorePlacement(grpc::ServerContext* context,
+                              const v1::ScorePlacementRequest* request,
+                              v1::ScorePlacementResponse* response) override;
+  grpc::Status CloseSession(grpc::ServerContext* context, const v1::CloseSessionRequest* request,
+                            v1::CloseSessionResponse* response) override;
+
+ private:
+  struct CameraConfig {
+    int width_px = 128;
+    int height_px = 128;
+    double tilt_rad = 0.0;
+  };
+
+  absl::Status StepOne(const v1::StepRequest& request, v1::StepResponse* response);
+  // Renders the session's world; width/height 0 = the session's camera size.
+  absl::StatusOr<v1::Frame> RenderFrame(SessionManager::Lease& lease, int width_px,
+                                        int height_px, bool instance_ids);
+  absl::StatusOr<CameraConfig> CameraOf(const std::string& session_id) const;
+
+  SessionManager sessions_;
+  render::Renderer renderer_;
+  mutable std::mutex cameras_mu_;
+  std::map<std::string, CameraConfig> cameras_;
 };
 
-}  // namespace clasp::simulator
+}  // namespace clasp::sim

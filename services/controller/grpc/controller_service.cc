@@ -1,0 +1,265 @@
+#include "services/controller/grpc/controller_service.h"
+
+#include <thread>
+
+#include "absl/strings/str_cat.h"
+#include "absl/time/clock.h"
+#include "google/protobuf/util/time_util.h"
+#include "services/common/grpc/proto_conversions.h"
+#include "services/common/grpc/status_conversion.h"
+#include "services/common/robot/kinematics.h"
+#include "services/common/status_macros.h"
+
+namespace clasp::controller {
+
+// One arm: its backend, serialised calls, and the motion controller of the running motion.
+struct ControllerServiceImpl::ArmSlot {
+  std::unique_ptr<Arm> arm;
+  std::mutex run_mu;                 // held for the length of one motion
+  std::mutex active_mu;              // guards `active`
+  MotionController* active = nullptr;
+};
+
+namespace {
+
+void ToProtoArmState(const ArmState& s, v1::JointState* out) {
+  ToProtoJoints(s.position_rad, out->mutable_position_rad());
+  ToProtoJoints(s.velocity_rad_s, out->mutable_velocity_rad_s());
+  ToProtoJoints(s.effort, out->mutable_effort());
+  out->set_finger_position_m(s.finger_position_m);
+  out->set_finger_velocity_m_s(s.finger_velocity_m_s);
+  out->set_torque_enabled(s.torque_enabled);
+}
+
+v1::Phase ToProtoPhase(PhaseKind kind) {
+  const int k = static_cast<int>(kind);
+  return (k >= 1 && k <= 10) ? static_cast<v1::Phase>(k) : v1::PHASE_UNSPECIFIED;
+}
+
+// Mirrors the call's cancellation into the executor's flag (sync gRPC has no callback).
+class CancelWatcher {
+ public:
+  explicit CancelWatcher(grpc::ServerContext* context)
+      : thread_([this, context] {
+          while (!done_.load()) {
+            if (context->IsCancelled()) {
+              cancelled_.store(true);
+              return;
+            }
+            absl::SleepFor(absl::Milliseconds(10));
+          }
+        }) {}
+  ~CancelWatcher() {
+    done_.store(true);
+    thread_.join();
+  }
+  const std::atomic<bool>* flag() const { return &cancelled_; }
+
+ private:
+  std::atomic<bool> cancelled_{false};
+  std::atomic<bool> done_{false};
+  std::thread thread_;
+};
+
+}  // namespace
+
+ControllerServiceImpl::ControllerServiceImpl(ArmFactory factory, ControllerServiceOptions options)
+    : factory_(std::move(factory)), options_(std::move(options)) {}
+
+ControllerServiceImpl::~ControllerServiceImpl() {
+  std::lock_guard<std::mutex> lock(slots_mu_);
+  for (auto& [id, slot] : slots_) slot->arm->Release().IgnoreError();
+}
+
+absl::StatusOr<std::shared_ptr<ControllerServiceImpl::ArmSlot>> ControllerServiceImpl::Slot(
+    const std::string& session_id) {
+  const std::string id = session_id.empty() ? options_.default_session : session_id;
+  std::lock_guard<std::mutex> lock(slots_mu_);
+  if (auto it = slots_.find(id); it != slots_.end()) return it->second;
+  ASSIGN_OR_RETURN(std::unique_ptr<Arm> arm, factory_(id));
+  auto slot = std::make_shared<ArmSlot>();
+  slot->arm = std::move(arm);
+  slots_[id] = slot;
+  return slot;
+}
+
+absl::StatusOr<ExecutionResult> ControllerServiceImpl::RunMotion(
+    grpc::ServerContext* context, ArmSlot& slot, const PlannerConfig& planner,
+    const std::function<absl::StatusOr<ExecutionResult>(MotionController&, const RunControl&)>&
+        motion) {
+  std::unique_lock<std::mutex> run(slot.run_mu, std::try_to_lock);
+  if (!run.owns_lock()) {
+    return absl::FailedPreconditionError("the arm is busy with another motion");
+  }
+  MotionController controller(slot.arm.get(), planner, options_.executor);
+  {
+    std::lock_guard<std::mutex> lock(slot.active_mu);
+    slot.active = &controller;
+  }
+  CancelWatcher watcher(context);
+  RunControl control;
+  control.cancel = watcher.flag();
+  if (context->deadline() != std::chrono::system_clock::time_point::max()) {
+    control.deadline = absl::FromChrono(context->deadline());
+  }
+  absl::StatusOr<ExecutionResult> result = motion(controller, control);
+  {
+    std::lock_guard<std::mutex> lock(slot.active_mu);
+    slot.active = nullptr;
+  }
+  return result;
+}
+
+grpc::Status ControllerServiceImpl::ExecuteGrasp(grpc::ServerContext* context,
+                                                 const v1::ExecuteGraspRequest* request,
+                                                 grpc::ServerWriter<v1::ExecuteGraspEvent>* writer) {
+  auto run = [&]() -> absl::Status {
+    // Everything is translated and validated before the arm is touched.
+    ASSIGN_OR_RETURN(const GraspDecision decision,
+                     FromProtoDecision(request->decision(), "decision"));
+    if (!request->has_camera()) return absl::InvalidArgumentError("camera is required");
+    ASSIGN_OR_RETURN(const CameraModel camera, FromProtoCamera(request->camera(), "camera"));
+    cv::Mat depth;
+    if (request->has_depth() && !request->depth().data().empty()) {
+      ASSIGN_OR_RETURN(depth, FromProtoDepth(request->depth(), "depth"));
+    }
+    if (!request->has_place_zone()) return absl::InvalidArgumentError("place_zone is required");
+    ASSIGN_OR_RETURN(const Zone zone, FromProtoZone(request->place_zone(), "place_zone"));
+    const double speed = request->speed_scale() == 0.0 ? 1.0 : request->speed_scale();
+    if (!(speed > 0.0 && speed <= 1.0)) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("speed_scale must be in (0, 1], got ", request->speed_scale()));
+    }
+    BaseGrasp base;
+    ASSIGN_OR_RETURN(GraspPlaceCommand command,
+                     GraspPlaceCommandFromDecision(decision, camera, depth, options_.pix2base,
+                                                   std::nullopt, &base));
+    command.zone = zone.name;
+    command.velocity_scale = speed;
+    PlannerConfig planner = options_.planner;
+    planner.zones = {zone};
+    RETURN_IF_ERROR(ValidateGraspPlaceCommand(command, planner));
+
+    ASSIGN_OR_RETURN(std::shared_ptr<ArmSlot> slot, Slot(request->sim_session_id()));
+    bool first = true;
+    const double pad = planner.finger_pad_thickness_m;
+    auto on_phase = [&](const PhaseReport& report) {
+      v1::ExecuteGraspEvent event;
+      event.set_phase(ToProtoPhase(report.kind));
+      event.set_status(report.event == PhaseReport::Event::kStarted ? v1::PHASE_STATUS_STARTED
+                       : report.success ? v1::PHASE_STATUS_SUCCEEDED
+                                        : v1::PHASE_STATUS_FAILED);
+      *event.mutable_time() = google::protobuf::util::TimeUtil::NanosecondsToTimestamp(
+          absl::ToUnixNanos(absl::Now()));
+      ToProtoArmState(report.state, event.mutable_joint_state());
+      event.set_message(report.detail);
+      event.set_object_grasped(report.object_grasped);
+      event.set_finger_position_m(report.state.finger_position_m);
+      event.set_jaw_opening_m(std::max(0.0, 2.0 * (report.state.finger_position_m - pad)));
+      if (first) {
+        event.mutable_grasp_point_base_m()->set_x(base.p_BG.x());
+        event.mutable_grasp_point_base_m()->set_y(base.p_BG.y());
+        event.mutable_grasp_point_base_m()->set_z(base.p_BG.z());
+        event.set_grasp_yaw_rad(base.yaw_rad);
+        first = false;
+      }
+      writer->Write(event);
+    };
+    ASSIGN_OR_RETURN(const ExecutionResult result,
+                     RunMotion(context, *slot, planner,
+                               [&](MotionController& mc, const RunControl& control) {
+                                 return mc.ExecuteGraspAndPlace(command, on_phase, control);
+                               }));
+    (void)result;
+    return absl::OkStatus();
+  };
+  return ToGrpcStatus(run());
+}
+
+grpc::Status ControllerServiceImpl::MoveTo(grpc::ServerContext* context,
+                                           const v1::MoveToRequest* request,
+                                           v1::MoveToResponse* response) {
+  auto run = [&]() -> absl::Status {
+    const double speed = request->speed_scale() == 0.0 ? 1.0 : request->speed_scale();
+    if (!(speed > 0.0 && speed <= 1.0)) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("speed_scale must be in (0, 1], got ", request->speed_scale()));
+    }
+    std::function<absl::StatusOr<ExecutionResult>(MotionController&, const RunControl&)> motion;
+    if (request->has_joints()) {
+      ASSIGN_OR_RETURN(const robot::JointVector q,
+                       FromProtoJoints(request->joints().position_rad(), "joints.position_rad"));
+      motion = [q, speed](MotionController& mc, const RunControl& control) {
+        return mc.MoveToJoints(q, speed, {}, control);
+      };
+    } else if (request->has_fingertip_pose()) {
+      ASSIGN_OR_RETURN(const Eigen::Isometry3d X_BF,
+                       FromProtoPose(request->fingertip_pose(), "fingertip_pose"));
+      motion = [X_BF, speed](MotionController& mc, const RunControl& control) {
+        return mc.MoveToPose(X_BF, speed, {}, control);
+      };
+    } else {
+      return absl::InvalidArgumentError("target: set joints or fingertip_pose");
+    }
+    ASSIGN_OR_RETURN(std::shared_ptr<ArmSlot> slot, Slot(request->sim_session_id()));
+    ASSIGN_OR_RETURN(const ExecutionResult result,
+                     RunMotion(context, *slot, options_.planner, motion));
+    ToProtoArmState(result.final_state, response->mutable_joint_state());
+    return absl::OkStatus();
+  };
+  return ToGrpcStatus(run());
+}
+
+grpc::Status ControllerServiceImpl::Sleep(grpc::ServerContext* context,
+                                          const v1::SleepRequest* request,
+                                          v1::SleepResponse* response) {
+  auto run = [&]() -> absl::Status {
+    ASSIGN_OR_RETURN(std::shared_ptr<ArmSlot> slot, Slot(request->sim_session_id()));
+    ASSIGN_OR_RETURN(const ExecutionResult result,
+                     RunMotion(context, *slot, options_.planner,
+                               [](MotionController& mc, const RunControl& control) {
+                                 return mc.Sleep(1.0, {}, control);
+                               }));
+    ToProtoArmState(result.final_state, response->mutable_joint_state());
+    return absl::OkStatus();
+  };
+  return ToGrpcStatus(run());
+}
+
+grpc::Status ControllerServiceImpl::GetJointState(grpc::ServerContext* /*context*/,
+                                                  const v1::GetJointStateRequest* request,
+                                                  v1::GetJointStateResponse* response) {
+  auto run = [&]() -> absl::Status {
+    ASSIGN_OR_RETURN(std::shared_ptr<ArmSlot> slot, Slot(request->sim_session_id()));
+    ASSIGN_OR_RETURN(const ArmState state, slot->arm->ReadState());
+    ToProtoArmState(state, response->mutable_joint_state());
+    *response->mutable_x_base_fingertip() =
+        ToProtoPose(robot::FingertipPose(state.position_rad));
+    return absl::OkStatus();
+  };
+  return ToGrpcStatus(run());
+}
+
+grpc::Status ControllerServiceImpl::Stop(grpc::ServerContext* /*context*/,
+                                         const v1::StopRequest* request,
+                                         v1::StopResponse* response) {
+  auto run = [&]() -> absl::Status {
+    ASSIGN_OR_RETURN(std::shared_ptr<ArmSlot> slot, Slot(request->sim_session_id()));
+    {
+      // A running motion halts through its executor (it then ends ABORTED); an idle arm
+      // halts directly.
+      std::lock_guard<std::mutex> lock(slot->active_mu);
+      if (slot->active != nullptr) {
+        RETURN_IF_ERROR(slot->active->Stop());
+      } else {
+        RETURN_IF_ERROR(slot->arm->Halt());
+      }
+    }
+    ASSIGN_OR_RETURN(const ArmState state, slot->arm->ReadState());
+    ToProtoArmState(state, response->mutable_joint_state());
+    return absl::OkStatus();
+  };
+  return ToGrpcStatus(run());
+}
+
+}  // namespace clasp::controller

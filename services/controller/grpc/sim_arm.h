@@ -1,0 +1,46 @@
+#pragma once
+// SimArm: the Arm backend that drives one simulator session over SimulatorService's
+// StreamSteps, one control step (0.2 s of simulated time) per goal. The simulator paces
+// itself, so the executor runs it with Pacing::kBackend.
+
+#include <memory>
+#include <mutex>
+#include <string>
+
+#include "clasp/v1/simulator.grpc.pb.h"
+#include "grpcpp/channel.h"
+#include "services/controller/arm.h"
+
+namespace clasp::controller {
+
+class SimArm final : public Arm {
+ public:
+  // `channel` reaches a SimulatorService; `session_id` names an existing session.
+  SimArm(std::shared_ptr<grpc::Channel> channel, std::string session_id,
+         absl::Duration call_timeout = absl::Seconds(30));
+  ~SimArm() override;
+
+  absl::Status Connect() override;
+  absl::StatusOr<ArmState> ReadState() override;
+  absl::Status WriteGoal(const ArmGoal& goal) override;
+  absl::Status Halt() override;
+  absl::Status Release() override;
+  absl::Duration control_period() const override { return absl::Milliseconds(200); }
+
+ private:
+  absl::Status OpenStreamLocked();
+  absl::Status StepLocked(const ArmGoal& goal);
+  void CloseStreamLocked();
+
+  std::unique_ptr<v1::SimulatorService::Stub> stub_;
+  const std::string session_id_;
+  const absl::Duration call_timeout_;
+  std::mutex mu_;
+  std::unique_ptr<grpc::ClientContext> stream_context_;
+  std::unique_ptr<grpc::ClientReaderWriter<v1::StepRequest, v1::StepResponse>> stream_;
+  ArmState last_state_;
+  bool have_state_ = false;
+  GripperCommand last_gripper_;
+};
+
+}  // namespace clasp::controller

@@ -1,0 +1,347 @@
+#include "services/coordinator/grpc/grpc_stages.h"
+
+#include <thread>
+
+#include "absl/strings/str_cat.h"
+#include "absl/time/clock.h"
+#include "services/common/grpc/proto_conversions.h"
+#include "services/common/grpc/status_conversion.h"
+#include "services/common/status_macros.h"
+
+namespace clasp::coordinator {
+namespace {
+
+// Runs a blocking gRPC call with the stage's deadline, cancelling the call when the task's
+// token is cancelled (the sync API has no hook, so a watcher thread polls the token).
+template <typename Fn>
+absl::Status CallWithCancel(absl::Time deadline, const CancelToken& cancel, const char* what,
+                            Fn&& call) {
+  if (cancel.cancelled()) return absl::CancelledError(absl::StrCat(what, ": cancelled"));
+  grpc::ClientContext ctx;
+  if (deadline != absl::InfiniteFuture()) ctx.set_deadline(absl::ToChronoTime(deadline));
+  std::atomic<bool> done{false};
+  std::thread watcher([&] {
+    while (!done.load()) {
+      if (cancel.cancelled()) {
+        ctx.TryCancel();
+        return;
+      }
+      absl::SleepFor(absl::Milliseconds(10));
+    }
+  });
+  const grpc::Status s = call(ctx);
+  done.store(true);
+  watcher.join();
+  if (s.ok()) return absl::OkStatus();
+  const absl::Status status = FromGrpcStatus(s);
+  return absl::Status(status.code(), absl::StrCat(what, ": ", status.message()));
+}
+
+absl::StatusOr<Scene> FromFrame(const Frame& frame) {
+  Scene s;
+  s.rgb = frame.rgb;
+  s.depth = frame.depth;
+  s.camera = frame.camera;
+  s.zones = frame.zones;
+  return s;
+}
+
+MotionPhase ToMotionPhase(v1::Phase phase) {
+  switch (phase) {
+    case v1::PHASE_DESCEND: return MotionPhase::kDescend;
+    case v1::PHASE_CLOSE: return MotionPhase::kClose;
+    case v1::PHASE_LIFT: return MotionPhase::kLift;
+    case v1::PHASE_TRANSPORT: return MotionPhase::kTransport;
+    case v1::PHASE_PLACE_DESCEND: return MotionPhase::kPlace;
+    case v1::PHASE_RELEASE: return MotionPhase::kRelease;
+    case v1::PHASE_RETREAT:
+    case v1::PHASE_SLEEP: return MotionPhase::kRetreat;
+    default: return MotionPhase::kApproach;
+  }
+}
+
+}  // namespace
+
+SimCamera::SimCamera(std::shared_ptr<grpc::Channel> simulator, std::string session_id,
+                     int width_px, int height_px)
+    : stub_(v1::SimulatorService::NewStub(simulator)),
+      session_id_(std::move(session_id)),
+      width_px_(width_px),
+      height_px_(height_px) {}
+
+absl::StatusOr<Frame> SimCamera::Capture(absl::Time deadline, const CancelToken& cancel) {
+  v1::RenderRequest req;
+  req.set_session_id(session_id_);
+  req.set_width_px(width_px_);
+  req.set_height_px(height_px_);
+  v1::RenderResponse resp;
+  RETURN_IF_ERROR(CallWithCancel(deadline, cancel, "capture", [&](grpc::ClientContext& ctx) {
+    return stub_->Render(&ctx, req, &resp);
+  }));
+  // The zones are part of the setup, known to the simulator.
+  v1::GetGroundTruthRequest gt_req;
+  gt_req.set_session_id(session_id_);
+  v1::GetGroundTruthResponse gt;
+  RETURN_IF_ERROR(CallWithCancel(deadline, cancel, "capture", [&](grpc::ClientContext& ctx) {
+    return stub_->GetGroundTruth(&ctx, gt_req, &gt);
+  }));
+  ASSIGN_OR_RETURN(Scene scene, FromProtoFrame(resp.frame(), "capture.frame"));
+  Frame frame;
+  frame.rgb = std::move(scene.rgb);
+  frame.depth = std::move(scene.depth);
+  frame.camera = scene.camera;
+  for (int i = 0; i < gt.zones_size(); ++i) {
+    ASSIGN_OR_RETURN(Zone z, FromProtoZone(gt.zones(i), "capture.zones"));
+    frame.zones.push_back(std::move(z));
+  }
+  frame.stamp = absl::Now();
+  std::lock_guard<std::mutex> lock(mu_);
+  frame.image_id = absl::StrCat(session_id_, "/frame-", ++captures_);
+  return frame;
+}
+
+GrpcPerception::GrpcPerception(std::shared_ptr<grpc::Channel> channel)
+    : stub_(v1::PerceptionService::NewStub(channel)) {}
+
+absl::StatusOr<PerceptionResult> GrpcPerception::Perceive(const Frame& frame,
+                                                          const std::string& instruction,
+                                                          absl::Time deadline,
+                                                          const CancelToken& cancel) {
+  v1::PerceiveRequest req;
+  ASSIGN_OR_RETURN(*req.mutable_frame(), ToProtoFrame(frame.rgb, frame.depth, frame.camera));
+  req.set_instruction(instruction);
+  for (const Zone& z : frame.zones) *req.add_zones() = ToProtoZone(z);
+  v1::PerceiveResponse resp;
+  RETURN_IF_ERROR(CallWithCancel(deadline, cancel, "perceive", [&](grpc::ClientContext& ctx) {
+    return stub_->Perceive(&ctx, req, &resp);
+  }));
+  PerceptionResult out;
+  // The response carries masks and descriptors; the images are the ones we sent.
+  ASSIGN_OR_RETURN(out.scene, FromFrame(frame));
+  for (int i = 0; i < resp.scene().objects_size(); ++i) {
+    ASSIGN_OR_RETURN(ObjectInstance o,
+                     FromProtoObject(resp.scene().objects(i), frame.rgb.cols, frame.rgb.rows,
+                                     absl::StrCat("perceive.objects[", i, "]")));
+    out.scene.objects.push_back(std::move(o));
+  }
+  out.scene.global_descriptor.assign(resp.scene().global_descriptor().begin(),
+                                     resp.scene().global_descriptor().end());
+  out.scene.summary = resp.scene().summary();
+  for (const v1::TargetCandidate& c : resp.candidates()) out.candidate_ids.push_back(c.object_id());
+  out.image_id = frame.image_id;
+  return out;
+}
+
+GrpcReasoner::GrpcReasoner(std::shared_ptr<grpc::Channel> channel)
+    : stub_(v1::ReasonerService::NewStub(channel)) {}
+
+absl::StatusOr<GraspDecision> GrpcReasoner::Reason(const Scene& scene, int target_id,
+                                                   const std::string& instruction,
+                                                   const FeedbackMemory& memory,
+                                                   absl::Time deadline,
+                                                   const CancelToken& cancel) {
+  v1::ReasonRequest req;
+  ASSIGN_OR_RETURN(*req.mutable_scene(), ToProtoScene(scene));
+  req.set_target_id(target_id);
+  req.set_instruction(instruction);
+  for (const Feedback& f : memory) {
+    v1::FeedbackEntry* entry = req.add_memory();
+    *entry->mutable_decision() = ToProtoDecision(f.decision);
+    Judgement j;
+    j.verdict = f.verdict;
+    j.rationale = f.rationale;
+    j.correction = f.correction;
+    *entry->mutable_judgement() = ToProtoJudgement(j);
+    if (f.before != nullptr) {
+      ASSIGN_OR_RETURN(*entry->mutable_before(), ToProtoScene(*f.before));
+    }
+  }
+  v1::ReasonResponse resp;
+  RETURN_IF_ERROR(CallWithCancel(deadline, cancel, "reason", [&](grpc::ClientContext& ctx) {
+    return stub_->Reason(&ctx, req, &resp);
+  }));
+  return FromProtoDecision(resp.decision(), "reason.decision");
+}
+
+GrpcJudger::GrpcJudger(std::shared_ptr<grpc::Channel> channel)
+    : stub_(v1::JudgerService::NewStub(channel)) {}
+
+absl::StatusOr<Judgement> GrpcJudger::Judge(const Scene& before, const Scene& after,
+                                            const GraspDecision& decision,
+                                            double final_finger_opening_m,
+                                            const std::vector<Zone>& zones, absl::Time deadline,
+                                            const CancelToken& cancel) {
+  v1::JudgeRequest req;
+  ASSIGN_OR_RETURN(*req.mutable_before(), ToProtoScene(before));
+  ASSIGN_OR_RETURN(*req.mutable_after(), ToProtoScene(after));
+  *req.mutable_decision() = ToProtoDecision(decision);
+  req.set_final_opening_m(final_finger_opening_m);
+  for (const Zone& z : zones) *req.add_zones() = ToProtoZone(z);
+  v1::JudgeResponse resp;
+  RETURN_IF_ERROR(CallWithCancel(deadline, cancel, "judge", [&](grpc::ClientContext& ctx) {
+    return stub_->Judge(&ctx, req, &resp);
+  }));
+  return FromProtoJudgement(resp.judgement());
+}
+
+GrpcController::GrpcController(std::shared_ptr<grpc::Channel> channel, std::string sim_session_id)
+    : stub_(v1::ControllerService::NewStub(channel)), session_id_(std::move(sim_session_id)) {}
+
+absl::StatusOr<ExecutionResult> GrpcController::ExecuteGrasp(
+    const GraspDecision& decision, const CameraModel& camera, const cv::Mat& depth,
+    const Zone& zone, const ExecutionCallbacks& callbacks, absl::Time deadline,
+    const CancelToken& cancel) {
+  v1::ExecuteGraspRequest req;
+  req.set_sim_session_id(session_id_);
+  *req.mutable_decision() = ToProtoDecision(decision);
+  *req.mutable_camera() = ToProtoCamera(camera);
+  if (!depth.empty()) *req.mutable_depth() = ToProtoDepth(depth);
+  *req.mutable_place_zone() = ToProtoZone(zone);
+
+  ExecutionResult result;
+  bool grasped = false;
+  bool completed = false;
+  absl::Time phase_start = absl::Now();
+  const absl::Status status =
+      CallWithCancel(deadline, cancel, "execute", [&](grpc::ClientContext& ctx) {
+        auto reader = stub_->ExecuteGrasp(&ctx, req);
+        v1::ExecuteGraspEvent event;
+        while (reader->Read(&event)) {
+          const absl::Time t = absl::FromUnixNanos(
+              event.time().seconds() * 1'000'000'000LL + event.time().nanos());
+          if (event.status() == v1::PHASE_STATUS_STARTED) {
+            phase_start = t;
+            if (event.phase() == v1::PHASE_TRANSPORT && callbacks.on_transport_started) {
+              callbacks.on_transport_started(result.final_finger_opening_m);
+            }
+            continue;
+          }
+          PhaseReport report;
+          report.phase = ToMotionPhase(event.phase());
+          report.start = phase_start;
+          report.end = t;
+          report.ok = event.status() == v1::PHASE_STATUS_SUCCEEDED;
+          if (event.phase() == v1::PHASE_CLOSE) {
+            grasped = event.object_grasped();
+            result.final_finger_opening_m = event.jaw_opening_m();
+          }
+          if (event.phase() == v1::PHASE_SLEEP || event.phase() == v1::PHASE_RETREAT) {
+            completed = report.ok;
+          }
+          if (!report.ok && result.message.empty()) {
+            result.message = absl::StrCat(v1::Phase_Name(event.phase()), ": ", event.message());
+          }
+          result.phases.push_back(report);
+          if (callbacks.on_phase) callbacks.on_phase(report);
+        }
+        return reader->Finish();
+      });
+  RETURN_IF_ERROR(status);
+  // success = the motion was carried out; whether the object is held is the judger's call.
+  result.success = completed;
+  if (!grasped && result.message.empty()) result.message = "the jaws closed on nothing";
+  return result;
+}
+
+absl::Status GrpcController::Sleep(absl::Time deadline, const CancelToken& cancel) {
+  v1::SleepRequest req;
+  req.set_sim_session_id(session_id_);
+  v1::SleepResponse resp;
+  return CallWithCancel(deadline, cancel, "sleep", [&](grpc::ClientContext& ctx) {
+    return stub_->Sleep(&ctx, req, &resp);
+  });
+}
+
+absl::Status GrpcController::Stop() {
+  v1::StopRequest req;
+  req.set_sim_session_id(session_id_);
+  v1::StopResponse resp;
+  return CallWithCancel(absl::Now() + absl::Seconds(5), CancelToken(), "stop",
+                        [&](grpc::ClientContext& ctx) { return stub_->Stop(&ctx, req, &resp); });
+}
+
+SimScenePreparer::SimScenePreparer(std::shared_ptr<grpc::Channel> simulator,
+                                   std::string session_id)
+    : stub_(v1::SimulatorService::NewStub(simulator)), session_id_(std::move(session_id)) {}
+
+absl::Status SimScenePreparer::Prepare(const v1::RobotSpec& robot, absl::Time deadline) {
+  if (robot.scene_case() == v1::RobotSpec::SCENE_NOT_SET) return absl::OkStatus();
+  v1::ResetRequest req;
+  req.set_session_id(session_id_);
+  req.set_episode_type(v1::EPISODE_TYPE_TASK);
+  if (robot.has_sim_random()) *req.mutable_random() = robot.sim_random();
+  if (robot.has_sim_spec()) *req.mutable_spec() = robot.sim_spec();
+  v1::ResetResponse resp;
+  return CallWithCancel(deadline, CancelToken(), "reset scene", [&](grpc::ClientContext& ctx) {
+    return stub_->Reset(&ctx, req, &resp);
+  });
+}
+
+absl::StatusOr<std::string> SimScenePreparer::CreateSession(
+    const std::shared_ptr<grpc::Channel>& simulator, int camera_px) {
+  auto stub = v1::SimulatorService::NewStub(simulator);
+  v1::ResetRequest req;
+  req.mutable_random()->set_seed(0);
+  req.mutable_random()->set_num_objects(1);
+  req.set_episode_type(v1::EPISODE_TYPE_TASK);
+  req.mutable_camera()->set_width_px(camera_px);
+  req.mutable_camera()->set_height_px(camera_px);
+  v1::ResetResponse resp;
+  RETURN_IF_ERROR(CallWithCancel(absl::Now() + absl::Seconds(60), CancelToken(),
+                                 "create simulator session", [&](grpc::ClientContext& ctx) {
+                                   return stub->Reset(&ctx, req, &resp);
+                                 }));
+  return resp.session_id();
+}
+
+RobotStages SimRobotStages(const std::string& name, const std::string& session_id,
+                           const ServiceChannels& channels, int camera_px) {
+  RobotStages stages;
+  stages.robot_name = name;
+  stages.camera = std::make_shared<SimCamera>(channels.simulator, session_id, camera_px, camera_px);
+  stages.perception = std::make_shared<GrpcPerception>(channels.perception);
+  stages.reasoner = std::make_shared<GrpcReasoner>(channels.reasoner);
+  stages.judger = std::make_shared<GrpcJudger>(channels.judger);
+  stages.controller = std::make_shared<GrpcController>(channels.controller, session_id);
+  return stages;
+}
+
+}  // namespace clasp::coordinator
+
+namespace clasp::coordinator {
+
+absl::StatusOr<std::unique_ptr<TaskManager>> BuildSimTaskManager(
+    const ServiceChannels& channels, const CoordinatorSetup& setup,
+    const std::atomic<bool>* stop) {
+  if (setup.sim_robots < 1) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("sim_robots must be >= 1, got ", setup.sim_robots));
+  }
+  std::vector<RobotStages> robots;
+  const absl::Time give_up = absl::Now() + setup.startup_timeout;
+  for (int i = 0; i < setup.sim_robots; ++i) {
+    absl::StatusOr<std::string> session;
+    // The simulator may still be starting (compose, Kubernetes): retry UNAVAILABLE.
+    while (true) {
+      session = SimScenePreparer::CreateSession(channels.simulator, setup.camera_px);
+      if (session.ok() || !absl::IsUnavailable(session.status()) || absl::Now() > give_up) break;
+      if (stop != nullptr && stop->load()) return absl::CancelledError("stopping");
+      absl::SleepFor(absl::Milliseconds(500));
+    }
+    if (!session.ok()) return session.status();
+    RobotStages stages =
+        SimRobotStages(absl::StrCat("sim-", i), *session, channels, setup.camera_px);
+    auto preparer = std::make_shared<SimScenePreparer>(channels.simulator, *session);
+    stages.prepare = [preparer](const std::string& setup_bytes, absl::Time deadline) {
+      v1::RobotSpec spec;
+      if (!spec.ParseFromString(setup_bytes)) {
+        return absl::InvalidArgumentError("robot: unreadable scene setup");
+      }
+      return preparer->Prepare(spec, deadline);
+    };
+    robots.push_back(std::move(stages));
+  }
+  return TaskManager::Create(setup.manager, std::move(robots));
+}
+
+}  // namespace clasp::coordinator

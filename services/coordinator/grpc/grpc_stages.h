@@ -1,0 +1,140 @@
+#pragma once
+// The coordinator's stage interfaces (services/coordinator/stages.h) implemented as gRPC
+// clients of the other services. One set per robot; a simulated robot is one simulator
+// session, driven by the controller through that session's id.
+
+#include <atomic>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <vector>
+
+#include "clasp/v1/controller.grpc.pb.h"
+#include "clasp/v1/coordinator.pb.h"
+#include "clasp/v1/judger.grpc.pb.h"
+#include "clasp/v1/perception.grpc.pb.h"
+#include "clasp/v1/reasoner.grpc.pb.h"
+#include "clasp/v1/simulator.grpc.pb.h"
+#include "grpcpp/channel.h"
+#include "services/coordinator/stages.h"
+#include "services/coordinator/task_manager.h"
+
+namespace clasp::coordinator {
+
+// Addresses (or in-process channels) of the five services.
+struct ServiceChannels {
+  std::shared_ptr<grpc::Channel> simulator;
+  std::shared_ptr<grpc::Channel> controller;
+  std::shared_ptr<grpc::Channel> perception;
+  std::shared_ptr<grpc::Channel> reasoner;
+  std::shared_ptr<grpc::Channel> judger;
+};
+
+// Captures RGB-D frames of a simulator session from its calibrated camera.
+class SimCamera final : public Camera {
+ public:
+  SimCamera(std::shared_ptr<grpc::Channel> simulator, std::string session_id, int width_px,
+            int height_px);
+  absl::StatusOr<Frame> Capture(absl::Time deadline, const CancelToken& cancel) override;
+
+ private:
+  std::unique_ptr<v1::SimulatorService::Stub> stub_;
+  const std::string session_id_;
+  const int width_px_;
+  const int height_px_;
+  std::mutex mu_;
+  int captures_ = 0;
+};
+
+class GrpcPerception final : public Perception {
+ public:
+  explicit GrpcPerception(std::shared_ptr<grpc::Channel> channel);
+  absl::StatusOr<PerceptionResult> Perceive(const Frame& frame, const std::string& instruction,
+                                            absl::Time deadline,
+                                            const CancelToken& cancel) override;
+
+ private:
+  std::unique_ptr<v1::PerceptionService::Stub> stub_;
+};
+
+class GrpcReasoner final : public Reasoner {
+ public:
+  explicit GrpcReasoner(std::shared_ptr<grpc::Channel> channel);
+  absl::StatusOr<GraspDecision> Reason(const Scene& scene, int target_id,
+                                       const std::string& instruction,
+                                       const FeedbackMemory& memory, absl::Time deadline,
+                                       const CancelToken& cancel) override;
+
+ private:
+  std::unique_ptr<v1::ReasonerService::Stub> stub_;
+};
+
+class GrpcJudger final : public Judger {
+ public:
+  explicit GrpcJudger(std::shared_ptr<grpc::Channel> channel);
+  absl::StatusOr<Judgement> Judge(const Scene& before, const Scene& after,
+                                  const GraspDecision& decision, double final_finger_opening_m,
+                                  const std::vector<Zone>& zones, absl::Time deadline,
+                                  const CancelToken& cancel) override;
+
+ private:
+  std::unique_ptr<v1::JudgerService::Stub> stub_;
+};
+
+// Drives the arm through ControllerService; `sim_session_id` names the simulated robot (empty
+// for the controller's own arm).
+class GrpcController final : public Controller {
+ public:
+  GrpcController(std::shared_ptr<grpc::Channel> channel, std::string sim_session_id);
+  absl::StatusOr<ExecutionResult> ExecuteGrasp(const GraspDecision& decision,
+                                               const CameraModel& camera, const cv::Mat& depth,
+                                               const Zone& zone,
+                                               const ExecutionCallbacks& callbacks,
+                                               absl::Time deadline,
+                                               const CancelToken& cancel) override;
+  absl::Status Sleep(absl::Time deadline, const CancelToken& cancel) override;
+  absl::Status Stop() override;
+
+ private:
+  std::unique_ptr<v1::ControllerService::Stub> stub_;
+  const std::string session_id_;
+};
+
+// Resets a simulated robot's world to the scene of a task (RobotSpec.sim_random/sim_spec).
+class SimScenePreparer {
+ public:
+  SimScenePreparer(std::shared_ptr<grpc::Channel> simulator, std::string session_id);
+  // Resets the session's world; INVALID_ARGUMENT from the simulator for a bad scene.
+  absl::Status Prepare(const v1::RobotSpec& robot, absl::Time deadline);
+  // Creates a new simulator session with an empty-table scene; returns its id.
+  static absl::StatusOr<std::string> CreateSession(const std::shared_ptr<grpc::Channel>& simulator,
+                                                   int camera_px);
+
+ private:
+  std::unique_ptr<v1::SimulatorService::Stub> stub_;
+  const std::string session_id_;
+};
+
+// The stages of one simulated robot (its own simulator session).
+RobotStages SimRobotStages(const std::string& name, const std::string& session_id,
+                           const ServiceChannels& channels, int camera_px);
+
+}  // namespace clasp::coordinator
+
+namespace clasp::coordinator {
+
+// What the coordinator binary (and clasp-stack) are configured with.
+struct CoordinatorSetup {
+  int sim_robots = 1;    // robots "sim-0" .. "sim-{n-1}", each its own simulator session
+  int camera_px = 512;   // square observation size the robots capture at
+  absl::Duration startup_timeout = absl::Seconds(60);  // waiting for the simulator
+  TaskManagerOptions manager;
+};
+
+// Creates one simulator session per simulated robot (retrying while the simulator is not
+// up yet, within startup_timeout, or until *stop) and the task manager over them.
+absl::StatusOr<std::unique_ptr<TaskManager>> BuildSimTaskManager(
+    const ServiceChannels& channels, const CoordinatorSetup& setup,
+    const std::atomic<bool>* stop = nullptr);
+
+}  // namespace clasp::coordinator

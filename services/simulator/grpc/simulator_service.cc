@@ -1,0 +1,307 @@
+#include "services/simulator/grpc/simulator_service.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include "absl/strings/str_cat.h"
+#include "absl/time/clock.h"
+#include "services/common/grpc/proto_conversions.h"
+#include "services/common/grpc/status_conversion.h"
+#include "services/common/status_macros.h"
+
+namespace clasp::sim {
+namespace {
+
+constexpr double kMaxTiltRad = 10.0 * M_PI / 180.0;
+
+void ToProtoJointState(const JointState& j, v1::JointState* out) {
+  ToProtoJoints(j.position_rad, out->mutable_position_rad());
+  ToProtoJoints(j.velocity_rad_s, out->mutable_velocity_rad_s());
+  out->set_finger_position_m(j.finger_position_m);
+  out->set_finger_velocity_m_s(j.finger_velocity_m_s);
+  out->set_torque_enabled(true);
+}
+
+void ToProtoObjectState(const ObjectState& o, v1::ObjectState* out) {
+  out->set_id(o.id);
+  out->set_label(o.class_name);
+  out->set_category(ToProtoCategory(CategoryOf(o.object_class)));
+  *out->mutable_x_base_object() = ToProtoPose(o.X_BO);
+  out->set_held(o.held);
+  out->set_dropped(o.dropped);
+  out->set_off_table(o.off_table);
+}
+
+absl::StatusOr<ControlCommand> FromProtoCommand(const v1::JointCommand& command) {
+  ControlCommand out;
+  ASSIGN_OR_RETURN(out.position_goal_rad,
+                   FromProtoJoints(command.position_rad(), "command.position_rad"));
+  switch (command.gripper()) {
+    case v1::GRIPPER_MODE_OPEN: out.gripper.mode = GripperCommand::Mode::kOpen; break;
+    case v1::GRIPPER_MODE_CLOSE: out.gripper.mode = GripperCommand::Mode::kClose; break;
+    default: out.gripper.mode = GripperCommand::Mode::kHold; break;
+  }
+  const double effort = command.gripper_effort_fraction();
+  if (!std::isfinite(effort) || effort < 0.0 || effort > 1.0) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "command.gripper_effort_fraction must be in [0, 1] (0 = full), got ", effort));
+  }
+  out.gripper.effort_fraction = effort == 0.0 ? 1.0 : effort;
+  return out;
+}
+
+absl::StatusOr<ResetRequest> FromProtoReset(const v1::ResetRequest& request) {
+  ResetRequest out;
+  if (request.has_spec()) {
+    for (const v1::ObjectPlacement& p : request.spec().objects()) {
+      out.objects.push_back({p.label(), p.x_m(), p.y_m(), p.yaw_rad()});
+    }
+  } else {
+    const v1::RandomScene& r = request.random();
+    out.seed = static_cast<std::uint64_t>(r.seed());
+    out.num_objects = r.num_objects();
+    out.class_names.assign(r.labels().begin(), r.labels().end());
+  }
+  out.target_class = request.target_label();
+  switch (request.episode_type()) {
+    case v1::EPISODE_TYPE_PUT_ON: out.episode = EpisodeKind::kPutOn; break;
+    case v1::EPISODE_TYPE_TASK: out.episode = EpisodeKind::kTask; break;
+    default: out.episode = EpisodeKind::kGrasp; break;
+  }
+  return out;
+}
+
+}  // namespace
+
+SimulatorServiceImpl::SimulatorServiceImpl(SessionOptions options) : sessions_(options) {}
+
+absl::StatusOr<SimulatorServiceImpl::CameraConfig> SimulatorServiceImpl::CameraOf(
+    const std::string& session_id) const {
+  std::lock_guard<std::mutex> lock(cameras_mu_);
+  const auto it = cameras_.find(session_id);
+  if (it == cameras_.end()) {
+    return absl::NotFoundError(absl::StrCat("session_id: no session '", session_id, "'"));
+  }
+  return it->second;
+}
+
+grpc::Status SimulatorServiceImpl::Reset(grpc::ServerContext* /*context*/,
+                                         const v1::ResetRequest* request,
+                                         v1::ResetResponse* response) {
+  auto run = [&]() -> absl::Status {
+    // Validate the camera before touching any world.
+    CameraConfig camera;
+    if (request->camera().width_px() != 0 || request->camera().height_px() != 0) {
+      camera.width_px = request->camera().width_px();
+      camera.height_px = request->camera().height_px();
+    }
+    camera.tilt_rad = request->camera().tilt_rad();
+    if (!std::isfinite(camera.tilt_rad) || camera.tilt_rad < 0.0 ||
+        camera.tilt_rad > kMaxTiltRad + 1e-12) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("camera.tilt_rad must be in [0, 0.1745] (10 degrees), got ",
+                       camera.tilt_rad));
+    }
+    ASSIGN_OR_RETURN(const CameraModel model,
+                     DefaultCamera(camera.width_px, camera.height_px, camera.tilt_rad));
+    ASSIGN_OR_RETURN(const ResetRequest reset, FromProtoReset(*request));
+
+    // Idle sessions expire here, on the next reset: resets are when worlds get created.
+    if (sessions_.ExpireIdle() > 0) {
+      const std::vector<std::string> live = sessions_.SessionIds();
+      std::lock_guard<std::mutex> lock(cameras_mu_);
+      std::erase_if(cameras_, [&](const auto& entry) {
+        return std::find(live.begin(), live.end(), entry.first) == live.end();
+      });
+    }
+    // A new session is created only for this call and closed again if the reset fails.
+    std::string id = request->session_id();
+    const bool created = id.empty();
+    if (created) {
+      ASSIGN_OR_RETURN(id, sessions_.CreateSession());
+    }
+    absl::StatusOr<SessionManager::Lease> lease = sessions_.Acquire(id);
+    if (!lease.ok()) return lease.status();
+    absl::StatusOr<std::vector<ObjectState>> objects = lease->world().Reset(reset);
+    if (!objects.ok()) {
+      if (created) {
+        // Release the lease before closing the session it belongs to.
+        { SessionManager::Lease released = std::move(lease).value(); }
+        sessions_.CloseSession(id).IgnoreError();
+      }
+      return objects.status();
+    }
+    ASSIGN_OR_RETURN(const GroundTruth gt, lease->world().GetGroundTruth());
+    {
+      std::lock_guard<std::mutex> lock(cameras_mu_);
+      cameras_[id] = camera;
+    }
+    response->set_session_id(id);
+    for (const ObjectState& o : *objects) ToProtoObjectState(o, response->add_objects());
+    for (const Zone& z : gt.zones) *response->add_zones() = ToProtoZone(z);
+    *response->mutable_camera() = ToProtoCamera(model);
+    response->set_step_budget(gt.step_budget);
+    response->set_target_id(gt.target_object_id);
+    return absl::OkStatus();
+  };
+  return ToGrpcStatus(run());
+}
+
+absl::Status SimulatorServiceImpl::StepOne(const v1::StepRequest& request,
+                                           v1::StepResponse* response) {
+  ASSIGN_OR_RETURN(const ControlCommand command, FromProtoCommand(request.command()));
+  if (request.render_width_px() < 0 || request.render_height_px() < 0) {
+    return absl::InvalidArgumentError("render_width_px and render_height_px must be >= 0");
+  }
+  ASSIGN_OR_RETURN(SessionManager::Lease lease, sessions_.Acquire(request.session_id()));
+  ASSIGN_OR_RETURN(const StepResult step, lease.world().StepControl(command));
+  ToProtoJointState(step.joints, response->mutable_joint_state());
+  response->set_step_index(step.control_step);
+  response->set_steps_remaining(step.steps_remaining);
+  response->set_sim_time_s(step.joints.sim_time_s);
+  if (request.render_width_px() > 0 || request.render_height_px() > 0) {
+    ASSIGN_OR_RETURN(*response->mutable_frame(),
+                     RenderFrame(lease, request.render_width_px(), request.render_height_px(),
+                                 /*instance_ids=*/false));
+  }
+  return absl::OkStatus();
+}
+
+grpc::Status SimulatorServiceImpl::Step(grpc::ServerContext* /*context*/,
+                                        const v1::StepRequest* request,
+                                        v1::StepResponse* response) {
+  return ToGrpcStatus(StepOne(*request, response));
+}
+
+grpc::Status SimulatorServiceImpl::StreamSteps(
+    grpc::ServerContext* context,
+    grpc::ServerReaderWriter<v1::StepResponse, v1::StepRequest>* stream) {
+  v1::StepRequest request;
+  while (stream->Read(&request)) {
+    if (context->IsCancelled()) return grpc::Status(grpc::StatusCode::CANCELLED, "cancelled");
+    v1::StepResponse response;
+    // A rejected step ends the stream with its error; the world is unchanged by it.
+    if (absl::Status s = StepOne(request, &response); !s.ok()) return ToGrpcStatus(s);
+    if (!stream->Write(response)) break;
+  }
+  return grpc::Status::OK;
+}
+
+absl::StatusOr<v1::Frame> SimulatorServiceImpl::RenderFrame(SessionManager::Lease& lease,
+                                                            int width_px, int height_px,
+                                                            bool instance_ids) {
+  ASSIGN_OR_RETURN(const CameraConfig config, CameraOf(lease.id()));
+  const int w = width_px > 0 ? width_px : config.width_px;
+  const int h = height_px > 0 ? height_px : (width_px > 0 ? width_px : config.height_px);
+  if (w > kMaxImageSidePx || h > kMaxImageSidePx) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("width_px/height_px must be within 1..4096, got ", w, "x", h));
+  }
+  ASSIGN_OR_RETURN(const CameraModel camera, DefaultCamera(w, h, config.tilt_rad));
+  ASSIGN_OR_RETURN(const render::RenderedFrame rendered,
+                   renderer_.Render(lease.world().RenderShapes(), camera));
+  ASSIGN_OR_RETURN(v1::Frame frame, ToProtoFrame(rendered.rgb, rendered.depth, camera));
+  if (instance_ids) *frame.mutable_instance_ids() = ToProtoInstanceIds(rendered.instance);
+  frame.set_sim_time_s(lease.world().episode_time_s());
+  return frame;
+}
+
+grpc::Status SimulatorServiceImpl::Render(grpc::ServerContext* /*context*/,
+                                          const v1::RenderRequest* request,
+                                          v1::RenderResponse* response) {
+  auto run = [&]() -> absl::Status {
+    if (request->width_px() < 0 || request->height_px() < 0) {
+      return absl::InvalidArgumentError("width_px and height_px must be >= 0");
+    }
+    ASSIGN_OR_RETURN(SessionManager::Lease lease, sessions_.Acquire(request->session_id()));
+    ASSIGN_OR_RETURN(*response->mutable_frame(),
+                     RenderFrame(lease, request->width_px(), request->height_px(),
+                                 request->include_instance_ids()));
+    return absl::OkStatus();
+  };
+  return ToGrpcStatus(run());
+}
+
+grpc::Status SimulatorServiceImpl::StreamFrames(grpc::ServerContext* context,
+                                                const v1::StreamFramesRequest* request,
+                                                grpc::ServerWriter<v1::RenderResponse>* writer) {
+  if (request->width_px() < 0 || request->height_px() < 0 || request->max_frames() < 0) {
+    return ToGrpcStatus(
+        absl::InvalidArgumentError("width_px, height_px and max_frames must be >= 0"));
+  }
+  // One frame per control period (0.2 s) of wall time, until cancelled or max_frames.
+  const absl::Duration period = absl::Milliseconds(200);
+  absl::Time next = absl::Now();
+  for (int n = 0; request->max_frames() == 0 || n < request->max_frames(); ++n) {
+    if (context->IsCancelled()) break;
+    v1::RenderResponse response;
+    {
+      absl::StatusOr<SessionManager::Lease> lease = sessions_.Acquire(request->session_id());
+      if (!lease.ok()) return ToGrpcStatus(lease.status());
+      absl::StatusOr<v1::Frame> frame =
+          RenderFrame(*lease, request->width_px(), request->height_px(), false);
+      if (!frame.ok()) return ToGrpcStatus(frame.status());
+      *response.mutable_frame() = std::move(frame).value();
+    }
+    if (!writer->Write(response)) break;
+    next += period;
+    absl::SleepFor(next - absl::Now());
+  }
+  return grpc::Status::OK;
+}
+
+grpc::Status SimulatorServiceImpl::GetGroundTruth(grpc::ServerContext* /*context*/,
+                                                  const v1::GetGroundTruthRequest* request,
+                                                  v1::GetGroundTruthResponse* response) {
+  auto run = [&]() -> absl::Status {
+    ASSIGN_OR_RETURN(SessionManager::Lease lease, sessions_.Acquire(request->session_id()));
+    ASSIGN_OR_RETURN(const GroundTruth gt, lease.world().GetGroundTruth());
+    for (const ObjectState& o : gt.objects) ToProtoObjectState(o, response->add_objects());
+    ToProtoJointState(gt.joints, response->mutable_joint_state());
+    response->set_held_object_id(gt.held_object_id);
+    response->set_sim_time_s(gt.joints.sim_time_s);
+    response->set_step_index(gt.control_step);
+    for (const Zone& z : gt.zones) *response->add_zones() = ToProtoZone(z);
+    response->set_target_id(gt.target_object_id);
+    return absl::OkStatus();
+  };
+  return ToGrpcStatus(run());
+}
+
+grpc::Status SimulatorServiceImpl::ScorePlacement(grpc::ServerContext* /*context*/,
+                                                  const v1::ScorePlacementRequest* request,
+                                                  v1::ScorePlacementResponse* response) {
+  auto run = [&]() -> absl::Status {
+    Category zone = Category::kUnknown;
+    if (!request->zone().empty()) {
+      zone = CategoryFromName(request->zone());
+      if (zone == Category::kUnknown) {
+        return absl::InvalidArgumentError(absl::StrCat(
+            "zone: unknown zone '", request->zone(), "' (toys, blocks or tools)"));
+      }
+    }
+    ASSIGN_OR_RETURN(SessionManager::Lease lease, sessions_.Acquire(request->session_id()));
+    ASSIGN_OR_RETURN(const PlacementScore score, lease.world().ScorePlacement(request->object_id()));
+    if (zone == Category::kUnknown) zone = score.category;
+    response->set_zone(CategoryName(zone));
+    response->set_iou(zone == Category::kUnknown ? 0.0
+                                                 : score.zone_iou[static_cast<int>(zone) - 1]);
+    response->set_in_correct_zone(score.placed_in_correct_zone && zone == score.category);
+    response->set_removed(score.removed);
+    return absl::OkStatus();
+  };
+  return ToGrpcStatus(run());
+}
+
+grpc::Status SimulatorServiceImpl::CloseSession(grpc::ServerContext* /*context*/,
+                                                const v1::CloseSessionRequest* request,
+                                                v1::CloseSessionResponse* /*response*/) {
+  absl::Status s = sessions_.CloseSession(request->session_id());
+  if (s.ok()) {
+    std::lock_guard<std::mutex> lock(cameras_mu_);
+    cameras_.erase(request->session_id());
+  }
+  return ToGrpcStatus(s);
+}
+
+}  // namespace clasp::sim

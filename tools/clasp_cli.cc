@@ -1,0 +1,214 @@
+// clasp: the command-line client of the coordinator.
+//
+//   clasp run "put the banana in the toys zone" --seed 3     submit and watch
+//   clasp submit "sort the table" --seed 7 --objects 5       print the task id
+//   clasp watch ID | get ID | list [--state=RUNNING] | cancel ID
+//
+// --json prints one JSON object per line (events, tasks) for scripts. `run` exits 0 only if
+// the task succeeded.
+
+#include <cstdio>
+#include <string>
+#include <vector>
+
+#include "absl/flags/flag.h"
+#include "absl/flags/parse.h"
+#include "absl/flags/usage.h"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "absl/strings/str_split.h"
+#include "absl/time/time.h"
+#include "clasp/v1/coordinator.grpc.pb.h"
+#include "google/protobuf/util/json_util.h"
+#include "google/protobuf/util/time_util.h"
+#include "grpcpp/grpcpp.h"
+
+ABSL_FLAG(std::string, addr, "127.0.0.1:50050", "Coordinator address (clasp-stack: port 50060)");
+ABSL_FLAG(bool, json, false, "Print JSON lines instead of a progress display");
+ABSL_FLAG(int64_t, seed, -1, "Simulated robots: reset the world to a random scene of this seed");
+ABSL_FLAG(int, objects, 0, "With --seed: number of objects (0 = random 1..10)");
+ABSL_FLAG(std::string, labels, "", "With --seed: comma-separated classes to draw from");
+ABSL_FLAG(std::string, robot, "", "Robot name (default sim-0)");
+ABSL_FLAG(std::string, policy, "async", "async or streaming");
+ABSL_FLAG(int, max_attempts, 3, "Attempts per object (Algorithm 1's M), 1..10");
+ABSL_FLAG(std::string, key, "", "Idempotency key: resubmitting with it returns the same task");
+ABSL_FLAG(std::string, client_id, "clasp-cli", "Client id (per-client queue limits)");
+ABSL_FLAG(absl::Duration, deadline, absl::ZeroDuration(), "Task deadline (0 = server default)");
+ABSL_FLAG(std::string, state, "", "list: only tasks in this state (QUEUED, RUNNING, ...)");
+
+namespace {
+
+using clasp::v1::CoordinatorService;
+
+std::string Json(const google::protobuf::Message& m) {
+  std::string out;
+  google::protobuf::util::JsonPrintOptions options;
+  options.preserve_proto_field_names = true;
+  if (!google::protobuf::util::MessageToJsonString(m, &out, options).ok()) return "{}";
+  return out;
+}
+
+int Fail(const grpc::Status& s) {
+  std::fprintf(stderr, "error: %s (%s)\n", s.error_message().c_str(),
+               s.error_code() == grpc::StatusCode::UNAVAILABLE ? "is the coordinator running?"
+                                                               : "rejected");
+  return 2;
+}
+
+void PrintTask(const clasp::v1::Task& t) {
+  if (absl::GetFlag(FLAGS_json)) {
+    std::printf("%s\n", Json(t).c_str());
+    return;
+  }
+  std::printf("%s  %-9s  attempts %d  placed %d/%d  %s%s%s\n", t.task_id().c_str(),
+              clasp::v1::TaskState_Name(t.state()).substr(11).c_str(), t.attempts(),
+              t.objects_placed(), t.objects_total(), t.instruction().c_str(),
+              t.reason().empty() ? "" : "  — ", t.reason().c_str());
+}
+
+void PrintEvent(const clasp::v1::TaskEvent& e) {
+  if (absl::GetFlag(FLAGS_json)) {
+    std::printf("%s\n", Json(e).c_str());
+    std::fflush(stdout);
+    return;
+  }
+  using google::protobuf::util::TimeUtil;
+  const double seconds =
+      static_cast<double>(TimeUtil::DurationToMilliseconds(e.end_time() - e.start_time())) / 1e3;
+  std::string line = absl::StrCat("[", e.sequence(), "] ");
+  if (e.object_index() > 0) absl::StrAppend(&line, "object ", e.object_index(), " ");
+  if (e.attempt() > 0) absl::StrAppend(&line, "attempt ", e.attempt(), " ");
+  absl::StrAppend(&line, e.stage());
+  if (seconds > 0) absl::StrAppend(&line, " (", absl::StrFormat("%.2f", seconds), " s)");
+  if (!e.decision().empty()) absl::StrAppend(&line, ": ", e.decision());
+  if (e.verdict() != clasp::v1::VERDICT_UNSPECIFIED) {
+    absl::StrAppend(&line, " [", clasp::v1::Verdict_Name(e.verdict()).substr(8), "]");
+  }
+  if (!e.rationale().empty()) absl::StrAppend(&line, " — ", e.rationale());
+  if (e.status_code() != 0) absl::StrAppend(&line, " !! ", e.message());
+  if (e.speculative()) absl::StrAppend(&line, " (speculative)");
+  std::printf("%s\n", line.c_str());
+  std::fflush(stdout);
+}
+
+clasp::v1::SubmitTaskRequest BuildSubmit(const std::string& instruction) {
+  clasp::v1::SubmitTaskRequest req;
+  req.set_instruction(instruction);
+  req.set_max_attempts(absl::GetFlag(FLAGS_max_attempts));
+  req.set_policy(absl::GetFlag(FLAGS_policy) == "streaming" ? clasp::v1::POLICY_STREAMING
+                                                            : clasp::v1::POLICY_ASYNC);
+  req.mutable_robot()->set_name(absl::GetFlag(FLAGS_robot));
+  if (absl::GetFlag(FLAGS_seed) >= 0) {
+    auto* r = req.mutable_robot()->mutable_sim_random();
+    r->set_seed(absl::GetFlag(FLAGS_seed));
+    r->set_num_objects(absl::GetFlag(FLAGS_objects));
+    for (absl::string_view l : absl::StrSplit(absl::GetFlag(FLAGS_labels), ',', absl::SkipEmpty())) {
+      r->add_labels(std::string(l));
+    }
+  }
+  req.set_idempotency_key(absl::GetFlag(FLAGS_key));
+  req.set_client_id(absl::GetFlag(FLAGS_client_id));
+  const absl::Duration d = absl::GetFlag(FLAGS_deadline);
+  if (d > absl::ZeroDuration()) {
+    *req.mutable_deadline() =
+        google::protobuf::util::TimeUtil::MillisecondsToDuration(absl::ToInt64Milliseconds(d));
+  }
+  return req;
+}
+
+// Streams events until the task ends; returns the exit code from the final task state.
+int Follow(CoordinatorService::Stub& stub, grpc::ClientReader<clasp::v1::TaskEvent>* reader,
+           std::string* task_id) {
+  clasp::v1::TaskEvent e;
+  while (reader->Read(&e)) {
+    *task_id = e.task_id();
+    PrintEvent(e);
+  }
+  const grpc::Status s = reader->Finish();
+  if (!s.ok()) return Fail(s);
+  grpc::ClientContext ctx;
+  clasp::v1::GetTaskRequest req;
+  req.set_task_id(*task_id);
+  clasp::v1::Task t;
+  if (grpc::Status g = stub.GetTask(&ctx, req, &t); !g.ok()) return Fail(g);
+  PrintTask(t);
+  return t.state() == clasp::v1::TASK_STATE_SUCCEEDED ? 0 : 1;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  absl::SetProgramUsageMessage(
+      "clasp run|submit INSTRUCTION [--seed N] | watch ID | get ID | list | cancel ID");
+  std::vector<char*> args = absl::ParseCommandLine(argc, argv);
+  if (args.size() < 2) {
+    std::fprintf(stderr, "usage: clasp run|submit|watch|get|list|cancel ... (--help)\n");
+    return 2;
+  }
+  const std::string command = args[1];
+  const std::string arg = args.size() > 2 ? args[2] : "";
+  auto stub = CoordinatorService::NewStub(
+      grpc::CreateChannel(absl::GetFlag(FLAGS_addr), grpc::InsecureChannelCredentials()));
+
+  if (command == "run" || command == "submit") {
+    if (arg.empty()) {
+      std::fprintf(stderr, "usage: clasp %s \"INSTRUCTION\"\n", command.c_str());
+      return 2;
+    }
+    const clasp::v1::SubmitTaskRequest req = BuildSubmit(arg);
+    grpc::ClientContext ctx;
+    if (command == "submit") {
+      clasp::v1::SubmitTaskResponse resp;
+      if (grpc::Status s = stub->SubmitTask(&ctx, req, &resp); !s.ok()) return Fail(s);
+      std::printf("%s\n", absl::GetFlag(FLAGS_json) ? Json(resp).c_str() : resp.task_id().c_str());
+      return 0;
+    }
+    std::string task_id;
+    auto reader = stub->RunTask(&ctx, req);
+    return Follow(*stub, reader.get(), &task_id);
+  }
+  if (command == "watch") {
+    grpc::ClientContext ctx;
+    clasp::v1::WatchTaskRequest req;
+    req.set_task_id(arg);
+    std::string task_id = arg;
+    auto reader = stub->WatchTask(&ctx, req);
+    return Follow(*stub, reader.get(), &task_id);
+  }
+  if (command == "get" || command == "cancel") {
+    grpc::ClientContext ctx;
+    clasp::v1::Task t;
+    grpc::Status s;
+    if (command == "get") {
+      clasp::v1::GetTaskRequest req;
+      req.set_task_id(arg);
+      s = stub->GetTask(&ctx, req, &t);
+    } else {
+      clasp::v1::CancelTaskRequest req;
+      req.set_task_id(arg);
+      s = stub->CancelTask(&ctx, req, &t);
+    }
+    if (!s.ok()) return Fail(s);
+    PrintTask(t);
+    return 0;
+  }
+  if (command == "list") {
+    grpc::ClientContext ctx;
+    clasp::v1::ListTasksRequest req;
+    if (const std::string st = absl::GetFlag(FLAGS_state); !st.empty()) {
+      clasp::v1::TaskState state;
+      if (!clasp::v1::TaskState_Parse("TASK_STATE_" + st, &state)) {
+        std::fprintf(stderr, "error: --state: unknown state '%s'\n", st.c_str());
+        return 2;
+      }
+      req.set_state(state);
+    }
+    clasp::v1::ListTasksResponse resp;
+    if (grpc::Status s = stub->ListTasks(&ctx, req, &resp); !s.ok()) return Fail(s);
+    for (const auto& t : resp.tasks()) PrintTask(t);
+    return 0;
+  }
+  std::fprintf(stderr, "error: unknown command '%s' (run, submit, watch, get, list, cancel)\n",
+               command.c_str());
+  return 2;
+}
