@@ -3,6 +3,7 @@
 //   clasp run "put the banana in the toys zone" --seed 3     submit and watch
 //   clasp submit "sort the table" --seed 7 --objects 5       print the task id
 //   clasp watch ID | get ID | list [--state=RUNNING] | cancel ID
+//   clasp sim-state [SESSION] --addr=SIMULATOR     ground truth of a simulated robot's world
 //
 // --json prints one JSON object per line (events, tasks) for scripts. `run` exits 0 only if
 // the task succeeded.
@@ -19,6 +20,7 @@
 #include "absl/strings/str_split.h"
 #include "absl/time/time.h"
 #include "clasp/v1/coordinator.grpc.pb.h"
+#include "clasp/v1/simulator.grpc.pb.h"
 #include "google/protobuf/util/json_util.h"
 #include "google/protobuf/util/time_util.h"
 #include "grpcpp/grpcpp.h"
@@ -206,6 +208,35 @@ int main(int argc, char** argv) {
     clasp::v1::ListTasksResponse resp;
     if (grpc::Status s = stub->ListTasks(&ctx, req, &resp); !s.ok()) return Fail(s);
     for (const auto& t : resp.tasks()) PrintTask(t);
+    return 0;
+  }
+  if (command == "sim-state") {
+    // Ground truth of a simulator session (the address is the simulator's or the stack's).
+    auto sim = clasp::v1::SimulatorService::NewStub(
+        grpc::CreateChannel(absl::GetFlag(FLAGS_addr), grpc::InsecureChannelCredentials()));
+    grpc::ClientContext ctx;
+    clasp::v1::GetGroundTruthRequest req;
+    req.set_session_id(arg.empty() ? "session-1" : arg);
+    clasp::v1::GetGroundTruthResponse gt;
+    if (grpc::Status s = sim->GetGroundTruth(&ctx, req, &gt); !s.ok()) return Fail(s);
+    if (absl::GetFlag(FLAGS_json)) {
+      std::printf("%s\n", Json(gt).c_str());
+      return 0;
+    }
+    for (const auto& o : gt.objects()) {
+      grpc::ClientContext sctx;
+      clasp::v1::ScorePlacementRequest sreq;
+      sreq.set_session_id(req.session_id());
+      sreq.set_object_id(o.id());
+      clasp::v1::ScorePlacementResponse score;
+      const bool scored = sim->ScorePlacement(&sctx, sreq, &score).ok();
+      std::printf("%2d %-13s at (%.3f, %.3f, %.3f)%s%s%s  %s zone IoU %.2f%s\n", o.id(),
+                  o.label().c_str(), o.x_base_object().position_m().x(),
+                  o.x_base_object().position_m().y(), o.x_base_object().position_m().z(),
+                  o.held() ? " held" : "", o.dropped() ? " dropped" : "",
+                  o.off_table() ? " off-table" : "", score.zone().c_str(),
+                  scored ? score.iou() : 0.0, score.in_correct_zone() ? " (placed)" : "");
+    }
     return 0;
   }
   std::fprintf(stderr, "error: unknown command '%s' (run, submit, watch, get, list, cancel)\n",

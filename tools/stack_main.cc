@@ -26,7 +26,8 @@ ABSL_FLAG(int, port, 50060, "Port to listen on (0 = any free port)");
 ABSL_FLAG(std::string, data_dir, "./clasp-data", "Directory of the coordinator's task store");
 ABSL_FLAG(int, sim_robots, 1, "Simulated robots sim-0 .. sim-N-1");
 ABSL_FLAG(int, camera_px, 512, "Observation size (square) the robots capture at");
-ABSL_FLAG(std::string, perception_model, "", "Object classifier model file for perception");
+ABSL_FLAG(std::string, perception_model, CLASP_DEFAULT_PERCEPTION_MODEL,
+          "Object classifier model file for perception (empty = none)");
 ABSL_FLAG(absl::Duration, default_deadline, absl::Minutes(10), "Deadline of a task that sets none");
 
 int main(int argc, char** argv) {
@@ -50,7 +51,7 @@ int main(int argc, char** argv) {
   std::shared_ptr<grpc::Channel> self;
   clasp::controller::ControllerServiceOptions controller_options;
   controller_options.executor.pacing = clasp::controller::ExecutorOptions::Pacing::kBackend;
-  controller_options.planner.finger_pad_thickness_m = 0.016;
+  controller_options.planner.finger_pad_thickness_m = 0.008;  // the simulated pads (PHYSICS.md)
   clasp::controller::ControllerServiceImpl controller(
       [&self](const std::string& session)
           -> absl::StatusOr<std::unique_ptr<clasp::controller::Arm>> {

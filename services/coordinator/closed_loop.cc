@@ -473,8 +473,8 @@ absl::StatusOr<Step> Runner::RunAttempt(int obj, int attempt, AttemptState& s,
   RETURN_IF_ERROR(CheckProgress("execution"));
   std::shared_ptr<Speculation> spec;
   ExecutionCallbacks callbacks;
-  // ASYNC: the object is in the zone once released, so Q is captured and perceived while the
-  // arm retreats.
+  // ASYNC: once the arm no longer hides the zone (view_clear_after), Q is captured and
+  // perceived while the rest of the motion finishes.
   std::shared_ptr<EarlyObservation> early;
   const bool async = options_.policy == Policy::kAsync;
   callbacks.on_phase = [this, obj, attempt, async, &early](const PhaseReport& phase) {
@@ -483,7 +483,7 @@ absl::StatusOr<Step> Runner::RunAttempt(int obj, int attempt, AttemptState& s,
     e.decision = MotionPhaseName(phase.phase);
     if (!phase.ok) e.code = absl::StatusCode::kAborted;
     Emit(std::move(e));
-    if (async && phase.ok && phase.phase == MotionPhase::kRelease && !early) {
+    if (async && phase.ok && phase.phase == stages_.view_clear_after && !early) {
       early = ObserveAfterRelease(obj, attempt);
     }
   };

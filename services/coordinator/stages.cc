@@ -22,6 +22,8 @@ const char* MotionPhaseName(MotionPhase phase) {
       return "release";
     case MotionPhase::kRetreat:
       return "retreat";
+    case MotionPhase::kSleep:
+      return "sleep";
   }
   return "unknown";
 }

@@ -66,6 +66,7 @@ enum class MotionPhase {
   kPlace,      // lowering into the zone
   kRelease,
   kRetreat,  // back up and away from the zone
+  kSleep,    // back at the sleep pose, clear of the camera's view
 };
 const char* MotionPhaseName(MotionPhase phase);
 
@@ -171,6 +172,10 @@ struct RobotStages {
   std::shared_ptr<Reasoner> reasoner;
   std::shared_ptr<Judger> judger;
   std::shared_ptr<Controller> controller;
+  // The phase after which the arm no longer hides the placed object from the camera: under
+  // ASYNC, Q is captured then, while the rest of the motion finishes. An overhead camera
+  // sees past the arm only once it is back at its sleep pose.
+  MotionPhase view_clear_after = MotionPhase::kRelease;
   // Applies a task's TaskSpec::setup before its loop starts (a simulated robot resets its
   // world to the task's scene). Null: the robot takes no setup.
   std::function<absl::Status(const std::string& setup, absl::Time deadline)> prepare;

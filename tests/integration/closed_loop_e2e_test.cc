@@ -82,11 +82,21 @@ class StackProcesses {
     for (auto& p : procs_) p->Wait(absl::Seconds(10));
     std::system(("rm -rf " + data_dir_).c_str());
   }
+  // Every service SERVING and the coordinator past its start (its robots set up).
   bool AllServing() {
     for (int p : ports_) {
       if (!WaitForServing(p, absl::Seconds(30))) return false;
     }
-    return true;
+    auto stub = v1::CoordinatorService::NewStub(Channel(ports_[5]));
+    const absl::Time deadline = absl::Now() + absl::Seconds(30);
+    while (absl::Now() < deadline) {
+      grpc::ClientContext ctx;
+      v1::ListTasksRequest req;
+      v1::ListTasksResponse resp;
+      if (stub->ListTasks(&ctx, req, &resp).ok()) return true;
+      absl::SleepFor(absl::Milliseconds(100));
+    }
+    return false;
   }
   std::string Output() const {
     std::string out;
@@ -154,7 +164,7 @@ TEST(ClosedLoopE2eTest, PutsTheNamedObjectInItsZone) {
   auto sim = v1::SimulatorService::NewStub(Channel(stack.simulator_port()));
   grpc::ClientContext ctx;
   v1::ScorePlacementRequest score_req;
-  score_req.set_session_id("1");
+  score_req.set_session_id("session-1");
   score_req.set_object_id(1);
   v1::ScorePlacementResponse score;
   // The coordinator's robot owns the simulator's first session.

@@ -22,8 +22,8 @@ ABSL_FLAG(int, baud, 1000000, "--arm=dynamixel: bus baud rate");
 ABSL_FLAG(absl::Duration, control_period, absl::Milliseconds(20),
           "--arm=dynamixel: control period (the simulator always steps 0.2 s, 5 Hz)");
 ABSL_FLAG(double, velocity_scale, 0.5, "Scale of the arm's velocity limits (pi rad/s), (0, 1]");
-ABSL_FLAG(double, finger_pad_thickness_m, 0.016,
-          "Each finger pad's thickness inward of its finger frame (the simulated gripper's)");
+ABSL_FLAG(double, finger_pad_thickness_m, 0.008,
+          "Each finger pad's thickness inward of its finger frame (the simulated gripper's: free gap 14-58 mm)");
 
 int main(int argc, char** argv) {
   clasp::BlockTerminationSignals();

@@ -54,8 +54,8 @@ MotionPhase ToMotionPhase(v1::Phase phase) {
     case v1::PHASE_TRANSPORT: return MotionPhase::kTransport;
     case v1::PHASE_PLACE_DESCEND: return MotionPhase::kPlace;
     case v1::PHASE_RELEASE: return MotionPhase::kRelease;
-    case v1::PHASE_RETREAT:
-    case v1::PHASE_SLEEP: return MotionPhase::kRetreat;
+    case v1::PHASE_RETREAT: return MotionPhase::kRetreat;
+    case v1::PHASE_SLEEP: return MotionPhase::kSleep;
     default: return MotionPhase::kApproach;
   }
 }
@@ -303,6 +303,8 @@ RobotStages SimRobotStages(const std::string& name, const std::string& session_i
   stages.reasoner = std::make_shared<GrpcReasoner>(channels.reasoner);
   stages.judger = std::make_shared<GrpcJudger>(channels.judger);
   stages.controller = std::make_shared<GrpcController>(channels.controller, session_id);
+  // The overhead camera sees the zones unoccluded only with the arm back at sleep.
+  stages.view_clear_after = MotionPhase::kSleep;
   return stages;
 }
 

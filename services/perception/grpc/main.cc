@@ -11,9 +11,9 @@ ABSL_FLAG(int, port, 50053, "Port to listen on (0 = any free port)");
 ABSL_FLAG(std::string, backend, "geometric",
           "Default backend: geometric (RGB-D + calibration only) or oracle (simulator ground "
           "truth, for ablations)");
-ABSL_FLAG(std::string, model, "",
-          "Object classifier model file (empty = the model built into the binary's data "
-          "directory, see services/perception/README.md)");
+ABSL_FLAG(std::string, model, CLASP_DEFAULT_PERCEPTION_MODEL,
+          "Object classifier model file (trained by clasp-train-perception); empty = none "
+          "(every object is then 'unknown')");
 ABSL_FLAG(int, max_image_side_px, 2048, "Larger images are rejected with INVALID_ARGUMENT");
 
 int main(int argc, char** argv) {
