@@ -32,7 +32,8 @@ services:
         condition: service_healthy
   perception:
     <<: *service
-    command: ["clasp-perception", "--host=0.0.0.0", "--port=50053"]
+    command: ["clasp-perception", "--host=0.0.0.0", "--port=50053",
+              "--model=/usr/local/share/clasp/model/classifier.yml.gz"]
     healthcheck:
       test: ["CMD", "clasp-health-probe", "--addr=127.0.0.1:50053"]
       interval: 5s

@@ -13,6 +13,7 @@ RUN apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q --
       libopencv-ml406 libode8 libspdlog1.10 libcurl4 libsqlite3-0 \
     && rm -rf /var/lib/apt/lists/*
 COPY --from=build /src/build/bin/ /usr/local/bin/
+COPY --from=build /src/services/perception/model/ /usr/local/share/clasp/model/
 RUN useradd --system --create-home clasp
 USER clasp
 ENTRYPOINT []

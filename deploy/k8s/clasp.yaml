@@ -101,7 +101,7 @@ spec:
       containers:
         - name: perception
           image: clasp:latest
-          command: ["clasp-perception", "--host=0.0.0.0", "--port=50053"]
+          command: ["clasp-perception", "--host=0.0.0.0", "--port=50053", "--model=/usr/local/share/clasp/model/classifier.yml.gz"]
           ports: [{containerPort: 50053, name: grpc}]
           readinessProbe:
             exec: {command: ["clasp-health-probe", "--addr=127.0.0.1:50053"]}

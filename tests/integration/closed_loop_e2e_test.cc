@@ -16,6 +16,7 @@
 #include "grpcpp/grpcpp.h"
 #include "gtest/gtest.h"
 #include "tests/integration/subprocess.h"
+#include "tests/integration/test_channels.h"
 
 namespace clasp {
 namespace {
@@ -23,34 +24,9 @@ namespace {
 using ::clasp::testing::BinaryPath;
 using ::clasp::testing::PickFreePort;
 using ::clasp::testing::Subprocess;
+using ::clasp::testing::TestChannel;
+using ::clasp::testing::WaitForServing;
 using ::testing::HasSubstr;
-
-std::shared_ptr<grpc::Channel> Channel(int port) {
-  grpc::ChannelArguments args;
-  args.SetInt(GRPC_ARG_INITIAL_RECONNECT_BACKOFF_MS, 50);
-  args.SetInt(GRPC_ARG_MIN_RECONNECT_BACKOFF_MS, 50);
-  args.SetInt(GRPC_ARG_MAX_RECONNECT_BACKOFF_MS, 200);
-  args.SetMaxReceiveMessageSize(64 << 20);
-  return grpc::CreateCustomChannel(absl::StrCat("127.0.0.1:", port),
-                                   grpc::InsecureChannelCredentials(), args);
-}
-
-bool WaitForServing(int port, absl::Duration timeout) {
-  const absl::Time deadline = absl::Now() + timeout;
-  while (absl::Now() < deadline) {
-    auto stub = grpc::health::v1::Health::NewStub(Channel(port));
-    grpc::ClientContext ctx;
-    ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::milliseconds(500));
-    grpc::health::v1::HealthCheckRequest req;
-    grpc::health::v1::HealthCheckResponse resp;
-    if (stub->Check(&ctx, req, &resp).ok() &&
-        resp.status() == grpc::health::v1::HealthCheckResponse::SERVING) {
-      return true;
-    }
-    absl::SleepFor(absl::Milliseconds(50));
-  }
-  return false;
-}
 
 // The five services and the coordinator, each its own process.
 class StackProcesses {
@@ -85,9 +61,9 @@ class StackProcesses {
   // Every service SERVING and the coordinator past its start (its robots set up).
   bool AllServing() {
     for (int p : ports_) {
-      if (!WaitForServing(p, absl::Seconds(30))) return false;
+      if (!WaitForServing(p, "", absl::Seconds(30))) return false;
     }
-    auto stub = v1::CoordinatorService::NewStub(Channel(ports_[5]));
+    auto stub = v1::CoordinatorService::NewStub(TestChannel(ports_[5]));
     const absl::Time deadline = absl::Now() + absl::Seconds(30);
     while (absl::Now() < deadline) {
       grpc::ClientContext ctx;
@@ -136,7 +112,7 @@ v1::Task RunToEnd(v1::CoordinatorService::Stub& stub, const v1::SubmitTaskReques
 TEST(ClosedLoopE2eTest, PutsTheNamedObjectInItsZone) {
   StackProcesses stack;
   ASSERT_TRUE(stack.AllServing()) << stack.Output();
-  auto stub = v1::CoordinatorService::NewStub(Channel(stack.coordinator_port()));
+  auto stub = v1::CoordinatorService::NewStub(TestChannel(stack.coordinator_port()));
 
   v1::SubmitTaskRequest req;
   req.set_instruction("put the cuboid in the blocks zone");
@@ -161,7 +137,7 @@ TEST(ClosedLoopE2eTest, PutsTheNamedObjectInItsZone) {
   EXPECT_GE(events.size(), 6u);
 
   // The simulator's ground truth agrees: the cuboid (object 1) is in the blocks zone.
-  auto sim = v1::SimulatorService::NewStub(Channel(stack.simulator_port()));
+  auto sim = v1::SimulatorService::NewStub(TestChannel(stack.simulator_port()));
   grpc::ClientContext ctx;
   v1::ScorePlacementRequest score_req;
   score_req.set_session_id("session-1");
@@ -176,7 +152,7 @@ TEST(ClosedLoopE2eTest, PutsTheNamedObjectInItsZone) {
 TEST(ClosedLoopE2eTest, BadSubmissionsAreRejectedNamingTheField) {
   StackProcesses stack;
   ASSERT_TRUE(stack.AllServing()) << stack.Output();
-  auto stub = v1::CoordinatorService::NewStub(Channel(stack.coordinator_port()));
+  auto stub = v1::CoordinatorService::NewStub(TestChannel(stack.coordinator_port()));
   auto submit = [&](const v1::SubmitTaskRequest& req) {
     grpc::ClientContext ctx;
     v1::SubmitTaskResponse resp;

@@ -23,6 +23,7 @@
 #include "grpcpp/grpcpp.h"
 #include "gtest/gtest.h"
 #include "tests/integration/subprocess.h"
+#include "tests/integration/test_channels.h"
 
 namespace clasp {
 namespace {
@@ -30,41 +31,13 @@ namespace {
 using ::clasp::testing::BinaryPath;
 using ::clasp::testing::PickFreePort;
 using ::clasp::testing::Subprocess;
+using ::clasp::testing::TestChannel;
+using ::clasp::testing::WaitForServing;
 using ::testing::Contains;
 using ::testing::HasSubstr;
 
 std::chrono::system_clock::time_point In(absl::Duration d) {
   return std::chrono::system_clock::now() + absl::ToChronoMilliseconds(d);
-}
-
-// A channel that retries connecting quickly: the server may still be starting.
-std::shared_ptr<grpc::Channel> Channel(int port) {
-  grpc::ChannelArguments args;
-  args.SetInt(GRPC_ARG_INITIAL_RECONNECT_BACKOFF_MS, 50);
-  args.SetInt(GRPC_ARG_MIN_RECONNECT_BACKOFF_MS, 50);
-  args.SetInt(GRPC_ARG_MAX_RECONNECT_BACKOFF_MS, 200);
-  return grpc::CreateCustomChannel(absl::StrCat("127.0.0.1:", port),
-                                   grpc::InsecureChannelCredentials(), args);
-}
-
-// Polls the health service until SERVING or the timeout.
-// A fresh channel per attempt: a channel that saw "connection refused" backs off for seconds.
-bool WaitForServing(int port, const std::string& service, absl::Duration timeout) {
-  const absl::Time deadline = absl::Now() + timeout;
-  while (absl::Now() < deadline) {
-    auto stub = grpc::health::v1::Health::NewStub(Channel(port));
-    grpc::ClientContext ctx;
-    ctx.set_deadline(In(absl::Milliseconds(500)));
-    grpc::health::v1::HealthCheckRequest req;
-    req.set_service(service);
-    grpc::health::v1::HealthCheckResponse resp;
-    if (stub->Check(&ctx, req, &resp).ok() &&
-        resp.status() == grpc::health::v1::HealthCheckResponse::SERVING) {
-      return true;
-    }
-    absl::SleepFor(absl::Milliseconds(50));
-  }
-  return false;
 }
 
 std::vector<std::string> ReflectedServices(const std::shared_ptr<grpc::Channel>& channel) {
@@ -141,7 +114,7 @@ TEST_P(ServiceBinaryTest, ServesHealthReflectionAnRpcAndStopsCleanly) {
   ASSERT_GT(port, 0);
   Subprocess proc({BinaryPath(c.binary), absl::StrCat("--port=", port)});
   ASSERT_TRUE(proc.started());
-  auto channel = Channel(port);
+  auto channel = TestChannel(port);
 
   ASSERT_TRUE(WaitForServing(port, c.service, absl::Seconds(20))) << proc.Output();
   EXPECT_TRUE(WaitForServing(port, "", absl::Seconds(1)));
@@ -174,7 +147,7 @@ INSTANTIATE_TEST_SUITE_P(AllServices, ServiceBinaryTest, ::testing::ValuesIn(Cas
 TEST(StackBinaryTest, HostsAllSixServices) {
   const int port = PickFreePort();
   Subprocess proc({BinaryPath("clasp-stack"), absl::StrCat("--port=", port)});
-  auto channel = Channel(port);
+  auto channel = TestChannel(port);
   for (const ServiceCase& c : Cases()) {
     EXPECT_TRUE(WaitForServing(port, c.service, absl::Seconds(20))) << c.service;
   }
@@ -198,7 +171,7 @@ TEST(BadCommandLineTest, UnknownFlagFailsFastWithOneLineError) {
 TEST(BadCommandLineTest, PortInUseFailsWithClearError) {
   const int port = PickFreePort();
   Subprocess first({BinaryPath("clasp-reasoner"), absl::StrCat("--port=", port)});
-  auto channel = Channel(port);
+  auto channel = TestChannel(port);
   ASSERT_TRUE(WaitForServing(port, "", absl::Seconds(20))) << first.Output();
   Subprocess second({BinaryPath("clasp-reasoner"), absl::StrCat("--port=", port)});
   const std::optional<int> code = second.Wait(absl::Seconds(10));
@@ -218,7 +191,7 @@ TEST(BadCommandLineTest, UnreadableFlagFileFails) {
 TEST(HealthProbeTest, ReportsServingAndListsServices) {
   const int port = PickFreePort();
   Subprocess server({BinaryPath("clasp-judger"), absl::StrCat("--port=", port)});
-  auto channel = Channel(port);
+  auto channel = TestChannel(port);
   ASSERT_TRUE(WaitForServing(port, "", absl::Seconds(20)));
   Subprocess probe({BinaryPath("clasp-health-probe"), absl::StrCat("--addr=127.0.0.1:", port),
                     "--list_services"});
