@@ -3,3 +3,5 @@ clasp_test(simulator_grasp_test SOURCES grasp_test.cc LIBS clasp_simulator_core 
 clasp_test(simulator_world_test SOURCES world_test.cc LIBS clasp_simulator_core TIMEOUT 120)
 clasp_test(simulator_session_test SOURCES session_test.cc LIBS clasp_simulator_core TIMEOUT 60)
 clasp_test(simulator_render_test SOURCES render_test.cc LIBS clasp_simulator_view TIMEOUT 60)
+clasp_test(simulator_service_test SOURCES simulator_service_test.cc LIBS clasp_simulator_grpc
+  TIMEOUT 120)
