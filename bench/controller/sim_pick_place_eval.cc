@@ -37,7 +37,10 @@ int main(int argc, char** argv) {
   std::shared_ptr<grpc::Channel> self;
   controller::ControllerServiceOptions options;
   options.executor.pacing = controller::ExecutorOptions::Pacing::kBackend;
+  options.executor.empty_grasp_margin_m = controller::kSimEmptyGraspMargin_m;
   options.planner.finger_pad_thickness_m = 0.008;
+  options.planner.envelope.min_fingertip_height_m = controller::kSimMinFingertipHeight_m;
+  options.pix2base.min_fingertip_height_m = controller::kSimMinFingertipHeight_m;
   controller::ControllerServiceImpl controller(
       [&self](const std::string& session) -> absl::StatusOr<std::unique_ptr<controller::Arm>> {
         auto arm = std::make_unique<controller::SimArm>(self, session);
@@ -119,6 +122,11 @@ int main(int argc, char** argv) {
       auto reader = ctl_stub->ExecuteGrasp(&ectx, req);
       v1::ExecuteGraspEvent e;
       while (reader->Read(&e)) {
+        if (std::getenv("CLASP_EVAL_VERBOSE") != nullptr) {
+          std::printf("    %s %s opening %.4f grasped %d z %.4f %s\n", v1::Phase_Name(e.phase()).c_str(),
+                      v1::PhaseStatus_Name(e.status()).c_str(), e.jaw_opening_m(),
+                      e.object_grasped(), e.grasp_point_base_m().z(), e.message().c_str());
+        }
       }
       const grpc::Status es = reader->Finish();
       grpc::ClientContext sctx;

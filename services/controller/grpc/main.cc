@@ -22,6 +22,9 @@ ABSL_FLAG(int, baud, 1000000, "--arm=dynamixel: bus baud rate");
 ABSL_FLAG(absl::Duration, control_period, absl::Milliseconds(20),
           "--arm=dynamixel: control period (the simulator always steps 0.2 s, 5 Hz)");
 ABSL_FLAG(double, velocity_scale, 0.5, "Scale of the arm's velocity limits (pi rad/s), (0, 1]");
+ABSL_FLAG(double, min_fingertip_height_m, -1.0,
+          "Lowest fingertip height above the table, metres (default: 0.003 for --arm=sim, whose "
+          "soft pads can touch the table; 0.01 for the real arm)");
 ABSL_FLAG(double, finger_pad_thickness_m, 0.008,
           "Each finger pad's thickness inward of its finger frame (the simulated gripper's: free gap 14-58 mm)");
 
@@ -43,10 +46,21 @@ int main(int argc, char** argv) {
   }
   options.planner.envelope.velocity_scale = scale;
 
+  // The fingertip floor: flat objects (scissors, 2 mm grasp) need the sim's low floor.
+  double floor_m = absl::GetFlag(FLAGS_min_fingertip_height_m);
+  if (floor_m < 0.0) floor_m = backend == "sim" ? kSimMinFingertipHeight_m : 0.01;
+  if (!(floor_m > 0.0 && floor_m < 0.1)) {
+    std::fprintf(stderr, "error: --min_fingertip_height_m must be in (0, 0.1), got %g\n", floor_m);
+    return 1;
+  }
+  options.planner.envelope.min_fingertip_height_m = floor_m;
+  options.pix2base.min_fingertip_height_m = floor_m;
+
   ArmFactory factory;
   if (backend == "sim") {
     auto channel = clasp::MakeChannel(absl::GetFlag(FLAGS_sim));
     options.executor.pacing = ExecutorOptions::Pacing::kBackend;
+    options.executor.empty_grasp_margin_m = kSimEmptyGraspMargin_m;
     options.planner.control_period = absl::Milliseconds(200);
     factory = [channel](const std::string& session) -> absl::StatusOr<std::unique_ptr<Arm>> {
       if (session.empty()) {

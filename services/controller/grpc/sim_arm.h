@@ -13,6 +13,14 @@
 
 namespace clasp::controller {
 
+// Lowest fingertip height used with simulated arms: the simulated pads are soft and may
+// touch the table, and flat objects (the scissors' grasp is 2 mm up) need it.
+inline constexpr double kSimMinFingertipHeight_m = 0.003;
+// A CLOSE ending this near fully closed grasped nothing. The simulated fingers stop exactly
+// at their travel limit, so 1 mm tells a 16 mm scissors grip from an empty close (the
+// executor's 3 mm default suits real servos' backlash).
+inline constexpr double kSimEmptyGraspMargin_m = 0.001;
+
 class SimArm final : public Arm {
  public:
   // `channel` reaches a SimulatorService; `session_id` names an existing session.
