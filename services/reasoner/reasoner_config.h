@@ -18,7 +18,7 @@ struct GripperConfig {
   // The simulated pads' free gap is 14-58 mm (services/simulator/PHYSICS.md); the
   // controller's planner accepts up to 54 mm with its clearance.
   double min_object_width_m = 0.016;     // narrowest object the closed pads still squeeze
-  double max_object_width_m = 0.050;     // widest object the open pads clear
+  double max_object_width_m = 0.054;     // widest object the open pads clear
   double finger_thickness_m = 0.012;     // pad + finger extent along the closing axis
   double finger_width_m = 0.018;         // pad extent across the closing axis
   double opening_margin_m = 0.008;       // extra opening beyond the object width before closing

@@ -1,6 +1,7 @@
 #include "services/simulator/world.h"
 
 #include <ode/ode.h>
+#include <ode/threading_impl.h>
 
 #include <algorithm>
 #include <cmath>
@@ -226,6 +227,9 @@ class Sim {
   void BuildArm();
 
   dWorldID world_ = nullptr;
+  // Each world steps with its own (single-threaded) threading implementation: ODE's default
+  // one is a process-wide object, and two worlds stepped on two threads corrupt it.
+  dThreadingImplementationID threading_ = nullptr;
   dSpaceID space_ = nullptr;
   dJointGroupID contacts_ = nullptr;
   std::deque<GeomInfo> infos_;
@@ -249,6 +253,9 @@ class Sim {
 Sim::Sim() {
   EnsureOdeThreadData();
   world_ = dWorldCreate();
+  threading_ = dThreadingAllocateSelfThreadedImplementation();
+  dWorldSetStepThreadingImplementation(world_, dThreadingImplementationGetFunctions(threading_),
+                                       threading_);
   space_ = dSimpleSpaceCreate(nullptr);
   contacts_ = dJointGroupCreate(0);
   dWorldSetGravity(world_, 0, 0, -kGravity);
@@ -286,7 +293,9 @@ Sim::~Sim() {
   dJointGroupDestroy(contacts_);
   dSpaceDestroy(space_);  // destroys the geoms too
   for (ConvexData& d : convex_) dGeomTriMeshDataDestroy(d.data);
+  dWorldSetStepThreadingImplementation(world_, nullptr, nullptr);
   dWorldDestroy(world_);
+  dThreadingFreeImplementation(threading_);
 }
 
 dGeomID Sim::MakeGeom(const PartSpec& part) {
