@@ -14,4 +14,13 @@ double ImageGrasp::angle_rad() const {
   return a;
 }
 
+const char* VerdictName(Verdict v) {
+  switch (v) {
+    case Verdict::kSuccess: return "SUCCESS";
+    case Verdict::kAdjustmentNeeded: return "ADJUSTMENT_NEEDED";
+    case Verdict::kObjectRemoved: return "OBJECT_REMOVED";
+    default: return "UNSPECIFIED";
+  }
+}
+
 }  // namespace clasp

@@ -43,6 +43,9 @@ struct GraspDecision {
 // The judger's discrete state S (paper, Eq. for the evaluator).
 enum class Verdict { kUnspecified = 0, kSuccess = 1, kAdjustmentNeeded = 2, kObjectRemoved = 3 };
 
+// "SUCCESS", "ADJUSTMENT_NEEDED", "OBJECT_REMOVED"; "UNSPECIFIED".
+const char* VerdictName(Verdict v);
+
 // A bounded correction for the next grasp, in the image of the "before" scene and in metres.
 struct GraspCorrection {
   Eigen::Vector2d shift_px = Eigen::Vector2d::Zero();

@@ -54,19 +54,6 @@ EventStage EventStageFromName(const std::string& name) {
   return EventStage::kUnspecified;
 }
 
-const char* VerdictName(Verdict verdict) {
-  switch (verdict) {
-    case Verdict::kSuccess:
-      return "SUCCESS";
-    case Verdict::kAdjustmentNeeded:
-      return "ADJUSTMENT_NEEDED";
-    case Verdict::kObjectRemoved:
-      return "OBJECT_REMOVED";
-    default:
-      return "UNSPECIFIED";
-  }
-}
-
 std::string TaskEventToJson(const TaskEvent& e) {
   nlohmann::json j;
   j["sequence"] = e.sequence;

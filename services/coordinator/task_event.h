@@ -58,8 +58,6 @@ class EventSink {
   virtual void Emit(TaskEvent event) = 0;
 };
 
-const char* VerdictName(Verdict verdict);
-
 // JSON round trip (times as Unix microseconds) for persistence. INVALID_ARGUMENT for text that
 // is not an event object.
 std::string TaskEventToJson(const TaskEvent& event);

@@ -129,20 +129,6 @@ cv::Mat ZoneMask(const Scene& s, const Zone& z) {
 
 }  // namespace
 
-const char* VerdictName(Verdict v) {
-  switch (v) {
-    case Verdict::kSuccess:
-      return "SUCCESS";
-    case Verdict::kAdjustmentNeeded:
-      return "ADJUSTMENT_NEEDED";
-    case Verdict::kObjectRemoved:
-      return "OBJECT_REMOVED";
-    case Verdict::kUnspecified:
-      break;
-  }
-  return "UNSPECIFIED";
-}
-
 int MatchTarget(const Scene& before, const ObjectInstance& target, const Scene& after,
                 double max_cost, double* cost_out) {
   // Greedy one-to-one assignment over all before x after pairs, cheapest first.

@@ -71,6 +71,4 @@ absl::StatusOr<Judgement> Judge(const JudgeInput& input, const JudgerConfig& con
 int MatchTarget(const Scene& before, const ObjectInstance& target, const Scene& after,
                 double max_cost, double* cost);
 
-const char* VerdictName(Verdict v);
-
 }  // namespace clasp::judger

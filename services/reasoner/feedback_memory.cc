@@ -7,20 +7,6 @@
 namespace clasp::reasoner {
 namespace {
 
-const char* VerdictName(Verdict v) {
-  switch (v) {
-    case Verdict::kSuccess:
-      return "SUCCESS";
-    case Verdict::kAdjustmentNeeded:
-      return "ADJUSTMENT_NEEDED";
-    case Verdict::kObjectRemoved:
-      return "OBJECT_REMOVED";
-    case Verdict::kUnspecified:
-      break;
-  }
-  return "UNSPECIFIED";
-}
-
 Eigen::Vector2d MapPoint(const Eigen::Vector2d& p, const FailedAttempt& a, const TargetView& view,
                          double sign) {
   const Eigen::Vector2d q_m = a.frame.ToFrame(p) * a.metres_per_px;
