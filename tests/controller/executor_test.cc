@@ -7,6 +7,7 @@
 #include "gtest/gtest.h"
 #include "services/common/robot/kinematics.h"
 #include "services/controller/motion_controller.h"
+#include "tests/controller/planner_fixtures.h"
 #include "tests/controller/fake_arm.h"
 #include "tests/status_matchers.h"
 
@@ -20,26 +21,9 @@ using robot::JointVector;
 using ::testing::ElementsAre;
 using ::testing::HasSubstr;
 
-std::vector<Zone> TestZones() {
-  return {Zone{Category::kToys, "toys", {0.10, 0.32}, {0.12, 0.12}, 0.0},
-          Zone{Category::kTools, "tools", {0.28, 0.26}, {0.10, 0.16}, 0.5}};
-}
-
-PlannerConfig TestConfig(absl::Duration period) {
-  PlannerConfig config;
-  config.control_period = period;
-  config.zones = TestZones();
-  return config;
-}
-
-GraspPlaceCommand TestCommand() {
-  GraspPlaceCommand cmd;
-  cmd.p_BG = {0.32, -0.05, 0.03};
-  cmd.yaw_rad = 0.6;
-  cmd.width_m = 0.04;
-  cmd.zone = "toys";
-  return cmd;
-}
+using ::clasp::controller::testing::TestCommand;
+using ::clasp::controller::testing::TestConfig;
+using ::clasp::controller::testing::TestZones;
 
 FakeArm::Options ArmOptions(absl::Duration period) {
   FakeArm::Options o;

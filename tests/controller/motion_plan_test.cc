@@ -7,6 +7,7 @@
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "services/common/robot/kinematics.h"
+#include "tests/controller/planner_fixtures.h"
 #include "tests/status_matchers.h"
 
 namespace clasp::controller {
@@ -20,28 +21,9 @@ using ::testing::HasSubstr;
 
 constexpr double kPi = std::numbers::pi;
 
-std::vector<Zone> TestZones() {
-  Zone toys{Category::kToys, "toys", {0.10, 0.32}, {0.12, 0.12}, 0.0};
-  Zone blocks{Category::kBlocks, "blocks", {0.10, -0.32}, {0.12, 0.12}, 0.0};
-  Zone tools{Category::kTools, "tools", {0.28, 0.26}, {0.10, 0.16}, 0.5};
-  return {toys, blocks, tools};
-}
-
-PlannerConfig TestConfig(absl::Duration period = absl::Milliseconds(200)) {
-  PlannerConfig config;
-  config.control_period = period;
-  config.zones = TestZones();
-  return config;
-}
-
-GraspPlaceCommand TestCommand() {
-  GraspPlaceCommand cmd;
-  cmd.p_BG = {0.32, -0.05, 0.03};
-  cmd.yaw_rad = 0.6;
-  cmd.width_m = 0.04;
-  cmd.zone = "toys";
-  return cmd;
-}
+using ::clasp::controller::testing::TestCommand;
+using ::clasp::controller::testing::TestConfig;
+using ::clasp::controller::testing::TestZones;
 
 std::vector<PhaseKind> Kinds(const std::vector<Phase>& phases) {
   std::vector<PhaseKind> kinds;
