@@ -243,6 +243,37 @@ cv::Mat ForegroundMask(const cv::Mat& rgb, const FrameGeometry& g,
         arm_pixels += a[u] != 0;
       }
     }
+    // Thin parts: grow the foreground into connected pixels above min_attached_height_m.
+    const float thin = static_cast<float>(options.min_attached_height_m);
+    if (thin < lo) {
+      const int rows = fg.rows, cols = fg.cols;
+      std::vector<int> queue;
+      std::uint8_t* fp = fg.ptr<std::uint8_t>(0);
+      const float* hp = g.height_m.ptr<float>(0);
+      auto thin_part = [&](int q) { return fp[q] == 0 && hp[q] > thin && hp[q] <= lo; };
+      for (int v = 0; v < rows; ++v) {
+        for (int u = 0; u < cols; ++u) {
+          const int p = v * cols + u;
+          if (!fp[p]) continue;
+          if ((u > 0 && thin_part(p - 1)) || (u + 1 < cols && thin_part(p + 1)) ||
+              (v > 0 && thin_part(p - cols)) || (v + 1 < rows && thin_part(p + cols))) {
+            queue.push_back(p);
+          }
+        }
+      }
+      for (size_t head = 0; head < queue.size(); ++head) {
+        const int p = queue[head];
+        const int u = p % cols, v = p / cols;
+        const int nb[4] = {u > 0 ? p - 1 : -1, u + 1 < cols ? p + 1 : -1, v > 0 ? p - cols : -1,
+                           v + 1 < rows ? p + cols : -1};
+        for (int q : nb) {
+          if (q >= 0 && thin_part(q)) {
+            fp[q] = 255;
+            queue.push_back(q);
+          }
+        }
+      }
+    }
     if (arm_pixels > 0) {
       cv::dilate(arm, arm, cv::Mat(), cv::Point(-1, -1), 2);
       cv::Mat labels;
@@ -518,6 +549,54 @@ cv::Mat LabelInstances(const cv::Mat& rgb, const cv::Mat& foreground, const Fram
   }
   *num_labels = count;
   return labels;
+}
+
+cv::Mat ArmBaseRegion(const CameraModel& camera, const SegmentationOptions& options) {
+  const PinholeIntrinsics& k = camera.intrinsics;
+  cv::Mat region = cv::Mat::zeros(k.height_px, k.width_px, CV_8UC1);
+  const double w = options.arm_base_half_width_m;
+  if (!(w > 0.0)) return region;
+  const Eigen::Isometry3d X_CB = camera.X_BC.inverse();
+  std::vector<cv::Point> corners;
+  for (double x : {-w, w}) {
+    for (double y : {-w, w}) {
+      for (double z : {0.0, options.arm_base_height_m}) {
+        const auto uv = ProjectToPixel(k, X_CB * Eigen::Vector3d(x, y, z));
+        if (!uv) return region;
+        // Clamped far outside the image so that the hull stays a valid polygon.
+        const double lim = 4.0 * std::max(k.width_px, k.height_px);
+        corners.emplace_back(cvRound(std::clamp(uv->x() - 0.5, -lim, lim)),
+                             cvRound(std::clamp(uv->y() - 0.5, -lim, lim)));
+      }
+    }
+  }
+  std::vector<cv::Point> hull;
+  cv::convexHull(corners, hull);
+  cv::fillConvexPoly(region, hull, cv::Scalar(255));
+  cv::polylines(region, std::vector<std::vector<cv::Point>>{hull}, true, cv::Scalar(255), 3);
+  return region;
+}
+
+void DropLabelsInRegion(const cv::Mat& region, cv::Mat* labels, int* num_labels) {
+  const cv::Rect box = cv::boundingRect(region);
+  if (box.area() == 0 || *num_labels == 0) return;
+  std::vector<int> new_id(*num_labels + 1, 1);
+  new_id[0] = 0;
+  for (int v = box.y; v < box.y + box.height; ++v) {
+    const std::uint8_t* r = region.ptr<std::uint8_t>(v);
+    const int* l = labels->ptr<int>(v);
+    for (int u = box.x; u < box.x + box.width; ++u) {
+      if (r[u] && l[u] > 0) new_id[l[u]] = 0;
+    }
+  }
+  int next = 0;
+  for (int i = 1; i <= *num_labels; ++i) new_id[i] = new_id[i] ? ++next : 0;
+  if (next == *num_labels) return;
+  for (int v = 0; v < labels->rows; ++v) {
+    int* l = labels->ptr<int>(v);
+    for (int u = 0; u < labels->cols; ++u) l[u] = new_id[l[u]];
+  }
+  *num_labels = next;
 }
 
 absl::StatusOr<ObjectInstance> DescribeInstance(const cv::Mat& mask_in, const cv::Mat& rgb,

@@ -70,7 +70,11 @@ struct TableColourModel {
 };
 
 struct SegmentationOptions {
-  double min_object_height_m = 0.004;  // lower: table or zone marking (flat, ~3 mm)
+  double min_object_height_m = 0.004;  // lower: table or zone marking (flat, 1-3 mm)
+  // Pixels between this and min_object_height_m are foreground only when connected to a
+  // taller part: thin parts of an object (a spatula's 3 mm blade, the low edges of a prism)
+  // join it, while a free-standing zone marking (1 mm) does not.
+  double min_attached_height_m = 0.002;
   double max_object_height_m = 0.30;   // higher: the arm; components touching it are dropped
   // Neighbour height step that separates two instances. Differently coloured segments that
   // meet without such a step along most of their boundary are merged (one multi-coloured
@@ -89,6 +93,11 @@ struct SegmentationOptions {
   int max_dominant_colours = 3;
   // Height assumed for RGB-only projection onto the table (metres above z = 0).
   double rgb_only_projection_height_m = 0.0;
+  // The arm's base column, centred on the origin of B (the robot's base frame): instances
+  // that reach into its image region are the arm (a folded arm stays below
+  // max_object_height_m), with or without depth. Half-width 0 disables the rule.
+  double arm_base_half_width_m = 0.06;
+  double arm_base_height_m = 0.072;
 };
 
 // Per-pixel inputs shared by segmentation and description.
@@ -126,6 +135,15 @@ absl::StatusOr<ObjectInstance> DescribeInstance(const cv::Mat& mask, const cv::M
                                                 const FrameGeometry& geometry,
                                                 const SegmentationOptions& options, int id,
                                                 const cv::Rect& box_hint = cv::Rect());
+
+// The image region (CV_8UC1, 255 inside) of the arm's base column (SegmentationOptions
+// arm_base_*) as seen by `camera`: the convex hull of the projected corners of its box, one
+// pixel wider. All zeros when the rule is disabled or the base is behind the camera.
+cv::Mat ArmBaseRegion(const CameraModel& camera, const SegmentationOptions& options);
+
+// Sets to 0 every label 1..num_labels of `labels` (CV_32SC1) that has a pixel inside
+// `region` (CV_8UC1) and renumbers the rest consecutively; updates *num_labels.
+void DropLabelsInRegion(const cv::Mat& region, cv::Mat* labels, int* num_labels);
 
 // The metric size of one pixel (metres) at the table's distance along the optical axis.
 double PixelSizeAtTable(const FrameGeometry& geometry);

@@ -176,7 +176,9 @@ absl::StatusOr<PerceptionResult> Perceiver::PerceiveWithState(
       const cv::Mat fg =
           ForegroundMask(rgb, g, seg, options.exclusion_mask, &state->colour_model, options.zones);
       int n = 0;
-      const cv::Mat labels = LabelInstances(rgb, fg, g, seg, &n);
+      cv::Mat labels = LabelInstances(rgb, fg, g, seg, &n);
+      // The arm's base column is at the origin of B only when the extrinsics are known.
+      if (options.extrinsics_known) DropLabelsInRegion(ArmBaseRegion(g.camera, seg), &labels, &n);
       for (auto& [id, mask, box] : MasksFromLabels(labels, 1, n, 1)) {
         ASSIGN_OR_RETURN(ObjectInstance o, DescribeInstance(mask, rgb, g, seg, id, box));
         if (classifier_.trained()) {
