@@ -6,9 +6,13 @@
 //   clasp sim-state [SESSION] --addr=SIMULATOR     ground truth of a simulated robot's world
 //
 // --json prints one JSON object per line (events, tasks) for scripts. `run` exits 0 only if
-// the task succeeded.
+// the task succeeded. `run ... --artifacts DIR` and `get ID --artifacts DIR` write the task's
+// annotated before/after images and its episode summary into DIR/ID/.
 
+#include <chrono>
 #include <cstdio>
+#include <filesystem>
+#include <fstream>
 #include <string>
 #include <vector>
 
@@ -37,6 +41,8 @@ ABSL_FLAG(std::string, key, "", "Idempotency key: resubmitting with it returns t
 ABSL_FLAG(std::string, client_id, "clasp-cli", "Client id (per-client queue limits)");
 ABSL_FLAG(absl::Duration, deadline, absl::ZeroDuration(), "Task deadline (0 = server default)");
 ABSL_FLAG(std::string, state, "", "list: only tasks in this state (QUEUED, RUNNING, ...)");
+ABSL_FLAG(std::string, artifacts, "",
+          "run, get: write the task's annotated images and episode summary into DIR/TASK_ID/");
 
 namespace {
 
@@ -137,11 +143,60 @@ int Follow(CoordinatorService::Stub& stub, grpc::ClientReader<clasp::v1::TaskEve
   return t.state() == clasp::v1::TASK_STATE_SUCCEEDED ? 0 : 1;
 }
 
+// Fetches the task's artifacts and writes them into dir/task_id/. Returns 0, or 2 on error.
+int SaveArtifacts(CoordinatorService::Stub& stub, const std::string& task_id,
+                  const std::string& dir) {
+  grpc::ClientContext ctx;
+  ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(60));
+  clasp::v1::GetTaskArtifactsRequest req;
+  req.set_task_id(task_id);
+  clasp::v1::TaskArtifacts resp;
+  if (grpc::Status s = stub.GetTaskArtifacts(&ctx, req, &resp); !s.ok()) return Fail(s);
+  namespace fs = std::filesystem;
+  const fs::path out_dir = fs::path(dir) / task_id;
+  std::error_code ec;
+  fs::create_directories(out_dir, ec);
+  if (ec) {
+    std::fprintf(stderr, "error: --artifacts: cannot create %s: %s\n", out_dir.c_str(),
+                 ec.message().c_str());
+    return 2;
+  }
+  int images = 0;
+  int64_t bytes = 0;
+  for (const clasp::v1::Artifact& a : resp.artifacts()) {
+    // Names come from the server: keep them inside out_dir.
+    if (a.name().empty() || a.name().find('/') != std::string::npos || a.name()[0] == '.') {
+      std::fprintf(stderr, "error: --artifacts: refusing artifact name '%s'\n", a.name().c_str());
+      return 2;
+    }
+    std::ofstream f(out_dir / a.name(), std::ios::binary | std::ios::trunc);
+    f.write(a.content().data(), static_cast<std::streamsize>(a.content().size()));
+    if (!f) {
+      std::fprintf(stderr, "error: --artifacts: cannot write %s\n",
+                   (out_dir / a.name()).c_str());
+      return 2;
+    }
+    images += a.media_type() == "image/png";
+    bytes += static_cast<int64_t>(a.content().size());
+  }
+  if (absl::GetFlag(FLAGS_json)) {
+    std::printf("{\"artifacts_dir\":\"%s\",\"files\":%d,\"images\":%d,\"bytes\":%ld}\n",
+                out_dir.c_str(), resp.artifacts_size(), images, static_cast<long>(bytes));
+  } else {
+    std::printf("artifacts: %d file(s), %d annotated image(s) from %d attempt(s), %.1f KiB in %s "
+                "(summary.md)\n",
+                resp.artifacts_size(), images, resp.attempts_kept(), bytes / 1024.0,
+                out_dir.c_str());
+  }
+  return 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   absl::SetProgramUsageMessage(
-      "clasp run|submit INSTRUCTION [--seed N] | watch ID | get ID | list | cancel ID");
+      "clasp run|submit INSTRUCTION [--seed N] [--artifacts DIR] | watch ID | "
+      "get ID [--artifacts DIR] | list | cancel ID");
   std::vector<char*> args = absl::ParseCommandLine(argc, argv);
   if (args.size() < 2) {
     std::fprintf(stderr, "usage: clasp run|submit|watch|get|list|cancel ... (--help)\n");
@@ -149,8 +204,12 @@ int main(int argc, char** argv) {
   }
   const std::string command = args[1];
   const std::string arg = args.size() > 2 ? args[2] : "";
-  auto stub = CoordinatorService::NewStub(
-      grpc::CreateChannel(absl::GetFlag(FLAGS_addr), grpc::InsecureChannelCredentials()));
+  // Artifacts of a long sort-the-table task exceed gRPC's default 4 MiB message limit.
+  grpc::ChannelArguments channel_args;
+  channel_args.SetMaxReceiveMessageSize(64 << 20);
+  auto stub = CoordinatorService::NewStub(grpc::CreateCustomChannel(
+      absl::GetFlag(FLAGS_addr), grpc::InsecureChannelCredentials(), channel_args));
+  const std::string artifacts_dir = absl::GetFlag(FLAGS_artifacts);
 
   if (command == "run" || command == "submit") {
     if (arg.empty()) {
@@ -167,7 +226,11 @@ int main(int argc, char** argv) {
     }
     std::string task_id;
     auto reader = stub->RunTask(&ctx, req);
-    return Follow(*stub, reader.get(), &task_id);
+    const int code = Follow(*stub, reader.get(), &task_id);
+    if (!artifacts_dir.empty() && !task_id.empty()) {
+      if (const int saved = SaveArtifacts(*stub, task_id, artifacts_dir); saved != 0) return saved;
+    }
+    return code;
   }
   if (command == "watch") {
     grpc::ClientContext ctx;
@@ -192,6 +255,9 @@ int main(int argc, char** argv) {
     }
     if (!s.ok()) return Fail(s);
     PrintTask(t);
+    if (command == "get" && !artifacts_dir.empty()) {
+      return SaveArtifacts(*stub, t.task_id(), artifacts_dir);
+    }
     return 0;
   }
   if (command == "list") {

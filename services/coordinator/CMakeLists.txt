@@ -1,9 +1,10 @@
 # coordinator service: the pure library lives here; the gRPC adapter and main in grpc/.
 
-# Pure core: Algorithm 1 over abstract stages, policies, task manager, SQLite durability.
+# Pure core: Algorithm 1 over abstract stages, policies, task manager, SQLite durability,
+# episode artifacts (kept frames, annotated images, summaries).
 clasp_library(clasp_coordinator_core
   SOURCES cancel.cc worker_pool.cc stages.cc task_event.cc instruction.cc closed_loop.cc
-          task_store.cc task_manager.cc
+          task_store.cc task_manager.cc artifacts.cc
   LIBS clasp_common absl::status absl::statusor absl::strings absl::str_format absl::time
        nlohmann_json::nlohmann_json SQLite::SQLite3 Threads::Threads ${OpenCV_LIBS})
 

@@ -168,6 +168,12 @@ class Runner {
                                   const std::set<int>& exclude, AttemptRecord& rec,
                                   std::shared_ptr<Speculation>* next_out, bool* recorded);
 
+  // Hands the attempt's frames and decisions to options_.artifacts (when set).
+  void RecordBefore(int obj, int attempt, const Detection& p, const GraspDecision& g,
+                    const AttemptRecord& rec, const Zone* zone) const;
+  void RecordAfter(int obj, int attempt, const Frame& frame_q, const PerceptionResult& q, int q_id,
+                   bool placed, double opening_m, const Judgement* judgement) const;
+
   std::shared_ptr<Speculation> StartSpeculation(const Detection& before, const GraspDecision& g,
                                                 double opening_m, std::set<int> exclude, int obj,
                                                 int attempt);
@@ -421,6 +427,48 @@ void Runner::DrainSpeculation() {
   }
 }
 
+void Runner::RecordBefore(int obj, int attempt, const Detection& p, const GraspDecision& g,
+                          const AttemptRecord& rec, const Zone* zone) const {
+  if (options_.artifacts == nullptr) return;
+  AttemptBefore b;
+  b.task_id = options_.task_id;
+  b.object_index = obj;
+  b.attempt = attempt;
+  b.instruction = instruction_;
+  b.image_id = p.frame.image_id;
+  b.rgb = p.frame.rgb;  // shares the pixels; frames are never written after capture
+  if (const ObjectInstance* o = FindObject(p.perception.scene, p.target_id)) b.target_mask = o->mask;
+  b.target_id = p.target_id;
+  b.target_class = g.target_class != ObjectClass::kUnknown ? g.target_class : p.label;
+  b.decision = g;
+  b.zone = zone ? zone->name : "";
+  b.reason_only = rec.reason_only;
+  b.memory_size = rec.memory_size;
+  options_.artifacts->RecordBefore(std::move(b));
+}
+
+void Runner::RecordAfter(int obj, int attempt, const Frame& frame_q, const PerceptionResult& q,
+                         int q_id, bool placed, double opening_m,
+                         const Judgement* judgement) const {
+  if (options_.artifacts == nullptr) return;
+  AttemptAfter a;
+  a.task_id = options_.task_id;
+  a.object_index = obj;
+  a.attempt = attempt;
+  a.image_id = frame_q.image_id;
+  a.rgb = frame_q.rgb;
+  if (const ObjectInstance* o = FindObject(q.scene, q_id)) a.target_mask = o->mask;
+  a.final_finger_opening_m = opening_m;
+  a.target_seen = q_id != 0;
+  a.placement_ok = placed;
+  if (judgement != nullptr) {
+    a.judged = true;
+    a.verdict = judgement->verdict;
+    a.rationale = judgement->rationale;
+  }
+  options_.artifacts->RecordAfter(std::move(a));
+}
+
 absl::StatusOr<Step> Runner::RunAttempt(int obj, int attempt, AttemptState& s,
                                         const std::set<int>& exclude, AttemptRecord& rec,
                                         std::shared_ptr<Speculation>* next_out, bool* recorded) {
@@ -465,6 +513,7 @@ absl::StatusOr<Step> Runner::RunAttempt(int obj, int attempt, AttemptState& s,
     if (!t) e.code = absl::StatusCode::kNotFound;
     Emit(std::move(e));
   }
+  RecordBefore(obj, attempt, *s.p, g, rec, t);
   if (t == nullptr) return Step::kContinue;
   const Zone zone = *t;
   rec.zone = zone.name;
@@ -559,6 +608,9 @@ absl::StatusOr<Step> Runner::RunAttempt(int obj, int attempt, AttemptState& s,
     e.decision = q_id == 0 ? "target not seen" : (placed ? "placed" : "not placed");
     Emit(std::move(e));
   }
+  if (q_id == 0 || placed) {
+    RecordAfter(obj, attempt, frame_q, q, q_id, placed, exec->final_finger_opening_m, nullptr);
+  }
   if (q_id == 0) {
     DiscardJudge(spec, obj, attempt, "target no longer seen");
     DiscardNext(spec, obj, attempt, "target no longer seen");
@@ -592,6 +644,7 @@ absl::StatusOr<Step> Runner::RunAttempt(int obj, int attempt, AttemptState& s,
   }
   rec.judged = true;
   rec.verdict = judgement->verdict;
+  RecordAfter(obj, attempt, frame_q, q, q_id, placed, exec->final_finger_opening_m, &*judgement);
   if (judgement->verdict == Verdict::kObjectRemoved) {
     s.outcome = ObjectOutcome::kObjectRemoved;
     return Step::kBreak;

@@ -35,6 +35,7 @@
 #include "absl/status/statusor.h"
 #include "absl/time/time.h"
 #include "services/common/grasp.h"
+#include "services/coordinator/artifacts.h"
 #include "services/coordinator/cancel.h"
 #include "services/coordinator/instruction.h"
 #include "services/coordinator/stage_call.h"
@@ -65,6 +66,9 @@ struct LoopOptions {
   RetryPolicy retry;
   absl::Time deadline = absl::InfiniteFuture();  // whole task
   std::string task_id;                           // copied into every event
+  // Receives every attempt's before/after frames and decisions (may be null). Must outlive
+  // the call.
+  AttemptRecorder* artifacts = nullptr;
 };
 
 enum class ObjectOutcome {

@@ -17,3 +17,8 @@ clasp_test(coordinator_resilience_test
   SOURCES resilience_test.cc
   LIBS clasp_coordinator_core
   TIMEOUT 60)
+
+clasp_test(coordinator_artifacts_test
+  SOURCES artifacts_test.cc
+  LIBS clasp_coordinator_grpc
+  TIMEOUT 60)

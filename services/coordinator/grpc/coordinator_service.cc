@@ -246,4 +246,52 @@ grpc::Status CoordinatorServiceImpl::CancelTask(grpc::ServerContext* /*context*/
   return grpc::Status::OK;
 }
 
+absl::Status CoordinatorServiceImpl::Artifacts(const std::string& task_id,
+                                               v1::TaskArtifacts* response) const {
+  RETURN_IF_ERROR(ValidateTaskId(task_id));
+  ASSIGN_OR_RETURN(TaskManager* const manager, Manager());
+  ASSIGN_OR_RETURN(const TaskRecord record, manager->Get(task_id));
+  // The events stored so far (up to the record's last sequence, so a running task's watch
+  // returns at once).
+  std::vector<TaskEvent> events;
+  if (record.last_sequence > 0) {
+    RETURN_IF_ERROR(manager->Watch(task_id, 0, [&](const TaskEvent& e) {
+      events.push_back(e);
+      return e.sequence < record.last_sequence;
+    }));
+  }
+  std::vector<StoredAttempt> attempts;
+  if (ArtifactStore* const store = artifacts_.load(); store != nullptr) {
+    // A task that just ended may still have its last frames in the writer's queue.
+    if (IsTerminal(record.state)) store->Flush(absl::Seconds(5));
+    ASSIGN_OR_RETURN(attempts, store->Load(task_id));
+  }
+  EpisodeInfo info;
+  info.task_id = task_id;
+  info.instruction = record.spec.instruction;
+  info.state = TaskStateName(record.state);
+  info.reason = record.reason;
+  info.policy = PolicyName(record.spec.policy);
+  info.robot = record.spec.robot;
+  info.max_attempts = record.spec.max_attempts;
+  ASSIGN_OR_RETURN(std::vector<Artifact> artifacts, RenderTaskArtifacts(info, attempts, events));
+  response->set_task_id(task_id);
+  response->set_attempts_kept(static_cast<int>(attempts.size()));
+  for (Artifact& a : artifacts) {
+    v1::Artifact* out = response->add_artifacts();
+    out->set_name(a.name);
+    out->set_media_type(a.media_type);
+    out->set_content(std::move(a.content));
+    out->set_object_index(a.object_index);
+    out->set_attempt(a.attempt);
+  }
+  return absl::OkStatus();
+}
+
+grpc::Status CoordinatorServiceImpl::GetTaskArtifacts(grpc::ServerContext* /*context*/,
+                                                      const v1::GetTaskArtifactsRequest* request,
+                                                      v1::TaskArtifacts* response) {
+  return ToGrpcStatus(Artifacts(request->task_id(), response));
+}
+
 }  // namespace clasp::coordinator

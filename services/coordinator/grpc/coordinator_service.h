@@ -5,6 +5,7 @@
 #include <memory>
 
 #include "clasp/v1/coordinator.grpc.pb.h"
+#include "services/coordinator/artifacts.h"
 #include "services/coordinator/task_manager.h"
 
 namespace clasp::coordinator {
@@ -18,6 +19,10 @@ class CoordinatorServiceImpl final : public v1::CoordinatorService::Service {
 
   // The task manager to serve; must outlive the service.
   void SetManager(TaskManager* manager) { manager_.store(manager); }
+  // The store of kept frames that GetTaskArtifacts renders from (the one the task manager's
+  // loops record into); must outlive the service. Unset: GetTaskArtifacts returns summaries
+  // only.
+  void SetArtifacts(ArtifactStore* store) { artifacts_.store(store); }
 
   grpc::Status SubmitTask(grpc::ServerContext* context, const v1::SubmitTaskRequest* request,
                           v1::SubmitTaskResponse* response) override;
@@ -31,6 +36,9 @@ class CoordinatorServiceImpl final : public v1::CoordinatorService::Service {
                          v1::ListTasksResponse* response) override;
   grpc::Status CancelTask(grpc::ServerContext* context, const v1::CancelTaskRequest* request,
                           v1::Task* response) override;
+  grpc::Status GetTaskArtifacts(grpc::ServerContext* context,
+                                const v1::GetTaskArtifactsRequest* request,
+                                v1::TaskArtifacts* response) override;
 
  private:
   absl::StatusOr<TaskManager*> Manager() const;
@@ -38,7 +46,10 @@ class CoordinatorServiceImpl final : public v1::CoordinatorService::Service {
   absl::Status Stream(grpc::ServerContext* context, const std::string& task_id,
                       int64_t from_sequence, grpc::ServerWriter<v1::TaskEvent>* writer);
 
+  absl::Status Artifacts(const std::string& task_id, v1::TaskArtifacts* response) const;
+
   std::atomic<TaskManager*> manager_{nullptr};
+  std::atomic<ArtifactStore*> artifacts_{nullptr};
   const absl::Duration default_deadline_;
 };
 
