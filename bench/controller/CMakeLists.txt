@@ -1,5 +1,6 @@
-# Pick-and-place with ground-truth grasps through ControllerService on simulated arms.
+# Pick-and-place with ground-truth grasps through ControllerService on simulated arms (the
+# trials of tests/controller/sim_pick_place_trial).
 add_executable(sim_pick_place_eval sim_pick_place_eval.cc)
-target_link_libraries(sim_pick_place_eval PRIVATE clasp_controller_grpc clasp_simulator_grpc)
+target_link_libraries(sim_pick_place_eval PRIVATE clasp_controller_sim_pick_place)
 set_target_properties(sim_pick_place_eval PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bench)
 clasp_warnings(sim_pick_place_eval)

@@ -10,7 +10,8 @@ namespace clasp::controller {
 
 absl::StatusOr<GraspPlaceCommand> GraspPlaceCommandFromDecision(
     const GraspDecision& decision, const CameraModel& camera, const cv::Mat& depth,
-    const Pix2BaseOptions& options, std::optional<double> object_height_m, BaseGrasp* base_grasp) {
+    const Pix2BaseOptions& options, std::optional<double> object_height_m, BaseGrasp* base_grasp,
+    const std::optional<ImageFootprint>& footprint) {
   std::string zone = decision.zone;
   if (zone.empty() && decision.category != Category::kUnknown) {
     zone = CategoryName(decision.category);
@@ -27,6 +28,10 @@ absl::StatusOr<GraspPlaceCommand> GraspPlaceCommandFromDecision(
   cmd.width_m =
       std::isfinite(decision.width_m) && decision.width_m > 0.0 ? decision.width_m : grasp.width_m;
   cmd.zone = zone;
+  if (footprint) {
+    ASSIGN_OR_RETURN(cmd.object,
+                     FootprintToBase(camera, depth, *footprint, grasp.top_height_m, options));
+  }
   return cmd;
 }
 
@@ -43,12 +48,15 @@ absl::StatusOr<ExecutionResult> MotionController::RunPlanned(const absl::StatusO
 }
 
 absl::StatusOr<ExecutionResult> MotionController::ExecuteGraspAndPlace(
-    const GraspPlaceCommand& command, const PhaseCallback& on_phase, const RunControl& control) {
+    const GraspPlaceCommand& command, const PhaseCallback& on_phase, const RunControl& control,
+    const std::function<void(const MotionPlan&)>& planned) {
   // Validate the command before touching the arm at all.
   RETURN_IF_ERROR(ValidatePlannerConfig(config_));
   RETURN_IF_ERROR(ValidateGraspPlaceCommand(command, config_));
   ASSIGN_OR_RETURN(const ArmState state, executor_.ReadState());
-  return RunPlanned(PlanGraspAndPlace(command, state.position_rad, config_), on_phase, control);
+  ASSIGN_OR_RETURN(const MotionPlan plan, PlanGraspAndPlace(command, state.position_rad, config_));
+  if (planned) planned(plan);
+  return RunPlanned(plan, on_phase, control);
 }
 
 absl::StatusOr<ExecutionResult> MotionController::MoveToJoints(const robot::JointVector& q_goal,

@@ -3,6 +3,7 @@
 // calls): reads the arm, plans a command from the measured position, checks it against the
 // safety envelope and runs it with the Executor. A refused command sends nothing to the arm.
 
+#include <functional>
 #include <optional>
 
 #include "absl/status/statusor.h"
@@ -20,11 +21,13 @@ namespace clasp::controller {
 // Pix2Base for the depth / no-depth rules and its errors), the decision's width_m when it is
 // positive (else the width Pix2Base measured), and decision.zone (else the category's name).
 // INVALID_ARGUMENT when neither a zone nor a category is given. `base_grasp`, if not null,
-// receives the Pix2Base result.
+// receives the Pix2Base result. With a `footprint` (the target's, in the same image) the
+// command's `object` is set by FootprintToBase (its errors pass through), so the planner
+// places the object's centre, not the grasp point.
 absl::StatusOr<GraspPlaceCommand> GraspPlaceCommandFromDecision(
     const GraspDecision& decision, const CameraModel& camera, const cv::Mat& depth,
     const Pix2BaseOptions& options = {}, std::optional<double> object_height_m = std::nullopt,
-    BaseGrasp* base_grasp = nullptr);
+    BaseGrasp* base_grasp = nullptr, const std::optional<ImageFootprint>& footprint = std::nullopt);
 
 class MotionController {
  public:
@@ -34,10 +37,12 @@ class MotionController {
 
   // Plans and runs a grasp-and-place (see PlanGraspAndPlace for refusals, Executor::Run for
   // run-time errors). Refusals (INVALID_ARGUMENT, OUT_OF_RANGE, FAILED_PRECONDITION) happen
-  // before any goal is written.
-  absl::StatusOr<ExecutionResult> ExecuteGraspAndPlace(const GraspPlaceCommand& command,
-                                                       const PhaseCallback& on_phase = {},
-                                                       const RunControl& control = {});
+  // before any goal is written. `planned`, if set, is called with the plan after the checks
+  // and before the first goal (e.g. to report the release it chose).
+  absl::StatusOr<ExecutionResult> ExecuteGraspAndPlace(
+      const GraspPlaceCommand& command, const PhaseCallback& on_phase = {},
+      const RunControl& control = {},
+      const std::function<void(const MotionPlan&)>& planned = {});
 
   // Joint-space move to a joint goal, holding the gripper.
   absl::StatusOr<ExecutionResult> MoveToJoints(const robot::JointVector& q_goal_rad,

@@ -1,6 +1,7 @@
 #include "services/controller/motion_plan.h"
 
 #include <cmath>
+#include <numbers>
 #include <string>
 
 #include "absl/strings/str_cat.h"
@@ -144,6 +145,129 @@ GripperCommand Gripper(GripperCommand::Mode mode, double effort) {
   return g;
 }
 
+constexpr double kPi = std::numbers::pi;
+
+// Angle wrapped into [-pi, pi].
+double WrapAngle(double a) { return std::remainder(a, 2.0 * kPi); }
+
+Eigen::Vector2d Rotate(double angle_rad, const Eigen::Vector2d& v) {
+  return Eigen::Rotation2Dd(angle_rad) * v;
+}
+
+// The jaw yaw a configuration realises (inverse of robot::TopDownRotation, not folded).
+double JawYaw(const JointVector& q) {
+  const Eigen::Vector3d jaw = robot::FingertipPose(q).linear().col(1);
+  return std::atan2(-jaw.x(), jaw.y());
+}
+
+// Top-down IK whose jaw axis points along yaw_rad itself, not its half-turn (robot's
+// SolveTopDownIk picks whichever is nearer the seed): a held object then turns by exactly
+// the yaw change. The fingertip lies on the wrist-rotate axis, so a half-turn of that joint
+// swaps the two without moving the fingertip.
+absl::StatusOr<JointVector> SolveTopDownIkExactYaw(const Eigen::Vector3d& p_BF, double yaw_rad,
+                                                   const JointVector& q_seed) {
+  ASSIGN_OR_RETURN(JointVector q, robot::SolveTopDownIk(p_BF, yaw_rad, q_seed));
+  if (std::cos(JawYaw(q) - yaw_rad) < 0.0) {
+    q[robot::kWristRotate] = WrapAngle(q[robot::kWristRotate] + kPi);
+    RETURN_IF_ERROR(robot::CheckJointLimits(q));
+    if ((robot::FingertipPose(q).translation() - p_BF).norm() > 1e-6) {
+      return absl::InternalError("a wrist half-turn moved the fingertip");
+    }
+  }
+  return q;
+}
+
+// A point in the zone's own frame (centre, rotated by its yaw).
+Eigen::Vector2d InZone(const Zone& zone, const Eigen::Vector2d& p_B) {
+  return Rotate(-zone.yaw_rad, p_B - zone.center_B);
+}
+
+bool InsideZone(const Zone& zone, const Eigen::Vector2d& p_B) {
+  const Eigen::Vector2d local = InZone(zone, p_B);
+  return std::abs(local.x()) <= 0.5 * zone.size_m.x() + 1e-9 &&
+         std::abs(local.y()) <= 0.5 * zone.size_m.y() + 1e-9;
+}
+
+// How far a length x width rectangle centred at p_B with its length along axis_rad reaches
+// beyond the zone rectangle (0 if inside), metres.
+double Overhang(const Zone& zone, const Eigen::Vector2d& p_B, double axis_rad, double length_m,
+                double width_m) {
+  const Eigen::Vector2d a = 0.5 * length_m * Eigen::Vector2d(std::cos(axis_rad), std::sin(axis_rad));
+  const Eigen::Vector2d b = 0.5 * width_m * Eigen::Vector2d(-std::sin(axis_rad), std::cos(axis_rad));
+  double overhang = 0.0;
+  const Eigen::Vector2d corners[] = {p_B + a + b, p_B + a - b, p_B - a + b, p_B - a - b};
+  for (const Eigen::Vector2d& corner : corners) {
+    const Eigen::Vector2d local = InZone(zone, corner);
+    overhang = std::max({overhang, std::abs(local.x()) - 0.5 * zone.size_m.x(),
+                         std::abs(local.y()) - 0.5 * zone.size_m.y()});
+  }
+  return overhang;
+}
+
+// A candidate release that puts the object's centre on the place point.
+struct CentredRelease {
+  double turn_rad = 0.0;                             // object turn, grasp -> release
+  Eigen::Vector2d p_BF_xy = Eigen::Vector2d::Zero();  // fingertip at the release
+  JointVector q_hover = JointVector::Zero();          // place hover, jaw held at the turn
+  double overhang_m = 0.0;
+  double wrist_travel_rad = 0.0;                      // from the lift pose
+};
+
+// The best release that centres cmd.object on target_xy (see PlanGraspAndPlace), or nullopt.
+std::optional<CentredRelease> ChooseCentredRelease(const GraspPlaceCommand& cmd,
+                                                   const PlannerConfig& config, const Zone& zone,
+                                                   const Eigen::Vector2d& target_xy,
+                                                   double release_z, const JointVector& q_lift) {
+  const BaseFootprint& object = *cmd.object;
+  const Eigen::Vector2d r = object.p_BCenter_xy - cmd.p_BG.head<2>();
+  const double grasp_yaw = JawYaw(q_lift);
+  std::vector<double> turns;
+  if (cmd.place_yaw_rad) {
+    turns = {*cmd.place_yaw_rad - cmd.yaw_rad};
+  } else {
+    turns = {0.0};
+    // Turns are only worth their wrist travel when the fit can be judged.
+    if (object.length_m > 0.0) {
+      const double diagonal = std::atan2(zone.size_m.y(), zone.size_m.x());
+      for (double axis : {zone.yaw_rad, zone.yaw_rad + kPi / 2, zone.yaw_rad + diagonal,
+                          zone.yaw_rad - diagonal}) {
+        turns.push_back(axis - object.axis_angle_rad);
+      }
+    }
+  }
+  const Eigen::Vector3d up = Eigen::Vector3d::UnitZ();
+  std::optional<CentredRelease> best;
+  for (double turn0 : turns) {
+    for (double twin : {0.0, kPi}) {
+      CentredRelease c;
+      c.turn_rad = WrapAngle(turn0 + twin);
+      c.p_BF_xy = target_xy - Rotate(c.turn_rad, r);
+      if (!InsideZone(zone, c.p_BF_xy)) continue;
+      const Eigen::Vector3d p_release(c.p_BF_xy.x(), c.p_BF_xy.y(), release_z);
+      const Eigen::Vector3d p_hover = p_release + config.place_hover_height_m * up;
+      if (!CheckFingertipPosition(config.envelope, p_release, "place point").ok() ||
+          !CheckFingertipPosition(config.envelope, p_hover, "place hover").ok()) {
+        continue;
+      }
+      absl::StatusOr<JointVector> q = SolveTopDownIkExactYaw(p_hover, grasp_yaw + c.turn_rad, q_lift);
+      if (!q.ok()) continue;
+      c.q_hover = *q;
+      c.wrist_travel_rad = std::abs(c.q_hover[robot::kWristRotate] - q_lift[robot::kWristRotate]);
+      c.overhang_m = object.length_m > 0.0
+                         ? std::max(0.0, Overhang(zone, target_xy, object.axis_angle_rad + c.turn_rad,
+                                                  object.length_m, object.width_m))
+                         : 0.0;
+      // Less overhang first (1 mm resolution), then less wrist travel.
+      const bool better =
+          !best || (std::abs(c.overhang_m - best->overhang_m) > 1e-3
+                        ? c.overhang_m < best->overhang_m
+                        : c.wrist_travel_rad < best->wrist_travel_rad);
+      if (better) best = c;
+    }
+  }
+  return best;
+}
+
 }  // namespace
 
 const char* PhaseName(PhaseKind kind) {
@@ -258,6 +382,20 @@ absl::Status ValidateGraspPlaceCommand(const GraspPlaceCommand& cmd, const Plann
   if (cmd.p_BPlace_xy && !cmd.p_BPlace_xy->allFinite()) {
     return absl::InvalidArgumentError("p_BPlace_xy must be finite");
   }
+  if (cmd.object) {
+    if (!cmd.object->p_BCenter_xy.allFinite()) {
+      return absl::InvalidArgumentError("object.p_BCenter_xy must be finite");
+    }
+    if (!std::isfinite(cmd.object->axis_angle_rad)) {
+      return absl::InvalidArgumentError("object.axis_angle_rad must be finite");
+    }
+    if (!std::isfinite(cmd.object->length_m) || cmd.object->length_m < 0.0 ||
+        !std::isfinite(cmd.object->width_m) || cmd.object->width_m < 0.0) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "object.length_m and object.width_m must be finite and >= 0, got ",
+          cmd.object->length_m, " and ", cmd.object->width_m));
+    }
+  }
   RETURN_IF_ERROR(CheckVelocityScale(cmd.velocity_scale));
   // The jaws: each finger travels finger_min..finger_max from the centre and must clear the
   // object by width_clearance_m on the way down.
@@ -313,12 +451,8 @@ absl::StatusOr<MotionPlan> PlanGraspAndPlace(const GraspPlaceCommand& cmd,
   const Eigen::Vector3d up = Eigen::Vector3d::UnitZ();
   const Eigen::Vector3d p_hover = cmd.p_BG + config.pre_grasp_height_m * up;
   const Eigen::Vector3d p_lift = cmd.p_BG + config.lift_height_m * up;
-  const Eigen::Vector2d place_xy = cmd.p_BPlace_xy.value_or(zone.center_B);
-  const Eigen::Vector3d p_release(place_xy.x(), place_xy.y(),
-                                  cmd.p_BG.z() + config.place_clearance_m);
-  const Eigen::Vector3d p_place_hover = p_release + config.place_hover_height_m * up;
-  const Eigen::Vector3d p_retreat = p_release + config.retreat_height_m * up;
-  const double place_yaw = cmd.place_yaw_rad.value_or(cmd.yaw_rad);
+  const Eigen::Vector2d target_xy = cmd.p_BPlace_xy.value_or(zone.center_B);
+  const double release_z = cmd.p_BG.z() + config.place_clearance_m;
 
   const double effort = config.squeeze_effort_fraction;
   const GripperCommand open = Gripper(GripperCommand::Mode::kOpen, effort);
@@ -342,9 +476,39 @@ absl::StatusOr<MotionPlan> PlanGraspAndPlace(const GraspPlaceCommand& cmd,
                 b.AddRecoveryJointMove(PhaseKind::kSleep, robot::Wx250s().sleep_pose_rad, open)));
   }
 
-  absl::StatusOr<JointVector> q_place_hover =
-      robot::SolveTopDownIk(p_place_hover, place_yaw, b.q());
+  // The release: the object's centre on the target if it can be, else the grasp point.
+  const JointVector q_lift = b.q();
+  Placement placement;
+  std::optional<CentredRelease> centred;
+  if (cmd.object) {
+    centred = ChooseCentredRelease(cmd, config, zone, target_xy, release_z, q_lift);
+  }
+  Eigen::Vector3d p_release(target_xy.x(), target_xy.y(), release_z);
+  absl::StatusOr<JointVector> q_place_hover;
+  if (centred) {
+    p_release.head<2>() = centred->p_BF_xy;
+    q_place_hover = centred->q_hover;
+    placement.object_centred = true;
+  } else {
+    q_place_hover = robot::SolveTopDownIk(p_release + config.place_hover_height_m * up,
+                                          cmd.place_yaw_rad.value_or(cmd.yaw_rad), q_lift);
+  }
   RETURN_IF_ERROR(InPhase(PhaseKind::kTransport, q_place_hover.status()));
+  const double place_yaw = JawYaw(*q_place_hover);
+  const Eigen::Vector3d p_retreat = p_release + config.retreat_height_m * up;
+  placement.p_BRelease = p_release;
+  placement.yaw_rad = place_yaw;
+  placement.turn_rad = WrapAngle(place_yaw - JawYaw(q_lift));
+  if (cmd.object) {
+    const Eigen::Vector2d r = cmd.object->p_BCenter_xy - cmd.p_BG.head<2>();
+    placement.p_BObject_xy = p_release.head<2>() + Rotate(placement.turn_rad, r);
+    if (cmd.object->length_m > 0.0) {
+      placement.overhang_m = std::max(
+          0.0, Overhang(zone, *placement.p_BObject_xy,
+                        cmd.object->axis_angle_rad + placement.turn_rad, cmd.object->length_m,
+                        cmd.object->width_m));
+    }
+  }
   RETURN_IF_ERROR(InPhase(PhaseKind::kTransport,
                           b.AddJointMove(PhaseKind::kTransport, *q_place_hover, squeeze)));
   RETURN_IF_ERROR(InPhase(PhaseKind::kPlaceDescend,
@@ -357,7 +521,9 @@ absl::StatusOr<MotionPlan> PlanGraspAndPlace(const GraspPlaceCommand& cmd,
         InPhase(PhaseKind::kSleep,
                 b.AddJointMove(PhaseKind::kSleep, robot::Wx250s().sleep_pose_rad, open)));
   }
-  return b.Finish();
+  ASSIGN_OR_RETURN(MotionPlan plan, b.Finish());
+  plan.placement = placement;
+  return plan;
 }
 
 absl::StatusOr<MotionPlan> PlanMoveToJoints(const JointVector& q_goal, const JointVector& q_start,

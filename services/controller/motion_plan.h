@@ -19,6 +19,7 @@
 #include "services/common/robot/wx250s.h"
 #include "services/common/scene.h"
 #include "services/controller/arm.h"
+#include "services/controller/object_footprint.h"
 #include "services/controller/safety_envelope.h"
 #include "services/controller/trajectory.h"
 
@@ -60,6 +61,26 @@ struct Phase {
   bool is_gripper_phase() const { return goals.empty(); }
 };
 
+// The release a grasp-and-place plan ends with.
+struct Placement {
+  // Fingertip at the release, B, metres.
+  Eigen::Vector3d p_BRelease = Eigen::Vector3d::Zero();
+  // Jaw yaw at the release as the wrist realises it (robot::TopDownRotation convention, not
+  // folded: yaw and yaw + pi differ by which finger is where).
+  double yaw_rad = 0.0;
+  // How far the held object turns about +z of B between the grasp and the release, radians.
+  double turn_rad = 0.0;
+  // GraspPlaceCommand::object set: where its footprint centre is expected to land (the
+  // object moves rigidly with the fingers), and how far a length x width rectangle there
+  // overhangs the zone (0 when it fits or the length is unknown), metres.
+  std::optional<Eigen::Vector2d> p_BObject_xy;
+  double overhang_m = 0.0;
+  // The object's centre was put at the place point (false: the grasp point was, either
+  // because no object was given or because no turn put both the centre on the place point
+  // and the fingertip inside the zone and the envelope).
+  bool object_centred = false;
+};
+
 struct MotionPlan {
   std::vector<Phase> phases;
   absl::Duration control_period = absl::Milliseconds(200);
@@ -68,6 +89,8 @@ struct MotionPlan {
   // Recovery after a CLOSE that grasped nothing: phases planned from the end of LIFT (the
   // phase right after CLOSE), run instead of the rest of the plan (grasp-and-place: SLEEP).
   std::vector<Phase> on_empty_grasp;
+  // PlanGraspAndPlace only: the release it plans.
+  Placement placement;
 
   absl::Duration nominal_duration() const;
   int num_goals() const;
@@ -117,10 +140,15 @@ struct GraspPlaceCommand {
   double width_m = 0.0;
   // Destination zone name (one of PlannerConfig::zones).
   std::string zone;
-  // Place point (x, y) in B; the zone centre if unset. Must lie inside the zone.
+  // Place point (x, y) in B; the zone centre if unset. Must lie inside the zone. Without
+  // `object` the fingertip (grasp point) goes there, with it the object's centre.
   std::optional<Eigen::Vector2d> p_BPlace_xy;
-  // Jaw yaw while placing; yaw_rad if unset.
+  // Jaw yaw while placing; yaw_rad if unset (without `object`). With `object` and no
+  // place_yaw_rad the planner chooses the turn (see PlanGraspAndPlace).
   std::optional<double> place_yaw_rad;
+  // The grasped object's footprint on the table at the grasp (its centre and long axis in
+  // B). If set, the release puts the object's centre, not the fingertip, on the place point.
+  std::optional<BaseFootprint> object;
   // Extra velocity scaling for this command in (0, 1] (on top of the envelope's).
   double velocity_scale = 1.0;
   // Go to the sleep pose at the end (the camera then sees the table unoccluded).
@@ -136,6 +164,16 @@ absl::Status ValidateGraspPlaceCommand(const GraspPlaceCommand& command,
                                        const PlannerConfig& config);
 
 // Plans the whole grasp-and-place motion from the measured joint positions q_start_rad.
+// With command.object the object is assumed to move rigidly with the fingers: turning the
+// jaws by d about +z turns the offset r = centre - grasp point by d, so the fingertip is
+// released at place point - R(d) r. The turn d is chosen among: keep (0), long axis onto
+// either zone axis or diagonal (only when the object's length is known; a rectangle of
+// length x width then decides which fits best), each with its half-turn twin; candidates whose
+// fingertip point leaves the zone or the envelope, or has no top-down IK, are dropped; the
+// least overhang wins, then the least wrist-rotate travel. place_yaw_rad, if set, fixes d
+// (and its twin). If no candidate survives, the grasp point goes to the place point as
+// without an object (Placement::object_centred = false). The wrist is held to the chosen
+// jaw direction (not the IK's nearer half-turn) so the object turns exactly by d.
 // Errors: those of ValidateGraspPlaceCommand and ValidatePlannerConfig; INVALID_ARGUMENT for
 // a non-finite q_start_rad; FAILED_PRECONDITION if the start or any goal would leave the
 // safety envelope; OUT_OF_RANGE ("unreachable: ...") if IK fails for a target.

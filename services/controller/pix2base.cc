@@ -4,6 +4,7 @@
 #include <cmath>
 #include <limits>
 #include <numbers>
+#include <utility>
 #include <string>
 #include <vector>
 
@@ -129,6 +130,46 @@ double Percentile(std::vector<double> v, double q) {
   return v[lo] + (pos - lo) * (v[hi] - v[lo]);
 }
 
+// The depth image as CV_32FC1 metres with NaN for invalid pixels (empty stays empty).
+absl::StatusOr<cv::Mat> DepthInMetres(const CameraModel& camera, const cv::Mat& depth) {
+  cv::Mat depth_m = depth;
+  if (depth.empty()) return depth_m;
+  if (depth.type() == CV_16UC1) {
+    // 16-bit millimetres, 0 = invalid (the sensor_msgs convention).
+    depth.convertTo(depth_m, CV_32FC1, 1e-3);
+    depth_m.setTo(std::numeric_limits<float>::quiet_NaN(), depth == 0);
+  } else if (depth.type() != CV_32FC1) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("depth must be CV_32FC1 (metres) or CV_16UC1 (millimetres), got OpenCV type ",
+                     depth.type()));
+  }
+  if (depth.cols != camera.intrinsics.width_px || depth.rows != camera.intrinsics.height_px) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("depth is %dx%d but the intrinsics are %dx%d", depth.cols, depth.rows,
+                        camera.intrinsics.width_px, camera.intrinsics.height_px));
+  }
+  return depth_m;
+}
+
+// Heights above the table of valid depth pixels in the (2r+1)^2 window around uv.
+std::vector<double> WindowHeights(const CameraModel& camera, const cv::Mat& depth_m,
+                                  const Eigen::Vector2d& uv, int radius_px, double table_z_m) {
+  std::vector<double> heights;
+  const int cu = static_cast<int>(std::floor(uv.x()));
+  const int cv_ = static_cast<int>(std::floor(uv.y()));
+  for (int v = cv_ - radius_px; v <= cv_ + radius_px; ++v) {
+    for (int u = cu - radius_px; u <= cu + radius_px; ++u) {
+      if (u < 0 || v < 0 || u >= depth_m.cols || v >= depth_m.rows) continue;
+      const float z = depth_m.at<float>(v, u);
+      if (!std::isfinite(z) || z <= 0.0f) continue;
+      const Eigen::Vector3d p_CP =
+          PixelToCamera(camera.intrinsics, Eigen::Vector2d(u + 0.5, v + 0.5), z);
+      heights.push_back((camera.X_BC * p_CP).z() - table_z_m);
+    }
+  }
+  return heights;
+}
+
 }  // namespace
 
 absl::StatusOr<Eigen::Vector3d> PixelDepthToBase(const CameraModel& camera,
@@ -176,23 +217,7 @@ absl::StatusOr<BaseGrasp> Pix2Base(const CameraModel& camera, const cv::Mat& dep
     return absl::InvalidArgumentError(
         absl::StrCat("object_height_m must be finite and >= 0, got ", *object_height_m));
   }
-  cv::Mat depth_m = depth;
-  if (!depth.empty()) {
-    if (depth.type() == CV_16UC1) {
-      // 16-bit millimetres, 0 = invalid (the sensor_msgs convention).
-      depth.convertTo(depth_m, CV_32FC1, 1e-3);
-      depth_m.setTo(std::numeric_limits<float>::quiet_NaN(), depth == 0);
-    } else if (depth.type() != CV_32FC1) {
-      return absl::InvalidArgumentError(absl::StrCat(
-          "depth must be CV_32FC1 (metres) or CV_16UC1 (millimetres), got OpenCV type ",
-          depth.type()));
-    }
-    if (depth.cols != camera.intrinsics.width_px || depth.rows != camera.intrinsics.height_px) {
-      return absl::InvalidArgumentError(
-          absl::StrFormat("depth is %dx%d but the intrinsics are %dx%d", depth.cols, depth.rows,
-                          camera.intrinsics.width_px, camera.intrinsics.height_px));
-    }
-  }
+  ASSIGN_OR_RETURN(const cv::Mat depth_m, DepthInMetres(camera, depth));
 
   BaseGrasp out;
   // Top surface: a high percentile of the sampled heights, or the assumed object height.
@@ -227,6 +252,58 @@ absl::StatusOr<BaseGrasp> Pix2Base(const CameraModel& camera, const cv::Mat& dep
     return absl::InvalidArgumentError("grasp.p1_px and grasp.p2_px coincide: no jaw direction");
   }
   ASSIGN_OR_RETURN(out.yaw_rad, ImageAngleToBaseYaw(camera, c, grasp.angle_rad()));
+  return out;
+}
+
+
+absl::StatusOr<BaseFootprint> FootprintToBase(const CameraModel& camera, const cv::Mat& depth,
+                                              const ImageFootprint& footprint,
+                                              double top_height_m,
+                                              const Pix2BaseOptions& options) {
+  RETURN_IF_ERROR(CheckCamera(camera));
+  RETURN_IF_ERROR(CheckOptions(options));
+  RETURN_IF_ERROR(
+      CheckPixel(camera.intrinsics, footprint.centroid_px, "target_footprint.centroid_px"));
+  if (!std::isfinite(footprint.principal_angle_rad)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("target_footprint.principal_angle_rad must be finite, got ",
+                     footprint.principal_angle_rad));
+  }
+  for (const auto& [value, name] : {std::pair{footprint.length_m, "length_m"},
+                                    std::pair{footprint.width_m, "width_m"}}) {
+    if (!std::isfinite(value) || value < 0.0) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("target_footprint.", name, " must be finite and >= 0, got ", value));
+    }
+  }
+  if (!std::isfinite(top_height_m) || top_height_m < 0.0) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("top_height_m must be finite and >= 0, got ", top_height_m));
+  }
+  ASSIGN_OR_RETURN(const cv::Mat depth_m, DepthInMetres(camera, depth));
+
+  // Height of the surface seen at the centroid: the depth there unless it sees the table.
+  double height_m = top_height_m;
+  if (!depth_m.empty()) {
+    const std::vector<double> heights = WindowHeights(
+        camera, depth_m, footprint.centroid_px, options.window_radius_px, options.table_z_m);
+    if (!heights.empty()) {
+      const double median = Percentile(heights, 0.5);
+      if (median > 0.002) height_m = median;
+    }
+  }
+  BaseFootprint out;
+  ASSIGN_OR_RETURN(const Eigen::Vector3d p_BCentroid,
+                   RayToPlane(camera, footprint.centroid_px, options.table_z_m + height_m,
+                              "target_footprint.centroid_px"));
+  out.p_BCenter_xy = p_BCentroid.head<2>();
+  // The axis projects like a jaw line; ImageAngleToBaseYaw returns its normal's angle.
+  ASSIGN_OR_RETURN(const double normal_yaw,
+                   ImageAngleToBaseYaw(camera, footprint.centroid_px,
+                                       footprint.principal_angle_rad));
+  out.axis_angle_rad = FoldHalfTurn(normal_yaw + kPi / 2);
+  out.length_m = footprint.length_m;
+  out.width_m = footprint.width_m;
   return out;
 }
 

@@ -13,6 +13,7 @@
 #include "opencv2/core.hpp"
 #include "services/common/camera.h"
 #include "services/common/grasp.h"
+#include "services/controller/object_footprint.h"
 
 namespace clasp::controller {
 
@@ -82,5 +83,20 @@ absl::StatusOr<double> ImageAngleToBaseYaw(const CameraModel& camera, const Eige
 absl::StatusOr<BaseGrasp> Pix2Base(const CameraModel& camera, const cv::Mat& depth,
                                    const ImageGrasp& grasp, const Pix2BaseOptions& options = {},
                                    std::optional<double> object_height_m = std::nullopt);
+
+// Lifts an image footprint into B with the same camera and depth as the grasp. The
+// centroid's height above the table is the median of the valid depth pixels within
+// window_radius_px of the centroid pixel; when there is none, or the median is within 2 mm of
+// the table (the centroid of a ring or a C-shape sees the table), `top_height_m` (the grasp's
+// top surface, BaseGrasp::top_height_m) is used. The centroid's ray meets that height's plane
+// there; the axis is projected like the jaw direction (ImageAngleToBaseYaw).
+// Errors: INVALID_ARGUMENT naming the field ("target_footprint.centroid_px",
+// ".principal_angle_rad", ".length_m", ".width_m") for a non-finite or off-image centroid, a
+// non-finite angle, negative or non-finite extents; the camera, depth and option errors of
+// Pix2Base.
+absl::StatusOr<BaseFootprint> FootprintToBase(const CameraModel& camera, const cv::Mat& depth,
+                                              const ImageFootprint& footprint,
+                                              double top_height_m,
+                                              const Pix2BaseOptions& options = {});
 
 }  // namespace clasp::controller

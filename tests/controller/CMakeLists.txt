@@ -11,3 +11,11 @@ clasp_test(clasp_controller_motion_plan_test SOURCES motion_plan_test.cc
   LIBS clasp_controller_core TIMEOUT 60)
 clasp_test(clasp_controller_executor_test SOURCES executor_test.cc
   LIBS clasp_controller_core clasp_controller_fake_arm TIMEOUT 60)
+
+# Simulated arm end to end: ground-truth grasps through ControllerService over SimArm on an
+# in-process simulator (shared with bench/controller/sim_pick_place_eval).
+clasp_library(clasp_controller_sim_pick_place
+  SOURCES sim_pick_place_trial.cc
+  LIBS clasp_controller_grpc clasp_simulator_grpc clasp_perception)
+clasp_test(clasp_controller_sim_pick_place_test SOURCES sim_pick_place_test.cc
+  LIBS clasp_controller_sim_pick_place TIMEOUT 180)

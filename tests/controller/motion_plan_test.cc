@@ -4,6 +4,7 @@
 #include <limits>
 #include <numbers>
 
+#include "absl/strings/str_cat.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "services/common/robot/kinematics.h"
@@ -168,6 +169,148 @@ TEST(MotionPlanTest, PlacePointAndYawOverrides) {
   const Eigen::Isometry3d X = robot::FingertipPose(plan->phases[6].q_end_rad);
   EXPECT_LT((X.translation() - Eigen::Vector3d(0.30, 0.28, 0.04)).norm(), 1e-4);
   EXPECT_LT(TopDownError(X, -0.3), 1e-3);
+}
+
+// Where a point rigidly held by the fingers at the end of CLOSE is at the end of RELEASE's
+// preceding descent (the release pose), x, y in B.
+Eigen::Vector2d CarriedPoint(const MotionPlan& plan, const Eigen::Vector2d& p_B_xy) {
+  const Phase* close = nullptr;
+  const Phase* release = nullptr;
+  for (const Phase& p : plan.phases) {
+    if (p.kind == PhaseKind::kClose) close = &p;
+    if (p.kind == PhaseKind::kRelease) release = &p;
+  }
+  const Eigen::Isometry3d X_BFgrasp = robot::FingertipPose(close->q_end_rad);
+  const Eigen::Isometry3d X_BFrelease = robot::FingertipPose(release->q_end_rad);
+  const Eigen::Vector3d p_B(p_B_xy.x(), p_B_xy.y(), X_BFgrasp.translation().z());
+  return (X_BFrelease * X_BFgrasp.inverse() * p_B).head<2>();
+}
+
+// The direction of an axis carried by the fingers from CLOSE to RELEASE, radians.
+double CarriedAxis(const MotionPlan& plan, double axis_rad) {
+  const Eigen::Vector2d a(std::cos(axis_rad), std::sin(axis_rad));
+  const Eigen::Vector2d d = CarriedPoint(plan, a) - CarriedPoint(plan, Eigen::Vector2d::Zero());
+  return std::atan2(d.y(), d.x());
+}
+
+double FoldHalfTurn(double a) { return std::remainder(a, kPi); }
+
+bool InZone(const Zone& z, const Eigen::Vector2d& p) {
+  const Eigen::Vector2d local = Eigen::Rotation2Dd(-z.yaw_rad) * (p - z.center_B);
+  return std::abs(local.x()) <= 0.5 * z.size_m.x() + 1e-9 &&
+         std::abs(local.y()) <= 0.5 * z.size_m.y() + 1e-9;
+}
+
+// With the object's footprint the object's centre, not the grasp point, lands on the zone
+// centre, for many grasp poses (some need the wrist held against the IK's nearer half-turn),
+// and a long object is turned onto the (rotated) zone's long axis.
+TEST(MotionPlanTest, ObjectCentreLandsOnTheZoneCentreWithItsAxisAlongTheZone) {
+  const PlannerConfig config = TestConfig();
+  const Zone tools = FindZone(config.zones, "tools").value();  // 0.10 x 0.16 at yaw 0.5
+  const double zone_long_axis = tools.yaw_rad + kPi / 2;
+  int cases = 0;
+  for (double grasp_y : {-0.15, 0.0, 0.15}) {
+    for (double yaw : {-1.4, -0.7, 0.0, 0.7, 1.4}) {
+      for (double axis : {0.3, -1.2}) {
+        SCOPED_TRACE(absl::StrCat("grasp y ", grasp_y, " yaw ", yaw, " axis ", axis));
+        GraspPlaceCommand cmd = TestCommand();
+        cmd.p_BG.y() = grasp_y;
+        cmd.yaw_rad = yaw;
+        cmd.zone = "tools";
+        BaseFootprint object;
+        // The centre 5 cm along the object's axis from the grasp (a handle grasp).
+        object.axis_angle_rad = axis;
+        object.p_BCenter_xy =
+            cmd.p_BG.head<2>() + 0.05 * Eigen::Vector2d(std::cos(axis), std::sin(axis));
+        object.length_m = 0.15;
+        object.width_m = 0.04;
+        cmd.object = object;
+        absl::StatusOr<MotionPlan> plan =
+            PlanGraspAndPlace(cmd, robot::Wx250s().sleep_pose_rad, config);
+        ASSERT_THAT(plan, IsOk());
+        const Placement& place = plan->placement;
+        EXPECT_TRUE(place.object_centred);
+        ASSERT_TRUE(place.p_BObject_xy.has_value());
+        EXPECT_LT((*place.p_BObject_xy - tools.center_B).norm(), 1e-9);
+        // Independently of the planner's bookkeeping: carry the centre with the fingertip.
+        EXPECT_LT((CarriedPoint(*plan, object.p_BCenter_xy) - tools.center_B).norm(), 1e-3);
+        EXPECT_LT(std::abs(FoldHalfTurn(CarriedAxis(*plan, axis) - zone_long_axis)), 1e-3);
+        EXPECT_NEAR(place.overhang_m, 0.0, 1e-9);
+        EXPECT_TRUE(InZone(tools, place.p_BRelease.head<2>()));
+        EXPECT_LT((robot::FingertipPose(plan->phases[6].q_end_rad).translation() - place.p_BRelease)
+                      .norm(),
+                  1e-4);
+        ++cases;
+      }
+    }
+  }
+  EXPECT_EQ(cases, 30);
+}
+
+TEST(MotionPlanTest, ObjectOfUnknownLengthIsCentredButNotTurned) {
+  const PlannerConfig config = TestConfig();
+  const Zone toys = FindZone(config.zones, "toys").value();
+  GraspPlaceCommand cmd = TestCommand();  // toys
+  BaseFootprint object;
+  object.p_BCenter_xy = cmd.p_BG.head<2>() + Eigen::Vector2d(0.02, -0.03);
+  object.axis_angle_rad = 1.0;
+  cmd.object = object;
+  absl::StatusOr<MotionPlan> plan = PlanGraspAndPlace(cmd, robot::Wx250s().sleep_pose_rad, config);
+  ASSERT_THAT(plan, IsOk());
+  EXPECT_TRUE(plan->placement.object_centred);
+  EXPECT_LT((CarriedPoint(*plan, object.p_BCenter_xy) - toys.center_B).norm(), 1e-3);
+  // Turned by 0 or a half-turn (the wrist's choice), i.e. the axis is unchanged.
+  EXPECT_LT(std::abs(FoldHalfTurn(plan->placement.turn_rad)), 1e-6);
+  EXPECT_LT(std::abs(FoldHalfTurn(CarriedAxis(*plan, 1.0) - 1.0)), 1e-3);
+
+  // An explicit place yaw fixes the turn (mod a half-turn); the centre is still placed.
+  cmd.place_yaw_rad = cmd.yaw_rad + 0.4;
+  plan = PlanGraspAndPlace(cmd, robot::Wx250s().sleep_pose_rad, config);
+  ASSERT_THAT(plan, IsOk());
+  EXPECT_LT(std::abs(FoldHalfTurn(plan->placement.turn_rad - 0.4)), 1e-6);
+  EXPECT_LT((CarriedPoint(*plan, object.p_BCenter_xy) - toys.center_B).norm(), 1e-3);
+}
+
+TEST(MotionPlanTest, ObjectCentreTooFarFromTheGraspFallsBackToTheGraspPoint) {
+  const PlannerConfig config = TestConfig();
+  const Zone toys = FindZone(config.zones, "toys").value();  // 0.12 x 0.12
+  GraspPlaceCommand cmd = TestCommand();
+  BaseFootprint object;
+  // 0.2 m away: the fingertip would leave the zone for every turn.
+  object.p_BCenter_xy = cmd.p_BG.head<2>() + Eigen::Vector2d(0.2, 0.0);
+  cmd.object = object;
+  absl::StatusOr<MotionPlan> plan = PlanGraspAndPlace(cmd, robot::Wx250s().sleep_pose_rad, config);
+  ASSERT_THAT(plan, IsOk());
+  EXPECT_FALSE(plan->placement.object_centred);
+  EXPECT_LT((plan->placement.p_BRelease.head<2>() - toys.center_B).norm(), 1e-9);
+  ASSERT_TRUE(plan->placement.p_BObject_xy.has_value());
+  EXPECT_GT((*plan->placement.p_BObject_xy - toys.center_B).norm(), 0.19);
+
+  // Without an object nothing changes: the grasp point goes to the zone centre.
+  GraspPlaceCommand plain = TestCommand();
+  plan = PlanGraspAndPlace(plain, robot::Wx250s().sleep_pose_rad, config);
+  ASSERT_THAT(plan, IsOk());
+  EXPECT_FALSE(plan->placement.object_centred);
+  EXPECT_FALSE(plan->placement.p_BObject_xy.has_value());
+  EXPECT_LT((plan->placement.p_BRelease.head<2>() - toys.center_B).norm(), 1e-9);
+}
+
+TEST(MotionPlanTest, RefusesBadObjectFootprints) {
+  const PlannerConfig config = TestConfig();
+  const JointVector q0 = robot::Wx250s().sleep_pose_rad;
+  GraspPlaceCommand cmd = TestCommand();
+  cmd.object = BaseFootprint{};
+  cmd.object->p_BCenter_xy.x() = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_THAT(PlanGraspAndPlace(cmd, q0, config),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("object.p_BCenter_xy")));
+  cmd.object = BaseFootprint{};
+  cmd.object->axis_angle_rad = std::numeric_limits<double>::infinity();
+  EXPECT_THAT(PlanGraspAndPlace(cmd, q0, config),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("object.axis_angle_rad")));
+  cmd.object = BaseFootprint{};
+  cmd.object->length_m = -0.1;
+  EXPECT_THAT(PlanGraspAndPlace(cmd, q0, config),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("object.length_m")));
 }
 
 TEST(MotionPlanTest, RefusesBadCommandsByCodeAndReason) {

@@ -294,5 +294,100 @@ TEST(Pix2BaseTest, RejectsBadInputsNamingTheField) {
               StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("theta_rad")));
 }
 
+// A box with its long axis along base x: the footprint centre and axis come back in B.
+TEST_P(Pix2BaseTiltTest, FootprintCentreAndAxisComeBackInTheBaseFrame) {
+  const CameraModel camera = TiltedCamera(GetParam() * kDeg);
+  const Box box{{0.26, -0.03, 0.0}, {0.38, 0.01, 0.02}};
+  const cv::Mat depth = RenderDepth(camera, box);
+  const Eigen::Vector3d centre(0.32, -0.01, 0.02);
+  for (double axis_B : {0.0, 0.4, -1.1, kPi / 2}) {
+    SCOPED_TRACE(axis_B);
+    // The image direction of the base axis through the centre on the top plane.
+    const Eigen::Vector3d a(std::cos(axis_B), std::sin(axis_B), 0.0);
+    const Eigen::Vector2d duv = Project(camera, centre + 0.01 * a) - Project(camera, centre - 0.01 * a);
+    ImageFootprint f;
+    f.centroid_px = Project(camera, centre);
+    f.principal_angle_rad = std::atan2(duv.y(), duv.x());
+    f.length_m = 0.12;
+    f.width_m = 0.04;
+    absl::StatusOr<BaseFootprint> b = FootprintToBase(camera, depth, f, 0.05);
+    ASSERT_THAT(b, IsOk());
+    // The depth at the centroid (0.02 m) is used, not the 0.05 m fallback.
+    EXPECT_LT((b->p_BCenter_xy - centre.head<2>()).norm(), 1e-3);
+    EXPECT_LT(std::abs(Fold(b->axis_angle_rad - axis_B)), 0.5 * kDeg);
+    EXPECT_DOUBLE_EQ(b->length_m, 0.12);
+    EXPECT_DOUBLE_EQ(b->width_m, 0.04);
+  }
+  // Without depth the centroid's ray meets the given top height.
+  ImageFootprint f;
+  f.centroid_px = Project(camera, Eigen::Vector3d(0.30, 0.05, 0.03));
+  absl::StatusOr<BaseFootprint> b = FootprintToBase(camera, cv::Mat(), f, 0.03);
+  ASSERT_THAT(b, IsOk());
+  EXPECT_LT((b->p_BCenter_xy - Eigen::Vector2d(0.30, 0.05)).norm(), 1e-6);
+}
+
+TEST(Pix2BaseTest, FootprintWhoseCentroidSeesTheTableUsesTheTopHeight) {
+  // A tilted camera, the centroid pixel off the box (on the table): the grasp's top height is
+  // used, so the point is where that ray meets z = top.
+  const CameraModel camera = TiltedCamera(10.0 * kDeg);
+  const Box box{{0.26, -0.03, 0.0}, {0.30, 0.01, 0.03}};
+  const cv::Mat depth = RenderDepth(camera, box);
+  const Eigen::Vector3d p(0.34, 0.05, 0.03);
+  ImageFootprint f;
+  f.centroid_px = Project(camera, p);
+  absl::StatusOr<BaseFootprint> b = FootprintToBase(camera, depth, f, 0.03);
+  ASSERT_THAT(b, IsOk());
+  EXPECT_LT((b->p_BCenter_xy - p.head<2>()).norm(), 1e-6);
+}
+
+TEST(Pix2BaseTest, FootprintRejectsBadFieldsNamingThem) {
+  const CameraModel camera = TiltedCamera(0.0);
+  const cv::Mat depth(480, 640, CV_32FC1, cv::Scalar(0.6f));
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  ImageFootprint f;
+  f.centroid_px = {320, 240};
+  ASSERT_THAT(FootprintToBase(camera, depth, f, 0.02), IsOk());
+  ImageFootprint bad = f;
+  bad.centroid_px.x() = nan;
+  EXPECT_THAT(FootprintToBase(camera, depth, bad, 0.02),
+              StatusIs(absl::StatusCode::kInvalidArgument,
+                       HasSubstr("target_footprint.centroid_px must be finite")));
+  bad = f;
+  bad.centroid_px = {640, 10};
+  EXPECT_THAT(FootprintToBase(camera, depth, bad, 0.02),
+              StatusIs(absl::StatusCode::kInvalidArgument,
+                       HasSubstr("target_footprint.centroid_px (640.00, 10.00) is outside")));
+  bad = f;
+  bad.principal_angle_rad = std::numeric_limits<double>::infinity();
+  EXPECT_THAT(FootprintToBase(camera, depth, bad, 0.02),
+              StatusIs(absl::StatusCode::kInvalidArgument,
+                       HasSubstr("target_footprint.principal_angle_rad")));
+  bad = f;
+  bad.length_m = -0.01;
+  EXPECT_THAT(FootprintToBase(camera, depth, bad, 0.02),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("target_footprint.length_m")));
+  bad = f;
+  bad.width_m = nan;
+  EXPECT_THAT(FootprintToBase(camera, depth, bad, 0.02),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("target_footprint.width_m")));
+
+  // Through GraspPlaceCommandFromDecision: the footprint error passes through; a good one
+  // fills the command's object.
+  GraspDecision d;
+  d.grasp.p1_px = {300, 240};
+  d.grasp.p2_px = {340, 240};
+  d.zone = "tools";
+  EXPECT_THAT(GraspPlaceCommandFromDecision(d, camera, depth, {}, std::nullopt, nullptr, bad),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("target_footprint.width_m")));
+  absl::StatusOr<GraspPlaceCommand> cmd =
+      GraspPlaceCommandFromDecision(d, camera, depth, {}, std::nullopt, nullptr, f);
+  ASSERT_THAT(cmd, IsOk());
+  ASSERT_TRUE(cmd->object.has_value());
+  EXPECT_LT((cmd->object->p_BCenter_xy - cmd->p_BG.head<2>()).norm(), 1e-3);
+  absl::StatusOr<GraspPlaceCommand> without = GraspPlaceCommandFromDecision(d, camera, depth);
+  ASSERT_THAT(without, IsOk());
+  EXPECT_FALSE(without->object.has_value());
+}
+
 }  // namespace
 }  // namespace clasp::controller

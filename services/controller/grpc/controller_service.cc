@@ -130,10 +130,20 @@ grpc::Status ControllerServiceImpl::ExecuteGrasp(grpc::ServerContext* context,
       return absl::InvalidArgumentError(
           absl::StrCat("speed_scale must be in (0, 1], got ", request->speed_scale()));
     }
+    // Optional: the target's footprint, so that its centre (not the grasp point) is placed.
+    std::optional<ImageFootprint> footprint;
+    if (request->has_target_footprint()) {
+      const v1::TargetFootprint& f = request->target_footprint();
+      if (!f.has_centroid_px()) {
+        return absl::InvalidArgumentError("target_footprint.centroid_px is required");
+      }
+      footprint = ImageFootprint{Eigen::Vector2d(f.centroid_px().u_px(), f.centroid_px().v_px()),
+                                 f.principal_angle_rad(), f.length_m(), f.width_m()};
+    }
     BaseGrasp base;
     ASSIGN_OR_RETURN(GraspPlaceCommand command,
                      GraspPlaceCommandFromDecision(decision, camera, depth, options_.pix2base,
-                                                   std::nullopt, &base));
+                                                   std::nullopt, &base, footprint));
     command.zone = zone.name;
     command.velocity_scale = speed;
     PlannerConfig planner = options_.planner;
@@ -142,6 +152,7 @@ grpc::Status ControllerServiceImpl::ExecuteGrasp(grpc::ServerContext* context,
 
     ASSIGN_OR_RETURN(std::shared_ptr<ArmSlot> slot, Slot(request->sim_session_id()));
     bool first = true;
+    Placement placement;
     const double pad = planner.finger_pad_thickness_m;
     auto on_phase = [&](const PhaseReport& report) {
       v1::ExecuteGraspEvent event;
@@ -161,6 +172,16 @@ grpc::Status ControllerServiceImpl::ExecuteGrasp(grpc::ServerContext* context,
         event.mutable_grasp_point_base_m()->set_y(base.p_BG.y());
         event.mutable_grasp_point_base_m()->set_z(base.p_BG.z());
         event.set_grasp_yaw_rad(base.yaw_rad);
+        const Placement& place = placement;
+        event.mutable_place_point_base_m()->set_x(place.p_BRelease.x());
+        event.mutable_place_point_base_m()->set_y(place.p_BRelease.y());
+        event.mutable_place_point_base_m()->set_z(place.p_BRelease.z());
+        event.set_place_yaw_rad(place.yaw_rad);
+        if (place.p_BObject_xy) {
+          event.mutable_object_center_place_base_m()->set_x(place.p_BObject_xy->x());
+          event.mutable_object_center_place_base_m()->set_y(place.p_BObject_xy->y());
+          event.mutable_object_center_place_base_m()->set_z(options_.pix2base.table_z_m);
+        }
         first = false;
       }
       writer->Write(event);
@@ -168,7 +189,9 @@ grpc::Status ControllerServiceImpl::ExecuteGrasp(grpc::ServerContext* context,
     ASSIGN_OR_RETURN(const ExecutionResult result,
                      RunMotion(context, *slot, planner,
                                [&](MotionController& mc, const RunControl& control) {
-                                 return mc.ExecuteGraspAndPlace(command, on_phase, control);
+                                 return mc.ExecuteGraspAndPlace(
+                                     command, on_phase, control,
+                                     [&](const MotionPlan& plan) { placement = plan.placement; });
                                }));
     (void)result;
     return absl::OkStatus();
