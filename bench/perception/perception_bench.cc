@@ -1,7 +1,9 @@
 // Per-frame latency of the default (geometric) pathway, RGB only and the oracle backend at
 // 128x128 and 512x512 on one core (cv::setNumThreads(1)), on synthetic scenes of 8 objects
 // with zone markings, with a classifier trained on synthetic scenes at start-up. Also the
-// instruction parser and the resolver.
+// instruction parser and the resolver. BM_PerceiveSim*: the committed classifier on frames the
+// simulator renders (16 cluttered scenes of 6..10 objects, the folded arm in view, cycled),
+// the input the 5 ms target at 512x512 is about.
 
 #include <cstdio>
 #include <map>
@@ -11,6 +13,8 @@
 #include "services/perception/perceiver.h"
 #include "services/perception/synthetic_scene.h"
 #include "services/perception/training_data.h"
+#include "services/simulator/world.h"
+#include "services/simulator/world_render.h"
 
 namespace clasp::perception {
 namespace {
@@ -84,6 +88,65 @@ void BM_PerceiveOracle(benchmark::State& state) {
   }
 }
 BENCHMARK(BM_PerceiveOracle)->Arg(128)->Arg(512)->Unit(benchmark::kMillisecond);
+
+#ifdef CLASP_PERCEPTION_MODEL
+struct SimFrames {
+  CameraModel camera;
+  std::vector<render::RenderedFrame> frames;
+};
+
+const SimFrames& SimFramesOfSize(int size_px) {
+  static std::map<int, SimFrames>* cache = new std::map<int, SimFrames>();
+  auto it = cache->find(size_px);
+  if (it != cache->end()) return it->second;
+  SimFrames f;
+  f.camera = sim::DefaultCamera(size_px, size_px, 0.0).value();
+  sim::World world;
+  for (std::uint64_t seed = 1; f.frames.size() < 16; ++seed) {
+    sim::ResetRequest reset;
+    reset.seed = seed;
+    reset.num_objects = 6 + static_cast<int>(seed % 5);
+    if (!world.Reset(reset).ok()) continue;
+    f.frames.push_back(sim::RenderWorld(world, f.camera).value());
+  }
+  return cache->emplace(size_px, std::move(f)).first->second;
+}
+
+const Perceiver& CommittedPerceiver() {
+  static const Perceiver* p =
+      new Perceiver(Perceiver::FromModelFile(CLASP_PERCEPTION_MODEL).value());
+  return *p;
+}
+
+void BM_PerceiveSimRgbd(benchmark::State& state) {
+  cv::setNumThreads(1);
+  const SimFrames& f = SimFramesOfSize(static_cast<int>(state.range(0)));
+  const Perceiver& p = CommittedPerceiver();
+  size_t i = 0, objects = 0;
+  for (auto _ : state) {
+    const render::RenderedFrame& frame = f.frames[i++ % f.frames.size()];
+    auto r = p.Perceive(frame.rgb, frame.depth, f.camera, "pick up the biggest ball");
+    objects += r->scene.objects.size();
+    benchmark::DoNotOptimize(r);
+  }
+  state.counters["objects_per_frame"] = static_cast<double>(objects) / std::max<size_t>(1, i);
+}
+BENCHMARK(BM_PerceiveSimRgbd)->Arg(128)->Arg(512)->Unit(benchmark::kMillisecond);
+
+void BM_PerceiveSimRgbOnly(benchmark::State& state) {
+  cv::setNumThreads(1);
+  const SimFrames& f = SimFramesOfSize(static_cast<int>(state.range(0)));
+  const Perceiver& p = CommittedPerceiver();
+  PerceptionStream stream(&p, PerceiveOptions{});
+  size_t i = 0;
+  for (auto _ : state) {
+    const render::RenderedFrame& frame = f.frames[i++ % f.frames.size()];
+    auto r = stream.Next(frame.rgb, cv::Mat(), f.camera, "");
+    benchmark::DoNotOptimize(r);
+  }
+}
+BENCHMARK(BM_PerceiveSimRgbOnly)->Arg(128)->Arg(512)->Unit(benchmark::kMillisecond);
+#endif
 
 void BM_ParseInstruction(benchmark::State& state) {
   for (auto _ : state) {

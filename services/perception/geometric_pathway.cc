@@ -38,14 +38,14 @@ void MarkBinNeighbourhood(int bin, std::vector<std::uint8_t>* flags) {
   }
 }
 
-cv::Mat ForegroundFromColourModel(const cv::Mat& rgb, const TableColourModel& model) {
-  cv::Mat fg(rgb.size(), CV_8UC1);
+void ForegroundFromColourModel(const cv::Mat& rgb, const TableColourModel& model, cv::Mat* out) {
+  out->create(rgb.size(), CV_8UC1);
+  cv::Mat& fg = *out;
   for (int v = 0; v < rgb.rows; ++v) {
     const cv::Vec3b* row = rgb.ptr<cv::Vec3b>(v);
     std::uint8_t* out = fg.ptr<std::uint8_t>(v);
     for (int u = 0; u < rgb.cols; ++u) out[u] = model.background_bin[ColourBin(row[u])] ? 0 : 255;
   }
-  return fg;
 }
 
 // Chromaticity (r, g of r+g+b); dark pixels get a neutral value so they do not make edges.
@@ -171,7 +171,15 @@ absl::StatusOr<TablePlane> FitTablePlaneRansac(const cv::Mat& depth_m, const Pin
 
 cv::Mat HeightAboveTable(const cv::Mat& depth_m, const PinholeIntrinsics& k,
                          const TablePlane& plane) {
-  cv::Mat height(depth_m.size(), CV_32FC1);
+  cv::Mat height;
+  HeightAboveTableInto(depth_m, k, plane, &height);
+  return height;
+}
+
+void HeightAboveTableInto(const cv::Mat& depth_m, const PinholeIntrinsics& k,
+                          const TablePlane& plane, cv::Mat* height_out) {
+  height_out->create(depth_m.size(), CV_32FC1);
+  cv::Mat& height = *height_out;
   const Eigen::Vector3d& n = plane.normal_C;
   std::vector<float> ax(depth_m.cols);
   for (int u = 0; u < depth_m.cols; ++u) {
@@ -186,7 +194,6 @@ cv::Mat HeightAboveTable(const cv::Mat& depth_m, const PinholeIntrinsics& k,
       h[u] = ValidDepth(z[u]) ? z[u] * (ax[u] + by) + d : kNaN;
     }
   }
-  return height;
 }
 
 double PixelSizeAtTable(const FrameGeometry& g) {
@@ -224,12 +231,16 @@ TableColourModel LearnTableColourModel(const cv::Mat& rgb) {
 
 cv::Mat ForegroundMask(const cv::Mat& rgb, const FrameGeometry& g,
                        const SegmentationOptions& options, const cv::Mat& exclusion_mask,
-                       TableColourModel* colour_model, const std::vector<Zone>& zones) {
-  cv::Mat fg;
+                       TableColourModel* colour_model, const std::vector<Zone>& zones,
+                       SegmentationWorkspace* workspace) {
+  SegmentationWorkspace local;
+  SegmentationWorkspace& ws = workspace ? *workspace : local;
+  cv::Mat& fg = ws.foreground;
   if (!g.height_m.empty()) {
     // Between the height limits; everything connected to something taller is the arm.
     fg.create(g.height_m.size(), CV_8UC1);
-    cv::Mat arm(g.height_m.size(), CV_8UC1);
+    cv::Mat& arm = ws.arm;
+    arm.create(g.height_m.size(), CV_8UC1);
     const float lo = static_cast<float>(options.min_object_height_m);
     const float hi = static_cast<float>(options.max_object_height_m);
     int arm_pixels = 0;
@@ -247,7 +258,8 @@ cv::Mat ForegroundMask(const cv::Mat& rgb, const FrameGeometry& g,
     const float thin = static_cast<float>(options.min_attached_height_m);
     if (thin < lo) {
       const int rows = fg.rows, cols = fg.cols;
-      std::vector<int> queue;
+      std::vector<int>& queue = ws.queue;
+      queue.clear();
       std::uint8_t* fp = fg.ptr<std::uint8_t>(0);
       const float* hp = g.height_m.ptr<float>(0);
       auto thin_part = [&](int q) { return fp[q] == 0 && hp[q] > thin && hp[q] <= lo; };
@@ -276,7 +288,7 @@ cv::Mat ForegroundMask(const cv::Mat& rgb, const FrameGeometry& g,
     }
     if (arm_pixels > 0) {
       cv::dilate(arm, arm, cv::Mat(), cv::Point(-1, -1), 2);
-      cv::Mat labels;
+      cv::Mat& labels = ws.component_labels;
       const int n = cv::connectedComponents(fg, labels, 8, CV_32S);
       std::vector<std::uint8_t> touches(n, 0);
       for (int v = 0; v < fg.rows; ++v) {
@@ -334,8 +346,9 @@ cv::Mat ForegroundMask(const cv::Mat& rgb, const FrameGeometry& g,
     }
     const double pixel_area = std::pow(PixelSizeAtTable(g), 2);
     for (int pass = 0; pass < 4; ++pass) {
-      fg = ForegroundFromColourModel(rgb, *colour_model);
-      cv::Mat labels, stats, centroids;
+      ForegroundFromColourModel(rgb, *colour_model, &fg);
+      cv::Mat& labels = ws.component_labels;
+      cv::Mat stats, centroids;
       const int n = cv::connectedComponentsWithStats(fg, labels, stats, centroids, 8, CV_32S);
       bool changed = false;
       for (int i = 1; i < n; ++i) {
@@ -374,13 +387,17 @@ cv::Mat ForegroundMask(const cv::Mat& rgb, const FrameGeometry& g,
 }
 
 cv::Mat LabelInstances(const cv::Mat& rgb, const cv::Mat& foreground, const FrameGeometry& g,
-                       const SegmentationOptions& options, int* num_labels) {
+                       const SegmentationOptions& options, int* num_labels,
+                       SegmentationWorkspace* workspace) {
+  SegmentationWorkspace local;
+  SegmentationWorkspace& ws = workspace ? *workspace : local;
   const int rows = foreground.rows, cols = foreground.cols;
   const bool has_height = !g.height_m.empty();
   const float jump = static_cast<float>(options.depth_jump_m);
   const float chroma_cut = static_cast<float>(options.colour_edge_threshold);
   // Chromaticity of the foreground, computed once.
-  cv::Mat chroma(rows, cols, CV_32FC2);
+  cv::Mat& chroma = ws.chroma;
+  chroma.create(rows, cols, CV_32FC2);
   for (int v = 0; v < rows; ++v) {
     const std::uint8_t* f = foreground.ptr<std::uint8_t>(v);
     const cv::Vec3b* c = rgb.ptr<cv::Vec3b>(v);
@@ -390,7 +407,8 @@ cv::Mat LabelInstances(const cv::Mat& rgb, const cv::Mat& foreground, const Fram
     }
   }
   // Cut pixels: one side of every depth step and colour edge between foreground neighbours.
-  cv::Mat cut = foreground.clone();
+  cv::Mat& cut = ws.cut;
+  foreground.copyTo(cut);
   for (int v = 0; v < rows; ++v) {
     const std::uint8_t* f = foreground.ptr<std::uint8_t>(v);
     const std::uint8_t* f1 = v + 1 < rows ? foreground.ptr<std::uint8_t>(v + 1) : nullptr;
@@ -424,7 +442,10 @@ cv::Mat LabelInstances(const cv::Mat& rgb, const cv::Mat& foreground, const Fram
   }
   // Components of the cut foreground; small ones are dropped (their pixels reassigned).
   // (Only inside the foreground's bounding box: most of the image is table.)
-  cv::Mat labels = cv::Mat::zeros(rows, cols, CV_32SC1), stats, centroids;
+  cv::Mat& labels = ws.labels;
+  labels.create(rows, cols, CV_32SC1);
+  labels.setTo(0);
+  cv::Mat stats, centroids;
   const cv::Rect fg_box = cv::boundingRect(foreground);
   int n = 1;
   if (fg_box.area() > 0) {
@@ -441,7 +462,8 @@ cv::Mat LabelInstances(const cv::Mat& rgb, const cv::Mat& foreground, const Fram
   }
   // Multi-source BFS: every unlabelled foreground pixel joins the nearest component.
   // Seeds are the labelled pixels next to an unlabelled foreground pixel.
-  std::vector<int> queue;
+  std::vector<int>& queue = ws.queue;
+  queue.clear();
   int* lab = labels.ptr<int>(0);
   const std::uint8_t* fgp = foreground.ptr<std::uint8_t>(0);
   for (int p = 0; p < rows * cols; ++p) lab[p] = remap[lab[p]];

@@ -61,6 +61,19 @@ absl::StatusOr<TablePlane> FitTablePlaneRansac(const cv::Mat& depth_m,
 // CV_32FC1 depth image in metres along the optical axis (NaN, <= 0 or inf: invalid).
 cv::Mat HeightAboveTable(const cv::Mat& depth_m, const PinholeIntrinsics& intrinsics,
                          const TablePlane& plane);
+// As HeightAboveTable, into *height (reallocated only when its size or type differs).
+void HeightAboveTableInto(const cv::Mat& depth_m, const PinholeIntrinsics& intrinsics,
+                          const TablePlane& plane, cv::Mat* height);
+
+// Frame-sized buffers reused from one frame to the next: allocating ~10 MB of intermediates
+// afresh every 512x512 frame cost more (page faults) than the segmentation itself. Results
+// written into a workspace (the Mats ForegroundMask and LabelInstances return when given one)
+// stay valid until the next call with the same workspace. One workspace per thread.
+struct SegmentationWorkspace {
+  cv::Mat height_m, foreground, labels;         // outputs
+  cv::Mat chroma, cut, component_labels, arm;   // intermediates
+  std::vector<int> queue;
+};
 
 // Appearance model of the table (and flat zone markings) for RGB-only segmentation: a set of
 // quantised RGB bins (16 levels a channel) that count as background.
@@ -118,13 +131,18 @@ TableColourModel LearnTableColourModel(const cv::Mat& rgb);
 // `exclusion_mask` (optional CV_8UC1) is non-zero are never foreground.
 // In RGB-only mode the dominant colour inside each known zone rectangle (`zones`, in B) and
 // of large rectangular components (zone markings not given) joins the background.
+// With `workspace`, the returned mask is workspace->foreground.
 cv::Mat ForegroundMask(const cv::Mat& rgb, const FrameGeometry& geometry,
                        const SegmentationOptions& options, const cv::Mat& exclusion_mask,
-                       TableColourModel* colour_model, const std::vector<Zone>& zones = {});
+                       TableColourModel* colour_model, const std::vector<Zone>& zones = {},
+                       SegmentationWorkspace* workspace = nullptr);
 
-// Splits the foreground into instances: CV_32SC1 labels 0 (background) and 1..N.
+// Splits the foreground into instances: CV_32SC1 labels 0 (background) and 1..N. With
+// `workspace`, the returned labels are workspace->labels (`foreground` must not be
+// workspace->cut).
 cv::Mat LabelInstances(const cv::Mat& rgb, const cv::Mat& foreground, const FrameGeometry& geometry,
-                       const SegmentationOptions& options, int* num_labels);
+                       const SegmentationOptions& options, int* num_labels,
+                       SegmentationWorkspace* workspace = nullptr);
 
 // Fills every geometric field of an ObjectInstance (all but the class fields) for the
 // instance `mask` (CV_8UC1, non-zero inside, image size). Metric quantities use the depth

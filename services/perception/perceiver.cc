@@ -2,6 +2,8 @@
 
 #include <cmath>
 #include <limits>
+#include <map>
+#include <utility>
 
 #include "absl/strings/str_cat.h"
 #include "opencv2/imgproc.hpp"
@@ -61,8 +63,38 @@ struct LabelMask {
   cv::Mat mask;
   cv::Rect box;
 };
+// Image-sized instance masks from a per-thread pool: a buffer is handed out again once every
+// holder of the previous scene has released it (its reference count is back to the pool's
+// own). Fresh 256 KB buffers for every instance of every 512x512 frame cost page faults that
+// took longer than the segmentation.
+class MaskPool {
+ public:
+  // A zeroed CV_8UC1 mask of `size`.
+  cv::Mat Get(const cv::Size& size) {
+    for (cv::Mat& m : buffers_) {
+      if (m.size() == size && m.u != nullptr && m.u->refcount == 1) {
+        m.setTo(0);
+        return m;
+      }
+    }
+    cv::Mat m = cv::Mat::zeros(size, CV_8UC1);
+    if (buffers_.size() >= kMaxBuffers) {
+      // Forget released buffers of other sizes first; if all are in use, do not pool this one.
+      std::erase_if(buffers_, [&](const cv::Mat& b) { return b.u->refcount == 1; });
+      if (buffers_.size() >= kMaxBuffers) return m;
+    }
+    buffers_.push_back(m);
+    return m;
+  }
+
+ private:
+  static constexpr size_t kMaxBuffers = 64;
+  std::vector<cv::Mat> buffers_;
+};
+
 std::vector<LabelMask> MasksFromLabels(const cv::Mat& labels, int min_label, int max_label,
                                        int min_area) {
+  thread_local MaskPool pool;
   std::vector<cv::Rect> boxes(max_label + 1);
   std::vector<int> area(max_label + 1, 0);
   for (int v = 0; v < labels.rows; ++v) {
@@ -80,7 +112,7 @@ std::vector<LabelMask> MasksFromLabels(const cv::Mat& labels, int min_label, int
   std::vector<LabelMask> out;
   for (int id = min_label; id <= max_label; ++id) {
     if (area[id] < std::max(1, min_area)) continue;
-    cv::Mat mask = cv::Mat::zeros(labels.size(), CV_8UC1);
+    cv::Mat mask = pool.Get(labels.size());
     cv::Mat roi = mask(boxes[id]);
     cv::compare(labels(boxes[id]), id, roi, cv::CMP_EQ);
     out.push_back({id, mask, boxes[id]});
@@ -162,7 +194,15 @@ absl::StatusOr<PerceptionResult> Perceiver::PerceiveWithState(
       g.plane = *state->fitted_plane;
       g.camera.X_BC = BaseFrameFromPlane(g.plane);
     }
-    if (!g.depth_m.empty()) g.height_m = HeightAboveTable(g.depth_m, g.camera.intrinsics, g.plane);
+    // Frame-sized intermediates live in a per-thread workspace per image size (see
+    // SegmentationWorkspace; callers may alternate sizes); nothing in the result refers to them.
+    thread_local std::map<std::pair<int, int>, SegmentationWorkspace> workspaces;
+    if (workspaces.size() > 4 && !workspaces.count({rgb.cols, rgb.rows})) workspaces.clear();
+    SegmentationWorkspace& workspace = workspaces[{rgb.cols, rgb.rows}];
+    if (!g.depth_m.empty()) {
+      HeightAboveTableInto(g.depth_m, g.camera.intrinsics, g.plane, &workspace.height_m);
+      g.height_m = workspace.height_m;
+    }
 
     PerceptionResult result;
     Scene& scene = result.scene;
@@ -173,10 +213,10 @@ absl::StatusOr<PerceptionResult> Perceiver::PerceiveWithState(
     const SegmentationOptions& seg = options.segmentation;
 
     if (options.backend == PerceptionBackend::kGeometric) {
-      const cv::Mat fg =
-          ForegroundMask(rgb, g, seg, options.exclusion_mask, &state->colour_model, options.zones);
+      const cv::Mat fg = ForegroundMask(rgb, g, seg, options.exclusion_mask, &state->colour_model,
+                                        options.zones, &workspace);
       int n = 0;
-      cv::Mat labels = LabelInstances(rgb, fg, g, seg, &n);
+      cv::Mat labels = LabelInstances(rgb, fg, g, seg, &n, &workspace);
       // The arm's base column is at the origin of B only when the extrinsics are known.
       if (options.extrinsics_known) DropLabelsInRegion(ArmBaseRegion(g.camera, seg), &labels, &n);
       for (auto& [id, mask, box] : MasksFromLabels(labels, 1, n, 1)) {
