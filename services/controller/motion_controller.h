@@ -41,8 +41,7 @@ class MotionController {
   // and before the first goal (e.g. to report the release it chose).
   absl::StatusOr<ExecutionResult> ExecuteGraspAndPlace(
       const GraspPlaceCommand& command, const PhaseCallback& on_phase = {},
-      const RunControl& control = {},
-      const std::function<void(const MotionPlan&)>& planned = {});
+      const RunControl& control = {}, const std::function<void(const MotionPlan&)>& planned = {});
 
   // Joint-space move to a joint goal, holding the gripper.
   absl::StatusOr<ExecutionResult> MoveToJoints(const robot::JointVector& q_goal_rad,

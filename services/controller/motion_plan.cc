@@ -192,8 +192,10 @@ bool InsideZone(const Zone& zone, const Eigen::Vector2d& p_B) {
 // beyond the zone rectangle (0 if inside), metres.
 double Overhang(const Zone& zone, const Eigen::Vector2d& p_B, double axis_rad, double length_m,
                 double width_m) {
-  const Eigen::Vector2d a = 0.5 * length_m * Eigen::Vector2d(std::cos(axis_rad), std::sin(axis_rad));
-  const Eigen::Vector2d b = 0.5 * width_m * Eigen::Vector2d(-std::sin(axis_rad), std::cos(axis_rad));
+  const Eigen::Vector2d a =
+      0.5 * length_m * Eigen::Vector2d(std::cos(axis_rad), std::sin(axis_rad));
+  const Eigen::Vector2d b =
+      0.5 * width_m * Eigen::Vector2d(-std::sin(axis_rad), std::cos(axis_rad));
   double overhang = 0.0;
   const Eigen::Vector2d corners[] = {p_B + a + b, p_B + a - b, p_B - a + b, p_B - a - b};
   for (const Eigen::Vector2d& corner : corners) {
@@ -206,11 +208,11 @@ double Overhang(const Zone& zone, const Eigen::Vector2d& p_B, double axis_rad, d
 
 // A candidate release that puts the object's centre on the place point.
 struct CentredRelease {
-  double turn_rad = 0.0;                             // object turn, grasp -> release
+  double turn_rad = 0.0;                              // object turn, grasp -> release
   Eigen::Vector2d p_BF_xy = Eigen::Vector2d::Zero();  // fingertip at the release
   JointVector q_hover = JointVector::Zero();          // place hover, jaw held at the turn
   double overhang_m = 0.0;
-  double wrist_travel_rad = 0.0;                      // from the lift pose
+  double wrist_travel_rad = 0.0;  // from the lift pose
 };
 
 // The best release that centres cmd.object on target_xy (see PlanGraspAndPlace), or nullopt.
@@ -249,19 +251,20 @@ std::optional<CentredRelease> ChooseCentredRelease(const GraspPlaceCommand& cmd,
           !CheckFingertipPosition(config.envelope, p_hover, "place hover").ok()) {
         continue;
       }
-      absl::StatusOr<JointVector> q = SolveTopDownIkExactYaw(p_hover, grasp_yaw + c.turn_rad, q_lift);
+      absl::StatusOr<JointVector> q =
+          SolveTopDownIkExactYaw(p_hover, grasp_yaw + c.turn_rad, q_lift);
       if (!q.ok()) continue;
       c.q_hover = *q;
       c.wrist_travel_rad = std::abs(c.q_hover[robot::kWristRotate] - q_lift[robot::kWristRotate]);
-      c.overhang_m = object.length_m > 0.0
-                         ? std::max(0.0, Overhang(zone, target_xy, object.axis_angle_rad + c.turn_rad,
-                                                  object.length_m, object.width_m))
-                         : 0.0;
+      c.overhang_m =
+          object.length_m > 0.0
+              ? std::max(0.0, Overhang(zone, target_xy, object.axis_angle_rad + c.turn_rad,
+                                       object.length_m, object.width_m))
+              : 0.0;
       // Less overhang first (1 mm resolution), then less wrist travel.
-      const bool better =
-          !best || (std::abs(c.overhang_m - best->overhang_m) > 1e-3
-                        ? c.overhang_m < best->overhang_m
-                        : c.wrist_travel_rad < best->wrist_travel_rad);
+      const bool better = !best || (std::abs(c.overhang_m - best->overhang_m) > 1e-3
+                                        ? c.overhang_m < best->overhang_m
+                                        : c.wrist_travel_rad < best->wrist_travel_rad);
       if (better) best = c;
     }
   }
@@ -391,9 +394,9 @@ absl::Status ValidateGraspPlaceCommand(const GraspPlaceCommand& cmd, const Plann
     }
     if (!std::isfinite(cmd.object->length_m) || cmd.object->length_m < 0.0 ||
         !std::isfinite(cmd.object->width_m) || cmd.object->width_m < 0.0) {
-      return absl::InvalidArgumentError(absl::StrCat(
-          "object.length_m and object.width_m must be finite and >= 0, got ",
-          cmd.object->length_m, " and ", cmd.object->width_m));
+      return absl::InvalidArgumentError(
+          absl::StrCat("object.length_m and object.width_m must be finite and >= 0, got ",
+                       cmd.object->length_m, " and ", cmd.object->width_m));
     }
   }
   RETURN_IF_ERROR(CheckVelocityScale(cmd.velocity_scale));
@@ -503,10 +506,9 @@ absl::StatusOr<MotionPlan> PlanGraspAndPlace(const GraspPlaceCommand& cmd,
     const Eigen::Vector2d r = cmd.object->p_BCenter_xy - cmd.p_BG.head<2>();
     placement.p_BObject_xy = p_release.head<2>() + Rotate(placement.turn_rad, r);
     if (cmd.object->length_m > 0.0) {
-      placement.overhang_m = std::max(
-          0.0, Overhang(zone, *placement.p_BObject_xy,
-                        cmd.object->axis_angle_rad + placement.turn_rad, cmd.object->length_m,
-                        cmd.object->width_m));
+      placement.overhang_m = std::max(0.0, Overhang(zone, *placement.p_BObject_xy,
+                                                    cmd.object->axis_angle_rad + placement.turn_rad,
+                                                    cmd.object->length_m, cmd.object->width_m));
     }
   }
   RETURN_IF_ERROR(InPhase(PhaseKind::kTransport,

@@ -4,8 +4,8 @@
 #include <cmath>
 #include <limits>
 #include <numbers>
-#include <utility>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "absl/strings/str_cat.h"
@@ -255,10 +255,8 @@ absl::StatusOr<BaseGrasp> Pix2Base(const CameraModel& camera, const cv::Mat& dep
   return out;
 }
 
-
 absl::StatusOr<BaseFootprint> FootprintToBase(const CameraModel& camera, const cv::Mat& depth,
-                                              const ImageFootprint& footprint,
-                                              double top_height_m,
+                                              const ImageFootprint& footprint, double top_height_m,
                                               const Pix2BaseOptions& options) {
   RETURN_IF_ERROR(CheckCamera(camera));
   RETURN_IF_ERROR(CheckOptions(options));
@@ -269,8 +267,8 @@ absl::StatusOr<BaseFootprint> FootprintToBase(const CameraModel& camera, const c
         absl::StrCat("target_footprint.principal_angle_rad must be finite, got ",
                      footprint.principal_angle_rad));
   }
-  for (const auto& [value, name] : {std::pair{footprint.length_m, "length_m"},
-                                    std::pair{footprint.width_m, "width_m"}}) {
+  for (const auto& [value, name] :
+       {std::pair{footprint.length_m, "length_m"}, std::pair{footprint.width_m, "width_m"}}) {
     if (!std::isfinite(value) || value < 0.0) {
       return absl::InvalidArgumentError(
           absl::StrCat("target_footprint.", name, " must be finite and >= 0, got ", value));
@@ -285,8 +283,8 @@ absl::StatusOr<BaseFootprint> FootprintToBase(const CameraModel& camera, const c
   // Height of the surface seen at the centroid: the depth there unless it sees the table.
   double height_m = top_height_m;
   if (!depth_m.empty()) {
-    const std::vector<double> heights = WindowHeights(
-        camera, depth_m, footprint.centroid_px, options.window_radius_px, options.table_z_m);
+    const std::vector<double> heights = WindowHeights(camera, depth_m, footprint.centroid_px,
+                                                      options.window_radius_px, options.table_z_m);
     if (!heights.empty()) {
       const double median = Percentile(heights, 0.5);
       if (median > 0.002) height_m = median;
@@ -298,9 +296,8 @@ absl::StatusOr<BaseFootprint> FootprintToBase(const CameraModel& camera, const c
                               "target_footprint.centroid_px"));
   out.p_BCenter_xy = p_BCentroid.head<2>();
   // The axis projects like a jaw line; ImageAngleToBaseYaw returns its normal's angle.
-  ASSIGN_OR_RETURN(const double normal_yaw,
-                   ImageAngleToBaseYaw(camera, footprint.centroid_px,
-                                       footprint.principal_angle_rad));
+  ASSIGN_OR_RETURN(const double normal_yaw, ImageAngleToBaseYaw(camera, footprint.centroid_px,
+                                                                footprint.principal_angle_rad));
   out.axis_angle_rad = FoldHalfTurn(normal_yaw + kPi / 2);
   out.length_m = footprint.length_m;
   out.width_m = footprint.width_m;

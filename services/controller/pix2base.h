@@ -95,8 +95,7 @@ absl::StatusOr<BaseGrasp> Pix2Base(const CameraModel& camera, const cv::Mat& dep
 // non-finite angle, negative or non-finite extents; the camera, depth and option errors of
 // Pix2Base.
 absl::StatusOr<BaseFootprint> FootprintToBase(const CameraModel& camera, const cv::Mat& depth,
-                                              const ImageFootprint& footprint,
-                                              double top_height_m,
+                                              const ImageFootprint& footprint, double top_height_m,
                                               const Pix2BaseOptions& options = {});
 
 }  // namespace clasp::controller

@@ -304,7 +304,8 @@ TEST_P(Pix2BaseTiltTest, FootprintCentreAndAxisComeBackInTheBaseFrame) {
     SCOPED_TRACE(axis_B);
     // The image direction of the base axis through the centre on the top plane.
     const Eigen::Vector3d a(std::cos(axis_B), std::sin(axis_B), 0.0);
-    const Eigen::Vector2d duv = Project(camera, centre + 0.01 * a) - Project(camera, centre - 0.01 * a);
+    const Eigen::Vector2d duv =
+        Project(camera, centre + 0.01 * a) - Project(camera, centre - 0.01 * a);
     ImageFootprint f;
     f.centroid_px = Project(camera, centre);
     f.principal_angle_rad = std::atan2(duv.y(), duv.x());

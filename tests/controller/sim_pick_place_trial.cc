@@ -52,7 +52,8 @@ double Yaw(const Eigen::Isometry3d& X) { return std::atan2(X.linear()(1, 0), X.l
 // Closes the simulator session when the trial ends, however it ends.
 class SessionCloser {
  public:
-  SessionCloser(v1::SimulatorService::Stub* stub, std::string id) : stub_(stub), id_(std::move(id)) {}
+  SessionCloser(v1::SimulatorService::Stub* stub, std::string id)
+      : stub_(stub), id_(std::move(id)) {}
   // The session outlives this closer.
   void Keep() { id_.clear(); }
   ~SessionCloser() {
@@ -115,8 +116,8 @@ void SimPickPlaceRig::CloseSession(const std::string& session_id) {
   impl_->sim_stub->CloseSession(&ctx, close, &resp);
 }
 
-absl::StatusOr<SimPickPlaceRig::Prepared> SimPickPlaceRig::Prepare(ObjectClass cls, int placement,
-                                                                   const PickPlaceOptions& options) {
+absl::StatusOr<SimPickPlaceRig::Prepared> SimPickPlaceRig::Prepare(
+    ObjectClass cls, int placement, const PickPlaceOptions& options) {
   v1::SimulatorService::Stub& sim = *impl_->sim_stub;
   const sim::ObjectModel& model = sim::CatalogModel(cls);
   Prepared p;
@@ -230,12 +231,11 @@ absl::StatusOr<TrialResult> SimPickPlaceRig::RunTrial(ObjectClass cls, int place
     bool first = true;
     while (reader->Read(&e)) {
       if (first) {
-        result.place_point_B = Eigen::Vector3d(e.place_point_base_m().x(),
-                                               e.place_point_base_m().y(),
-                                               e.place_point_base_m().z());
+        result.place_point_B = Eigen::Vector3d(
+            e.place_point_base_m().x(), e.place_point_base_m().y(), e.place_point_base_m().z());
         result.has_predicted_center = e.has_object_center_place_base_m();
-        result.predicted_center_B = Eigen::Vector2d(e.object_center_place_base_m().x(),
-                                                    e.object_center_place_base_m().y());
+        result.predicted_center_B =
+            Eigen::Vector2d(e.object_center_place_base_m().x(), e.object_center_place_base_m().y());
         first = false;
       }
       if (e.phase() == v1::PHASE_CLOSE && e.status() != v1::PHASE_STATUS_STARTED) {
@@ -243,8 +243,8 @@ absl::StatusOr<TrialResult> SimPickPlaceRig::RunTrial(ObjectClass cls, int place
       }
       if (options.verbose) {
         std::printf("    %s %s opening %.4f grasped %d %s\n", v1::Phase_Name(e.phase()).c_str(),
-                    v1::PhaseStatus_Name(e.status()).c_str(), e.jaw_opening_m(),
-                    e.object_grasped(), e.message().c_str());
+                    v1::PhaseStatus_Name(e.status()).c_str(), e.jaw_opening_m(), e.object_grasped(),
+                    e.message().c_str());
       }
     }
     const grpc::Status es = reader->Finish();
@@ -252,8 +252,8 @@ absl::StatusOr<TrialResult> SimPickPlaceRig::RunTrial(ObjectClass cls, int place
     if (!es.ok()) result.error = es.error_message();
   }
   {
-    const Eigen::Vector2d local = Eigen::Rotation2Dd(-zone.yaw_rad) *
-                                  (result.place_point_B.head<2>() - zone.center_B);
+    const Eigen::Vector2d local =
+        Eigen::Rotation2Dd(-zone.yaw_rad) * (result.place_point_B.head<2>() - zone.center_B);
     result.place_point_in_zone = std::abs(local.x()) <= 0.5 * zone.size_m.x() + 1e-9 &&
                                  std::abs(local.y()) <= 0.5 * zone.size_m.y() + 1e-9;
   }
@@ -277,8 +277,7 @@ absl::StatusOr<TrialResult> SimPickPlaceRig::RunTrial(ObjectClass cls, int place
   }
   ASSIGN_OR_RETURN(const Eigen::Isometry3d X_BO_after,
                    FromProtoPose(gt.objects(0).x_base_object(), "x_base_object"));
-  result.center_to_zone_center_m =
-      ((X_BO_after * p.p_OCentroid).head<2>() - zone.center_B).norm();
+  result.center_to_zone_center_m = ((X_BO_after * p.p_OCentroid).head<2>() - zone.center_B).norm();
   return result;
 }
 
@@ -310,7 +309,8 @@ absl::StatusOr<std::vector<ClassResult>> SimPickPlaceRig::RunAllClasses(
 }
 
 std::string FormatClassResults(const std::vector<ClassResult>& results) {
-  std::string out = absl::StrFormat("%-14s %s\n", "class", "placed / tried   centre-to-zone-centre mean / max (m)");
+  std::string out = absl::StrFormat("%-14s %s\n", "class",
+                                    "placed / tried   centre-to-zone-centre mean / max (m)");
   int placed = 0;
   int tried = 0;
   for (const ClassResult& r : results) {

@@ -29,12 +29,12 @@ struct PickPlaceOptions {
 
 struct TrialResult {
   ObjectClass object_class = ObjectClass::kUnknown;
-  int placement = 0;                // index of the seeded placement
+  int placement = 0;                                      // index of the seeded placement
   Eigen::Vector3d pose_xy_yaw = Eigen::Vector3d::Zero();  // the object's x, y (m), yaw (rad)
-  bool executed = false;            // ExecuteGrasp returned OK
-  std::string error;                // its error otherwise
-  bool grasped = false;             // CLOSE ended on the object
-  bool placed = false;              // the simulator: footprint centre in the correct zone
+  bool executed = false;                                  // ExecuteGrasp returned OK
+  std::string error;                                      // its error otherwise
+  bool grasped = false;                                   // CLOSE ended on the object
+  bool placed = false;  // the simulator: footprint centre in the correct zone
   double correct_zone_iou = 0.0;
   // Footprint centre (simulator) to the zone centre after the place, metres.
   double center_to_zone_center_m = 0.0;
@@ -65,7 +65,7 @@ class SimPickPlaceRig {
     v1::ExecuteGraspRequest request;
     Zone zone;
     Eigen::Isometry3d X_BO = Eigen::Isometry3d::Identity();  // the object at the start
-    Eigen::Vector3d p_OCentroid = Eigen::Vector3d::Zero();    // its visible centroid in O
+    Eigen::Vector3d p_OCentroid = Eigen::Vector3d::Zero();   // its visible centroid in O
     Eigen::Vector3d pose_xy_yaw = Eigen::Vector3d::Zero();
   };
   absl::StatusOr<Prepared> Prepare(ObjectClass object_class, int placement,
