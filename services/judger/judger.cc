@@ -167,6 +167,10 @@ absl::StatusOr<Judgement> Judge(const JudgeInput& in, const JudgerConfig& cfg,
     return absl::InvalidArgumentError(
         "after.camera differs from before.camera: both observations must share one camera");
   }
+  if (before.objects.empty()) {
+    return absl::InvalidArgumentError(
+        "before.objects is empty: the scene the decision was reasoned on must hold its target");
+  }
   if (auto s = CheckMasks(before, "before"); !s.ok()) return s;
   if (auto s = CheckMasks(after, "after"); !s.ok()) return s;
   const ObjectInstance* target = nullptr;

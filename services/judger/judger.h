@@ -61,7 +61,8 @@ struct JudgeEvidence {
 };
 
 // Judges one attempt. INVALID_ARGUMENT naming the field when: before/after are null, the cameras
-// differ ("after.camera"), the decision's target is not in `before` ("decision.target_id"), or
+// differ ("after.camera"), `before` has no objects ("before.objects"; an empty `after` is valid:
+// everything was removed), the decision's target is not in `before` ("decision.target_id"), or
 // a mask does not match its camera. `evidence` is optional.
 absl::StatusOr<Judgement> Judge(const JudgeInput& input, const JudgerConfig& config = {},
                                 JudgeEvidence* evidence = nullptr);

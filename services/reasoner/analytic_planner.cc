@@ -18,6 +18,8 @@ constexpr double kRayStepPx = 0.5;
 constexpr double kClearanceScaleM = 0.03;
 // A pad counts as touching where the face lies within this of the pad plane.
 constexpr double kContactBandM = 0.003;
+// Slack on the friction cone for face tilts measured from depth (pixel quantisation).
+constexpr double kTiltToleranceRad = 2.0 * kPi / 180.0;
 
 double Clamp01(double x) { return std::clamp(x, 0.0, 1.0); }
 
@@ -76,6 +78,80 @@ double PadContactFraction(const TargetView& view, const Eigen::Vector2d& contact
     }
   }
   return n > 0 ? static_cast<double>(touching) / n : 0.0;
+}
+
+// Height above the table plane z = 0 of the surface seen at pixel p, from the depth image
+// interpolated bilinearly between pixel centres (nearest pixel where a neighbour is invalid);
+// NaN without valid depth there.
+double SurfaceHeightM(const TargetView& view, const Eigen::Vector2d& p) {
+  const cv::Mat& depth = view.scene->depth;
+  if (depth.empty() || !view.InImage(p)) return std::nan("");
+  const double x = p.x() - 0.5;
+  const double y = p.y() - 0.5;
+  const int c0 = std::clamp(static_cast<int>(std::floor(x)), 0, depth.cols - 2);
+  const int r0 = std::clamp(static_cast<int>(std::floor(y)), 0, depth.rows - 2);
+  const double fx = std::clamp(x - c0, 0.0, 1.0);
+  const double fy = std::clamp(y - r0, 0.0, 1.0);
+  const float d00 = depth.at<float>(r0, c0), d01 = depth.at<float>(r0, c0 + 1);
+  const float d10 = depth.at<float>(r0 + 1, c0), d11 = depth.at<float>(r0 + 1, c0 + 1);
+  double z = 0.0;
+  if (std::isfinite(d00) && std::isfinite(d01) && std::isfinite(d10) && std::isfinite(d11) &&
+      d00 > 0 && d01 > 0 && d10 > 0 && d11 > 0) {
+    z = (1 - fy) * ((1 - fx) * d00 + fx * d01) + fy * ((1 - fx) * d10 + fx * d11);
+  } else {
+    z = depth.at<float>(static_cast<int>(p.y()), static_cast<int>(p.x()));
+    if (!std::isfinite(z) || z <= 0.0) return std::nan("");
+  }
+  const Eigen::Vector3d p_C = PixelToCamera(view.scene->camera.intrinsics, p, z);
+  return (view.scene->camera.X_BC * p_C).z();
+}
+
+// Height of the pads when they close: the controller descends to the top seen at the grasp
+// centre minus the insertion depth, never below 3 mm above the table. NaN without depth.
+double PadHeightM(const TargetView& view, const Eigen::Vector2d& center, const GripperConfig& g) {
+  std::vector<double> h;
+  for (int dv = -2; dv <= 2; ++dv) {
+    for (int du = -2; du <= 2; ++du) {
+      const double z = SurfaceHeightM(view, center + Eigen::Vector2d(du, dv));
+      if (std::isfinite(z)) h.push_back(z);
+    }
+  }
+  if (h.empty()) return std::nan("");
+  std::nth_element(h.begin(), h.begin() + h.size() / 2, h.end());
+  return std::max(h[h.size() / 2] - g.finger_insert_depth_m, 0.003);
+}
+
+// Inclination from the vertical of the face a pad meets at height `pad_z_m` when it closes from
+// `contact` along `inward` (radians): the horizontal run over which the surface seen in depth
+// rises through a 1 cm band around the pad height. A wedge or the upper half of a sphere leans
+// away from the pad, so the squeeze pushes the object out of the jaws; the 2D contour cannot
+// see that. 0 when the depth cannot tell (no depth, an object too low for the band, or the
+// band's top never reached along the ray).
+double FaceTiltRad(const TargetView& view, const Eigen::Vector2d& contact,
+                   const Eigen::Vector2d& inward, double max_run_px, double pad_z_m,
+                   double top_m) {
+  if (!std::isfinite(pad_z_m) || !std::isfinite(top_m)) return 0.0;
+  const double lo = std::max(0.002, pad_z_m - 0.005);
+  const double hi = std::min(pad_z_m + 0.005, 0.85 * top_m);
+  if (hi - lo < 0.004) return 0.0;
+  // Where the profile crosses lo and hi, interpolated between samples.
+  double s_lo = std::nan("");
+  double prev_s = std::nan(""), prev_h = std::nan("");
+  for (double s = -2.0; s <= max_run_px; s += 0.5) {
+    const double h = SurfaceHeightM(view, contact + s * inward);
+    if (!std::isfinite(h)) continue;
+    const auto crossing = [&](double level) {
+      if (!std::isfinite(prev_h) || h <= prev_h) return s;
+      return prev_s + (s - prev_s) * std::clamp((level - prev_h) / (h - prev_h), 0.0, 1.0);
+    };
+    if (std::isnan(s_lo) && h >= lo) s_lo = crossing(lo);
+    if (h >= hi) {
+      return std::atan2(std::max(0.0, crossing(hi) - s_lo) * view.metres_per_px, hi - lo);
+    }
+    prev_s = s;
+    prev_h = h;
+  }
+  return 0.0;
 }
 
 // Position of a point along the principal axis as a fraction of the length, 0 at min_along.
@@ -265,13 +341,23 @@ absl::StatusOr<std::vector<ScoredCandidate>> ScoreCandidates(const TargetView& v
       const double b1 = AngleBetween(dir, -c1.normal);
       const double b2 = AngleBetween(-dir, -view.contour[j].normal);
       if (b1 > alpha || b2 > alpha) continue;
+      // The faces' tilt from the depth: the 3D angle between the closing line and each face
+      // normal must stay inside the friction cone (with 2 degrees for depth quantisation).
+      const double pad_z = PadHeightM(view, grasp.center_px(), g);
+      const double top = SurfaceHeightM(view, grasp.center_px());
+      const double half_px = 0.5 * grasp.width_px();
+      const double t1 = FaceTiltRad(view, grasp.p1_px, dir, half_px, pad_z, top);
+      const double t2 = FaceTiltRad(view, grasp.p2_px, -dir, half_px, pad_z, top);
+      const double a1 = std::acos(std::cos(b1) * std::cos(t1));
+      const double a2 = std::acos(std::cos(b2) * std::cos(t2));
+      if (std::max(a1, a2) > alpha + kTiltToleranceRad) continue;
 
       // Geometric terms.
       ScoredCandidate sc;
       sc.grasp = grasp;
       sc.width_m = width_m;
       EnergyTerms& e = sc.terms;
-      e.antipodal = Clamp01(0.5 * (b1 + b2) / alpha);
+      e.antipodal = Clamp01(0.5 * (a1 + a2) / alpha);
       e.contact = 1.0 - 0.5 * (PadContactFraction(view, grasp.p1_px, dir, g) +
                                PadContactFraction(view, grasp.p2_px, -dir, g));
       const FootprintCheck f1 = CheckFootprint(view, grasp.p1_px, -dir, g, 1.0);

@@ -179,6 +179,19 @@ TEST(Judger, ValidatesItsInput) {
               StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("decision.target_id 42")));
   in.after = nullptr;
   EXPECT_THAT(Judge(in), StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("after")));
+  // An empty before scene names its objects; an empty after scene is a valid observation.
+  Scene empty = before;
+  empty.objects.clear();
+  in.before = &empty;
+  in.after = &before;
+  in.decision.target_id = 1;
+  EXPECT_THAT(Judge(in),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("before.objects is empty")));
+  in.before = &before;
+  in.after = &empty;
+  const auto removed = Judge(in);
+  ASSERT_TRUE(removed.ok()) << removed.status();
+  EXPECT_EQ(removed->verdict, Verdict::kObjectRemoved);
 }
 
 }  // namespace

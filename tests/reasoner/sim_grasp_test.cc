@@ -86,7 +86,7 @@ TEST(SimGrasp, TopOneAnalyticGraspLiftsTheTargetOverTheFifteenClasses) {
   ASSERT_TRUE(reasoner.ok()) << reasoner.status();
   const int trials = TrialsPerClass();
 
-  // Trials in two threads, each in its own session.
+  // Trials in four threads, each in its own session (a trial mostly waits on step round trips).
   struct Job {
     ObjectClass cls;
     int k;
@@ -102,9 +102,9 @@ TEST(SimGrasp, TopOneAnalyticGraspLiftsTheTargetOverTheFifteenClasses) {
       results[i] = RunTrial(**bench, **reasoner, jobs[i].cls, jobs[i].k);
     }
   };
-  std::thread a(worker), b(worker);
-  a.join();
-  b.join();
+  std::vector<std::thread> threads;
+  for (int t = 0; t < 4; ++t) threads.emplace_back(worker);
+  for (std::thread& t : threads) t.join();
 
   int lifted = 0;
   std::printf("%-15s lifted / trials\n", "class");
