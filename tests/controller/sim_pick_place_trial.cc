@@ -277,6 +277,7 @@ absl::StatusOr<TrialResult> SimPickPlaceRig::RunTrial(ObjectClass cls, int place
   }
   ASSIGN_OR_RETURN(const Eigen::Isometry3d X_BO_after,
                    FromProtoPose(gt.objects(0).x_base_object(), "x_base_object"));
+  result.sim_steps = gt.step_index();
   result.center_to_zone_center_m = ((X_BO_after * p.p_OCentroid).head<2>() - zone.center_B).norm();
   return result;
 }
@@ -309,21 +310,27 @@ absl::StatusOr<std::vector<ClassResult>> SimPickPlaceRig::RunAllClasses(
 }
 
 std::string FormatClassResults(const std::vector<ClassResult>& results) {
-  std::string out = absl::StrFormat("%-14s %s\n", "class",
-                                    "placed / tried   centre-to-zone-centre mean / max (m)");
+  std::string out = absl::StrFormat(
+      "%-14s %s\n", "class",
+      "placed / tried   centre-to-zone-centre mean / max (m)   sim steps mean / max");
   int placed = 0;
   int tried = 0;
   for (const ClassResult& r : results) {
     double sum = 0.0;
     double worst = 0.0;
+    double steps = 0.0;
+    int most_steps = 0;
     for (const TrialResult& t : r.trials) {
       sum += t.center_to_zone_center_m;
       worst = std::max(worst, t.center_to_zone_center_m);
+      steps += t.sim_steps;
+      most_steps = std::max(most_steps, t.sim_steps);
     }
     const int n = static_cast<int>(r.trials.size());
-    absl::StrAppendFormat(&out, "%-14s %2d / %-2d          %.3f / %.3f\n",
+    absl::StrAppendFormat(&out,
+                          "%-14s %2d / %-2d          %.3f / %.3f                      %.1f / %d\n",
                           ObjectClassName(r.object_class), r.placed, n, n > 0 ? sum / n : 0.0,
-                          worst);
+                          worst, n > 0 ? steps / n : 0.0, most_steps);
     for (const TrialResult& t : r.trials) {
       if (!t.placed) {
         absl::StrAppendFormat(&out, "  miss #%d at (%.3f, %.3f, %.2f rad): grasped %d%s%s\n",

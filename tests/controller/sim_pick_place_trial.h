@@ -43,6 +43,7 @@ struct TrialResult {
   bool has_predicted_center = false;
   Eigen::Vector2d predicted_center_B = Eigen::Vector2d::Zero();
   bool place_point_in_zone = false;  // the fingertip release point lies in the zone
+  int sim_steps = 0;                 // simulator steps (0.2 s control cycles) the trial took
 };
 
 struct ClassResult {
