@@ -386,18 +386,27 @@ cv::Mat ForegroundMask(const cv::Mat& rgb, const FrameGeometry& g,
   return fg;
 }
 
-cv::Mat LabelInstances(const cv::Mat& rgb, const cv::Mat& foreground, const FrameGeometry& g,
-                       const SegmentationOptions& options, int* num_labels,
-                       SegmentationWorkspace* workspace) {
-  SegmentationWorkspace local;
-  SegmentationWorkspace& ws = workspace ? *workspace : local;
+namespace {
+
+// A continuous rows x cols Mat of `type` on the memory of *backing (grown to `capacity` once),
+// so that per-frame crops of varying size reuse one allocation.
+cv::Mat ContinuousView(cv::Mat* backing, const cv::Size& capacity, int type, int rows, int cols) {
+  backing->create(capacity, type);
+  return cv::Mat(rows, cols, type, backing->data);
+}
+
+// LabelInstances on continuous inputs cropped to the foreground's bounding box (`g.height_m`
+// cropped likewise); labels written into a view of ws.crop_labels.
+cv::Mat LabelCroppedInstances(const cv::Mat& rgb, const cv::Mat& foreground,
+                              const FrameGeometry& g, const SegmentationOptions& options,
+                              const cv::Size& capacity, SegmentationWorkspace& ws,
+                              int* num_labels) {
   const int rows = foreground.rows, cols = foreground.cols;
   const bool has_height = !g.height_m.empty();
   const float jump = static_cast<float>(options.depth_jump_m);
   const float chroma_cut = static_cast<float>(options.colour_edge_threshold);
   // Chromaticity of the foreground, computed once.
-  cv::Mat& chroma = ws.chroma;
-  chroma.create(rows, cols, CV_32FC2);
+  cv::Mat chroma = ContinuousView(&ws.chroma, capacity, CV_32FC2, rows, cols);
   for (int v = 0; v < rows; ++v) {
     const std::uint8_t* f = foreground.ptr<std::uint8_t>(v);
     const cv::Vec3b* c = rgb.ptr<cv::Vec3b>(v);
@@ -407,7 +416,7 @@ cv::Mat LabelInstances(const cv::Mat& rgb, const cv::Mat& foreground, const Fram
     }
   }
   // Cut pixels: one side of every depth step and colour edge between foreground neighbours.
-  cv::Mat& cut = ws.cut;
+  cv::Mat cut = ContinuousView(&ws.cut, capacity, CV_8UC1, rows, cols);
   foreground.copyTo(cut);
   for (int v = 0; v < rows; ++v) {
     const std::uint8_t* f = foreground.ptr<std::uint8_t>(v);
@@ -441,24 +450,17 @@ cv::Mat LabelInstances(const cv::Mat& rgb, const cv::Mat& foreground, const Fram
     }
   }
   // Components of the cut foreground; small ones are dropped (their pixels reassigned).
-  // (Only inside the foreground's bounding box: most of the image is table.)
-  cv::Mat& labels = ws.labels;
-  labels.create(rows, cols, CV_32SC1);
-  labels.setTo(0);
-  cv::Mat stats, centroids;
-  const cv::Rect fg_box = cv::boundingRect(foreground);
-  int n = 1;
-  if (fg_box.area() > 0) {
-    cv::Mat roi_labels = labels(fg_box);
-    n = cv::connectedComponentsWithStats(cut(fg_box), roi_labels, stats, centroids, 4, CV_32S);
-  }
+  cv::Mat labels = ContinuousView(&ws.crop_labels, capacity, CV_32SC1, rows, cols);
+  const int n = cv::connectedComponents(cut, labels, 4, CV_32S);
+  std::vector<int> component_area(n, 0);
+  for (int p = 0; p < rows * cols; ++p) ++component_area[labels.ptr<int>(0)[p]];
   const double pixel_area = std::pow(PixelSizeAtTable(g), 2);
   const int min_area =
       std::max(options.min_area_px, static_cast<int>(options.min_area_m2 / pixel_area));
   std::vector<int> remap(n, 0);
   int next = 0;
   for (int i = 1; i < n; ++i) {
-    if (stats.at<int>(i, cv::CC_STAT_AREA) >= std::max(2, min_area / 4)) remap[i] = ++next;
+    if (component_area[i] >= std::max(2, min_area / 4)) remap[i] = ++next;
   }
   // Multi-source BFS: every unlabelled foreground pixel joins the nearest component.
   // Seeds are the labelled pixels next to an unlabelled foreground pixel.
@@ -557,19 +559,48 @@ cv::Mat LabelInstances(const cv::Mat& rgb, const cv::Mat& foreground, const Fram
     }
   }
   // Final consecutive labels; instances below the minimum area are dropped.
-  std::vector<int> area(next + 1, 0);
-  for (int p = 0; p < rows * cols; ++p) {
-    if (lab[p] > 0) ++area[find(lab[p])];
-  }
+  std::vector<int> segment_area(next + 1, 0), area(next + 1, 0);
+  for (int p = 0; p < rows * cols; ++p) ++segment_area[lab[p]];
+  for (int i = 1; i <= next; ++i) area[find(i)] += segment_area[i];
   std::vector<int> final_id(next + 1, 0);
   int count = 0;
   for (int i = 1; i <= next; ++i) {
     if (find(i) == i && area[i] >= min_area) final_id[i] = ++count;
   }
-  for (int p = 0; p < rows * cols; ++p) {
-    if (lab[p] > 0) lab[p] = final_id[find(lab[p])];
-  }
+  for (int i = 1; i <= next; ++i) final_id[i] = final_id[find(i)];
+  for (int p = 0; p < rows * cols; ++p) lab[p] = final_id[lab[p]];
   *num_labels = count;
+  return labels;
+}
+
+}  // namespace
+
+cv::Mat LabelInstances(const cv::Mat& rgb, const cv::Mat& foreground, const FrameGeometry& g,
+                       const SegmentationOptions& options, int* num_labels,
+                       SegmentationWorkspace* workspace) {
+  SegmentationWorkspace local;
+  SegmentationWorkspace& ws = workspace ? *workspace : local;
+  cv::Mat& labels = ws.labels;
+  labels.create(foreground.size(), CV_32SC1);
+  labels.setTo(0);
+  *num_labels = 0;
+  // Everything happens inside the foreground's bounding box (most of the image is table).
+  const cv::Rect box = cv::boundingRect(foreground);
+  if (box.area() == 0) return labels;
+  const cv::Size capacity = foreground.size();
+  cv::Mat fg_crop = ContinuousView(&ws.crop_foreground, capacity, CV_8UC1, box.height, box.width);
+  cv::Mat rgb_crop = ContinuousView(&ws.crop_rgb, capacity, CV_8UC3, box.height, box.width);
+  foreground(box).copyTo(fg_crop);
+  rgb(box).copyTo(rgb_crop);
+  FrameGeometry g_crop = g;
+  if (!g.height_m.empty()) {
+    g_crop.height_m = ContinuousView(&ws.crop_height, capacity, CV_32FC1, box.height, box.width);
+    g.height_m(box).copyTo(g_crop.height_m);
+  }
+  g_crop.depth_m = cv::Mat();
+  const cv::Mat crop_labels =
+      LabelCroppedInstances(rgb_crop, fg_crop, g_crop, options, capacity, ws, num_labels);
+  crop_labels.copyTo(labels(box));
   return labels;
 }
 

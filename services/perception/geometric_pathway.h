@@ -72,6 +72,7 @@ void HeightAboveTableInto(const cv::Mat& depth_m, const PinholeIntrinsics& intri
 struct SegmentationWorkspace {
   cv::Mat height_m, foreground, labels;         // outputs
   cv::Mat chroma, cut, component_labels, arm;   // intermediates
+  cv::Mat crop_foreground, crop_rgb, crop_height, crop_labels;
   std::vector<int> queue;
 };
 
