@@ -573,6 +573,86 @@ cv::Mat LabelCroppedInstances(const cv::Mat& rgb, const cv::Mat& foreground,
   return labels;
 }
 
+// Splits instances of a continuous label image at narrow necks of their distance transform
+// (see SegmentationOptions::split_core_radius_m). New parts get labels after *num_labels.
+void SplitAtNecks(const FrameGeometry& g, const SegmentationOptions& options, cv::Mat* labels_in,
+                  int* num_labels) {
+  if (!(options.split_core_radius_m > 0.0) || *num_labels == 0) return;
+  cv::Mat& labels = *labels_in;
+  const double pixel_m = PixelSizeAtTable(g);
+  const double core_px = options.split_core_radius_m / pixel_m;
+  const double neck_px = options.split_neck_radius_m / pixel_m;
+  // Only instances with room for two cores are candidates.
+  const double min_area_px = 2.0 * M_PI * core_px * core_px;
+  const int n = *num_labels;
+  std::vector<int> area(n + 1, 0);
+  std::vector<cv::Rect> box(n + 1);
+  for (int v = 0; v < labels.rows; ++v) {
+    const int* l = labels.ptr<int>(v);
+    for (int u = 0; u < labels.cols; ++u) {
+      if (l[u] == 0) continue;
+      box[l[u]] = area[l[u]]++ == 0 ? cv::Rect(u, v, 1, 1) : (box[l[u]] | cv::Rect(u, v, 1, 1));
+    }
+  }
+  for (int id = 1; id <= n; ++id) {
+    if (area[id] < min_area_px) continue;
+    // Distance to the outline inside the instance (padded so that the box edge is outside).
+    const cv::Rect r = box[id];
+    cv::Mat mask = cv::Mat::zeros(r.height + 2, r.width + 2, CV_8UC1);
+    cv::Mat inner = mask(cv::Rect(1, 1, r.width, r.height));
+    cv::compare(labels(r), id, inner, cv::CMP_EQ);
+    cv::Mat dist;
+    cv::distanceTransform(mask, dist, cv::DIST_L2, cv::DIST_MASK_5);
+    if (cv::norm(dist, cv::NORM_INF) < core_px) continue;
+    // Cores: components above the neck radius whose peak reaches the core radius.
+    cv::Mat core_labels;
+    const cv::Mat above = dist >= neck_px;
+    const int cores = cv::connectedComponents(above, core_labels, 8, CV_32S);
+    std::vector<float> peak(cores, 0.0f);
+    for (int v = 0; v < dist.rows; ++v) {
+      const float* d = dist.ptr<float>(v);
+      const int* c = core_labels.ptr<int>(v);
+      for (int u = 0; u < dist.cols; ++u) peak[c[u]] = std::max(peak[c[u]], d[u]);
+    }
+    std::vector<int> seed_label(cores, 0);
+    int big = 0;
+    for (int c = 1; c < cores; ++c) {
+      if (peak[c] >= core_px) seed_label[c] = big++ == 0 ? id : ++*num_labels;
+    }
+    if (big < 2) continue;  // one core: nothing to split (its label stayed `id`)
+    // Every pixel of the instance goes to the nearest core (breadth first inside the mask).
+    const int rows = mask.rows, cols = mask.cols;
+    std::vector<int> owner(rows * cols, 0), queue;
+    for (int v = 0; v < rows; ++v) {
+      const int* c = core_labels.ptr<int>(v);
+      for (int u = 0; u < cols; ++u) {
+        if (seed_label[c[u]] != 0) {
+          owner[v * cols + u] = seed_label[c[u]];
+          queue.push_back(v * cols + u);
+        }
+      }
+    }
+    const std::uint8_t* m = mask.ptr<std::uint8_t>(0);
+    for (size_t head = 0; head < queue.size(); ++head) {
+      const int p = queue[head];
+      const int u = p % cols;
+      for (int q : {u > 0 ? p - 1 : -1, u + 1 < cols ? p + 1 : -1, p - cols, p + cols}) {
+        if (q < 0 || q >= rows * cols || !m[q] || owner[q] != 0) continue;
+        owner[q] = owner[p];
+        queue.push_back(q);
+      }
+    }
+    for (int v = 0; v < r.height; ++v) {
+      int* l = labels.ptr<int>(r.y + v);
+      for (int u = 0; u < r.width; ++u) {
+        if (l[r.x + u] != id) continue;
+        const int o = owner[(v + 1) * cols + u + 1];
+        if (o != 0) l[r.x + u] = o;  // pixels no core reaches stay with `id`
+      }
+    }
+  }
+}
+
 }  // namespace
 
 cv::Mat LabelInstances(const cv::Mat& rgb, const cv::Mat& foreground, const FrameGeometry& g,
@@ -598,8 +678,9 @@ cv::Mat LabelInstances(const cv::Mat& rgb, const cv::Mat& foreground, const Fram
     g.height_m(box).copyTo(g_crop.height_m);
   }
   g_crop.depth_m = cv::Mat();
-  const cv::Mat crop_labels =
+  cv::Mat crop_labels =
       LabelCroppedInstances(rgb_crop, fg_crop, g_crop, options, capacity, ws, num_labels);
+  SplitAtNecks(g_crop, options, &crop_labels, num_labels);
   crop_labels.copyTo(labels(box));
   return labels;
 }

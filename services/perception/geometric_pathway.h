@@ -96,6 +96,13 @@ struct SegmentationOptions {
   double depth_jump_m = 0.012;
   bool split_by_colour = true;          // also cut at chromaticity edges
   double colour_edge_threshold = 0.10;  // chromaticity (r, g of r+g+b) difference for a cut
+  // Touching objects that neither colour nor depth separates (two same-coloured balls): an
+  // instance whose distance transform has two or more cores (distance to the outline
+  // >= split_neck_radius_m) that each reach split_core_radius_m is split between them, every
+  // pixel going to the nearest core. The cores must be wider than any tool's part (hammer
+  // head 13 mm, screwdriver handle 13 mm), so tools never split. 0 disables.
+  double split_core_radius_m = 0.018;
+  double split_neck_radius_m = 0.010;
   double min_area_m2 = 3.0e-4;          // smaller components are noise (absorbed or dropped)
   int min_area_px = 8;
   // RGB-only: components larger than this are the table or zone markings (also those above

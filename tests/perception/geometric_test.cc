@@ -195,3 +195,62 @@ INSTANTIATE_TEST_SUITE_P(
 
 }  // namespace
 }  // namespace clasp::perception
+
+namespace clasp::perception {
+namespace {
+
+SyntheticObject Ball(const Eigen::Vector2d& p, const cv::Vec3b& rgb) {
+  SyntheticObject o;
+  o.object_class = ObjectClass::kBall;
+  o.p_BO = p;
+  o.parts.push_back({synthetic::EllipsePolygon(0.025, 0.025, 0, 0, 64), 0.05, rgb, false});
+  return o;
+}
+
+// Two same-coloured balls that touch: neither colour nor a depth step separates them; the
+// neck of their distance transform does. A hammer beside them (head on a handle, a narrower
+// part on a wider one) must stay one instance.
+TEST(NeckSplitTest, SeparatesTouchingSameColouredBallsButNotAHammer) {
+  for (const bool with_depth : {true, false}) {
+    for (const int size_px : {512}) {  // at 256 px the 7 mm neck is not split yet (README)
+      SCOPED_TRACE(::testing::Message() << size_px << " px, depth " << with_depth);
+      SyntheticScene scene;
+      scene.camera = synthetic::TopDownCamera(size_px);
+      scene.objects.push_back(Ball({0.30, 0.05}, {220, 60, 150}));
+      scene.objects.push_back(Ball({0.30, 0.098}, {220, 60, 150}));  // pressed into the first
+      std::mt19937_64 rng(7);
+      scene.objects.push_back(synthetic::MakeObject(ObjectClass::kHammer, {0.40, -0.12}, 0.4, rng));
+      const synthetic::SyntheticFrame frame = synthetic::Render(scene);
+      const Perceiver perceiver;
+      const auto result =
+          perceiver.Perceive(frame.rgb, with_depth ? frame.depth : cv::Mat(), scene.camera, "");
+      ASSERT_TRUE(result.ok()) << result.status();
+      ASSERT_EQ(result->scene.objects.size(), 3u);
+      for (int k = 0; k < 3; ++k) {
+        const cv::Mat gt = frame.instance_ids == k + 1;
+        double best = 0.0;
+        for (const ObjectInstance& o : result->scene.objects) {
+          const double inter = cv::countNonZero(gt & o.mask);
+          best = std::max(best, inter / (cv::countNonZero(gt) + o.area_px - inter));
+        }
+        EXPECT_GT(best, 0.85) << "object " << k;
+      }
+    }
+  }
+}
+
+TEST(NeckSplitTest, DisabledLeavesTouchingBallsMerged) {
+  SyntheticScene scene;
+  scene.camera = synthetic::TopDownCamera(512);
+  scene.objects.push_back(Ball({0.30, 0.05}, {220, 60, 150}));
+  scene.objects.push_back(Ball({0.30, 0.098}, {220, 60, 150}));
+  const synthetic::SyntheticFrame frame = synthetic::Render(scene);
+  PerceiveOptions options;
+  options.segmentation.split_core_radius_m = 0.0;
+  const auto result = Perceiver().Perceive(frame.rgb, frame.depth, scene.camera, "", options);
+  ASSERT_TRUE(result.ok()) << result.status();
+  EXPECT_EQ(result->scene.objects.size(), 1u);
+}
+
+}  // namespace
+}  // namespace clasp::perception
