@@ -153,6 +153,14 @@ int SaveArtifacts(CoordinatorService::Stub& stub, const std::string& task_id,
   clasp::v1::TaskArtifacts resp;
   if (grpc::Status s = stub.GetTaskArtifacts(&ctx, req, &resp); !s.ok()) return Fail(s);
   namespace fs = std::filesystem;
+  // Names come from the server: keep every file inside dir/task_id/.
+  const auto unsafe = [](const std::string& name) {
+    return name.empty() || name.find('/') != std::string::npos || name[0] == '.';
+  };
+  if (unsafe(task_id)) {
+    std::fprintf(stderr, "error: --artifacts: refusing task id '%s'\n", task_id.c_str());
+    return 2;
+  }
   const fs::path out_dir = fs::path(dir) / task_id;
   std::error_code ec;
   fs::create_directories(out_dir, ec);
@@ -164,8 +172,7 @@ int SaveArtifacts(CoordinatorService::Stub& stub, const std::string& task_id,
   int images = 0;
   int64_t bytes = 0;
   for (const clasp::v1::Artifact& a : resp.artifacts()) {
-    // Names come from the server: keep them inside out_dir.
-    if (a.name().empty() || a.name().find('/') != std::string::npos || a.name()[0] == '.') {
+    if (unsafe(a.name())) {
       std::fprintf(stderr, "error: --artifacts: refusing artifact name '%s'\n", a.name().c_str());
       return 2;
     }

@@ -670,7 +670,27 @@ json SummaryJson(const EpisodeInfo& info, const std::vector<StoredAttempt>& atte
     list.push_back(std::move(x));
   }
   j["attempts"] = std::move(list);
+  // Without kept frames the verdicts come from the events: each attempt's last judgement,
+  // unless the loop discarded it (ASYNC judged ahead and PlacementOK made it stale).
+  if (attempts.empty()) {
+    std::map<std::pair<int, int>, Verdict> judged;
+    std::set<std::pair<int, int>> discarded;
+    for (const TaskEvent& e : events) {
+      const std::pair<int, int> key{e.object_index, e.attempt};
+      if (e.stage == EventStage::kJudge && e.code == absl::StatusCode::kOk &&
+          e.verdict != Verdict::kUnspecified) {
+        judged[key] = e.verdict;
+      } else if (e.stage == EventStage::kSpeculationDiscarded &&
+                 e.decision.rfind("judgement discarded", 0) == 0) {
+        discarded.insert(key);
+      }
+    }
+    for (const auto& [key, verdict] : judged) {
+      if (!discarded.count(key)) verdicts.push_back(VerdictName(verdict));
+    }
+  }
   j["verdicts"] = std::move(verdicts);
+  j["attempts_kept"] = attempts.size();
 
   // Stage timings: totals per stage (motion phases per phase name), then every event.
   json stages = json::object();

@@ -216,8 +216,10 @@ cv::Mat AnnotateBefore(const StoredAttempt& a);
 cv::Mat AnnotateAfter(const StoredAttempt& a);
 
 // The episode summary as JSON: the task, every attempt (decision, contacts, verdict,
-// rationale, images) and the stage timings from `events` (per stage: count, total and max
-// seconds; per event: sequence, stage, object, attempt, seconds, decision).
+// rationale, images), "verdicts" (the adopted judgements in order: from the attempts, or from
+// the events' judge steps when no frames were kept) and the stage timings from `events` (per
+// stage: count, total and max seconds; per event: sequence, stage, object, attempt, seconds,
+// decision).
 std::string EpisodeSummaryJson(const EpisodeInfo& info, const std::vector<StoredAttempt>& attempts,
                                const std::vector<TaskEvent>& events);
 // The same as markdown, for people.

@@ -380,6 +380,10 @@ TEST_P(ArtifactsPolicyTest, LoopRecordsBothAttemptsAndAnnotationsMarkTheContacts
   EXPECT_EQ(summary["stage_timings"]["reason"]["count"], 2);
   EXPECT_EQ(summary["events"].size(), events.events.size());
   const std::string md = Find(*artifacts, "summary.md")->content;
+  // From the events alone (no frames kept) the adopted verdicts are the same: under ASYNC the
+  // second attempt's judgement made ahead is discarded once PlacementOK holds.
+  EXPECT_EQ(nlohmann::json::parse(EpisodeSummaryJson(info, {}, events.events))["verdicts"],
+            nlohmann::json::array({"ADJUSTMENT_NEEDED"}));
   EXPECT_THAT(md, HasSubstr("ADJUSTMENT_NEEDED"));
   EXPECT_THAT(md, HasSubstr("| placed |"));
   EXPECT_THAT(md, HasSubstr("![before](o1-a1-before.png)"));
@@ -541,6 +545,18 @@ TEST(CoordinatorArtifactsRpcTest, ServesImagesAndSummaryAndRejectsBadIds) {
   ASSERT_EQ(done->state, TaskState::kSucceeded) << done->reason;
 
   // Frames for that task id, recorded by the loop. (The task manager does not yet hand its
+  // Without kept frames: the summaries only, the verdicts taken from the manager's events.
+  resp.Clear();
+  s = get(*id, &resp);
+  ASSERT_TRUE(s.ok()) << s.error_message();
+  EXPECT_EQ(resp.attempts_kept(), 0);
+  ASSERT_EQ(resp.artifacts_size(), 2);
+  EXPECT_EQ(resp.artifacts(0).name(), "summary.json");
+  EXPECT_EQ(resp.artifacts(1).name(), "summary.md");
+  EXPECT_EQ(nlohmann::json::parse(resp.artifacts(0).content())["verdicts"],
+            nlohmann::json::array({"ADJUSTMENT_NEEDED"}));
+  EXPECT_THAT(resp.artifacts(1).content(), HasSubstr("No frames were kept"));
+
   // loops an AttemptRecorder — LoopOptions::artifacts — so the test records the same task on
   // a fresh world itself.)
   BlockWorld recorded_world;
