@@ -397,10 +397,9 @@ cv::Mat ContinuousView(cv::Mat* backing, const cv::Size& capacity, int type, int
 
 // LabelInstances on continuous inputs cropped to the foreground's bounding box (`g.height_m`
 // cropped likewise); labels written into a view of ws.crop_labels.
-cv::Mat LabelCroppedInstances(const cv::Mat& rgb, const cv::Mat& foreground,
-                              const FrameGeometry& g, const SegmentationOptions& options,
-                              const cv::Size& capacity, SegmentationWorkspace& ws,
-                              int* num_labels) {
+cv::Mat LabelCroppedInstances(const cv::Mat& rgb, const cv::Mat& foreground, const FrameGeometry& g,
+                              const SegmentationOptions& options, const cv::Size& capacity,
+                              SegmentationWorkspace& ws, int* num_labels) {
   const int rows = foreground.rows, cols = foreground.cols;
   const bool has_height = !g.height_m.empty();
   const float jump = static_cast<float>(options.depth_jump_m);

@@ -70,8 +70,8 @@ void HeightAboveTableInto(const cv::Mat& depth_m, const PinholeIntrinsics& intri
 // written into a workspace (the Mats ForegroundMask and LabelInstances return when given one)
 // stay valid until the next call with the same workspace. One workspace per thread.
 struct SegmentationWorkspace {
-  cv::Mat height_m, foreground, labels;         // outputs
-  cv::Mat chroma, cut, component_labels, arm;   // intermediates
+  cv::Mat height_m, foreground, labels;        // outputs
+  cv::Mat chroma, cut, component_labels, arm;  // intermediates
   cv::Mat crop_foreground, crop_rgb, crop_height, crop_labels;
   std::vector<int> queue;
 };
@@ -89,7 +89,7 @@ struct SegmentationOptions {
   // taller part: thin parts of an object (a spatula's 3 mm blade, the low edges of a prism)
   // join it, while a free-standing zone marking (1 mm) does not.
   double min_attached_height_m = 0.002;
-  double max_object_height_m = 0.30;   // higher: the arm; components touching it are dropped
+  double max_object_height_m = 0.30;  // higher: the arm; components touching it are dropped
   // Neighbour height step that separates two instances. Differently coloured segments that
   // meet without such a step along most of their boundary are merged (one multi-coloured
   // object), so touching objects need a step of at least this to stay apart.
@@ -103,7 +103,7 @@ struct SegmentationOptions {
   // head 13 mm, screwdriver handle 13 mm), so tools never split. 0 disables.
   double split_core_radius_m = 0.018;
   double split_neck_radius_m = 0.010;
-  double min_area_m2 = 3.0e-4;          // smaller components are noise (absorbed or dropped)
+  double min_area_m2 = 3.0e-4;  // smaller components are noise (absorbed or dropped)
   int min_area_px = 8;
   // RGB-only: components larger than this are the table or zone markings (also those above
   // min_zone_area_m2 that fill their min-area rectangle); their dominant colour is learnt as

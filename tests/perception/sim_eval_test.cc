@@ -7,17 +7,18 @@
 // collision-free layout is skipped and the next one taken) with 6..10 objects each; the
 // classifier's training scenes (tools/train_perception_sim.cc) use seeds >= 1000. Each scene is
 // rendered at 512x512 and 128x128 by the default camera. A ground-truth object counts if at least
-// kMinVisiblePx512 of its pixels are visible at 512x512 (a sixteenth of that at 128x128). It is found when a perceived instance
-// overlaps it with mask IoU >= 0.5 (at most one instance can); mean IoU is over found objects;
-// class accuracy is the share of found objects whose best class is the true class.
+// kMinVisiblePx512 of its pixels are visible at 512x512 (a sixteenth of that at 128x128). It is
+// found when a perceived instance overlaps it with mask IoU >= 0.5 (at most one instance can); mean
+// IoU is over found objects; class accuracy is the share of found objects whose best class is the
+// true class.
 
 #include <chrono>
-#include <ctime>
-#include <tuple>
 #include <cstdio>
 #include <cstdlib>
+#include <ctime>
 #include <map>
 #include <string>
+#include <tuple>
 #include <vector>
 
 #include "gtest/gtest.h"
@@ -139,9 +140,9 @@ void Print(const char* name, const Tally& t) {
       "[%s] %d frames, %d objects: recall %.3f, mean mask IoU %.3f (IoU>=0.85: %.3f), class "
       "accuracy %.3f, spurious instances %d (object fragments %d, arm %d, table/zones %d), "
       "%.2f ms CPU/frame\n",
-      name, t.frames, t.objects, t.recall(), t.mean_iou(), t.objects ? 1.0 * t.tight / t.objects : 0,
-      t.accuracy(), t.spurious(), t.spurious_fragment, t.spurious_arm, t.spurious_table,
-      t.frames ? 1e3 * t.seconds / t.frames : 0.0);
+      name, t.frames, t.objects, t.recall(), t.mean_iou(),
+      t.objects ? 1.0 * t.tight / t.objects : 0, t.accuracy(), t.spurious(), t.spurious_fragment,
+      t.spurious_arm, t.spurious_table, t.frames ? 1e3 * t.seconds / t.frames : 0.0);
   std::printf("[%s] per class: recall / mean IoU / worst IoU / accuracy\n", name);
   for (const auto& [c, ct] : t.by_class) {
     std::printf("[%s]   %-14s n=%3d  %.3f / %.3f / %.3f / %.3f\n", name, ObjectClassName(c),
@@ -231,15 +232,15 @@ const Evaluation& RunEvaluation() {
           Score(frame->instance, classes, *result, min_px, tally);
           // CLASP_SIM_EVAL_DUMP=DIR: the first scenes' images and perceived labels, for a look.
           if (const char* dir = std::getenv("CLASP_SIM_EVAL_DUMP"); dir && e->scenes <= 3) {
-            const std::string stem = std::string(dir) + "/scene" + std::to_string(e->scenes) +
-                                     "_" + std::to_string(camera->intrinsics.width_px) +
+            const std::string stem = std::string(dir) + "/scene" + std::to_string(e->scenes) + "_" +
+                                     std::to_string(camera->intrinsics.width_px) +
                                      (with_depth ? "_rgbd" : "_rgb");
             cv::Mat bgr, labels = cv::Mat::zeros(frame->rgb.size(), CV_8UC3);
             cv::cvtColor(frame->rgb, bgr, cv::COLOR_RGB2BGR);
             for (const ObjectInstance& o : result->scene.objects) {
-              labels.setTo(cv::Scalar(40 * (o.id % 6) + 50, 70 * (o.id % 3) + 60,
-                                      30 * (o.id % 7) + 40),
-                           o.mask);
+              labels.setTo(
+                  cv::Scalar(40 * (o.id % 6) + 50, 70 * (o.id % 3) + 60, 30 * (o.id % 7) + 40),
+                  o.mask);
             }
             cv::imwrite(stem + ".png", bgr);
             cv::imwrite(stem + "_labels.png", labels);
