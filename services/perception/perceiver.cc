@@ -78,18 +78,25 @@ class MaskPool {
       }
     }
     cv::Mat m = cv::Mat::zeros(size, CV_8UC1);
-    if (buffers_.size() >= kMaxBuffers) {
-      // Forget released buffers of other sizes first; if all are in use, do not pool this one.
-      std::erase_if(buffers_, [&](const cv::Mat& b) { return b.u->refcount == 1; });
-      if (buffers_.size() >= kMaxBuffers) return m;
+    if (bytes_ + m.total() > kMaxBytes) {
+      // Forget released buffers (of other sizes) first; if still over, do not pool this one.
+      std::erase_if(buffers_, [&](const cv::Mat& b) {
+        if (b.u->refcount != 1) return false;
+        bytes_ -= b.total();
+        return true;
+      });
+      if (bytes_ + m.total() > kMaxBytes) return m;
     }
+    bytes_ += m.total();
     buffers_.push_back(m);
     return m;
   }
 
  private:
-  static constexpr size_t kMaxBuffers = 64;
+  // 64 masks of 512x512 (16 of 1024x1024) per thread.
+  static constexpr size_t kMaxBytes = 16u << 20;
   std::vector<cv::Mat> buffers_;
+  size_t bytes_ = 0;
 };
 
 std::vector<LabelMask> MasksFromLabels(const cv::Mat& labels, int min_label, int max_label,
