@@ -64,6 +64,31 @@ Eigen::Vector2d OnTable(const Scene& s, const Eigen::Vector2d& uv, double height
   return p ? Eigen::Vector2d(p->x(), p->y()) : Eigen::Vector2d(NAN, NAN);
 }
 
+// Centre of the target's footprint in the base frame (x, y): the mean of its mask pixels
+// back-projected with their own depth, i.e. the visible surface seen from above. A thin part
+// (a spatula's blade beside its raised handle) sits where it is, not where the ray through the
+// mask centroid meets the plane of the object's top. Without depth: that ray at `height_m`.
+Eigen::Vector2d FootprintCentre(const Scene& s, const cv::Mat& mask, double height_m) {
+  if (!s.depth.empty() && s.depth.type() == CV_32FC1 && s.depth.size() == mask.size()) {
+    Eigen::Vector2d sum = Eigen::Vector2d::Zero();
+    int n = 0;
+    for (int r = 0; r < mask.rows; ++r) {
+      const uint8_t* m = mask.ptr<uint8_t>(r);
+      const float* d = s.depth.ptr<float>(r);
+      for (int c = 0; c < mask.cols; ++c) {
+        if (m[c] == 0 || !std::isfinite(d[c]) || d[c] <= 0.0f) continue;
+        const Eigen::Vector3d p_B =
+            s.camera.X_BC * PixelToCamera(s.camera.intrinsics, Eigen::Vector2d(c + 0.5, r + 0.5),
+                                          d[c]);
+        sum += p_B.head<2>();
+        ++n;
+      }
+    }
+    if (n > 0) return sum / n;
+  }
+  return OnTable(s, MaskPose(mask).centroid_px, height_m);
+}
+
 double MatchCost(const ObjectInstance& b, const Scene& before, const ObjectInstance& a,
                  const Scene& after) {
   double cost = 0.0;
@@ -198,7 +223,7 @@ absl::StatusOr<Judgement> Judge(const JudgeInput& in, const JudgerConfig& cfg,
   ev.matched_after_id = ai >= 0 ? after.objects[ai].id : 0;
   ev.match_cost = ai >= 0 ? cost : 0.0;
   const Pose2 pb = MaskPose(target->mask);
-  const Eigen::Vector2d com_B = OnTable(before, pb.centroid_px, target->height_m);
+  const Eigen::Vector2d com_B = FootprintCentre(before, target->mask, target->height_m);
 
   // Not visible any more: removed (carried off, fallen, or still in the gripper).
   if (ai < 0) {
@@ -215,7 +240,7 @@ absl::StatusOr<Judgement> Judge(const JudgeInput& in, const JudgerConfig& cfg,
   }
   const ObjectInstance& now = after.objects[ai];
   const Pose2 pa = MaskPose(now.mask);
-  const Eigen::Vector2d now_B = OnTable(after, pa.centroid_px, now.height_m);
+  const Eigen::Vector2d now_B = FootprintCentre(after, now.mask, now.height_m);
   ev.displacement_m = now_B - com_B;
   ev.rotation_rad = Fold(pa.axis_rad - pb.axis_rad);
   if (!(now_B.x() >= cfg.table_min_x_m && now_B.x() <= cfg.table_max_x_m &&

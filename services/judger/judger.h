@@ -19,17 +19,20 @@ namespace clasp::judger {
 
 struct JudgerConfig {
   // The table top in the base frame; a target whose centre is outside it is off the table.
-  double table_min_x_m = -0.05;
-  double table_max_x_m = 0.75;
-  double table_min_y_m = -0.50;
-  double table_max_y_m = 0.50;
+  // Defaults: the simulator's table (services/simulator/world.h, TableLayout).
+  double table_min_x_m = -0.30;
+  double table_max_x_m = 0.90;
+  double table_min_y_m = -0.60;
+  double table_max_y_m = 0.60;
   // Below these the target counts as not moved.
   double still_distance_m = 0.005;
   double still_angle_rad = 5.0 * std::numbers::pi / 180.0;
   // Target matching: the largest cost still accepted (see MatchCost in judger.cc).
   double max_match_cost = 1.0;
-  // Placement: fraction of the target's footprint inside the zone to count as placed.
-  double min_zone_coverage = 0.5;
+  // Placement: the footprint centre inside the expected zone counts as placed (as the
+  // simulator scores it); additionally at least this fraction of the target's mask inside the
+  // zone. 0 by default: a 25 cm spatula centred in a 12 cm zone covers it by less than half.
+  double min_zone_coverage = 0.0;
   // Correction bounds and the gripper's closed opening (below it the jaws closed on nothing).
   double max_shift_m = 0.02;
   double max_rotate_rad = 0.5;

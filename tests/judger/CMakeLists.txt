@@ -1,1 +1,3 @@
 clasp_test(judger_test SOURCES judger_test.cc ${PROJECT_SOURCE_DIR}/tests/reasoner/fake_openai_server.cc LIBS clasp_judger Threads::Threads TIMEOUT 60)
+clasp_test(judger_sim_judge_test SOURCES sim_judge_test.cc
+  LIBS clasp_sim_trial clasp_judger clasp_reasoner Threads::Threads TIMEOUT 300)

@@ -27,9 +27,48 @@ double YawOf(const Eigen::Isometry3d& X) { return std::atan2(X.linear()(1, 0), X
 
 struct SimTrialBench::Servers {
   sim::SimulatorServiceImpl simulator;
-  std::shared_ptr<grpc::Channel> self;
-  std::unique_ptr<controller::ControllerServiceImpl> controller;
   std::unique_ptr<GrpcServer> server;
+  std::shared_ptr<grpc::Channel> self;
+};
+
+// One controller for one attempt. ControllerService keeps each session's SimArm (and its open
+// StreamSteps stream, which holds a simulator server thread) for the life of the service, so a
+// long run of trials gets a fresh controller per attempt and drops it afterwards.
+struct TrialController {
+  std::unique_ptr<controller::ControllerServiceImpl> service;
+  std::unique_ptr<GrpcServer> server;
+  std::unique_ptr<v1::ControllerService::Stub> stub;
+
+  static absl::StatusOr<std::unique_ptr<TrialController>> Start(
+      std::shared_ptr<grpc::Channel> simulator) {
+    auto c = std::make_unique<TrialController>();
+    // The controller as the stack runs it on simulated arms (see services/controller/grpc).
+    controller::ControllerServiceOptions options;
+    options.executor.pacing = controller::ExecutorOptions::Pacing::kBackend;
+    options.executor.empty_grasp_margin_m = controller::kSimEmptyGraspMargin_m;
+    options.planner.finger_pad_thickness_m = 0.008;
+    options.planner.envelope.min_fingertip_height_m = controller::kSimMinFingertipHeight_m;
+    options.pix2base.min_fingertip_height_m = controller::kSimMinFingertipHeight_m;
+    c->service = std::make_unique<controller::ControllerServiceImpl>(
+        [simulator](const std::string& session)
+            -> absl::StatusOr<std::unique_ptr<controller::Arm>> {
+          auto arm = std::make_unique<controller::SimArm>(simulator, session);
+          RETURN_IF_ERROR(arm->Connect());
+          return arm;
+        },
+        options);
+    c->server = std::make_unique<GrpcServer>(ServerOptions{"127.0.0.1", 0, absl::Seconds(1)});
+    c->server->AddService(c->service.get(), "clasp.v1.ControllerService");
+    RETURN_IF_ERROR(c->server->Start());
+    c->stub = v1::ControllerService::NewStub(c->server->InProcessChannel());
+    return c;
+  }
+  ~TrialController() {
+    stub.reset();
+    if (server) server->Shutdown();
+    server.reset();
+    service.reset();
+  }
 };
 
 absl::StatusOr<std::unique_ptr<SimTrialBench>> SimTrialBench::Start(int camera_px) {
@@ -37,28 +76,11 @@ absl::StatusOr<std::unique_ptr<SimTrialBench>> SimTrialBench::Start(int camera_p
   bench->camera_px_ = camera_px;
   bench->servers_ = std::make_unique<Servers>();
   Servers& s = *bench->servers_;
-  // The controller as the stack runs it on simulated arms (see services/controller/grpc).
-  controller::ControllerServiceOptions options;
-  options.executor.pacing = controller::ExecutorOptions::Pacing::kBackend;
-  options.executor.empty_grasp_margin_m = controller::kSimEmptyGraspMargin_m;
-  options.planner.finger_pad_thickness_m = 0.008;
-  options.planner.envelope.min_fingertip_height_m = controller::kSimMinFingertipHeight_m;
-  options.pix2base.min_fingertip_height_m = controller::kSimMinFingertipHeight_m;
-  Servers* raw = &s;
-  s.controller = std::make_unique<controller::ControllerServiceImpl>(
-      [raw](const std::string& session) -> absl::StatusOr<std::unique_ptr<controller::Arm>> {
-        auto arm = std::make_unique<controller::SimArm>(raw->self, session);
-        RETURN_IF_ERROR(arm->Connect());
-        return arm;
-      },
-      options);
   s.server = std::make_unique<GrpcServer>(ServerOptions{"127.0.0.1", 0, absl::Seconds(1)});
   s.server->AddService(&s.simulator, "clasp.v1.SimulatorService");
-  s.server->AddService(s.controller.get(), "clasp.v1.ControllerService");
   RETURN_IF_ERROR(s.server->Start());
   s.self = s.server->InProcessChannel();
   bench->sim_ = v1::SimulatorService::NewStub(s.self);
-  bench->ctl_ = v1::ControllerService::NewStub(s.self);
   return bench;
 }
 
@@ -164,7 +186,8 @@ absl::StatusOr<ExecutionOutcome> SimTrialBench::Execute(const std::string& sessi
   }
   if (zone == nullptr) return absl::InvalidArgumentError("decision.category has no zone");
   grpc::ClientContext ctx;
-  ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(120));
+  // A pick-and-place takes a few seconds of wall time; a stalled one must not hold the run.
+  ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(30));
   v1::ExecuteGraspRequest req;
   req.set_sim_session_id(session);
   *req.mutable_decision() = ToProtoDecision(decision);
@@ -172,7 +195,9 @@ absl::StatusOr<ExecutionOutcome> SimTrialBench::Execute(const std::string& sessi
   *req.mutable_depth() = obs.frame.depth();
   *req.mutable_place_zone() = ToProtoZone(*zone);
   ExecutionOutcome out;
-  auto reader = ctl_->ExecuteGrasp(&ctx, req);
+  ASSIGN_OR_RETURN(std::unique_ptr<TrialController> controller,
+                   TrialController::Start(servers_->self));
+  auto reader = controller->stub->ExecuteGrasp(&ctx, req);
   v1::ExecuteGraspEvent e;
   while (reader->Read(&e)) {
     if (e.status() == v1::PHASE_STATUS_STARTED) continue;

@@ -1,7 +1,7 @@
 #pragma once
 // Grasp trials in the simulator for the reasoner and judger measurements: an in-process
-// simulator and controller (ControllerService over SimArm, i.e. the real controller path:
-// Pix2Base, motion plan, executor) behind one gRPC server; scenes from the simulator's own
+// simulator server and, per attempt, a controller (ControllerService over SimArm, i.e. the real
+// controller path: Pix2Base, motion plan, executor); scenes from the simulator's own
 // seeded clutter generator; oracle perception of the rendered frame; execution of a decision
 // with the simulator's ground truth read at the end of LIFT and at the end of the attempt.
 // Ground truth is used only to score, never to decide.
@@ -52,8 +52,8 @@ struct ExecutionOutcome {
 
 class SimTrialBench {
  public:
-  // Starts the server (simulator + controller with the simulated-arm settings the controller
-  // defines for SimArm) on 127.0.0.1:0. `camera_px`: square observation size.
+  // Starts the simulator server on 127.0.0.1:0 (each Execute runs its own controller with the
+  // simulated-arm settings the controller defines for SimArm). `camera_px`: observation size.
   static absl::StatusOr<std::unique_ptr<SimTrialBench>> Start(int camera_px = 512);
   ~SimTrialBench();
 
@@ -79,7 +79,6 @@ class SimTrialBench {
   struct Servers;
   std::unique_ptr<Servers> servers_;
   std::unique_ptr<v1::SimulatorService::Stub> sim_;
-  std::unique_ptr<v1::ControllerService::Stub> ctl_;
   perception::Perceiver perceiver_;
   std::vector<Zone> zones_;
   int camera_px_ = 512;
