@@ -7,6 +7,7 @@
 #include <iterator>
 #include <set>
 #include <sstream>
+#include <tuple>
 #include <utility>
 
 #include "absl/strings/str_cat.h"
@@ -19,7 +20,8 @@
 
 namespace clasp::coordinator {
 namespace fs = std::filesystem;
-using nlohmann::json;
+// Insertion order: the summary reads top-down (task, attempts, verdicts, timings, events).
+using json = nlohmann::ordered_json;
 
 absl::Status ValidateTaskId(const std::string& task_id) {
   if (task_id.empty()) return absl::InvalidArgumentError("task_id is required");
@@ -442,7 +444,7 @@ const cv::Scalar kBad(255, 60, 60);
 struct Scale {
   explicit Scale(const cv::Mat& image)
       : unit(std::max(1.0, std::min(image.cols, image.rows) / 256.0)),
-        font(std::clamp(0.28 * unit, 0.33, 1.0)),
+        font(std::clamp(0.23 * unit, 0.33, 0.9)),
         thickness(std::max(1, static_cast<int>(std::lround(unit)))),
         text_thickness(font >= 0.8 ? 2 : 1),
         line_px(static_cast<int>(std::lround(44 * font))) {}
@@ -554,9 +556,18 @@ cv::Mat AnnotateBefore(const StoredAttempt& a) {
   const int r = static_cast<int>(std::lround(3.0 * sc.unit));
   cv::circle(image, Px(a.p1_px), r, kP1, cv::FILLED, cv::LINE_AA);
   cv::circle(image, Px(a.p2_px), r, kP2, cv::FILLED, cv::LINE_AA);
-  const Eigen::Vector2d label_off = (pad_half_px + 2.0 * sc.unit) * across;
-  Text(image, "p1", Px(a.p1_px + label_off), sc, kP1);
-  Text(image, "p2", Px(a.p2_px + label_off), sc, kP2);
+  // Labels beside the pads, centred on the line across the jaw, clear of the pad and the dot.
+  int base = 0;
+  const cv::Size label = cv::getTextSize("p1", cv::FONT_HERSHEY_SIMPLEX, sc.font,
+                                         sc.text_thickness, &base);
+  const double reach = pad_half_px + 3.0 * sc.unit +
+                       0.5 * std::hypot(label.width * across.x(), label.height * across.y());
+  for (const auto& [p, name, colour] : {std::tuple{a.p1_px, "p1", kP1}, std::tuple{a.p2_px, "p2", kP2}}) {
+    const Eigen::Vector2d c = p + reach * across;
+    Text(image, name, {static_cast<int>(c.x() - label.width / 2.0),
+                       static_cast<int>(c.y() + label.height / 2.0)},
+         sc, colour);
+  }
 
   // Caption: which attempt, and the decision.
   const std::string line1 =
@@ -567,9 +578,18 @@ cv::Mat AnnotateBefore(const StoredAttempt& a) {
   const std::string line2 = absl::StrFormat(
       "jaw %.1f deg, width %.1f mm, p1 (%.0f,%.0f) p2 (%.0f,%.0f)", a.jaw_angle_rad * 180 / M_PI,
       a.width_m * 1e3, a.p1_px.x(), a.p1_px.y(), a.p2_px.x(), a.p2_px.y());
-  Band(image, 0, 2 * sc.line_px + sc.line_px / 2);
-  Text(image, line1, {4, sc.line_px}, sc, kText);
-  Text(image, line2, {4, 2 * sc.line_px}, sc, kJaw);
+  std::vector<std::pair<std::string, cv::Scalar>> caption;
+  for (const std::string& l : Wrap(line1, image.cols - 8, sc.font, sc.text_thickness, 2)) {
+    caption.emplace_back(l, kText);
+  }
+  for (const std::string& l : Wrap(line2, image.cols - 8, sc.font, sc.text_thickness, 2)) {
+    caption.emplace_back(l, kJaw);
+  }
+  Band(image, 0, static_cast<int>(caption.size()) * sc.line_px + sc.line_px / 2);
+  for (size_t i = 0; i < caption.size(); ++i) {
+    Text(image, caption[i].first, {4, static_cast<int>(i + 1) * sc.line_px}, sc,
+         caption[i].second);
+  }
   return image;
 }
 
@@ -598,18 +618,20 @@ cv::Mat AnnotateAfter(const StoredAttempt& a) {
   }
   outcome = absl::StrFormat("object %d attempt %d: %s (finger opening %.1f mm)", a.object_index,
                             a.attempt, outcome, a.final_finger_opening_m * 1e3);
+  const std::vector<std::string> heading =
+      Wrap(outcome, image.cols - 8, sc.font, sc.text_thickness, 2);
   const std::vector<std::string> lines =
       a.judged && !a.verdict_rationale.empty()
           ? Wrap(Printable(a.verdict_rationale), image.cols - 8, sc.font, sc.text_thickness,
                  std::clamp(image.rows / 3 / sc.line_px - 1, 2, 8))
           : std::vector<std::string>{};
-  const int band_h = static_cast<int>(lines.size() + 1) * sc.line_px + sc.line_px / 2;
+  const int band_h =
+      static_cast<int>(heading.size() + lines.size()) * sc.line_px + sc.line_px / 2;
   const int y0 = image.rows - band_h;
   Band(image, y0, image.rows);
-  Text(image, outcome, {4, y0 + sc.line_px}, sc, colour);
-  for (size_t i = 0; i < lines.size(); ++i) {
-    Text(image, lines[i], {4, y0 + static_cast<int>(i + 2) * sc.line_px}, sc, kText);
-  }
+  int row = 1;
+  for (const std::string& l : heading) Text(image, l, {4, y0 + row++ * sc.line_px}, sc, colour);
+  for (const std::string& l : lines) Text(image, l, {4, y0 + row++ * sc.line_px}, sc, kText);
   return image;
 }
 
