@@ -71,16 +71,13 @@ struct NextPlan {
   GraspDecision decision;
 };
 
-// ASYNC work started when transport begins. `token` covers the shared capture and perception;
-// the judgement and the next-object plan have child tokens so either can be dropped alone.
+// ASYNC, sort-the-table: the next object's plan, started when the current object's transport
+// begins. It is made from the current object's before-frame P (the arm at rest, nothing
+// occluded) rather than from a frame captured mid-motion, so it does not depend on when it
+// runs: STREAMING makes the same plan from the same P after the placement, and both policies
+// confirm it against the after-frame Q the same way (ConfirmNextPlan).
 struct Speculation {
   CancelToken token;
-  CancelToken judge_token;
-  CancelToken next_token;
-  std::promise<absl::StatusOr<Judgement>> judge_promise;
-  std::future<absl::StatusOr<Judgement>> judge;
-  bool plans_next = false;
-  std::promise<absl::StatusOr<NextPlan>> next_promise;
   std::future<absl::StatusOr<NextPlan>> next;
 };
 
@@ -163,10 +160,10 @@ class Runner {
 
   absl::StatusOr<ObjectResult> RunObject(int obj, std::optional<NextPlan> initial,
                                          const std::set<int>& exclude,
-                                         std::shared_ptr<Speculation>* next_out);
+                                         std::optional<NextPlan>* next_out);
   absl::StatusOr<Step> RunAttempt(int obj, int attempt, AttemptState& s,
                                   const std::set<int>& exclude, AttemptRecord& rec,
-                                  std::shared_ptr<Speculation>* next_out, bool* recorded);
+                                  std::optional<NextPlan>* next_out, bool* recorded);
 
   // Hands the attempt's frames and decisions to options_.artifacts (when set).
   void RecordBefore(int obj, int attempt, const Detection& p, const GraspDecision& g,
@@ -174,12 +171,18 @@ class Runner {
   void RecordAfter(int obj, int attempt, const Frame& frame_q, const PerceptionResult& q, int q_id,
                    bool placed, double opening_m, const Judgement* judgement) const;
 
-  std::shared_ptr<Speculation> StartSpeculation(const Detection& before, const GraspDecision& g,
-                                                double opening_m, std::set<int> exclude, int obj,
-                                                int attempt);
+  // DetectAndReason for the next object from `before`, the frame the current object was
+  // planned on, without the objects in `exclude` (the current one among them).
+  absl::StatusOr<NextPlan> PlanNext(const Detection& before, const std::set<int>& exclude,
+                                    int next_obj, const CancelToken& token, bool spec);
+  // The plan stands if its target is still where it was planned in Q; otherwise (or if it
+  // found nothing while Q shows an object to sort) the next object is planned from Q.
+  absl::StatusOr<NextPlan> ConfirmNextPlan(NextPlan plan, const Frame& frame_q,
+                                           const PerceptionResult& q, const std::set<int>& exclude,
+                                           int next_obj);
+  std::shared_ptr<Speculation> StartSpeculation(const Detection& before, std::set<int> exclude,
+                                                int next_obj);
   std::shared_ptr<EarlyObservation> ObserveAfterRelease(int obj, int attempt);
-  void DiscardJudge(const std::shared_ptr<Speculation>& spec, int obj, int attempt,
-                    const std::string& why);
   void DiscardNext(const std::shared_ptr<Speculation>& spec, int obj, int attempt,
                    const std::string& why);
   void DrainSpeculation();
@@ -326,53 +329,69 @@ std::optional<Detection> Runner::Select(const Frame& frame, const PerceptionResu
   return std::nullopt;
 }
 
+absl::StatusOr<NextPlan> Runner::PlanNext(const Detection& before, const std::set<int>& exclude,
+                                          int next_obj, const CancelToken& token, bool spec) {
+  NextPlan plan;
+  std::optional<Detection> d = Select(before.frame, before.perception, exclude);
+  if (!d) return plan;
+  ASSIGN_OR_RETURN(plan.decision, Reason(*d, {}, next_obj, 1, token, spec));
+  plan.found = true;
+  plan.detection = std::move(*d);
+  return plan;
+}
+
+namespace {
+
+// The same object at the same place in two perceptions of a fixed camera: same class, centroid
+// within 3 px, area within 10 %.
+bool SamePlace(const ObjectInstance& a, const ObjectInstance& b) {
+  return a.best_class == b.best_class && (a.centroid_px - b.centroid_px).norm() <= 3.0 &&
+         std::abs(a.area_px - b.area_px) <= 0.1 * std::max(a.area_px, b.area_px);
+}
+
+}  // namespace
+
+absl::StatusOr<NextPlan> Runner::ConfirmNextPlan(NextPlan plan, const Frame& frame_q,
+                                                 const PerceptionResult& q,
+                                                 const std::set<int>& exclude, int next_obj) {
+  std::string why;
+  if (plan.found) {
+    const ObjectInstance* planned = FindObject(plan.detection.perception.scene,
+                                               plan.detection.target_id);
+    for (const ObjectInstance& o : q.scene.objects) {
+      if (planned == nullptr || !SamePlace(*planned, o)) continue;
+      // It stands. Carry on from Q, the newer frame (same pixels for the target), so that the
+      // plan after this one is made on the table as it is now.
+      plan.detection.frame = frame_q;
+      plan.detection.perception = q;
+      plan.detection.target_id = o.id;
+      plan.decision.target_id = o.id;
+      return plan;
+    }
+    why = "the planned object moved";
+  } else {
+    if (!Select(frame_q, q, exclude)) return plan;
+    why = "an object to sort appeared";
+  }
+  TaskEvent e = MakeEvent(EventStage::kSpeculationDiscarded, next_obj, 0, absl::Now(), false);
+  e.decision = absl::StrCat("next-object plan replaced: ", why);
+  Emit(std::move(e));
+  Detection after;
+  after.frame = frame_q;
+  after.perception = q;
+  return PlanNext(after, exclude, next_obj, cancel_, false);
+}
+
 std::shared_ptr<Speculation> Runner::StartSpeculation(const Detection& before,
-                                                      const GraspDecision& g, double opening_m,
-                                                      std::set<int> exclude, int obj, int attempt) {
+                                                      std::set<int> exclude, int next_obj) {
   auto spec = std::make_shared<Speculation>();
   spec->token = cancel_.Child();
-  spec->judge_token = spec->token.Child();
-  spec->next_token = spec->token.Child();
-  spec->judge = spec->judge_promise.get_future();
-  spec->plans_next = sorting();
-  if (spec->plans_next) spec->next = spec->next_promise.get_future();
   {
     std::lock_guard<std::mutex> lock(spec_mu_);
     outstanding_.push_back(spec);
   }
-  pool_->Post([this, spec, before, g, opening_m, exclude = std::move(exclude), obj, attempt] {
-    // Capture the lifted state and perceive it once for both consumers.
-    absl::StatusOr<Frame> frame = Capture(obj, attempt, spec->token, true);
-    absl::StatusOr<PerceptionResult> after = frame.ok()
-                                                 ? Perceive(*frame, obj, attempt, spec->token, true)
-                                                 : absl::StatusOr<PerceptionResult>(frame.status());
-    if (!after.ok()) {
-      spec->judge_promise.set_value(after.status());
-      if (spec->plans_next) spec->next_promise.set_value(after.status());
-      return;
-    }
-    // Sorting: plan the next object on another worker while this one judges.
-    if (spec->plans_next) {
-      pool_->Post([this, spec, frame = *frame, after = *after, exclude, obj] {
-        NextPlan plan;
-        std::optional<Detection> d = Select(frame, after, exclude);
-        if (!d) {
-          spec->next_promise.set_value(plan);
-          return;
-        }
-        absl::StatusOr<GraspDecision> next_g = Reason(*d, {}, obj + 1, 1, spec->next_token, true);
-        if (!next_g.ok()) {
-          spec->next_promise.set_value(next_g.status());
-          return;
-        }
-        plan.found = true;
-        plan.detection = std::move(*d);
-        plan.decision = std::move(*next_g);
-        spec->next_promise.set_value(std::move(plan));
-      });
-    }
-    spec->judge_promise.set_value(
-        Judge(before, *after, g, opening_m, obj, attempt, spec->judge_token, true));
+  spec->next = pool_->Submit([this, spec, before, exclude = std::move(exclude), next_obj] {
+    return PlanNext(before, exclude, next_obj, spec->token, true);
   });
   return spec;
 }
@@ -392,19 +411,10 @@ std::shared_ptr<EarlyObservation> Runner::ObserveAfterRelease(int obj, int attem
   return early;
 }
 
-void Runner::DiscardJudge(const std::shared_ptr<Speculation>& spec, int obj, int attempt,
-                          const std::string& why) {
-  if (!spec) return;
-  spec->judge_token.Cancel();
-  TaskEvent e = MakeEvent(EventStage::kSpeculationDiscarded, obj, attempt, absl::Now(), true);
-  e.decision = absl::StrCat("judgement discarded: ", why);
-  Emit(std::move(e));
-}
-
 void Runner::DiscardNext(const std::shared_ptr<Speculation>& spec, int obj, int attempt,
                          const std::string& why) {
-  if (!spec || !spec->plans_next) return;
-  spec->next_token.Cancel();
+  if (!spec) return;
+  spec->token.Cancel();
   TaskEvent e = MakeEvent(EventStage::kSpeculationDiscarded, obj, attempt, absl::Now(), true);
   e.decision = absl::StrCat("next-object plan discarded: ", why);
   Emit(std::move(e));
@@ -418,11 +428,9 @@ void Runner::DrainSpeculation() {
   }
   // Nothing runs on behalf of this task once it returns: cancel what is unclaimed, then wait.
   for (auto& spec : all) {
-    if (spec->judge.valid()) spec->judge_token.Cancel();
-    if (spec->next.valid()) spec->next_token.Cancel();
+    if (spec->next.valid()) spec->token.Cancel();
   }
   for (auto& spec : all) {
-    if (spec->judge.valid()) spec->judge.wait();
     if (spec->next.valid()) spec->next.wait();
   }
 }
@@ -471,7 +479,7 @@ void Runner::RecordAfter(int obj, int attempt, const Frame& frame_q, const Perce
 
 absl::StatusOr<Step> Runner::RunAttempt(int obj, int attempt, AttemptState& s,
                                         const std::set<int>& exclude, AttemptRecord& rec,
-                                        std::shared_ptr<Speculation>* next_out, bool* recorded) {
+                                        std::optional<NextPlan>* next_out, bool* recorded) {
   // (P, G) = DetectAndReason(Capture()) if P is none, else G = ReasonOnly(P, F).
   GraspDecision g;
   if (!s.p) {
@@ -518,7 +526,7 @@ absl::StatusOr<Step> Runner::RunAttempt(int obj, int attempt, AttemptState& s,
   const Zone zone = *t;
   rec.zone = zone.name;
 
-  // ExecuteGrasp; under ASYNC judging (and next-object planning) starts when transport begins.
+  // ExecuteGrasp; under ASYNC (sorting) the next object is planned while this one is carried.
   RETURN_IF_ERROR(CheckProgress("execution"));
   std::shared_ptr<Speculation> spec;
   ExecutionCallbacks callbacks;
@@ -536,19 +544,25 @@ absl::StatusOr<Step> Runner::RunAttempt(int obj, int attempt, AttemptState& s,
       early = ObserveAfterRelease(obj, attempt);
     }
   };
-  if (options_.policy == Policy::kAsync) {
-    std::set<int> next_exclude = exclude;
-    next_exclude.insert(s.p->target_id);
-    callbacks.on_transport_started = [&, next_exclude](double opening_m) {
-      if (!spec) spec = StartSpeculation(*s.p, g, opening_m, next_exclude, obj, attempt);
+  std::set<int> next_exclude = exclude;
+  next_exclude.insert(s.p->target_id);
+  if (async && sorting()) {
+    callbacks.on_transport_started = [&](double) {
+      if (!spec) spec = StartSpeculation(*s.p, next_exclude, obj + 1);
     };
+  }
+  // The object's centre goes to the zone centre, or to a free spot if the zone holds others.
+  PlaceHints place;
+  place.target = FindObject(s.p->perception.scene, s.p->target_id);
+  if (place.target != nullptr) {
+    place.p_BPlace_xy = FreePlacePoint(s.p->perception.scene, zone, *place.target);
   }
   const absl::Time exec_start = absl::Now();
   absl::StatusOr<ExecutionResult> exec =
       CallStage("controller", options_.timeouts.execute, options_.deadline, options_.retry, cancel_,
                 [&](absl::Time deadline) {
                   return stages_.controller->ExecuteGrasp(g, s.p->frame.camera, s.p->frame.depth,
-                                                          zone, callbacks, deadline, cancel_);
+                                                          zone, place, callbacks, deadline, cancel_);
                 });
   {
     TaskEvent e = MakeEvent(EventStage::kExecute, obj, attempt, exec_start, false);
@@ -577,7 +591,6 @@ absl::StatusOr<Step> Runner::RunAttempt(int obj, int attempt, AttemptState& s,
   rec.execution_success = exec->success;
   if (!exec->success) {
     drop_early();
-    DiscardJudge(spec, obj, attempt, "execution failed");
     DiscardNext(spec, obj, attempt, "execution failed");
     return Step::kContinue;
   }
@@ -612,7 +625,6 @@ absl::StatusOr<Step> Runner::RunAttempt(int obj, int attempt, AttemptState& s,
     RecordAfter(obj, attempt, frame_q, q, q_id, placed, exec->final_finger_opening_m, nullptr);
   }
   if (q_id == 0) {
-    DiscardJudge(spec, obj, attempt, "target no longer seen");
     DiscardNext(spec, obj, attempt, "target no longer seen");
     s.outcome = ObjectOutcome::kObjectRemoved;
     return Step::kBreak;
@@ -620,38 +632,34 @@ absl::StatusOr<Step> Runner::RunAttempt(int obj, int attempt, AttemptState& s,
   rec.target_seen_after = true;
   if (placed) {
     rec.placement_ok = true;
-    DiscardJudge(spec, obj, attempt, "placement ok");
-    if (spec && spec->plans_next && next_out != nullptr) *next_out = spec;
     s.outcome = ObjectOutcome::kPlaced;
+    if (sorting() && next_out != nullptr) {
+      // The next object: ASYNC's plan made during the carry, or (STREAMING) the same plan made
+      // now; either way confirmed against Q.
+      absl::StatusOr<NextPlan> plan =
+          spec ? spec->next.get() : PlanNext(*s.p, next_exclude, obj + 1, cancel_, false);
+      if (!plan.ok()) return plan.status();
+      ASSIGN_OR_RETURN(*next_out, ConfirmNextPlan(std::move(*plan), frame_q, q, next_exclude,
+                                                  obj + 1));
+    }
     return Step::kBreak;
   }
   DiscardNext(spec, obj, attempt, "current object needs another attempt");
 
-  // GraspSuccess(P, Q) / JudgerFeedback(P, Q): the speculative judgement if there is one.
-  std::optional<Judgement> judgement;
-  if (spec) {
-    absl::StatusOr<Judgement> j = spec->judge.get();
-    if (j.ok()) {
-      judgement = std::move(*j);
-    } else if (cancel_.cancelled()) {
-      return j.status();
-    }
-  }
-  if (!judgement) {
-    RETURN_IF_ERROR(CheckProgress("judging"));
-    ASSIGN_OR_RETURN(judgement,
-                     Judge(*s.p, q, g, exec->final_finger_opening_m, obj, attempt, cancel_, false));
-  }
+  // GraspSuccess(P, Q) / JudgerFeedback(P, Q), on the same observations under both policies.
+  RETURN_IF_ERROR(CheckProgress("judging"));
+  ASSIGN_OR_RETURN(const Judgement judgement,
+                   Judge(*s.p, q, g, exec->final_finger_opening_m, obj, attempt, cancel_, false));
   rec.judged = true;
-  rec.verdict = judgement->verdict;
-  RecordAfter(obj, attempt, frame_q, q, q_id, placed, exec->final_finger_opening_m, &*judgement);
-  if (judgement->verdict == Verdict::kObjectRemoved) {
+  rec.verdict = judgement.verdict;
+  RecordAfter(obj, attempt, frame_q, q, q_id, placed, exec->final_finger_opening_m, &judgement);
+  if (judgement.verdict == Verdict::kObjectRemoved) {
     s.outcome = ObjectOutcome::kObjectRemoved;
     return Step::kBreak;
   }
-  if (judgement->verdict != Verdict::kSuccess) {
-    s.memory.push_back(Feedback{attempt, judgement->verdict, judgement->rationale,
-                                judgement->correction, g,
+  if (judgement.verdict != Verdict::kSuccess) {
+    s.memory.push_back(Feedback{attempt, judgement.verdict, judgement.rationale,
+                                judgement.correction, g,
                                 std::make_shared<const Scene>(s.p->perception.scene)});
   }
   // P = Q.
@@ -667,7 +675,7 @@ absl::StatusOr<Step> Runner::RunAttempt(int obj, int attempt, AttemptState& s,
 
 absl::StatusOr<ObjectResult> Runner::RunObject(int obj, std::optional<NextPlan> initial,
                                                const std::set<int>& exclude,
-                                               std::shared_ptr<Speculation>* next_out) {
+                                               std::optional<NextPlan>* next_out) {
   const absl::Time start = absl::Now();
   {
     TaskEvent e = MakeEvent(EventStage::kObjectStarted, obj, 0, start, initial.has_value());
@@ -740,8 +748,8 @@ absl::StatusOr<LoopResult> Runner::Run() {
     std::optional<NextPlan> next;
     absl::Time previous_end = start;
     for (int obj = 1; obj <= options_.max_objects && status.ok(); ++obj) {
-      std::shared_ptr<Speculation> next_spec;
-      absl::StatusOr<ObjectResult> r = RunObject(obj, std::move(next), given_up, &next_spec);
+      std::optional<NextPlan> next_plan;
+      absl::StatusOr<ObjectResult> r = RunObject(obj, std::move(next), given_up, &next_plan);
       next.reset();
       if (!r.ok()) {
         status = r.status();
@@ -757,18 +765,13 @@ absl::StatusOr<LoopResult> Runner::Run() {
       previous_end = now;
       result.objects.push_back(*r);
       if (r->outcome != ObjectOutcome::kPlaced) given_up.insert(r->target_id);
-      // ASYNC: adopt the next object planned while this one was carried.
-      if (next_spec) {
-        absl::StatusOr<NextPlan> plan = next_spec->next.get();
-        if (plan.ok()) {
-          if (!plan->found) {
-            nothing_left = true;
-            break;
-          }
-          next = std::move(*plan);
-        } else if (cancel_.cancelled()) {
-          status = plan.status();
+      // After a placement the next object was planned (and confirmed against Q) already.
+      if (next_plan) {
+        if (!next_plan->found) {
+          nothing_left = true;
+          break;
         }
+        next = std::move(*next_plan);
       }
     }
   }

@@ -20,14 +20,22 @@
 // memory F (kept for the whole object, oldest first). A judge verdict OBJECT_REMOVED ends the
 // object like "Q is none".
 //
-// Policies. STREAMING runs every stage in turn on the calling thread. ASYNC runs the
-// reasoner, the judger and speculative perception on a worker pool, overlapped with the arm:
-// when the controller reports that transport began it captures the "after" image (object
-// lifted) and judges while the arm still carries the object; in sort-the-table it also perceives
-// and reasons the NEXT object then. Speculation that a later result makes stale is cancelled
-// (the judgement when PlacementOK holds, the next-object plan when the current object needs
-// another attempt). Both policies take the same decisions on the same (deterministic) stage
-// outputs; only timing differs.
+// Policies. STREAMING runs every stage in turn on the calling thread. ASYNC overlaps stages
+// with the arm on a worker pool: the after-image Q is captured and perceived as soon as the
+// arm no longer hides the table (RobotStages::view_clear_after) while the motion finishes, and
+// in sort-the-table the NEXT object is perceived-and-reasoned while the current one is carried.
+// Both policies decide from the same observations, so they take the same decisions on the
+// same (deterministic) stage outputs; only timing differs:
+//   - the next object is planned from the current object's before-frame P (the arm at rest),
+//     never from a frame captured mid-motion, whose content would depend on timing (the arm
+//     can hide objects); STREAMING makes the same plan after the placement. Both confirm it
+//     against Q: if its target moved, or it found nothing while Q shows an object to sort,
+//     the next object is planned from Q instead;
+//   - the judge always compares P with Q (Algorithm 1's GraspSuccess/JudgerFeedback(P, Q)).
+//     An earlier version judged a frame captured when transport began, which made ASYNC's
+//     verdicts depend on where the arm happened to be.
+// Speculation that a later result makes stale is cancelled (the next-object plan when the
+// current object needs another attempt) and reported as a speculation_discarded event.
 
 #include <string>
 #include <vector>

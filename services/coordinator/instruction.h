@@ -49,6 +49,15 @@ int TrackTarget(const PerceptionResult& perception, ObjectClass label, int prefe
 // inside zone `t` and has class `label` (or label is kUnknown).
 bool PlacementOk(const Scene& scene, const Zone& t, ObjectClass label, int target_id);
 
+// Where in zone `t` to put `target` (base frame x, y) so that it keeps clear of the objects
+// already lying in the zone (sort-the-table fills zones one object at a time). Over a grid on
+// the zone: the point nearest the robot base (the origin of B: far corners of a zone can be
+// out of the arm's reach) whose footprint circle keeps 1 cm from every other's; if no point
+// does, the one with the largest gap. nullopt when the zone holds nothing else (then the zone
+// centre is as good as any).
+std::optional<Eigen::Vector2d> FreePlacePoint(const Scene& scene, const Zone& t,
+                                              const ObjectInstance& target);
+
 // The object with `id` in `scene`, or nullptr.
 const ObjectInstance* FindObject(const Scene& scene, int id);
 

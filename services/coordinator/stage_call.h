@@ -16,8 +16,10 @@
 
 namespace clasp::coordinator {
 
+// The defaults ride out a downstream service restart: 0.1 + 0.2 + 0.4 + 0.8 + 1.6 s = 3.1 s of
+// backoff, longer than a CLASP service takes to start (< 1 s on the reference machine).
 struct RetryPolicy {
-  int max_tries = 4;  // total tries including the first, >= 1
+  int max_tries = 6;  // total tries including the first, >= 1
   absl::Duration initial_backoff = absl::Milliseconds(100);
   double multiplier = 2.0;
   absl::Duration max_backoff = absl::Seconds(2);

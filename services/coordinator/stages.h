@@ -9,6 +9,7 @@
 
 #include <functional>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -90,6 +91,15 @@ struct ExecutionResult {
   std::string message;
 };
 
+// Where in the zone ExecuteGrasp puts the object, beyond the zone itself.
+struct PlaceHints {
+  // The perceived target, from the frame the decision was made on (may be null): the
+  // controller then puts the object's centre, not the grasp point, on the place point.
+  const ObjectInstance* target = nullptr;
+  // Place point (x, y) in the base frame inside the zone; unset = the zone centre.
+  std::optional<Eigen::Vector2d> p_BPlace_xy;
+};
+
 // Progress notifications during ExecuteGrasp. They run on the controller's calling thread and
 // must return quickly (post work elsewhere); they are only called during the ExecuteGrasp call.
 // Either may be empty.
@@ -149,12 +159,14 @@ class Controller {
   virtual ~Controller() = default;
   // Picks the object at decision.grasp (pixels of the image described by `camera` and `depth`,
   // projected to the base frame inside the controller: Pix2Base) and places it in `zone`.
+  // `place` refines where in the zone the object goes.
   // Reports progress through `callbacks`. OK with success = false for a failed motion;
   // an error status only when the controller itself is broken or unreachable (UNAVAILABLE),
   // or the call was cancelled / ran out of time.
   virtual absl::StatusOr<ExecutionResult> ExecuteGrasp(const GraspDecision& decision,
                                                        const CameraModel& camera,
                                                        const cv::Mat& depth, const Zone& zone,
+                                                       const PlaceHints& place,
                                                        const ExecutionCallbacks& callbacks,
                                                        absl::Time deadline,
                                                        const CancelToken& cancel) = 0;

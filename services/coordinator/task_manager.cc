@@ -426,6 +426,15 @@ void TaskManager::RunTask(const std::shared_ptr<Entry>& entry, Robot& robot) {
                            stage_pool_.get(), entry->cancel);
   } else {
     result = absl::Status(prepared.code(), absl::StrCat("scene setup: ", prepared.message()));
+    // Watchers see why the task ended without a loop (otherwise its stream would be empty).
+    TaskEvent e;
+    e.task_id = entry->record.id;
+    e.stage = EventStage::kTaskFinished;
+    e.start = e.end = absl::Now();
+    e.decision = "error";
+    e.code = result.status().code();
+    e.message = std::string(result.status().message());
+    sink.Emit(std::move(e));
   }
 
   std::lock_guard<std::mutex> lock(mu_);

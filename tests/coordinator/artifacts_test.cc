@@ -211,6 +211,7 @@ class BlockController final : public Controller {
   explicit BlockController(BlockWorld* w) : w_(w) {}
   absl::StatusOr<ExecutionResult> ExecuteGrasp(const GraspDecision&, const CameraModel&,
                                                const cv::Mat&, const Zone& zone,
+                                               const PlaceHints&,
                                                const ExecutionCallbacks& callbacks, absl::Time,
                                                const CancelToken&) override {
     return w_->Execute(zone, callbacks);
@@ -379,11 +380,11 @@ TEST_P(ArtifactsPolicyTest, LoopRecordsBothAttemptsAndAnnotationsMarkTheContacts
   EXPECT_EQ(summary["stage_timings"]["execute"]["count"], 2);
   EXPECT_EQ(summary["stage_timings"]["reason"]["count"], 2);
   EXPECT_EQ(summary["events"].size(), events.events.size());
-  const std::string md = Find(*artifacts, "summary.md")->content;
   // From the events alone (no frames kept) the adopted verdicts are the same: under ASYNC the
   // second attempt's judgement made ahead is discarded once PlacementOK holds.
   EXPECT_EQ(nlohmann::json::parse(EpisodeSummaryJson(info, {}, events.events))["verdicts"],
             nlohmann::json::array({"ADJUSTMENT_NEEDED"}));
+  const std::string md = Find(*artifacts, "summary.md")->content;
   EXPECT_THAT(md, HasSubstr("ADJUSTMENT_NEEDED"));
   EXPECT_THAT(md, HasSubstr("| placed |"));
   EXPECT_THAT(md, HasSubstr("![before](o1-a1-before.png)"));
@@ -544,7 +545,6 @@ TEST(CoordinatorArtifactsRpcTest, ServesImagesAndSummaryAndRejectsBadIds) {
   ASSERT_THAT(done, IsOk());
   ASSERT_EQ(done->state, TaskState::kSucceeded) << done->reason;
 
-  // Frames for that task id, recorded by the loop. (The task manager does not yet hand its
   // Without kept frames: the summaries only, the verdicts taken from the manager's events.
   resp.Clear();
   s = get(*id, &resp);
@@ -557,6 +557,7 @@ TEST(CoordinatorArtifactsRpcTest, ServesImagesAndSummaryAndRejectsBadIds) {
             nlohmann::json::array({"ADJUSTMENT_NEEDED"}));
   EXPECT_THAT(resp.artifacts(1).content(), HasSubstr("No frames were kept"));
 
+  // Frames for that task id, recorded by the loop. (The task manager does not yet hand its
   // loops an AttemptRecorder — LoopOptions::artifacts — so the test records the same task on
   // a fresh world itself.)
   BlockWorld recorded_world;

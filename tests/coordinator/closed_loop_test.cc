@@ -156,10 +156,8 @@ TEST_P(ClosedLoopTest, ExecutionFailureContinuesWithoutFeedback) {
   EXPECT_FALSE(r->attempts[0].judged);
   EXPECT_TRUE(r->attempts[1].reason_only);  // P was kept
   EXPECT_EQ(r->attempts[1].memory_size, 0);
-  // STREAMING never judges here; ASYNC judges speculatively and discards it (placement ok).
-  if (GetParam() == Policy::kStreaming) {
-    EXPECT_EQ(world->stats().judges, 0);
-  }
+  // Neither policy judges a placement that succeeded.
+  EXPECT_EQ(world->stats().judges, 0);
 }
 
 TEST_P(ClosedLoopTest, ObjectRemovedEndsTheLoop) {
@@ -285,15 +283,15 @@ TEST(ClosedLoopPolicies, StreamingAndAsyncDecideTheSameAndAsyncIsFaster) {
   EXPECT_EQ(streaming->summary, async->summary);
   EXPECT_EQ(streaming->summary, "placed 4 of 5 object(s); 1 could not be placed");
   EXPECT_EQ(streaming->attempts.size(), 8u);  // 2 + 1 + 1 + 3 + 1
-  // ASYNC hides 3 judgements behind transport and 4 next-object reasonings behind the carry:
-  // with 20-40 ms per call about 200 ms. Asserted generously (half of that).
-  EXPECT_LT(async->elapsed, streaming->elapsed - absl::Milliseconds(100))
+  // ASYNC hides the 4 next-object reasonings behind the carry: with 20-40 ms per call about
+  // 120 ms. Asserted generously (less than half of that).
+  EXPECT_LT(async->elapsed, streaming->elapsed - absl::Milliseconds(50))
       << "streaming " << streaming->elapsed << " async " << async->elapsed;
 
   // Speculative work shows up in the ASYNC event stream only.
   int speculative = 0, discarded = 0;
   for (const TaskEvent& e : async_events.events()) {
-    speculative += e.speculative && e.stage == EventStage::kJudge;
+    speculative += e.speculative && e.stage == EventStage::kReason;
     discarded += e.stage == EventStage::kSpeculationDiscarded;
   }
   EXPECT_GT(speculative, 0);
@@ -347,7 +345,7 @@ TEST(ClosedLoopResilience, PersistentUnavailableFailsWithStageName) {
   absl::StatusOr<LoopResult> r =
       RunClosedLoop(stages, kHammerTask, Options(Policy::kAsync), nullptr, nullptr, CancelToken());
   EXPECT_THAT(r, StatusIs(absl::StatusCode::kUnavailable,
-                          HasSubstr("reasoner: unavailable after 4 tries")));
+                          HasSubstr("reasoner: unavailable after 6 tries")));
   EXPECT_EQ(world->stats().sleeps, 1);  // the arm still goes to sleep
 }
 

@@ -70,6 +70,7 @@ class FakeController : public Controller {
   explicit FakeController(std::shared_ptr<FakeWorld> w) : w_(std::move(w)) {}
   absl::StatusOr<ExecutionResult> ExecuteGrasp(const GraspDecision& decision, const CameraModel&,
                                                const cv::Mat&, const Zone& zone,
+                                               const PlaceHints&,
                                                const ExecutionCallbacks& callbacks,
                                                absl::Time deadline,
                                                const CancelToken& cancel) override {

@@ -307,7 +307,7 @@ TEST(TaskManager, FailedStageGivesClearReason) {
   absl::StatusOr<TaskRecord> r = (*m)->WaitUntilDone(*id, absl::Seconds(10));
   ASSERT_TRUE(r.ok());
   EXPECT_EQ(r->state, TaskState::kFailed);
-  EXPECT_THAT(r->reason, HasSubstr("UNAVAILABLE: reasoner: unavailable after 4 tries"));
+  EXPECT_THAT(r->reason, HasSubstr("UNAVAILABLE: reasoner: unavailable after 6 tries"));
 }
 
 TEST(TaskManager, RestartRequeuesQueuedAndFailsInterruptedTasks) {

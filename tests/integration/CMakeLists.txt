@@ -1,7 +1,7 @@
 # Integration tests: service binaries as real processes on free localhost ports.
-add_library(clasp_test_subprocess STATIC subprocess.cc)
+add_library(clasp_test_subprocess STATIC subprocess.cc stack_processes.cc)
 target_include_directories(clasp_test_subprocess PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(clasp_test_subprocess PUBLIC absl::time)
+target_link_libraries(clasp_test_subprocess PUBLIC absl::time clasp_proto clasp_probe_proto)
 clasp_warnings(clasp_test_subprocess)
 
 clasp_test(service_binaries_test
@@ -17,3 +17,10 @@ clasp_test(closed_loop_e2e_test
   TIMEOUT 600)
 add_dependencies(closed_loop_e2e_test clasp-simulator clasp-controller clasp-perception
   clasp-reasoner clasp-judger clasp-coordinator)
+
+clasp_test(coordinator_resilience_e2e_test
+  SOURCES coordinator_resilience_e2e_test.cc
+  LIBS clasp_test_subprocess clasp_proto clasp_probe_proto clasp_robot
+  TIMEOUT 600)
+add_dependencies(coordinator_resilience_e2e_test clasp-simulator clasp-controller
+  clasp-perception clasp-reasoner clasp-judger clasp-coordinator)

@@ -146,6 +146,13 @@ grpc::Status ControllerServiceImpl::ExecuteGrasp(grpc::ServerContext* context,
                                                    std::nullopt, &base, footprint));
     command.zone = zone.name;
     command.velocity_scale = speed;
+    if (request->has_place_point_base_m()) {
+      const Eigen::Vector2d p(request->place_point_base_m().x(), request->place_point_base_m().y());
+      if (!p.allFinite()) {
+        return absl::InvalidArgumentError("place_point_base_m must be finite");
+      }
+      command.p_BPlace_xy = p;  // ValidateGraspPlaceCommand checks that it lies in the zone
+    }
     PlannerConfig planner = options_.planner;
     planner.zones = {zone};
     RETURN_IF_ERROR(ValidateGraspPlaceCommand(command, planner));

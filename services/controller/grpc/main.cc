@@ -21,6 +21,9 @@ ABSL_FLAG(std::string, serial, "/dev/ttyDXL", "--arm=dynamixel: serial port of t
 ABSL_FLAG(int, baud, 1000000, "--arm=dynamixel: bus baud rate");
 ABSL_FLAG(absl::Duration, control_period, absl::Milliseconds(20),
           "--arm=dynamixel: control period (the simulator always steps 0.2 s, 5 Hz)");
+ABSL_FLAG(bool, sim_real_time, false,
+          "--arm=sim: pace the simulated arm in wall time (one 0.2 s step per 0.2 s, like the "
+          "real arm) instead of as fast as the simulator steps; for watching and timing tests");
 ABSL_FLAG(double, velocity_scale, 0.5, "Scale of the arm's velocity limits (pi rad/s), (0, 1]");
 ABSL_FLAG(double, min_fingertip_height_m, -1.0,
           "Lowest fingertip height above the table, metres (default: 0.003 for --arm=sim, whose "
@@ -59,7 +62,9 @@ int main(int argc, char** argv) {
   ArmFactory factory;
   if (backend == "sim") {
     auto channel = clasp::MakeChannel(absl::GetFlag(FLAGS_sim));
-    options.executor.pacing = ExecutorOptions::Pacing::kBackend;
+    options.executor.pacing = absl::GetFlag(FLAGS_sim_real_time)
+                                  ? ExecutorOptions::Pacing::kRealTime
+                                  : ExecutorOptions::Pacing::kBackend;
     options.executor.empty_grasp_margin_m = kSimEmptyGraspMargin_m;
     options.planner.control_period = absl::Milliseconds(200);
     factory = [channel](const std::string& session) -> absl::StatusOr<std::unique_ptr<Arm>> {

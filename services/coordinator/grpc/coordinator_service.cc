@@ -109,7 +109,7 @@ absl::StatusOr<std::string> CoordinatorServiceImpl::Submit(const v1::SubmitTaskR
   const absl::Time now = absl::Now();
   TaskSpec spec;
   spec.instruction = request.instruction();
-  spec.max_attempts = request.max_attempts() == 0 ? 3 : request.max_attempts();
+  spec.max_attempts = request.has_max_attempts() ? request.max_attempts() : 3;
   spec.policy = request.policy() == v1::POLICY_STREAMING ? Policy::kStreaming : Policy::kAsync;
   spec.robot = request.robot().name().empty() ? "sim-0" : request.robot().name();
   spec.client_id = request.client_id();

@@ -189,14 +189,26 @@ GrpcController::GrpcController(std::shared_ptr<grpc::Channel> channel, std::stri
 
 absl::StatusOr<ExecutionResult> GrpcController::ExecuteGrasp(
     const GraspDecision& decision, const CameraModel& camera, const cv::Mat& depth,
-    const Zone& zone, const ExecutionCallbacks& callbacks, absl::Time deadline,
-    const CancelToken& cancel) {
+    const Zone& zone, const PlaceHints& place, const ExecutionCallbacks& callbacks,
+    absl::Time deadline, const CancelToken& cancel) {
   v1::ExecuteGraspRequest req;
   req.set_sim_session_id(session_id_);
   *req.mutable_decision() = ToProtoDecision(decision);
   *req.mutable_camera() = ToProtoCamera(camera);
   if (!depth.empty()) *req.mutable_depth() = ToProtoDepth(depth);
   *req.mutable_place_zone() = ToProtoZone(zone);
+  if (const ObjectInstance* target = place.target; target != nullptr) {
+    v1::TargetFootprint* footprint = req.mutable_target_footprint();
+    footprint->mutable_centroid_px()->set_u_px(target->centroid_px.x());
+    footprint->mutable_centroid_px()->set_v_px(target->centroid_px.y());
+    footprint->set_principal_angle_rad(target->principal_angle_rad);
+    footprint->set_length_m(target->length_m);
+    footprint->set_width_m(target->width_m);
+  }
+  if (place.p_BPlace_xy) {
+    req.mutable_place_point_base_m()->set_x(place.p_BPlace_xy->x());
+    req.mutable_place_point_base_m()->set_y(place.p_BPlace_xy->y());
+  }
 
   ExecutionResult result;
   bool grasped = false;

@@ -88,7 +88,7 @@ class GrpcController final : public Controller {
   GrpcController(std::shared_ptr<grpc::Channel> channel, std::string sim_session_id);
   absl::StatusOr<ExecutionResult> ExecuteGrasp(const GraspDecision& decision,
                                                const CameraModel& camera, const cv::Mat& depth,
-                                               const Zone& zone,
+                                               const Zone& zone, const PlaceHints& place,
                                                const ExecutionCallbacks& callbacks,
                                                absl::Time deadline,
                                                const CancelToken& cancel) override;
