@@ -38,6 +38,8 @@
 #include <random>
 #include <thread>
 
+#include <sys/resource.h>
+
 #include "gtest/gtest.h"
 #include "services/common/status_macros.h"
 #include "services/judger/judger.h"
@@ -227,6 +229,12 @@ void Parallel(int n, F f) {
 int Index(Verdict v) { return static_cast<int>(v); }
 
 TEST(SimJudge, VerdictMatchesTheSimulatorAndTheShiftHelps) {
+  // Guard for CI: a few perturbed attempts (e.g. seed 7300141) drive a simulator session into
+  // allocating without bound (many GB within a minute, a simulator bug reported separately).
+  // Capping the address space makes that allocation fail, so the attempt ends with an RPC error
+  // and is counted as skipped instead of taking the machine's memory.
+  const rlimit cap{6ULL << 30, 6ULL << 30};
+  setrlimit(RLIMIT_AS, &cap);
   auto bench = simtrial::SimTrialBench::Start(512);
   ASSERT_TRUE(bench.ok()) << bench.status();
   auto reasoner = reasoner::Reasoner::Create(reasoner::ReasonerConfig{});
