@@ -88,6 +88,16 @@ int main(int argc, char** argv) {
   setup.sim_robots = absl::GetFlag(FLAGS_sim_robots);
   setup.camera_px = absl::GetFlag(FLAGS_camera_px);
   setup.manager.data_dir = absl::GetFlag(FLAGS_data_dir);
+  // Attempt frames for GetTaskArtifacts; the store outlives the task manager below.
+  absl::StatusOr<std::unique_ptr<clasp::coordinator::ArtifactStore>> store =
+      clasp::coordinator::ArtifactStore::Open(setup.manager.data_dir + "/artifacts");
+  if (!store.ok()) {
+    std::fprintf(stderr, "error: --data_dir: %s\n", std::string(store.status().message()).c_str());
+    return 1;
+  }
+  std::shared_ptr<clasp::coordinator::ArtifactStore> artifacts = std::move(store).value();
+  coordinator.SetArtifacts(artifacts.get());
+  setup.manager.artifacts = artifacts;
   std::atomic<bool> stopping{false};
   std::atomic<bool> failed{false};
   std::unique_ptr<clasp::coordinator::TaskManager> manager;

@@ -411,6 +411,7 @@ void TaskManager::RunTask(const std::shared_ptr<Entry>& entry, Robot& robot) {
   loop.retry = options_.retry;
   loop.deadline = entry->record.spec.deadline;
   loop.task_id = entry->record.id;
+  loop.artifacts = options_.artifacts.get();
   Sink sink(this, entry);
   // The robot's setup (a simulated robot's scene) comes first; its failure fails the task.
   absl::StatusOr<LoopResult> result = absl::UnknownError("not run");

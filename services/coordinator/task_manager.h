@@ -43,6 +43,9 @@ struct TaskManagerOptions {
   int max_objects = 30;  // sort-the-table bound (LoopOptions::max_objects)
   StageTimeouts timeouts;
   RetryPolicy retry;
+  // Where every task's attempt frames are kept for GetTaskArtifacts (LoopOptions::artifacts);
+  // may be null (nothing kept).
+  std::shared_ptr<AttemptRecorder> artifacts;
 };
 
 class TaskManager {

@@ -49,6 +49,16 @@ int main(int argc, char** argv) {
   setup.manager.max_queued_per_client = absl::GetFlag(FLAGS_max_queued_per_client);
 
   CoordinatorServiceImpl service(absl::GetFlag(FLAGS_default_deadline));
+  // Attempt frames for GetTaskArtifacts; the store outlives the task manager below.
+  absl::StatusOr<std::unique_ptr<ArtifactStore>> store =
+      ArtifactStore::Open(setup.manager.data_dir + "/artifacts");
+  if (!store.ok()) {
+    std::fprintf(stderr, "error: --data_dir: %s\n", std::string(store.status().message()).c_str());
+    return 1;
+  }
+  std::shared_ptr<ArtifactStore> artifacts = std::move(store).value();
+  service.SetArtifacts(artifacts.get());
+  setup.manager.artifacts = artifacts;
   clasp::GrpcServer server(clasp::ServerOptionsFromFlags(absl::GetFlag(FLAGS_port)));
   server.AddService(&service, "clasp.v1.CoordinatorService");
   if (absl::Status s = server.Start(); !s.ok()) {
