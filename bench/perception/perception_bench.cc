@@ -7,8 +7,16 @@
 
 #include <cstdio>
 #include <map>
+#include <thread>
+#include <vector>
 
+#include "absl/time/clock.h"
 #include "benchmark/benchmark.h"
+#include "clasp/v1/perception.grpc.pb.h"
+#include "grpcpp/grpcpp.h"
+#include "services/common/grpc/proto_conversions.h"
+#include "services/common/grpc/server.h"
+#include "services/perception/grpc/perception_service.h"
 #include "opencv2/core.hpp"
 #include "services/perception/perceiver.h"
 #include "services/perception/synthetic_scene.h"
@@ -146,6 +154,78 @@ void BM_PerceiveSimRgbOnly(benchmark::State& state) {
   }
 }
 BENCHMARK(BM_PerceiveSimRgbOnly)->Arg(128)->Arg(512)->Unit(benchmark::kMillisecond);
+
+// StreamPerceive throughput over a localhost TCP channel: the client writes frames (PNG rgb,
+// FLOAT32 depth, as the coordinator sends them) on one thread while it reads the scenes on
+// another, so encoding, transport, decoding and perception overlap as in a live stream.
+// Reported: frames per second of wall time and the mean latency from write to scene.
+void BM_StreamPerceive(benchmark::State& state) {
+  const int size_px = static_cast<int>(state.range(0));
+  const SimFrames& f = SimFramesOfSize(size_px);
+  std::vector<v1::PerceiveRequest> requests;
+  for (const render::RenderedFrame& frame : f.frames) {
+    v1::PerceiveRequest req;
+    *req.mutable_frame() = ToProtoFrame(frame.rgb, frame.depth, f.camera).value();
+    requests.push_back(std::move(req));  // no instruction: a target not in view ends a stream
+  }
+  perception::PerceptionServiceImpl service(CommittedPerceiver(),
+                                            perception::PerceptionBackend::kGeometric);
+  GrpcServer server(ServerOptions{});
+  server.AddService(&service, "clasp.v1.PerceptionService");
+  if (!server.Start().ok()) {
+    state.SkipWithError("cannot start the perception server");
+    return;
+  }
+  auto stub = v1::PerceptionService::NewStub(MakeChannel(server.address()));
+  constexpr int kFramesPerIteration = 32;
+  double latency_s = 0.0;
+  int64_t frames = 0;
+  for (auto _ : state) {
+    grpc::ClientContext ctx;
+    auto stream = stub->StreamPerceive(&ctx);
+    std::vector<absl::Time> sent(kFramesPerIteration);
+    const absl::Time start = absl::Now();
+    std::thread writer([&] {
+      for (int i = 0; i < kFramesPerIteration; ++i) {
+        sent[i] = absl::Now();
+        if (!stream->Write(requests[i % requests.size()])) break;
+      }
+      stream->WritesDone();
+    });
+    v1::PerceiveResponse resp;
+    int received = 0;
+    while (received < kFramesPerIteration && stream->Read(&resp)) {
+      latency_s += absl::ToDoubleSeconds(absl::Now() - sent[received]);
+      ++received;
+    }
+    writer.join();
+    const grpc::Status status = stream->Finish();
+    state.SetIterationTime(absl::ToDoubleSeconds(absl::Now() - start));
+    if (!status.ok() || received != kFramesPerIteration) {
+      state.SkipWithError(("the stream ended early: " + status.error_message()).c_str());
+      break;
+    }
+    frames += received;
+  }
+  server.Shutdown();
+  state.counters["frames_per_s"] =
+      benchmark::Counter(static_cast<double>(frames), benchmark::Counter::kIsRate);
+  state.counters["mean_latency_ms"] = frames > 0 ? 1e3 * latency_s / frames : 0.0;
+}
+// What a StreamPerceive frame costs besides perception: the frame's encoding (PNG rgb, FLOAT32
+// depth) and decoding, each done once per request; the response's scene carries the frame too.
+void BM_FrameEncodeDecode(benchmark::State& state) {
+  const SimFrames& f = SimFramesOfSize(static_cast<int>(state.range(0)));
+  const render::RenderedFrame& frame = f.frames.front();
+  for (auto _ : state) {
+    v1::Frame encoded = ToProtoFrame(frame.rgb, frame.depth, f.camera).value();
+    auto decoded = FromProtoFrame(encoded, "frame");
+    benchmark::DoNotOptimize(decoded);
+  }
+}
+BENCHMARK(BM_FrameEncodeDecode)->Arg(128)->Arg(512)->Unit(benchmark::kMillisecond);
+
+BENCHMARK(BM_StreamPerceive)->Arg(128)->Arg(512)->UseManualTime()->Unit(benchmark::kMillisecond);
 #endif
 
 void BM_ParseInstruction(benchmark::State& state) {
