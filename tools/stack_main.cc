@@ -28,6 +28,12 @@ ABSL_FLAG(int, sim_robots, 1, "Simulated robots sim-0 .. sim-N-1");
 ABSL_FLAG(int, camera_px, 512, "Observation size (square) the robots capture at");
 ABSL_FLAG(std::string, perception_model, CLASP_DEFAULT_PERCEPTION_MODEL,
           "Object classifier model file for perception (empty = none)");
+ABSL_FLAG(std::string, modelled_vlm_latency_s, "",
+          "Benchmarks only: LO,HI seconds every reasoner and judger call waits first, drawn "
+          "uniformly (a VLM's latency for the Table IV comparison); empty = none");
+ABSL_FLAG(bool, sim_real_time, false,
+          "Pace the simulated arms in wall time (one 0.2 s step per 0.2 s, like the real arm) "
+          "instead of as fast as the simulator steps");
 ABSL_FLAG(absl::Duration, default_deadline, absl::Minutes(10), "Deadline of a task that sets none");
 
 int main(int argc, char** argv) {
@@ -50,7 +56,9 @@ int main(int argc, char** argv) {
   // lazily, on their first request, so they can use it.
   std::shared_ptr<grpc::Channel> self;
   clasp::controller::ControllerServiceOptions controller_options;
-  controller_options.executor.pacing = clasp::controller::ExecutorOptions::Pacing::kBackend;
+  controller_options.executor.pacing = absl::GetFlag(FLAGS_sim_real_time)
+                                           ? clasp::controller::ExecutorOptions::Pacing::kRealTime
+                                           : clasp::controller::ExecutorOptions::Pacing::kBackend;
   controller_options.executor.empty_grasp_margin_m = clasp::controller::kSimEmptyGraspMargin_m;
   controller_options.planner.finger_pad_thickness_m = 0.008;  // the simulated pads (PHYSICS.md)
   controller_options.planner.envelope.min_fingertip_height_m =
@@ -88,6 +96,14 @@ int main(int argc, char** argv) {
   setup.sim_robots = absl::GetFlag(FLAGS_sim_robots);
   setup.camera_px = absl::GetFlag(FLAGS_camera_px);
   setup.manager.data_dir = absl::GetFlag(FLAGS_data_dir);
+  absl::StatusOr<std::optional<clasp::coordinator::ModelledLatency>> latency =
+      clasp::coordinator::ParseModelledLatency(absl::GetFlag(FLAGS_modelled_vlm_latency_s),
+                                               "--modelled_vlm_latency_s");
+  if (!latency.ok()) {
+    std::fprintf(stderr, "error: %s\n", std::string(latency.status().message()).c_str());
+    return 1;
+  }
+  setup.modelled_latency = *latency;
   // Attempt frames for GetTaskArtifacts; the store outlives the task manager below.
   absl::StatusOr<std::unique_ptr<clasp::coordinator::ArtifactStore>> store =
       clasp::coordinator::ArtifactStore::Open(setup.manager.data_dir + "/artifacts");

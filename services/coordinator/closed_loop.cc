@@ -477,9 +477,27 @@ void Runner::RecordAfter(int obj, int attempt, const Frame& frame_q, const Perce
   options_.artifacts->RecordAfter(std::move(a));
 }
 
+namespace {
+
+// A stage's answer that this object cannot be handled (the reasoner finds no feasible grasp;
+// the controller refuses the motion before moving: unreachable, outside the envelope). In
+// sort-the-table the loop gives the object up and goes on with the others.
+bool CannotHandle(const absl::Status& status) {
+  return status.code() == absl::StatusCode::kFailedPrecondition ||
+         status.code() == absl::StatusCode::kOutOfRange;
+}
+
+}  // namespace
+
 absl::StatusOr<Step> Runner::RunAttempt(int obj, int attempt, AttemptState& s,
                                         const std::set<int>& exclude, AttemptRecord& rec,
                                         std::optional<NextPlan>* next_out, bool* recorded) {
+  // Sorting gives up an object that cannot be handled; a single task ends with the error.
+  const auto give_up_or = [&](const absl::Status& status) -> absl::StatusOr<Step> {
+    if (!sorting() || !CannotHandle(status)) return status;
+    s.outcome = ObjectOutcome::kAttemptsExhausted;
+    return Step::kBreak;
+  };
   // (P, G) = DetectAndReason(Capture()) if P is none, else G = ReasonOnly(P, F).
   GraspDecision g;
   if (!s.p) {
@@ -490,7 +508,9 @@ absl::StatusOr<Step> Runner::RunAttempt(int obj, int attempt, AttemptState& s,
     s.p = Select(frame, perception, exclude);
     if (s.p) {
       RETURN_IF_ERROR(CheckProgress("reasoning"));
-      ASSIGN_OR_RETURN(g, Reason(*s.p, s.memory, obj, attempt, cancel_, false));
+      absl::StatusOr<GraspDecision> reasoned = Reason(*s.p, s.memory, obj, attempt, cancel_, false);
+      if (!reasoned.ok()) return give_up_or(reasoned.status());
+      g = std::move(*reasoned);
     }
   } else if (s.adopted) {
     g = std::move(*s.adopted);
@@ -498,7 +518,9 @@ absl::StatusOr<Step> Runner::RunAttempt(int obj, int attempt, AttemptState& s,
   } else {
     RETURN_IF_ERROR(CheckProgress("reasoning"));
     rec.reason_only = true;
-    ASSIGN_OR_RETURN(g, Reason(*s.p, s.memory, obj, attempt, cancel_, false));
+    absl::StatusOr<GraspDecision> reasoned = Reason(*s.p, s.memory, obj, attempt, cancel_, false);
+    if (!reasoned.ok()) return give_up_or(reasoned.status());
+    g = std::move(*reasoned);
   }
   if (!s.p) {
     *recorded = false;
@@ -558,12 +580,21 @@ absl::StatusOr<Step> Runner::RunAttempt(int obj, int attempt, AttemptState& s,
     place.p_BPlace_xy = FreePlacePoint(s.p->perception.scene, zone, *place.target);
   }
   const absl::Time exec_start = absl::Now();
-  absl::StatusOr<ExecutionResult> exec =
-      CallStage("controller", options_.timeouts.execute, options_.deadline, options_.retry, cancel_,
-                [&](absl::Time deadline) {
-                  return stages_.controller->ExecuteGrasp(g, s.p->frame.camera, s.p->frame.depth,
-                                                          zone, place, callbacks, deadline, cancel_);
-                });
+  const auto execute = [&] {
+    return CallStage("controller", options_.timeouts.execute, options_.deadline, options_.retry,
+                     cancel_, [&](absl::Time deadline) {
+                       return stages_.controller->ExecuteGrasp(g, s.p->frame.camera,
+                                                               s.p->frame.depth, zone, place,
+                                                               callbacks, deadline, cancel_);
+                     });
+  };
+  absl::StatusOr<ExecutionResult> exec = execute();
+  if (!exec.ok() && exec.status().code() == absl::StatusCode::kOutOfRange && place.p_BPlace_xy) {
+    // The free spot is out of the arm's reach (the controller refused before moving): the
+    // zone centre instead.
+    place.p_BPlace_xy.reset();
+    exec = execute();
+  }
   {
     TaskEvent e = MakeEvent(EventStage::kExecute, obj, attempt, exec_start, false);
     e.inputs = absl::StrCat(DecisionSummary(g), " -> ", zone.name);
@@ -585,7 +616,8 @@ absl::StatusOr<Step> Runner::RunAttempt(int obj, int attempt, AttemptState& s,
   };
   if (!exec.ok()) {
     drop_early();
-    return exec.status();
+    DiscardNext(spec, obj, attempt, "execution refused");
+    return give_up_or(exec.status());
   }
   rec.executed = true;
   rec.execution_success = exec->success;
@@ -638,9 +670,12 @@ absl::StatusOr<Step> Runner::RunAttempt(int obj, int attempt, AttemptState& s,
       // now; either way confirmed against Q.
       absl::StatusOr<NextPlan> plan =
           spec ? spec->next.get() : PlanNext(*s.p, next_exclude, obj + 1, cancel_, false);
-      if (!plan.ok()) return plan.status();
-      ASSIGN_OR_RETURN(*next_out, ConfirmNextPlan(std::move(*plan), frame_q, q, next_exclude,
-                                                  obj + 1));
+      if (plan.ok()) plan = ConfirmNextPlan(std::move(*plan), frame_q, q, next_exclude, obj + 1);
+      if (plan.ok()) {
+        *next_out = std::move(*plan);
+      } else if (!CannotHandle(plan.status())) {
+        return plan.status();
+      }  // else the next object starts afresh (and is given up if it still cannot be handled)
     }
     return Step::kBreak;
   }
@@ -678,7 +713,9 @@ absl::StatusOr<ObjectResult> Runner::RunObject(int obj, std::optional<NextPlan> 
                                                std::optional<NextPlan>* next_out) {
   const absl::Time start = absl::Now();
   {
-    TaskEvent e = MakeEvent(EventStage::kObjectStarted, obj, 0, start, initial.has_value());
+    // Planned ahead while the previous object was carried: speculative work (ASYNC only).
+    TaskEvent e = MakeEvent(EventStage::kObjectStarted, obj, 0, start,
+                            initial.has_value() && options_.policy == Policy::kAsync);
     if (initial) e.inputs = absl::StrCat("target ", initial->detection.target_id, " planned ahead");
     Emit(std::move(e));
   }

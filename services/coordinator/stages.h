@@ -107,8 +107,8 @@ struct ExecutionCallbacks {
   // After each phase completes.
   std::function<void(const PhaseReport&)> on_phase;
   // Once, when the object has been lifted and transport begins; carries the finger opening
-  // measured after closing (0 means the jaws closed on nothing). The ASYNC policy captures the
-  // "after" image here and judges while the arm still transports.
+  // measured after closing (0 means the jaws closed on nothing). In sort-the-table the ASYNC
+  // policy starts planning the next object here.
   std::function<void(double finger_opening_m)> on_transport_started;
 };
 

@@ -299,6 +299,30 @@ TEST(ClosedLoopPolicies, StreamingAndAsyncDecideTheSameAndAsyncIsFaster) {
   for (const TaskEvent& e : streaming_events.events()) EXPECT_FALSE(e.speculative);
 }
 
+// An object the reasoner finds no feasible grasp for (FAILED_PRECONDITION) is given up in
+// sort-the-table; the others are still sorted. A single pick-and-place ends with the error.
+TEST(ClosedLoopSort, ObjectThatCannotBeGraspedIsGivenUp) {
+  for (Policy policy : {Policy::kStreaming, Policy::kAsync}) {
+    auto world = std::make_shared<FakeWorld>(fakes::RowOfObjects(3, 9), fakes::DefaultZones(),
+                                             ScaledLatencies(), 42);
+    world->InjectFailures(fakes::FakeStage::kReason, 1, absl::StatusCode::kFailedPrecondition);
+    RobotStages stages = world->MakeStages("r1");
+    absl::StatusOr<LoopResult> r = RunClosedLoop(stages, "put every object in its zone",
+                                                 Options(policy), nullptr, nullptr, CancelToken());
+    ASSERT_TRUE(r.ok()) << r.status();
+    int placed = 0;
+    for (const ObjectResult& o : r->objects) placed += o.outcome == ObjectOutcome::kPlaced;
+    EXPECT_EQ(placed, 2) << r->summary;
+    EXPECT_FALSE(r->succeeded);
+  }
+  auto world = MakeWorld({Hammer({})});
+  world->InjectFailures(fakes::FakeStage::kReason, 1, absl::StatusCode::kFailedPrecondition);
+  RobotStages stages = world->MakeStages("r1");
+  EXPECT_THAT(RunClosedLoop(stages, kHammerTask, Options(Policy::kStreaming), nullptr, nullptr,
+                            CancelToken()),
+              StatusIs(absl::StatusCode::kFailedPrecondition, ::testing::_));
+}
+
 TEST(ClosedLoopEvents, StreamingEventOrderFollowsAlgorithmOne) {
   auto world = MakeWorld({Hammer({})});
   RobotStages stages = world->MakeStages("r1");

@@ -345,6 +345,7 @@ absl::StatusOr<std::unique_ptr<TaskManager>> BuildSimTaskManager(
     if (!session.ok()) return session.status();
     RobotStages stages =
         SimRobotStages(absl::StrCat("sim-", i), *session, channels, setup.camera_px);
+    if (setup.modelled_latency) AddModelledLatency(stages, *setup.modelled_latency);
     auto preparer = std::make_shared<SimScenePreparer>(channels.simulator, *session);
     stages.prepare = [preparer](const std::string& setup_bytes, absl::Time deadline) {
       v1::RobotSpec spec;

@@ -6,6 +6,7 @@
 #include <atomic>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -18,6 +19,7 @@
 #include "grpcpp/channel.h"
 #include "services/coordinator/stages.h"
 #include "services/coordinator/task_manager.h"
+#include "services/coordinator/modelled_latency.h"
 
 namespace clasp::coordinator {
 
@@ -129,6 +131,8 @@ struct CoordinatorSetup {
   int camera_px = 512;   // square observation size the robots capture at
   absl::Duration startup_timeout = absl::Seconds(60);  // waiting for the simulator
   TaskManagerOptions manager;
+  // Benchmarks only: every robot's reasoner and judger wait this long first (a VLM's latency).
+  std::optional<ModelledLatency> modelled_latency;
 };
 
 // Creates one simulator session per simulated robot (retrying while the simulator is not

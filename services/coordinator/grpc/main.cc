@@ -25,6 +25,9 @@ ABSL_FLAG(int, sim_robots, 1, "Simulated robots sim-0 .. sim-N-1 (one simulator 
 ABSL_FLAG(int, camera_px, 512, "Observation size (square) the robots capture at");
 ABSL_FLAG(int, workers, 4, "Tasks running at once across robots");
 ABSL_FLAG(int, max_queued_per_client, 16, "Queued tasks one client may have");
+ABSL_FLAG(std::string, modelled_vlm_latency_s, "",
+          "Benchmarks only: LO,HI seconds every reasoner and judger call waits first, drawn "
+          "uniformly (a VLM's latency for the Table IV comparison); empty = none");
 ABSL_FLAG(absl::Duration, default_deadline, absl::Minutes(10),
           "Deadline of a task that sets none");
 
@@ -47,6 +50,13 @@ int main(int argc, char** argv) {
   setup.manager.data_dir = absl::GetFlag(FLAGS_data_dir);
   setup.manager.worker_threads = absl::GetFlag(FLAGS_workers);
   setup.manager.max_queued_per_client = absl::GetFlag(FLAGS_max_queued_per_client);
+  absl::StatusOr<std::optional<ModelledLatency>> latency = ParseModelledLatency(
+      absl::GetFlag(FLAGS_modelled_vlm_latency_s), "--modelled_vlm_latency_s");
+  if (!latency.ok()) {
+    std::fprintf(stderr, "error: %s\n", std::string(latency.status().message()).c_str());
+    return 1;
+  }
+  setup.modelled_latency = *latency;
 
   CoordinatorServiceImpl service(absl::GetFlag(FLAGS_default_deadline));
   // Attempt frames for GetTaskArtifacts; the store outlives the task manager below.
