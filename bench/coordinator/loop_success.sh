@@ -6,17 +6,10 @@
 set -u
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 bin="${1:-$root/build}/bin"
-data="$(mktemp -d /tmp/clasp-loop-XXXXXX)"
-log="$data/stack.log"
-"$bin/clasp-stack" --port=0 --data_dir="$data" >"$log" 2>&1 &
-pid=$!
-trap 'kill -TERM $pid 2>/dev/null; rm -rf "$data"' EXIT
-addr=""
-for _ in $(seq 1 200); do
-  addr="$(sed -n 's/.*listening on \([0-9.:]*\).*/\1/p' "$log" | head -n 1)"
-  [ -n "$addr" ] && "$bin/clasp" --addr="$addr" list >/dev/null 2>&1 && break
-  sleep 0.1
-done
+. "$root/bench/coordinator/stack.sh"
+start_stack "$bin" || exit 1
+trap stop_stack EXIT
+addr="$stack_addr"
 ok=0
 n=0
 for c in banana duck lego pear teddy cuboid cylinder semi_cylinder ball triangular \

@@ -10,21 +10,10 @@ build="${1:-$root/build}"
 seed="${2:-5}"
 objects="${3:-10}"
 vlm="${4:-2,8}"
+. "$root/bench/coordinator/stack.sh"
 for latency in "" "$vlm"; do
-  data="$(mktemp -d /tmp/clasp-table4-XXXXXX)"
-  log="$data/stack.log"
-  "$build/bin/clasp-stack" --port=0 --data_dir="$data" --sim_real_time \
-    --modelled_vlm_latency_s="$latency" >"$log" 2>&1 &
-  pid=$!
-  addr=""
-  for _ in $(seq 1 200); do
-    addr="$(sed -n 's/.*listening on \([0-9.:]*\).*/\1/p' "$log" | head -n 1)"
-    [ -n "$addr" ] && "$build/bin/clasp" --addr="$addr" list >/dev/null 2>&1 && break
-    sleep 0.1
-  done
+  start_stack "$build/bin" --sim_real_time --modelled_vlm_latency_s="$latency" || exit 1
   echo "== reasoner/judger: ${latency:-analytic, no added latency}${latency:+ s added per call}"
-  "$build/bench/coordinator_stack_latency" --addr="$addr" --seed="$seed" --objects="$objects"
-  kill -TERM "$pid" 2>/dev/null
-  wait "$pid" 2>/dev/null
-  rm -rf "$data"
+  "$build/bench/coordinator_stack_latency" --addr="$stack_addr" --seed="$seed" --objects="$objects"
+  stop_stack
 done

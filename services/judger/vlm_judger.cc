@@ -9,20 +9,11 @@
 #include "nlohmann/json.hpp"
 #include "opencv2/imgcodecs.hpp"
 #include "opencv2/imgproc.hpp"
+#include "services/reasoner/chat_client.h"
 #include "services/reasoner/decision_json.h"
 
 namespace clasp::judger {
 namespace {
-
-std::string PngDataUrl(const cv::Mat& rgb) {
-  cv::Mat bgr;
-  cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
-  std::vector<uchar> png;
-  cv::imencode(".png", bgr, png);
-  return absl::StrCat(
-      "data:image/png;base64,",
-      absl::Base64Escape(absl::string_view(reinterpret_cast<const char*>(png.data()), png.size())));
-}
 
 absl::StatusOr<double> OptionalNumber(const nlohmann::json& j, const char* key) {
   const auto it = j.find(key);
@@ -113,9 +104,9 @@ absl::StatusOr<Judgement> JudgeWithVlm(const JudgeInput& input, const JudgerConf
   nlohmann::json content = nlohmann::json::array();
   content.push_back({{"type", "text"}, {"text", text}});
   content.push_back(
-      {{"type", "image_url"}, {"image_url", {{"url", PngDataUrl(input.before->rgb)}}}});
+      {{"type", "image_url"}, {"image_url", {{"url", reasoner::PngDataUrl(input.before->rgb)}}}});
   content.push_back(
-      {{"type", "image_url"}, {"image_url", {{"url", PngDataUrl(input.after->rgb)}}}});
+      {{"type", "image_url"}, {"image_url", {{"url", reasoner::PngDataUrl(input.after->rgb)}}}});
   nlohmann::json messages = nlohmann::json::array();
   messages.push_back({{"role", "system"}, {"content", kSystemPrompt}});
   messages.push_back({{"role", "user"}, {"content", content}});

@@ -6,8 +6,12 @@
 #include <cstdlib>
 #include <mutex>
 #include <thread>
+#include <vector>
 
+#include "absl/strings/escaping.h"
 #include "absl/strings/str_cat.h"
+#include "opencv2/imgcodecs.hpp"
+#include "opencv2/imgproc.hpp"
 
 namespace clasp::reasoner {
 namespace {
@@ -47,6 +51,16 @@ bool SleepFor(absl::Duration d, const ChatCallOptions& options) {
 }
 
 }  // namespace
+
+std::string PngDataUrl(const cv::Mat& rgb) {
+  cv::Mat bgr;
+  cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
+  std::vector<uchar> png;
+  cv::imencode(".png", bgr, png);
+  return absl::StrCat(
+      "data:image/png;base64,",
+      absl::Base64Escape(absl::string_view(reinterpret_cast<const char*>(png.data()), png.size())));
+}
 
 ChatClient::ChatClient(VlmConfig config) : config_(std::move(config)) {
   GlobalInitOnce();

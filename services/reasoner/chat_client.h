@@ -12,9 +12,13 @@
 #include "absl/status/statusor.h"
 #include "absl/time/time.h"
 #include "nlohmann/json.hpp"
+#include "opencv2/core.hpp"
 #include "services/reasoner/reasoner_config.h"
 
 namespace clasp::reasoner {
+
+// An RGB image as a PNG data URL, the form chat-completions APIs take images in.
+std::string PngDataUrl(const cv::Mat& rgb);
 
 struct ChatCallOptions {
   std::optional<absl::Time> deadline;  // hard: DEADLINE_EXCEEDED once passed

@@ -61,16 +61,6 @@ absl::StatusOr<GraspDecision> PlanWithMemory(const TargetView& view, const Reaso
   return again;
 }
 
-std::string PngDataUrl(const cv::Mat& rgb) {
-  cv::Mat bgr;
-  cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
-  std::vector<uchar> png;
-  cv::imencode(".png", bgr, png);
-  return absl::StrCat(
-      "data:image/png;base64,",
-      absl::Base64Escape(absl::string_view(reinterpret_cast<const char*>(png.data()), png.size())));
-}
-
 }  // namespace
 
 std::string VlmSystemPrompt(const ReasonerConfig& config) {
