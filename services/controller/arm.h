@@ -3,6 +3,12 @@
 // the simulated arm (SimArm, a simulator session over gRPC) or the real WidowX 250S on its
 // Dynamixel bus (DynamixelArm). Nothing above this interface knows which one it drives.
 
+#include <array>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "Eigen/Core"
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "absl/time/time.h"
@@ -10,11 +16,39 @@
 
 namespace clasp::controller {
 
+// Link names of the WidowX 250S as contacts name them (JointState.contacts on the wire).
+inline constexpr std::string_view kFingerLeftLink = "finger_left";
+inline constexpr std::string_view kFingerRightLink = "finger_right";
+
+// One contact of an arm link with something else during the last control cycle.
+struct ArmContact {
+  // "base", "waist", "shoulder", "elbow", "forearm_roll", "wrist_angle", "wrist_rotate" (the
+  // palm), "finger_left" or "finger_right".
+  std::string link;
+  std::string other;                // "table", "floor" or the touched object's label
+  int other_object_id = 0;          // the object's instance id; 0 for the table and the floor
+  double max_normal_force_n = 0.0;  // largest normal force on the link during the cycle
+  Eigen::Vector3d p_BContact = Eigen::Vector3d::Zero();  // where, at that force; metres in B
+
+  // The finger pads are meant to touch things (grasping); every other link is not.
+  bool is_finger_pad() const { return link == kFingerLeftLink || link == kFingerRightLink; }
+};
+
 // Measured state of the arm at one instant.
 struct ArmState {
   robot::JointVector position_rad = robot::JointVector::Zero();
   robot::JointVector velocity_rad_s = robot::JointVector::Zero();
-  robot::JointVector effort = robot::JointVector::Zero();  // servo current in A (sim: N·m)
+  // Load torque on each joint about its axis, N·m (hardware: present current times the
+  // servo's torque constant; the simulator: from contacts and the load it carries).
+  robot::JointVector effort_n_m = robot::JointVector::Zero();
+  // Per joint: its servo stalled at its torque limit during the last control cycle.
+  std::array<bool, robot::kNumArmJoints> stalled{};
+  // Every link that touched something during the last control cycle (the simulator; a real
+  // arm has no contact sensing and reports none).
+  std::vector<ArmContact> contacts;
+  // The goal's guard (ArmGoal::stop_on_contact) stopped the arm during the last control
+  // cycle; `contacts` and `stalled` say why.
+  bool contact_stop = false;
   double finger_position_m = 0.0;  // each finger's distance from the gripper centre
   double finger_velocity_m_s = 0.0;
   bool torque_enabled = false;
@@ -34,6 +68,11 @@ struct GripperCommand {
 struct ArmGoal {
   robot::JointVector position_rad = robot::JointVector::Zero();
   GripperCommand gripper;
+  // A guarded goal: the backend holds the servos from the first instant an arm link other
+  // than the finger pads touches something it was not touching when the cycle began, or a
+  // joint stalls, and reports ArmState::contact_stop. Backends without contact sensing (the
+  // real arm) ignore it; the executor then stops on ArmState::stalled.
+  bool stop_on_contact = false;
 };
 
 class Arm {

@@ -22,7 +22,129 @@ absl::Status Prefixed(PhaseKind kind, const absl::Status& s) {
   return absl::Status(s.code(), absl::StrCat(PhaseName(kind), ": ", s.message()));
 }
 
+// The phases after CLOSE in which the pads hold or have just left the object: anything else
+// they touch is in the way.
+bool PadsGuarded(PhaseKind kind) {
+  return kind == PhaseKind::kLift || kind == PhaseKind::kTransport ||
+         kind == PhaseKind::kPlaceDescend || kind == PhaseKind::kRetreat ||
+         kind == PhaseKind::kSleep;
+}
+
+bool SameContact(const ArmContact& a, const ArmContact& b) {
+  return a.link == b.link && a.other == b.other && a.other_object_id == b.other_object_id;
+}
+
+bool HadContact(const ArmState& state, const ArmContact& c) {
+  return std::any_of(state.contacts.begin(), state.contacts.end(),
+                     [&](const ArmContact& p) { return SameContact(p, c); });
+}
+
+// The strongest contact in `state` that passes `keep`; null if none.
+template <typename Pred>
+const ArmContact* Strongest(const ArmState& state, Pred keep) {
+  const ArmContact* best = nullptr;
+  for (const ArmContact& c : state.contacts) {
+    if (keep(c) && (best == nullptr || c.max_normal_force_n > best->max_normal_force_n)) {
+      best = &c;
+    }
+  }
+  return best;
+}
+
+std::string ContactText(const ArmContact& c) {
+  return absl::StrFormat(
+      "%s touched %s%s with %.1f N", c.link, c.other.empty() ? "?" : c.other,
+      c.other_object_id != 0 ? absl::StrCat(" (id ", c.other_object_id, ")") : std::string(),
+      c.max_normal_force_n);
+}
+
 }  // namespace
+
+std::string DescribeMotionStop(const MotionStop& stop) {
+  const std::string during = absl::StrCat(" during ", PhaseName(stop.phase));
+  if (stop.reason == MotionStop::Reason::kTorqueLimit) {
+    const std::string joint = stop.joint >= 0 && stop.joint < robot::kNumArmJoints
+                                  ? std::string(robot::Wx250s().joints[stop.joint].name)
+                                  : absl::StrCat("joint ", stop.joint);
+    return absl::StrFormat(
+        "torque limit: %s stalled at %.1f N·m%s%s", joint, std::abs(stop.effort_n_m), during,
+        stop.contact ? absl::StrCat(" (", ContactText(*stop.contact), ")") : std::string());
+  }
+  if (!stop.contact) {
+    return absl::StrCat("unexpected contact: the arm's guard stopped it", during);
+  }
+  return absl::StrCat("unexpected contact: ", ContactText(*stop.contact), during);
+}
+
+std::vector<int> ObjectsBetweenPads(const ArmState& state) {
+  std::vector<int> left, both;
+  for (const ArmContact& c : state.contacts) {
+    if (c.other_object_id != 0 && c.link == kFingerLeftLink) left.push_back(c.other_object_id);
+  }
+  for (const ArmContact& c : state.contacts) {
+    if (c.other_object_id != 0 && c.link == kFingerRightLink &&
+        std::find(left.begin(), left.end(), c.other_object_id) != left.end() &&
+        std::find(both.begin(), both.end(), c.other_object_id) == both.end()) {
+      both.push_back(c.other_object_id);
+    }
+  }
+  return both;
+}
+
+std::optional<MotionStop> CheckMotionGuard(const ArmState& state, const ArmState& previous,
+                                           PhaseKind phase, const std::vector<int>& held_object_ids,
+                                           double pad_contact_min_force_n) {
+  const auto held = [&](int id) {
+    return std::find(held_object_ids.begin(), held_object_ids.end(), id) != held_object_ids.end();
+  };
+  const ArmContact* new_link = Strongest(
+      state, [&](const ArmContact& c) { return !c.is_finger_pad() && !HadContact(previous, c); });
+  const ArmContact* any_link =
+      Strongest(state, [](const ArmContact& c) { return !c.is_finger_pad(); });
+  const ArmContact* stray_pad =
+      PadsGuarded(phase) ? Strongest(state,
+                                     [&](const ArmContact& c) {
+                                       return c.is_finger_pad() && c.other_object_id != 0 &&
+                                              !held(c.other_object_id) &&
+                                              c.max_normal_force_n >= pad_contact_min_force_n &&
+                                              !HadContact(previous, c);
+                                     })
+                         : nullptr;
+  int stalled_joint = -1;
+  for (int j = 0; j < robot::kNumArmJoints; ++j) {
+    if (state.stalled[j] && (stalled_joint < 0 || std::abs(state.effort_n_m[j]) >
+                                                      std::abs(state.effort_n_m[stalled_joint]))) {
+      stalled_joint = j;
+    }
+  }
+
+  MotionStop stop;
+  stop.phase = phase;
+  const auto contact = [&](const ArmContact* c) {
+    stop.reason = MotionStop::Reason::kUnexpectedContact;
+    if (c != nullptr) stop.contact = *c;
+    return stop;
+  };
+  const auto torque = [&]() {
+    stop.reason = MotionStop::Reason::kTorqueLimit;
+    stop.joint = stalled_joint;
+    stop.effort_n_m = state.effort_n_m[stalled_joint];
+    if (const ArmContact* c = Strongest(state, [](const ArmContact&) { return true; })) {
+      stop.contact = *c;
+    }
+    return stop;
+  };
+  if (state.contact_stop) {
+    // The backend's guard fired: name what it most likely fired on.
+    if (new_link != nullptr) return contact(new_link);
+    if (stalled_joint >= 0) return torque();
+    if (stray_pad != nullptr) return contact(stray_pad);
+    return contact(any_link);
+  }
+  if (stalled_joint >= 0) return torque();
+  if (stray_pad != nullptr) return contact(stray_pad);
+  return std::nullopt;
+}
 
 absl::Status ValidateExecutorOptions(const ExecutorOptions& o) {
   auto positive = [](double x, const char* name) -> absl::Status {
@@ -38,6 +160,10 @@ absl::Status ValidateExecutorOptions(const ExecutorOptions& o) {
   RETURN_IF_ERROR(positive(o.stall_velocity_m_s, "stall_velocity_m_s"));
   RETURN_IF_ERROR(positive(o.stall_displacement_m, "stall_displacement_m"));
   RETURN_IF_ERROR(positive(o.empty_grasp_margin_m, "empty_grasp_margin_m"));
+  if (!std::isfinite(o.pad_contact_min_force_n) || o.pad_contact_min_force_n < 0.0) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "executor options: pad_contact_min_force_n must be >= 0, got ", o.pad_contact_min_force_n));
+  }
   if (o.settle_timeout < absl::ZeroDuration()) {
     return absl::InvalidArgumentError("executor options: settle_timeout must be >= 0");
   }
@@ -117,6 +243,9 @@ absl::Status Executor::InterruptStatus(Interrupt why, PhaseKind kind) {
       return absl::CancelledError(absl::StrCat("cancelled", where, halt_note));
     case Interrupt::kDeadline:
       return absl::DeadlineExceededError(absl::StrCat("deadline passed", where, halt_note));
+    case Interrupt::kGuard:
+      // The caller words the message from the MotionStop.
+      return absl::AbortedError(halt_note);
     case Interrupt::kNone:
       break;
   }
@@ -176,18 +305,30 @@ absl::StatusOr<ExecutionResult> Executor::Run(const MotionPlan& plan, const Phas
   const robot::GripperDescription& gripper = robot::Wx250s().gripper;
   ExecutionResult result;
   absl::Time next_tick = absl::Now();
+  // The guard's context: the running phase, the objects held between the pads (those both
+  // pads touch at the start and at the end of each CLOSE), and the stop once it fires.
+  PhaseKind running = PhaseKind::kUnspecified;
+  std::vector<int> held_ids = ObjectsBetweenPads(state);
+  std::optional<MotionStop> stop;
 
-  // One control cycle: write, wait for the period, read back.
+  // One control cycle: write, wait for the period, read back, check the guard.
   auto cycle = [&](const ArmGoal& goal) -> absl::StatusOr<Interrupt> {
     if (Interrupt why = Poll(control); why != Interrupt::kNone) return why;
-    ASSIGN_OR_RETURN(Interrupt why, Write(goal));
+    ArmGoal guarded = goal;
+    guarded.stop_on_contact = options_.guard_motion;
+    ASSIGN_OR_RETURN(Interrupt why, Write(guarded));
     if (why != Interrupt::kNone) return why;
     ++result.cycles;
     if (options_.pacing == ExecutorOptions::Pacing::kRealTime) {
       next_tick = std::max(next_tick + period, absl::Now() - period);
       WaitUntil(std::min(next_tick, control.deadline), control.cancel);
     }
+    const ArmState previous = state;
     ASSIGN_OR_RETURN(state, ReadState());
+    if (options_.guard_motion) {
+      stop = CheckMotionGuard(state, previous, running, held_ids, options_.pad_contact_min_force_n);
+      if (stop) return Interrupt::kGuard;
+    }
     return Poll(control);
   };
 
@@ -205,6 +346,7 @@ absl::StatusOr<ExecutionResult> Executor::Run(const MotionPlan& plan, const Phas
     report(r);
     r.event = PhaseReport::Event::kFinished;
     result.phases_run.push_back(phase.kind);
+    running = phase.kind;
 
     // A failure report, then the status.
     auto fail = [&](absl::Status s) {
@@ -227,6 +369,12 @@ absl::StatusOr<ExecutionResult> Executor::Run(const MotionPlan& plan, const Phas
               error.code(), absl::StrCat(error.message(), " (halt failed: ", halt.message(), ")"));
         }
         return fail(error);
+      }
+      if (*why == Interrupt::kGuard) {
+        // Halted by InterruptStatus; the status names what the arm felt.
+        const absl::Status halted = InterruptStatus(*why, phase.kind);
+        r.stop = stop;
+        return fail(absl::AbortedError(absl::StrCat(DescribeMotionStop(*stop), halted.message())));
       }
       if (*why != Interrupt::kNone) return fail(InterruptStatus(*why, phase.kind));
       return std::nullopt;
@@ -286,6 +434,12 @@ absl::StatusOr<ExecutionResult> Executor::Run(const MotionPlan& plan, const Phas
     }
     const double f = state.finger_position_m;
     if (closing) {
+      // What the pads now hold is expected to stay in contact through the rest of the plan.
+      for (int id : ObjectsBetweenPads(state)) {
+        if (std::find(held_ids.begin(), held_ids.end(), id) == held_ids.end()) {
+          held_ids.push_back(id);
+        }
+      }
       r.object_grasped = f > gripper.finger_min_m + options_.empty_grasp_margin_m;
       result.object_grasped = r.object_grasped;
       result.grasp_finger_position_m = f;

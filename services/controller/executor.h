@@ -4,6 +4,7 @@
 
 #include <atomic>
 #include <functional>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -48,10 +49,54 @@ struct ExecutorOptions {
   // Refuse (DEADLINE_EXCEEDED, nothing moves) when the plan's nominal duration does not fit
   // before the deadline.
   bool refuse_if_deadline_too_short = true;
+  // Guarded motion: every goal goes out with ArmGoal::stop_on_contact, and after every cycle
+  // the run stops (the arm is halted, Run returns ABORTED, the phase's report carries a
+  // MotionStop) when the state reports contact_stop, a stalled joint, or, in the phases that
+  // carry or leave the object (LIFT, TRANSPORT, PLACE_DESCEND, RETREAT, SLEEP), a finger pad
+  // newly touching an object other than the held one. See CheckMotionGuard.
+  bool guard_motion = true;
+  // A finger pad touching another object with less than this normal force does not stop the
+  // run, N: 0.5 N is below the friction that holds a 100 g object on the table (μ ≈ 0.5), so
+  // such a touch cannot have pushed it.
+  double pad_contact_min_force_n = 0.5;
 };
 
 // INVALID_ARGUMENT naming the field for malformed options.
 absl::Status ValidateExecutorOptions(const ExecutorOptions& options);
+
+// Why a guarded run stopped on its own, from what the arm felt.
+struct MotionStop {
+  enum class Reason { kUnexpectedContact = 1, kTorqueLimit = 2 };
+  Reason reason = Reason::kUnexpectedContact;
+  PhaseKind phase = PhaseKind::kUnspecified;  // the phase that was running
+  // kUnexpectedContact: the contact that stopped the arm (none if the backend's guard stopped
+  // it without naming one). kTorqueLimit: the strongest contact at the time, if any.
+  std::optional<ArmContact> contact;
+  // kTorqueLimit: the stalled joint (robot::JointIndex) and its load torque, N·m.
+  int joint = -1;
+  double effort_n_m = 0.0;
+};
+
+// "unexpected contact: forearm_roll touched banana (id 3) with 4.2 N during TRANSPORT",
+// "torque limit: shoulder stalled at 4.1 N·m during DESCEND".
+std::string DescribeMotionStop(const MotionStop& stop);
+
+// The objects held between the finger pads in `state`: those both pads touch.
+std::vector<int> ObjectsBetweenPads(const ArmState& state);
+
+// The guard's verdict on one measured cycle, `state`, given the cycle before it (`previous`)
+// and the ids of the objects the gripper holds (`held_object_ids`). A stop when:
+//  - state.contact_stop (the backend's guard fired): it names the strongest non-pad contact
+//    that `previous` did not have, else a stalled joint, else a stray pad contact, else the
+//    strongest non-pad contact;
+//  - a joint stalled (kTorqueLimit, the stalled joint with the largest |effort|);
+//  - during LIFT, TRANSPORT, PLACE_DESCEND, RETREAT or SLEEP, a finger pad touches an object
+//    that is neither held nor touched by that pad in `previous`, with at least
+//    pad_contact_min_force_n (kUnexpectedContact).
+// nullopt otherwise.
+std::optional<MotionStop> CheckMotionGuard(const ArmState& state, const ArmState& previous,
+                                           PhaseKind phase, const std::vector<int>& held_object_ids,
+                                           double pad_contact_min_force_n);
 
 // One phase event, delivered on the thread that called Run.
 struct PhaseReport {
@@ -69,6 +114,8 @@ struct PhaseReport {
   bool object_grasped = false;
   ArmState state;  // measured at the event
   int cycles = 0;  // control cycles spent in the phase so far
+  // kFinished: the guard stopped the arm in this phase (Run then returns ABORTED).
+  std::optional<MotionStop> stop;
 };
 
 using PhaseCallback = std::function<void(const PhaseReport&)>;
@@ -110,9 +157,11 @@ class Executor {
   // period differs from the arm's, the plan fails CheckPlan-style continuity, or the measured
   // start is farther than start_tolerance_rad from the plan's start; DEADLINE_EXCEEDED if the
   // plan cannot finish before the deadline (option). During the run: ABORTED after Stop(),
-  // CANCELLED after the cancel flag, DEADLINE_EXCEEDED after the deadline (the arm is halted
-  // in each case), or the arm's own error (prefixed with the phase) after a halt attempt.
-  // An empty grasp is not an error: see ExecutionResult.
+  // ABORTED with DescribeMotionStop's message when the guard stops the arm (the failed
+  // phase's report carries the MotionStop; nothing is written after the halt), CANCELLED
+  // after the cancel flag, DEADLINE_EXCEEDED after the deadline (the arm is halted in each
+  // case), or the arm's own error (prefixed with the phase) after a halt attempt. An empty
+  // grasp is not an error: see ExecutionResult.
   absl::StatusOr<ExecutionResult> Run(const MotionPlan& plan, const PhaseCallback& on_phase = {},
                                       const RunControl& control = {});
 
@@ -128,7 +177,7 @@ class Executor {
   absl::StatusOr<ArmState> ReadState();
 
  private:
-  enum class Interrupt { kNone, kStop, kCancel, kDeadline };
+  enum class Interrupt { kNone, kStop, kCancel, kDeadline, kGuard };
 
   // Writes one goal unless a stop was requested (then returns kStop without writing).
   absl::StatusOr<Interrupt> Write(const ArmGoal& goal);

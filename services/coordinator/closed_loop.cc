@@ -1,5 +1,7 @@
 #include "services/coordinator/closed_loop.h"
 
+#include <atomic>
+
 #include <future>
 #include <memory>
 #include <mutex>
@@ -356,8 +358,8 @@ absl::StatusOr<NextPlan> Runner::ConfirmNextPlan(NextPlan plan, const Frame& fra
                                                  const std::set<int>& exclude, int next_obj) {
   std::string why;
   if (plan.found) {
-    const ObjectInstance* planned = FindObject(plan.detection.perception.scene,
-                                               plan.detection.target_id);
+    const ObjectInstance* planned =
+        FindObject(plan.detection.perception.scene, plan.detection.target_id);
     for (const ObjectInstance& o : q.scene.objects) {
       if (planned == nullptr || !SamePlace(*planned, o)) continue;
       // It stands. Carry on from Q, the newer frame (same pixels for the target), so that the
@@ -445,7 +447,8 @@ void Runner::RecordBefore(int obj, int attempt, const Detection& p, const GraspD
   b.instruction = instruction_;
   b.image_id = p.frame.image_id;
   b.rgb = p.frame.rgb;  // shares the pixels; frames are never written after capture
-  if (const ObjectInstance* o = FindObject(p.perception.scene, p.target_id)) b.target_mask = o->mask;
+  if (const ObjectInstance* o = FindObject(p.perception.scene, p.target_id))
+    b.target_mask = o->mask;
   b.target_id = p.target_id;
   b.target_class = g.target_class != ObjectClass::kUnknown ? g.target_class : p.label;
   b.decision = g;
@@ -556,7 +559,11 @@ absl::StatusOr<Step> Runner::RunAttempt(int obj, int attempt, AttemptState& s,
   // perceived while the rest of the motion finishes.
   std::shared_ptr<EarlyObservation> early;
   const bool async = options_.policy == Policy::kAsync;
-  callbacks.on_phase = [this, obj, attempt, async, &early](const PhaseReport& phase) {
+  // Any phase report means the arm was driven: an error after that is not a refusal.
+  std::atomic<bool> motion_started{false};
+  callbacks.on_phase = [this, obj, attempt, async, &early,
+                        &motion_started](const PhaseReport& phase) {
+    motion_started.store(true);
     TaskEvent e = MakeEvent(EventStage::kMotionPhase, obj, attempt, phase.start, false);
     e.end = phase.end;
     e.decision = MotionPhaseName(phase.phase);
@@ -589,7 +596,8 @@ absl::StatusOr<Step> Runner::RunAttempt(int obj, int attempt, AttemptState& s,
                      });
   };
   absl::StatusOr<ExecutionResult> exec = execute();
-  if (!exec.ok() && exec.status().code() == absl::StatusCode::kOutOfRange && place.p_BPlace_xy) {
+  if (!exec.ok() && exec.status().code() == absl::StatusCode::kOutOfRange && place.p_BPlace_xy &&
+      !motion_started.load()) {
     // The free spot is out of the arm's reach (the controller refused before moving): the
     // zone centre instead.
     place.p_BPlace_xy.reset();
@@ -617,6 +625,10 @@ absl::StatusOr<Step> Runner::RunAttempt(int obj, int attempt, AttemptState& s,
   if (!exec.ok()) {
     drop_early();
     DiscardNext(spec, obj, attempt, "execution refused");
+    // A refusal before the arm moved means this object cannot be handled; a failure while
+    // the arm moved (a diverged simulator session answers FAILED_PRECONDITION to every call,
+    // a bus fault) means the robot is broken: the task fails with that reason.
+    if (motion_started.load()) return exec.status();
     return give_up_or(exec.status());
   }
   rec.executed = true;

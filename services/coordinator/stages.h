@@ -160,16 +160,18 @@ class Controller {
   // Picks the object at decision.grasp (pixels of the image described by `camera` and `depth`,
   // projected to the base frame inside the controller: Pix2Base) and places it in `zone`.
   // `place` refines where in the zone the object goes.
-  // Reports progress through `callbacks`. OK with success = false for a failed motion;
-  // an error status only when the controller itself is broken or unreachable (UNAVAILABLE),
-  // or the call was cancelled / ran out of time.
-  virtual absl::StatusOr<ExecutionResult> ExecuteGrasp(const GraspDecision& decision,
-                                                       const CameraModel& camera,
-                                                       const cv::Mat& depth, const Zone& zone,
-                                                       const PlaceHints& place,
-                                                       const ExecutionCallbacks& callbacks,
-                                                       absl::Time deadline,
-                                                       const CancelToken& cancel) = 0;
+  // Reports progress through `callbacks`. OK with success = false for a failed motion,
+  // including one the controller's guard stopped (an unexpected contact or a stalled joint:
+  // `message` names it, e.g. "unexpected contact: forearm_roll touched banana (id 3) with
+  // 4.2 N during TRANSPORT"); an error status only when the controller refused the motion
+  // before moving (FAILED_PRECONDITION, OUT_OF_RANGE: no phase was reported), when the robot
+  // or the controller is broken or unreachable (after a phase report: e.g. a diverged
+  // simulator session's FAILED_PRECONDITION; the task then fails with it), or when the call
+  // was cancelled / ran out of time.
+  virtual absl::StatusOr<ExecutionResult> ExecuteGrasp(
+      const GraspDecision& decision, const CameraModel& camera, const cv::Mat& depth,
+      const Zone& zone, const PlaceHints& place, const ExecutionCallbacks& callbacks,
+      absl::Time deadline, const CancelToken& cancel) = 0;
   // Moves the arm to its sleep pose (Algorithm 1: ArmSleep).
   virtual absl::Status Sleep(absl::Time deadline, const CancelToken& cancel) = 0;
   // Halts any motion at once. Callable from any thread, also while ExecuteGrasp runs.

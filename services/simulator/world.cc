@@ -4,7 +4,11 @@
 #include <ode/threading_impl.h>
 
 #include <algorithm>
+#include <atomic>
+#include <bitset>
 #include <cmath>
+#include <cstdarg>
+#include <cstdio>
 #include <deque>
 #include <limits>
 #include <mutex>
@@ -17,6 +21,7 @@
 #include "services/common/robot/kinematics.h"
 #include "services/common/status_macros.h"
 #include "services/simulator/servo_model.h"
+#include "spdlog/spdlog.h"
 
 namespace clasp::sim {
 namespace {
@@ -48,10 +53,47 @@ constexpr double kSleepAngular_rad_s = 0.02;
 constexpr int kSleepSteps = 50;
 constexpr double kTableThickness_m = 0.04;
 constexpr double kFloorZ_m = -0.75;
+// The table is rigid; a kinematic link pressed into it (ODE makes no contact between the
+// kinematic arm and the static table) meets a stiff spring of this rate, so that the joints
+// feel the table: 1 mm deep is 100 N.
+constexpr double kTableStiffness_n_m = 1e5;
+// An overloaded servo yields by (load - stall torque) / this per physics step (then its load
+// falls back to the stall torque). Stiffer than the contacts it yields to, seen from the
+// joints (a 1e5 N/m contact 0.4 m out is 1.6e4 N·m/rad), so that yielding converges
+// without oscillating; not a servo datasheet figure.
+constexpr double kBackDriveStiffness_n_m_rad = 1e5;
+// Divergence: a body outside this box around the table, or faster than these speeds, is no
+// longer physics (a dropped object reaches 3.8 m/s at the floor; the arm moves < 2 m/s).
+constexpr double kDivergenceMargin_m = 1.0;
+constexpr double kDivergenceSpeed_m_s = 10.0;
+constexpr double kDivergenceSpin_rad_s = 300.0;
+// Generated layouts: the first pass keeps this gap between footprints; denser passes
+// (GenerateLayout) shrink it.
+constexpr double kSpawnMargin_m = 0.006;
+
+// ODE's own messages (e.g. "LCP internal error, s <= 0" from the Dantzig solver, which then
+// carries on) go to the service log, at most one line a second with a count of the others.
+void OdeMessage(int errnum, const char* msg, va_list ap) {
+  static std::atomic<long> suppressed{0};
+  static std::atomic<std::int64_t> last_ns{0};
+  const std::int64_t now = absl::GetCurrentTimeNanos();
+  std::int64_t last = last_ns.load();
+  if (now - last < 1000000000LL || !last_ns.compare_exchange_strong(last, now)) {
+    suppressed.fetch_add(1);
+    return;
+  }
+  char text[512];
+  std::vsnprintf(text, sizeof(text), msg, ap);
+  spdlog::warn("ODE message {}: {} ({} more since the last one)", errnum, text,
+               suppressed.exchange(0));
+}
 
 void EnsureOdeInit() {
   static std::once_flag once;
-  std::call_once(once, [] { dInitODE2(0); });
+  std::call_once(once, [] {
+    dInitODE2(0);
+    dSetMessageHandler(&OdeMessage);
+  });
 }
 
 Eigen::Isometry3d PoseOf(const dReal* pos, const dReal* rot) {
@@ -146,6 +188,37 @@ bool InsideRect(const FootprintBox& b, const Eigen::Vector2d& lo, const Eigen::V
 struct GeomInfo {
   enum Kind { kTable, kFloor, kArm, kFingerLeft, kFingerRight, kObject } kind = kTable;
   int object = -1;
+  ArmLink link = ArmLink::kBase;  // kArm, kFingerLeft, kFingerRight
+};
+
+// Contact bookkeeping: the other body of an arm contact as an index (table, floor, objects).
+constexpr int kOtherTable = 0;
+constexpr int kOtherFloor = 1;
+constexpr int kNumOthers = 2 + kMaxObjects;
+using TouchSet = std::array<std::bitset<kNumOthers>, kNumArmLinks>;
+
+// One contact joint that touches the arm, read back after the step (ODE fills `fb`).
+struct ArmContactJoint {
+  dJointFeedback fb{};
+  ArmLink link = ArmLink::kBase;
+  int other = kOtherTable;
+  // The arm part is the joint's first body (ODE's f1/t1), else its second; the base has no
+  // body: its force is minus the force on the other body.
+  bool arm_is_body1 = false;
+  Eigen::Vector3d p_BC = Eigen::Vector3d::Zero();
+  Eigen::Vector3d normal_on_arm = Eigen::Vector3d::Zero();
+};
+
+// A kinematic link pressed into the table: the spring force on the link.
+struct TablePress {
+  int joint = 0;  // the link's joint index
+  Eigen::Vector3d p_BC = Eigen::Vector3d::Zero();
+  Eigen::Vector3d f_B = Eigen::Vector3d::Zero();
+};
+
+struct ContactAggregate {
+  double max_force_n = -1.0;  // < 0: no contact this control step
+  Eigen::Vector3d p_BC = Eigen::Vector3d::Zero();
 };
 
 // Geometry to render for one geom.
@@ -179,13 +252,17 @@ struct SimObject {
   int touch_left = 0, touch_right = 0, touch_table = 0;
   bool held = false;
   bool was_held = false;
+  bool gripped = false;  // both pads touched it in the last contact window
+  bool released = false;
+  bool dropped = false;
   int slow_steps = 0;
+  std::vector<dGeomID> geoms;
 };
 
 // All ODE state of one scene. Built fresh by each Reset.
 class Sim {
  public:
-  Sim();
+  explicit Sim(WorldOptions options = {});
   ~Sim();
   Sim(const Sim&) = delete;
   Sim& operator=(const Sim&) = delete;
@@ -194,7 +271,13 @@ class Sim {
   void PhysicsStep();
   // Steps until the objects rest (or the cap); the arm holds still.
   void Settle();
-  void SetGoal(const robot::JointVector& goal, const GripperCommand& gripper);
+  void SetGoal(const robot::JointVector& goal, const GripperCommand& gripper, bool guarded);
+  // Some object geom of `index` intersects the robot (base, links, pads).
+  bool TouchesRobot(int index) const;
+  // Axis-aligned boxes (in B) around the robot's geoms at the sleep pose.
+  std::vector<std::pair<Eigen::Vector3d, Eigen::Vector3d>> RobotBounds() const;
+  // Non-empty once a body's state is non-finite or implausible (which body, where).
+  const std::string& diverged() const { return diverged_; }
   JointState State() const;
   ObjectState ObjectStateOf(int index) const;
   void EndControlStep();  // updates held / was_held
@@ -212,19 +295,27 @@ class Sim {
       o.start_cm_z = dBodyGetPosition(o.body)[2];
       o.was_held = false;
       o.held = false;
+      o.gripped = false;
+      o.released = false;
+      o.dropped = false;
     }
   }
 
  private:
   static void NearCallback(void* data, dGeomID a, dGeomID b);
   void Collide(dGeomID a, dGeomID b);
-  GeomInfo* NewInfo(GeomInfo::Kind kind, int object = -1) {
-    infos_.push_back(GeomInfo{kind, object});
+  GeomInfo* NewInfo(GeomInfo::Kind kind, int object = -1, ArmLink link = ArmLink::kBase) {
+    infos_.push_back(GeomInfo{kind, object, link});
     return &infos_.back();
   }
   dGeomID MakeGeom(const PartSpec& part);
   void UpdateArmBodies(const robot::JointVector& q, const robot::JointVector& q_next);
   void BuildArm();
+  void NoteContact(ArmLink link, int other, double force_n, const Eigen::Vector3d& p_BC);
+  // Joint load torques from this physics step's contact feedback, slider feedback and
+  // table presses (links at q_next).
+  robot::JointVector JointLoads(const robot::LinkPoses& poses) const;
+  void CheckDivergence();
 
   dWorldID world_ = nullptr;
   // Each world steps with its own (single-threaded) threading implementation: ODE's default
@@ -245,12 +336,29 @@ class Sim {
   robot::JointVector goal_ = robot::Wx250s().sleep_pose_rad;
   GripperCommand gripper_{GripperCommand::Mode::kOpen, 1.0};
   double squeeze_force_n_ = 0.0;
-  bool arm_table_contact_ = false;  // any arm link touched the table in this control step
   double time_s_ = 0.0;
   int step_in_control_ = 0;
+
+  const WorldOptions options_;
+  std::vector<dGeomID> arm_geoms_;  // base, link boxes and pads
+  // This physics step's arm contact joints and table presses (stable addresses: ODE writes
+  // the feedback during dWorldStep).
+  std::deque<ArmContactJoint> arm_joints_;
+  std::vector<TablePress> table_presses_;
+  // Load torques of the last physics step (the servos react to them in the next one).
+  robot::JointVector load_n_m_ = robot::JointVector::Zero();
+  robot::JointVector effort_sum_n_m_ = robot::JointVector::Zero();
+  int effort_samples_ = 0;
+  std::array<bool, robot::kNumArmJoints> stalled_{};
+  std::array<std::array<ContactAggregate, kNumOthers>, kNumArmLinks> arm_contacts_{};
+  TouchSet touching_now_{};         // this physics step
+  TouchSet touching_at_start_{};    // the last physics step of the previous control step
+  bool guarded_ = false;            // this control step's stop_on_contact
+  bool contact_stop_ = false;
+  std::string diverged_;
 };
 
-Sim::Sim() {
+Sim::Sim(WorldOptions options) : options_(options) {
   EnsureOdeThreadData();
   world_ = dWorldCreate();
   threading_ = dThreadingAllocateSelfThreadedImplementation();
@@ -339,8 +447,9 @@ void Sim::BuildArm() {
   base.rgb = cv::Vec3b{40, 40, 45};
   dGeomID base_geom = MakeGeom(base);
   dGeomSetPosition(base_geom, 0, 0, 0.036);
-  dGeomSetData(base_geom, NewInfo(GeomInfo::kArm));
+  dGeomSetData(base_geom, NewInfo(GeomInfo::kArm, -1, ArmLink::kBase));
   visuals_.push_back({base_geom, base, kInstanceArmBase});
+  arm_geoms_.push_back(base_geom);
 
   // Link collision boxes in each link frame: (size, centre, rotation about y).
   struct LinkBox {
@@ -383,8 +492,9 @@ void Sim::BuildArm() {
     dMatrix3 R;
     ToOde(Eigen::AngleAxisd(lb.pitch, Eigen::Vector3d::UnitY()).toRotationMatrix(), R);
     dGeomSetOffsetRotation(g, R);
-    dGeomSetData(g, NewInfo(GeomInfo::kArm));
+    dGeomSetData(g, NewInfo(GeomInfo::kArm, -1, static_cast<ArmLink>(lb.link + 1)));
     visuals_.push_back({g, spec, kInstanceArmBase + 1 + lb.link});
+    arm_geoms_.push_back(g);
   }
 
   // Fingers: dynamic pads on slider joints along the gripper's y axis, created open.
@@ -406,8 +516,10 @@ void Sim::BuildArm() {
     pad.rgb = cv::Vec3b{70, 70, 80};
     dGeomID g = MakeGeom(pad);
     dGeomSetBody(g, fingers_[k]);
-    dGeomSetData(g, NewInfo(k == 0 ? GeomInfo::kFingerLeft : GeomInfo::kFingerRight));
+    dGeomSetData(g, NewInfo(k == 0 ? GeomInfo::kFingerLeft : GeomInfo::kFingerRight, -1,
+                            k == 0 ? ArmLink::kFingerLeft : ArmLink::kFingerRight));
     visuals_.push_back({g, pad, k == 0 ? kInstanceFingerLeft : kInstanceFingerRight});
+    arm_geoms_.push_back(g);
     sliders_[k] = dJointCreateSlider(world_, nullptr);
     dJointAttach(sliders_[k], fingers_[k], links_[robot::kWristRotate]);
     const Eigen::Vector3d axis = side * X_BG.linear().col(1);
@@ -485,6 +597,7 @@ void Sim::AddObject(ObjectClass c, const Eigen::Isometry3d& X_BO) {
     dGeomSetOffsetRotation(g, R);
     dGeomSetData(g, NewInfo(GeomInfo::kObject, index));
     visuals_.push_back({g, part, index + 1});
+    obj.geoms.push_back(g);
   }
   objects_.push_back(obj);
 }
@@ -499,6 +612,29 @@ void Sim::SetObjectPose(int index, const Eigen::Isometry3d& X_BO) {
 
 void Sim::NearCallback(void* data, dGeomID a, dGeomID b) { static_cast<Sim*>(data)->Collide(a, b); }
 
+// The contact-bookkeeping index of a geom that is not part of the arm.
+int OtherIndex(const GeomInfo* info) {
+  switch (info->kind) {
+    case GeomInfo::kFloor: return kOtherFloor;
+    case GeomInfo::kObject: return 2 + info->object;
+    default: return kOtherTable;
+  }
+}
+
+bool IsArm(const GeomInfo* i) {
+  return i->kind == GeomInfo::kArm || i->kind == GeomInfo::kFingerLeft ||
+         i->kind == GeomInfo::kFingerRight;
+}
+
+void Sim::NoteContact(ArmLink link, int other, double force_n, const Eigen::Vector3d& p_BC) {
+  touching_now_[static_cast<int>(link)].set(other);
+  ContactAggregate& agg = arm_contacts_[static_cast<int>(link)][other];
+  if (force_n > agg.max_force_n) {
+    agg.max_force_n = force_n;
+    agg.p_BC = p_BC;
+  }
+}
+
 void Sim::Collide(dGeomID a, dGeomID b) {
   const dBodyID ba = dGeomGetBody(a);
   const dBodyID bb = dGeomGetBody(b);
@@ -508,22 +644,27 @@ void Sim::Collide(dGeomID a, dGeomID b) {
   const auto* ia = static_cast<const GeomInfo*>(dGeomGetData(a));
   const auto* ib = static_cast<const GeomInfo*>(dGeomGetData(b));
   if (!dyn_a && !dyn_b) {
-    // The kinematic arm gets no contact response from the static table, but touching it is
-    // reported (ground truth) so that a controller driving into the table is visible.
+    // ODE makes no contact between the kinematic arm and the static table. A link pressed
+    // into the table meets a stiff spring instead (kTableStiffness_n_m), which loads the
+    // joints; the link itself is not pushed back (its servos stall, see PhysicsStep).
     const bool link_a = ba != nullptr && ia->kind == GeomInfo::kArm;
     const bool link_b = bb != nullptr && ib->kind == GeomInfo::kArm;
     const bool table_a = ia->kind == GeomInfo::kTable, table_b = ib->kind == GeomInfo::kTable;
-    if ((link_a && table_b) || (link_b && table_a)) {
-      dContactGeom g;
-      if (dCollide(a, b, 1, &g, sizeof(dContactGeom)) > 0) arm_table_contact_ = true;
+    if (!((link_a && table_b) || (link_b && table_a))) return;
+    dContactGeom g[4];
+    const int n = dCollide(a, b, 4, &g[0], sizeof(dContactGeom));
+    const GeomInfo* link = link_a ? ia : ib;
+    for (int i = 0; i < n; ++i) {
+      // ODE's normal pushes the first geom out of the second.
+      const Eigen::Vector3d normal(g[i].normal[0], g[i].normal[1], g[i].normal[2]);
+      const Eigen::Vector3d f_B = (link_a ? 1.0 : -1.0) * kTableStiffness_n_m * g[i].depth * normal;
+      const Eigen::Vector3d p(g[i].pos[0], g[i].pos[1], g[i].pos[2]);
+      table_presses_.push_back({static_cast<int>(link->link) - 1, p, f_B});
+      NoteContact(link->link, kOtherTable, f_B.norm(), p);
     }
     return;
   }
-  auto is_arm = [](const GeomInfo* i) {
-    return i->kind == GeomInfo::kArm || i->kind == GeomInfo::kFingerLeft ||
-           i->kind == GeomInfo::kFingerRight;
-  };
-  if (is_arm(ia) && is_arm(ib)) return;
+  if (IsArm(ia) && IsArm(ib)) return;
   // Disabled (resting) bodies are skipped by the solver: contacts with two disabled bodies
   // need nothing; a disabled body touched by anything else wakes up.
   if ((ba == nullptr || !dBodyIsEnabled(ba)) && (bb == nullptr || !dBodyIsEnabled(bb))) return;
@@ -562,6 +703,8 @@ void Sim::Collide(dGeomID a, dGeomID b) {
       points.push_back(raw[i].geom);
     }
   }
+  // The arm's side of the contact, if any (the other side is an object, the table or floor).
+  const bool arm_a = IsArm(ia), arm_b = IsArm(ib);
   for (const dContactGeom& g : points) {
     dContact c{};
     c.geom = g;
@@ -575,7 +718,21 @@ void Sim::Collide(dGeomID a, dGeomID b) {
     c.surface.mu = kFriction;
     c.surface.bounce = 0.0;
     dJointID j = dJointCreateContact(world_, contacts_, &c);
-    dJointAttach(j, dyn_a ? ba : (ba != nullptr ? ba : nullptr), dyn_b ? bb : bb);
+    dJointAttach(j, ba, bb);
+    if (arm_a || arm_b) {
+      // ODE moves a null first body to second place: f1 belongs to the first non-null body.
+      ArmContactJoint& acj = arm_joints_.emplace_back();
+      const GeomInfo* arm = arm_a ? ia : ib;
+      acj.link = arm->link;
+      acj.other = OtherIndex(arm_a ? ib : ia);
+      const dBodyID arm_body = arm_a ? ba : bb;
+      const dBodyID first = ba != nullptr ? ba : bb;
+      acj.arm_is_body1 = arm_body != nullptr && arm_body == first;
+      acj.p_BC = Eigen::Vector3d(g.pos[0], g.pos[1], g.pos[2]);
+      const Eigen::Vector3d normal(g.normal[0], g.normal[1], g.normal[2]);
+      acj.normal_on_arm = arm_a ? normal : -normal;
+      dJointSetFeedback(j, &acj.fb);
+    }
   }
 
   // Ground-truth bookkeeping for the last physics steps of a control step.
@@ -605,15 +762,104 @@ void Sim::UpdateArmBodies(const robot::JointVector& q, const robot::JointVector&
   }
 }
 
+robot::JointVector Sim::JointLoads(const robot::LinkPoses& poses) const {
+  // Every contact is a force at a point on the link that carries it; the pads are carried by
+  // the gripper (wrist_rotate) link. Only contact forces load the joints: the fingers' own
+  // motor, stop and inertial forces stay inside the gripper (its servo's business).
+  struct PointForce {
+    int link;  // joint index of the carrying link
+    Eigen::Vector3d p_B, f_B;
+  };
+  std::vector<PointForce> forces;
+  auto vec = [](const dReal* v) { return Eigen::Vector3d(v[0], v[1], v[2]); };
+  for (const ArmContactJoint& c : arm_joints_) {
+    if (c.link == ArmLink::kBase) continue;  // static
+    const bool pad = c.link == ArmLink::kFingerLeft || c.link == ArmLink::kFingerRight;
+    const int link = pad ? robot::kWristRotate : static_cast<int>(c.link) - 1;
+    forces.push_back({link, c.p_BC, vec(c.arm_is_body1 ? c.fb.f1 : c.fb.f2)});
+  }
+  for (const TablePress& press : table_presses_) {
+    forces.push_back({press.joint, press.p_BC, press.f_B});
+  }
+  const robot::ArmDescription& arm = robot::Wx250s();
+  robot::JointVector tau = robot::JointVector::Zero();
+  for (int j = 0; j < robot::kNumArmJoints; ++j) {
+    const Eigen::Vector3d axis = poses.X_BL[j].linear() * arm.joints[j].axis;
+    const Eigen::Vector3d o = poses.X_BL[j].translation();
+    // Joint j carries every link from j outward.
+    for (const PointForce& pf : forces) {
+      if (pf.link >= j) tau[j] += axis.dot((pf.p_B - o).cross(pf.f_B));
+    }
+  }
+  return tau;
+}
+
+void Sim::CheckDivergence() {
+  const TableLayout& table = DefaultTableLayout();
+  const Eigen::Vector3d lo(table.table_min.x() - kDivergenceMargin_m,
+                           table.table_min.y() - kDivergenceMargin_m,
+                           kFloorZ_m - kDivergenceMargin_m);
+  const Eigen::Vector3d hi(table.table_max.x() + kDivergenceMargin_m,
+                           table.table_max.y() + kDivergenceMargin_m,
+                           kMaxHeightAboveTable_m + kDivergenceMargin_m);
+  auto check = [&](dBodyID body, const std::string& name) {
+    const dReal* p = dBodyGetPosition(body);
+    const dReal* v = dBodyGetLinearVel(body);
+    const dReal* w = dBodyGetAngularVel(body);
+    const Eigen::Vector3d pos(p[0], p[1], p[2]);
+    const double speed = std::hypot(v[0], v[1], v[2]);
+    const double spin = std::hypot(w[0], w[1], w[2]);
+    if (!std::isfinite(speed) || !std::isfinite(spin) || !pos.allFinite() ||
+        (pos.array() < lo.array()).any() || (pos.array() > hi.array()).any() ||
+        speed > kDivergenceSpeed_m_s || spin > kDivergenceSpin_rad_s) {
+      diverged_ = absl::StrFormat("%s at (%.4g, %.4g, %.4g) m moving at %.4g m/s, %.4g rad/s",
+                                  name, pos.x(), pos.y(), pos.z(), speed, spin);
+      return false;
+    }
+    return true;
+  };
+  for (int i = 0; i < num_objects(); ++i) {
+    if (!check(objects_[i].body, absl::StrCat(ObjectClassName(objects_[i].object_class),
+                                              " (object ", i + 1, ")"))) {
+      return;
+    }
+  }
+  for (int k = 0; k < 2; ++k) {
+    if (!check(fingers_[k], k == 0 ? "finger_left" : "finger_right")) return;
+  }
+}
+
 void Sim::PhysicsStep() {
   const robot::ArmDescription& arm = robot::Wx250s();
+  if (step_in_control_ == 0) {
+    // A new control step: its contact report, effort and stall flags start empty.
+    for (auto& row : arm_contacts_) row.fill(ContactAggregate{});
+    touching_at_start_ = touching_now_;
+    effort_sum_n_m_.setZero();
+    effort_samples_ = 0;
+    stalled_.fill(false);
+    contact_stop_ = false;
+  }
   // Servo model: every joint tracks its goal within its velocity and acceleration limits.
+  // A servo-limited joint whose load exceeds its stall torque cannot move against it: it
+  // holds (and restarts from rest), as a position-controlled Dynamixel at its current limit.
+  const bool limited = options_.arm_model == ArmModel::kServoLimited;
   robot::JointVector q_next, v_next;
   for (int i = 0; i < robot::kNumArmJoints; ++i) {
     const ServoState s = StepServo({q_[i], v_[i]}, goal_[i], arm.joints[i].max_velocity_rad_s,
                                    arm.joints[i].max_acceleration_rad_s2, kPhysicsDt_s);
     q_next[i] = s.position_rad;
     v_next[i] = s.velocity_rad_s;
+    const double excess_n_m = std::abs(load_n_m_[i]) - StallTorque_n_m(i);
+    if (limited && excess_n_m > 0.0 && load_n_m_[i] * (q_next[i] - q_[i]) <= 0.0) {
+      // Overloaded while pushing against the load (or holding): the servo is back-driven
+      // along the load until the load is down to its stall torque.
+      const double yield_rad = std::min(excess_n_m / kBackDriveStiffness_n_m_rad,
+                                        arm.joints[i].max_velocity_rad_s * kPhysicsDt_s);
+      q_next[i] = q_[i] + std::copysign(yield_rad, load_n_m_[i]);
+      v_next[i] = 0.0;
+      stalled_[i] = true;
+    }
   }
   UpdateArmBodies(q_, q_next);
 
@@ -642,18 +888,52 @@ void Sim::PhysicsStep() {
     }
   }
 
-  if (step_in_control_ == 0) arm_table_contact_ = false;
   if (step_in_control_ == kPhysicsStepsPerControl - kContactWindowSteps) {
     for (SimObject& o : objects_) o.touch_left = o.touch_right = o.touch_table = 0;
   }
+  arm_joints_.clear();
+  table_presses_.clear();
+  for (auto& row : touching_now_) row.reset();
   {
     std::lock_guard<std::mutex> lock(CollisionMutex());
     dSpaceCollide(space_, this, &Sim::NearCallback);
   }
   dWorldStep(world_, kPhysicsDt_s);
+
+  // What the arm felt: contact forces (ODE's feedback) and the joint loads they make.
+  auto vec = [](const dReal* v) { return Eigen::Vector3d(v[0], v[1], v[2]); };
+  for (const ArmContactJoint& c : arm_joints_) {
+    Eigen::Vector3d f_on_arm;
+    if (c.link == ArmLink::kBase) {
+      f_on_arm = -vec(c.fb.f1);  // the base has no body: f1 is on the other body
+    } else {
+      f_on_arm = vec(c.arm_is_body1 ? c.fb.f1 : c.fb.f2);
+    }
+    NoteContact(c.link, c.other, std::max(0.0, f_on_arm.dot(c.normal_on_arm)), c.p_BC);
+  }
+  const robot::LinkPoses poses_next = robot::ForwardKinematics(q_next);
+  load_n_m_ = limited ? JointLoads(poses_next) : robot::JointVector::Zero();
+  if (step_in_control_ >= kPhysicsStepsPerControl - kContactWindowSteps) {
+    effort_sum_n_m_ += load_n_m_;
+    ++effort_samples_;
+  }
   dJointGroupEmpty(contacts_);
   q_ = q_next;
   v_ = v_next;
+
+  // The guard of a stop_on_contact command: a new contact of a link other than the pads, or
+  // a stalled joint, stops every joint where it is for the rest of the control step.
+  if (guarded_ && !contact_stop_) {
+    bool trip = std::any_of(stalled_.begin(), stalled_.end(), [](bool b) { return b; });
+    for (int link = 0; link <= static_cast<int>(ArmLink::kWristRotate) && !trip; ++link) {
+      trip = (touching_now_[link] & ~touching_at_start_[link]).any();
+    }
+    contact_stop_ = trip;
+  }
+  if (contact_stop_) {
+    goal_ = q_;
+    v_.setZero();
+  }
   time_s_ += kPhysicsDt_s;
   // Sleeping: an object slower than the thresholds for kSleepSteps steps is disabled (the
   // solver skips it) until something enabled touches it (see Collide).
@@ -672,12 +952,14 @@ void Sim::PhysicsStep() {
       o.slow_steps = 0;
     }
   }
+  CheckDivergence();
   step_in_control_ = (step_in_control_ + 1) % kPhysicsStepsPerControl;
 }
 
 void Sim::Settle() {
   for (int step = 0; step < kMaxSettleSteps; ++step) {
     PhysicsStep();
+    if (!diverged_.empty()) return;
     if (step < 100) continue;
     bool resting = true;
     for (const SimObject& o : objects_) {
@@ -694,9 +976,32 @@ void Sim::Settle() {
   step_in_control_ = 0;
 }
 
-void Sim::SetGoal(const robot::JointVector& goal, const GripperCommand& gripper) {
+void Sim::SetGoal(const robot::JointVector& goal, const GripperCommand& gripper, bool guarded) {
   goal_ = goal;
+  guarded_ = guarded;
   if (gripper.mode != GripperCommand::Mode::kHold) gripper_ = gripper;
+}
+
+bool Sim::TouchesRobot(int index) const {
+  std::lock_guard<std::mutex> lock(CollisionMutex());
+  for (dGeomID g : objects_[index].geoms) {
+    for (dGeomID a : arm_geoms_) {
+      dContactGeom c;
+      if (dCollide(g, a, 1, &c, sizeof(dContactGeom)) > 0) return true;
+    }
+  }
+  return false;
+}
+
+std::vector<std::pair<Eigen::Vector3d, Eigen::Vector3d>> Sim::RobotBounds() const {
+  std::vector<std::pair<Eigen::Vector3d, Eigen::Vector3d>> boxes;
+  for (dGeomID a : arm_geoms_) {
+    dReal aabb[6];
+    dGeomGetAABB(a, aabb);
+    boxes.emplace_back(Eigen::Vector3d(aabb[0], aabb[2], aabb[4]),
+                       Eigen::Vector3d(aabb[1], aabb[3], aabb[5]));
+  }
+  return boxes;
 }
 
 JointState Sim::State() const {
@@ -711,15 +1016,40 @@ JointState Sim::State() const {
   s.finger_velocity_m_s =
       0.5 * (dJointGetSliderPositionRate(sliders_[0]) + dJointGetSliderPositionRate(sliders_[1]));
   s.squeeze_force_n = squeeze_force_n_;
-  s.arm_touching_table = arm_table_contact_;
+  if (effort_samples_ > 0) s.effort_n_m = effort_sum_n_m_ / effort_samples_;
+  s.stalled = stalled_;
+  s.contact_stop = contact_stop_;
+  for (int link = 0; link < kNumArmLinks; ++link) {
+    for (int other = 0; other < kNumOthers; ++other) {
+      const ContactAggregate& agg = arm_contacts_[link][other];
+      if (agg.max_force_n < 0.0) continue;
+      ArmContact c;
+      c.link = static_cast<ArmLink>(link);
+      c.other_object_id = other >= 2 ? other - 1 : 0;
+      c.other_is_floor = other == kOtherFloor;
+      c.max_normal_force_n = agg.max_force_n;
+      c.p_BContact = agg.p_BC;
+      s.contacts.push_back(c);
+      const bool pad = c.link == ArmLink::kFingerLeft || c.link == ArmLink::kFingerRight;
+      if (other == kOtherTable && !pad && c.link != ArmLink::kBase) s.arm_touching_table = true;
+    }
+  }
   s.sim_time_s = time_s_;
   return s;
 }
 
 void Sim::EndControlStep() {
   for (SimObject& o : objects_) {
-    o.held = o.touch_left > 0 && o.touch_right > 0 && o.touch_table == 0;
-    if (o.held) o.was_held = true;
+    const bool gripped = o.touch_left > 0 && o.touch_right > 0;
+    o.held = gripped && o.touch_table == 0;
+    if (o.held) {
+      o.was_held = true;
+      o.released = o.dropped = false;
+    } else if (o.gripped && !gripped && o.was_held) {
+      // Let go: on purpose if the gripper was opening, else lost.
+      (gripper_.mode == GripperCommand::Mode::kOpen ? o.released : o.dropped) = true;
+    }
+    o.gripped = gripped;
   }
 }
 
@@ -740,10 +1070,12 @@ ObjectState Sim::ObjectStateOf(int index) const {
   s.touching_table = o.touch_table > 0;
   s.held = o.held;
   s.was_held = o.was_held;
-  s.dropped = o.was_held && !o.held;
-  const bool outside = p[0] < t.table_min.x() || p[0] > t.table_max.x() || p[1] < t.table_min.y() ||
-                       p[1] > t.table_max.y();
-  s.off_table = p[2] < -0.02 || (outside && p[2] < 0.0);
+  s.dropped = o.dropped;
+  s.released = o.released;
+  // Far from the table in any direction (or not finite) is off it.
+  const bool outside = !(p[0] >= t.table_min.x() && p[0] <= t.table_max.x() &&
+                         p[1] >= t.table_min.y() && p[1] <= t.table_max.y());
+  s.off_table = outside || !(p[2] >= -0.02 && p[2] <= kMaxHeightAboveTable_m);
   s.lift_m = p[2] - o.start_cm_z;
   return s;
 }
@@ -920,139 +1252,283 @@ absl::StatusOr<CameraModel> DefaultCamera(int width_px, int height_px, double ti
   return camera;
 }
 
+namespace {
+
+// Boxes (in B) around the robot's geoms at the sleep pose, from a probe world (once).
+const std::vector<std::pair<Eigen::Vector3d, Eigen::Vector3d>>& RobotBoundsAtSleep() {
+  static const auto* const bounds = [] {
+    EnsureOdeThreadData();
+    const Sim probe;
+    return new std::vector<std::pair<Eigen::Vector3d, Eigen::Vector3d>>(probe.RobotBounds());
+  }();
+  return *bounds;
+}
+
+// The generator keeps footprints (with their margin) out of the robot's boxes that reach
+// down below the object's top: conservative, so generated scenes need no exact check.
+bool NearRobot(const ObjectModel& m, const FootprintBox& box) {
+  for (const auto& [lo, hi] : RobotBoundsAtSleep()) {
+    if (lo.z() > m.height_m + kSpawnMargin_m) continue;
+    FootprintBox robot;
+    robot.centre = 0.5 * (lo + hi).head<2>();
+    robot.R = Eigen::Matrix2d::Identity();
+    robot.half = 0.5 * (hi - lo).head<2>();
+    if (Overlap(box, robot)) return true;
+  }
+  return false;
+}
+
+absl::StatusOr<std::vector<ObjectClass>> SceneClasses(const ResetRequest& request,
+                                                      std::mt19937_64& rng) {
+  std::vector<ObjectClass> classes;
+  if (!request.class_names.empty()) {
+    if (request.class_names.size() > kMaxObjects) {
+      return absl::InvalidArgumentError(absl::StrCat("class_names: ", request.class_names.size(),
+                                                     " classes, at most ", kMaxObjects));
+    }
+    for (size_t i = 0; i < request.class_names.size(); ++i) {
+      const ObjectClass c = ObjectClassFromName(request.class_names[i]);
+      if (c == ObjectClass::kUnknown) {
+        return absl::InvalidArgumentError(
+            absl::StrCat("class_names[", i, "]: unknown class '", request.class_names[i], "'"));
+      }
+      classes.push_back(c);
+    }
+    return classes;
+  }
+  if (request.num_objects < 0 || request.num_objects > kMaxObjects) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("num_objects: ", request.num_objects, " outside [0, ", kMaxObjects, "]"));
+  }
+  int n = request.num_objects;
+  if (n == 0) n = std::uniform_int_distribution<int>(1, kMaxObjects)(rng);
+  std::vector<int> all(kNumObjectClasses);
+  for (int i = 0; i < kNumObjectClasses; ++i) all[i] = i + 1;
+  for (int i = 0; i < n; ++i) {
+    const int j = std::uniform_int_distribution<int>(i, kNumObjectClasses - 1)(rng);
+    std::swap(all[i], all[j]);
+    classes.push_back(static_cast<ObjectClass>(all[i]));
+  }
+  return classes;
+}
+
+}  // namespace
+
+absl::StatusOr<std::vector<ObjectSpec>> GenerateLayout(const ResetRequest& request) {
+  std::mt19937_64 rng(request.seed);
+  ASSIGN_OR_RETURN(const std::vector<ObjectClass> classes, SceneClasses(request, rng));
+  const TableLayout& t = DefaultTableLayout();
+  // Largest objects first so they find room.
+  std::vector<int> order(classes.size());
+  for (size_t i = 0; i < order.size(); ++i) order[i] = static_cast<int>(i);
+  std::stable_sort(order.begin(), order.end(), [&](int a, int b) {
+    return CatalogModel(classes[a]).footprint_half_extents_m.norm() >
+           CatalogModel(classes[b]).footprint_half_extents_m.norm();
+  });
+  std::vector<std::optional<ObjectSpec>> placed(classes.size());
+  std::vector<FootprintBox> boxes;
+  auto fits = [&](const ObjectModel& m, const FootprintBox& box) {
+    return InsideRect(box, t.spawn_min, t.spawn_max) && !NearRobot(m, box) &&
+           std::none_of(boxes.begin(), boxes.end(),
+                        [&](const FootprintBox& o) { return Overlap(box, o); });
+  };
+  auto spec_of = [](ObjectClass c, double x, double y, double yaw) {
+    return ObjectSpec{std::string(ObjectClassName(c)), x, y, yaw};
+  };
+
+  // Pass 1: uniform rejection sampling with kSpawnMargin_m between footprints; a dead end
+  // restarts the whole layout. Most scenes come from here.
+  std::uniform_real_distribution<double> ux(t.spawn_min.x(), t.spawn_max.x());
+  std::uniform_real_distribution<double> uy(t.spawn_min.y(), t.spawn_max.y());
+  std::uniform_real_distribution<double> uyaw(-kPi, kPi);
+  bool complete = false;
+  for (int restart = 0; restart < 50 && !complete; ++restart) {
+    boxes.clear();
+    std::fill(placed.begin(), placed.end(), std::nullopt);
+    complete = true;
+    for (int idx : order) {
+      const ObjectModel& m = CatalogModel(classes[idx]);
+      for (int attempt = 0; attempt < 300 && !placed[idx]; ++attempt) {
+        const double x = ux(rng), y = uy(rng), yaw = uyaw(rng);
+        const FootprintBox box = FootprintOf(m, x, y, yaw, kSpawnMargin_m);
+        if (!fits(m, box)) continue;
+        boxes.push_back(box);
+        placed[idx] = spec_of(classes[idx], x, y, yaw);
+      }
+      if (!placed[idx]) {
+        complete = false;
+        break;
+      }
+    }
+  }
+  // Denser passes for crowded tables: every candidate of a 4 mm x 15 degree grid over the
+  // spawn area in a seeded random order, each object (largest first) at the first that fits,
+  // with the gap between footprints shrinking from kSpawnMargin_m to 3 mm and then 1 mm; the
+  // last pass also uses the reachable strip beyond the spawn area's far edge (to x 0.54 m,
+  // clear of the zones).
+  constexpr double kGridStep_m = 0.004;
+  constexpr int kGridYaws = 24;
+  constexpr double kExtendedSpawnMaxX_m = 0.54;
+  Eigen::Vector2d area_max = t.spawn_max;
+  area_max.x() = kExtendedSpawnMaxX_m;
+  const int nx = static_cast<int>((area_max.x() - t.spawn_min.x()) / kGridStep_m) + 1;
+  const int ny = static_cast<int>((t.spawn_max.y() - t.spawn_min.y()) / kGridStep_m) + 1;
+  std::vector<int> candidates;
+  // A final packed pass tries the candidates column by column from the robot outward (each
+  // column in the seeded order), which leaves the least unusable space between objects.
+  struct Pass {
+    double margin_m;
+    bool extended;
+    bool packed;
+  };
+  for (const Pass& pass : {Pass{kSpawnMargin_m, false, false}, Pass{0.003, false, false},
+                           Pass{0.001, false, false}, Pass{0.001, true, false},
+                           Pass{0.001, true, true}}) {
+    if (complete) break;
+    if (candidates.empty()) {
+      candidates.resize(static_cast<size_t>(nx) * ny * kGridYaws);
+      for (size_t i = 0; i < candidates.size(); ++i) candidates[i] = static_cast<int>(i);
+      std::shuffle(candidates.begin(), candidates.end(), rng);
+    }
+    if (pass.packed) {
+      std::stable_sort(candidates.begin(), candidates.end(), [&](int a, int b) {
+        return a / (ny * kGridYaws) < b / (ny * kGridYaws);
+      });
+    }
+    const double margin = pass.margin_m;
+    const bool extended = pass.extended;
+    const Eigen::Vector2d hi = extended ? area_max : t.spawn_max;
+    auto fits_in = [&](const ObjectModel& m, const FootprintBox& box) {
+      return InsideRect(box, t.spawn_min, hi) && !NearRobot(m, box) &&
+             std::none_of(boxes.begin(), boxes.end(),
+                          [&](const FootprintBox& o) { return Overlap(box, o); });
+    };
+    boxes.clear();
+    std::fill(placed.begin(), placed.end(), std::nullopt);
+    complete = true;
+    for (int idx : order) {
+      const ObjectModel& m = CatalogModel(classes[idx]);
+      for (const int c : candidates) {
+        const double x = t.spawn_min.x() + kGridStep_m * (c / (ny * kGridYaws));
+        const double y = t.spawn_min.y() + kGridStep_m * ((c / kGridYaws) % ny);
+        const double yaw = -kPi + 2.0 * kPi * (c % kGridYaws) / kGridYaws;
+        const FootprintBox box = FootprintOf(m, x, y, yaw, margin);
+        if (!fits_in(m, box)) continue;
+        boxes.push_back(box);
+        placed[idx] = spec_of(classes[idx], x, y, yaw);
+        break;
+      }
+      if (!placed[idx]) {
+        complete = false;
+        break;
+      }
+    }
+  }
+  if (!complete) {
+    return absl::ResourceExhaustedError(absl::StrCat(
+        "seed ", request.seed, ": no collision-free layout found for ", classes.size(),
+        " objects"));
+  }
+  std::vector<ObjectSpec> specs;
+  for (const auto& p : placed) specs.push_back(*p);
+  return specs;
+}
+
+double StallTorque_n_m(int joint) {
+  constexpr double kXm430W350_n_m = 4.1;
+  constexpr double kXl430W250_n_m = 1.5;
+  switch (joint) {
+    case robot::kShoulder:
+    case robot::kElbow: return 2.0 * kXm430W350_n_m;
+    case robot::kWristRotate: return kXl430W250_n_m;
+    default: return kXm430W350_n_m;
+  }
+}
+
+std::string_view ArmLinkName(ArmLink link) {
+  switch (link) {
+    case ArmLink::kBase: return "base";
+    case ArmLink::kWaist: return "waist";
+    case ArmLink::kShoulder: return "shoulder";
+    case ArmLink::kElbow: return "elbow";
+    case ArmLink::kForearmRoll: return "forearm_roll";
+    case ArmLink::kWristAngle: return "wrist_angle";
+    case ArmLink::kWristRotate: return "wrist_rotate";
+    case ArmLink::kFingerLeft: return "finger_left";
+    case ArmLink::kFingerRight: return "finger_right";
+  }
+  return "unknown";
+}
+
 struct World::Impl {
-  std::unique_ptr<Sim> sim = std::make_unique<Sim>();
+  explicit Impl(WorldOptions o) : options(o), sim(std::make_unique<Sim>(o)) {}
+  WorldOptions options;
+  std::unique_ptr<Sim> sim;
   bool has_scene = false;
   int control_step = 0;
   int budget = 0;
   int target_object_id = 0;
+  std::string diverged;  // why the scene diverged, "" while it has not
+
+  absl::Status Usable() const {
+    if (!has_scene) return absl::FailedPreconditionError("no scene: call Reset first");
+    if (!diverged.empty()) return absl::FailedPreconditionError(diverged);
+    return absl::OkStatus();
+  }
 };
 
-World::World() : impl_(std::make_unique<Impl>()) {}
+World::World(WorldOptions options) : impl_(std::make_unique<Impl>(options)) {}
 World::~World() { EnsureOdeThreadData(); }
 
 double World::episode_time_s() const { return impl_->sim->time_s(); }
 
+const std::string& World::diverged() const { return impl_->diverged; }
+
 absl::StatusOr<std::vector<ObjectState>> World::Reset(const ResetRequest& request) {
   EnsureOdeThreadData();
   const TableLayout& t = DefaultTableLayout();
-  struct Placement {
-    ObjectClass c;
-    double x, y, yaw;
-  };
-  std::vector<Placement> placements;
-  if (!request.objects.empty()) {
-    if (request.objects.size() > kMaxObjects) {
+  const bool generated = request.objects.empty();
+  std::vector<ObjectSpec> specs = request.objects;
+  if (generated) {
+    ASSIGN_OR_RETURN(specs, GenerateLayout(request));
+  } else if (specs.size() > kMaxObjects) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("objects: ", specs.size(), " objects, at most ", kMaxObjects));
+  }
+  // Every scene, generated or explicit, passes the same checks.
+  std::vector<ObjectClass> classes;
+  std::vector<FootprintBox> boxes;
+  for (size_t i = 0; i < specs.size(); ++i) {
+    const ObjectSpec& s = specs[i];
+    const ObjectClass c = ObjectClassFromName(s.class_name);
+    if (c == ObjectClass::kUnknown) {
       return absl::InvalidArgumentError(
-          absl::StrCat("objects: ", request.objects.size(), " objects, at most ", kMaxObjects));
+          absl::StrCat("objects[", i, "].class_name: unknown class '", s.class_name, "'"));
     }
-    std::vector<FootprintBox> boxes;
-    for (size_t i = 0; i < request.objects.size(); ++i) {
-      const ObjectSpec& s = request.objects[i];
-      const ObjectClass c = ObjectClassFromName(s.class_name);
-      if (c == ObjectClass::kUnknown) {
+    if (!std::isfinite(s.x_m) || !std::isfinite(s.y_m) || !std::isfinite(s.yaw_rad)) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("objects[", i, "]: pose (x_m, y_m, yaw_rad) not finite"));
+    }
+    const FootprintBox box = FootprintOf(CatalogModel(c), s.x_m, s.y_m, s.yaw_rad, 0.0);
+    if (!InsideRect(box, t.table_min, t.table_max)) {
+      return absl::InvalidArgumentError(
+          absl::StrFormat("objects[%d]: pose (x_m %.3f, y_m %.3f) puts the %s off the table", i,
+                          s.x_m, s.y_m, s.class_name));
+    }
+    for (size_t j = 0; j < boxes.size(); ++j) {
+      if (Overlap(box, boxes[j])) {
         return absl::InvalidArgumentError(
-            absl::StrCat("objects[", i, "].class_name: unknown class '", s.class_name, "'"));
-      }
-      if (!std::isfinite(s.x_m) || !std::isfinite(s.y_m) || !std::isfinite(s.yaw_rad)) {
-        return absl::InvalidArgumentError(
-            absl::StrCat("objects[", i, "]: pose (x_m, y_m, yaw_rad) not finite"));
-      }
-      const FootprintBox box = FootprintOf(CatalogModel(c), s.x_m, s.y_m, s.yaw_rad, 0.0);
-      if (!InsideRect(box, t.table_min, t.table_max)) {
-        return absl::InvalidArgumentError(
-            absl::StrFormat("objects[%d]: pose (x_m %.3f, y_m %.3f) puts the %s off the table", i,
-                            s.x_m, s.y_m, s.class_name));
-      }
-      for (size_t j = 0; j < boxes.size(); ++j) {
-        if (Overlap(box, boxes[j])) {
-          return absl::InvalidArgumentError(
-              absl::StrCat("objects[", i, "]: footprint overlaps objects[", j, "]"));
-        }
-      }
-      boxes.push_back(box);
-      placements.push_back({c, s.x_m, s.y_m, s.yaw_rad});
-    }
-  } else {
-    // Generated scene: classes first, then collision-free positions.
-    std::mt19937_64 rng(request.seed);
-    std::vector<ObjectClass> classes;
-    if (!request.class_names.empty()) {
-      if (request.class_names.size() > kMaxObjects) {
-        return absl::InvalidArgumentError(absl::StrCat("class_names: ", request.class_names.size(),
-                                                       " classes, at most ", kMaxObjects));
-      }
-      for (size_t i = 0; i < request.class_names.size(); ++i) {
-        const ObjectClass c = ObjectClassFromName(request.class_names[i]);
-        if (c == ObjectClass::kUnknown) {
-          return absl::InvalidArgumentError(
-              absl::StrCat("class_names[", i, "]: unknown class '", request.class_names[i], "'"));
-        }
-        classes.push_back(c);
-      }
-    } else {
-      if (request.num_objects < 0 || request.num_objects > kMaxObjects) {
-        return absl::InvalidArgumentError(
-            absl::StrCat("num_objects: ", request.num_objects, " outside [0, ", kMaxObjects, "]"));
-      }
-      int n = request.num_objects;
-      if (n == 0) n = std::uniform_int_distribution<int>(1, kMaxObjects)(rng);
-      std::vector<int> all(kNumObjectClasses);
-      for (int i = 0; i < kNumObjectClasses; ++i) all[i] = i + 1;
-      for (int i = 0; i < n; ++i) {
-        const int j = std::uniform_int_distribution<int>(i, kNumObjectClasses - 1)(rng);
-        std::swap(all[i], all[j]);
-        classes.push_back(static_cast<ObjectClass>(all[i]));
+            absl::StrCat("objects[", i, "]: footprint overlaps objects[", j, "]"));
       }
     }
-    // Largest objects first so they find room.
-    std::vector<int> order(classes.size());
-    for (size_t i = 0; i < order.size(); ++i) order[i] = static_cast<int>(i);
-    std::stable_sort(order.begin(), order.end(), [&](int a, int b) {
-      return CatalogModel(classes[a]).footprint_half_extents_m.norm() >
-             CatalogModel(classes[b]).footprint_half_extents_m.norm();
-    });
-    std::vector<std::optional<Placement>> placed(classes.size());
-    std::uniform_real_distribution<double> ux(t.spawn_min.x(), t.spawn_max.x());
-    std::uniform_real_distribution<double> uy(t.spawn_min.y(), t.spawn_max.y());
-    std::uniform_real_distribution<double> uyaw(-kPi, kPi);
-    // Rejection sampling; a dead end restarts the whole layout.
-    bool complete = false;
-    for (int restart = 0; restart < 50 && !complete; ++restart) {
-      std::vector<FootprintBox> boxes;
-      std::fill(placed.begin(), placed.end(), std::nullopt);
-      complete = true;
-      for (int idx : order) {
-        const ObjectModel& m = CatalogModel(classes[idx]);
-        for (int attempt = 0; attempt < 300 && !placed[idx]; ++attempt) {
-          const double x = ux(rng), y = uy(rng), yaw = uyaw(rng);
-          const FootprintBox box = FootprintOf(m, x, y, yaw, 0.006);
-          if (!InsideRect(box, t.spawn_min, t.spawn_max)) continue;
-          if (std::any_of(boxes.begin(), boxes.end(),
-                          [&](const FootprintBox& o) { return Overlap(box, o); })) {
-            continue;
-          }
-          boxes.push_back(box);
-          placed[idx] = Placement{classes[idx], x, y, yaw};
-        }
-        if (!placed[idx]) {
-          complete = false;
-          break;
-        }
-      }
-    }
-    if (!complete) {
-      return absl::ResourceExhaustedError(absl::StrCat("seed ", request.seed,
-                                                       ": no collision-free layout found for ",
-                                                       classes.size(), " objects"));
-    }
-    for (const auto& p : placed) placements.push_back(*p);
+    boxes.push_back(box);
+    classes.push_back(c);
   }
   int target_id = 0;
   if (!request.target_class.empty()) {
     const ObjectClass c = ObjectClassFromName(request.target_class);
-    for (size_t i = 0; i < placements.size() && target_id == 0; ++i) {
-      if (placements[i].c == c) target_id = static_cast<int>(i) + 1;
+    for (size_t i = 0; i < classes.size() && target_id == 0; ++i) {
+      if (classes[i] == c) target_id = static_cast<int>(i) + 1;
     }
     if (c == ObjectClass::kUnknown || target_id == 0) {
       return absl::InvalidArgumentError(
@@ -1061,14 +1537,29 @@ absl::StatusOr<std::vector<ObjectState>> World::Reset(const ResetRequest& reques
   }
 
   // Build the new scene aside; swap it in only when complete.
-  auto sim = std::make_unique<Sim>();
-  for (const Placement& p : placements) {
-    sim->AddObject(p.c, PlanarPose(p.x, p.y, 0.0005, p.yaw));
+  auto sim = std::make_unique<Sim>(impl_->options);
+  for (size_t i = 0; i < specs.size(); ++i) {
+    sim->AddObject(classes[i], PlanarPose(specs[i].x_m, specs[i].y_m, 0.0005, specs[i].yaw_rad));
+  }
+  // An object inside the robot is flung out by the first contact (PHYSICS.md, "Reset").
+  for (int i = 0; i < sim->num_objects(); ++i) {
+    if (sim->TouchesRobot(i)) {
+      return absl::InvalidArgumentError(absl::StrFormat(
+          "objects[%d]: the %s at (x_m %.3f, y_m %.3f) overlaps the robot (its base or the arm "
+          "at the sleep pose)",
+          i, specs[i].class_name, specs[i].x_m, specs[i].y_m));
+    }
   }
   sim->Settle();
+  if (!sim->diverged().empty()) {
+    const std::string why = absl::StrCat("the scene diverged while settling: ", sim->diverged());
+    if (generated) return absl::InternalError(why);
+    return absl::InvalidArgumentError(absl::StrCat("objects: ", why));
+  }
   sim->ResetEpisodeClock();
   impl_->sim = std::move(sim);
   impl_->has_scene = true;
+  impl_->diverged.clear();
   impl_->control_step = 0;
   impl_->budget = StepBudget(request.episode);
   impl_->target_object_id = target_id;
@@ -1083,6 +1574,7 @@ absl::StatusOr<StepResult> World::StepControl(const ControlCommand& command) {
   if (!impl_->has_scene) {
     return absl::FailedPreconditionError("no scene: call Reset before StepControl");
   }
+  RETURN_IF_ERROR(impl_->Usable());
   if (impl_->control_step >= impl_->budget) {
     return absl::FailedPreconditionError(
         absl::StrCat("step budget of ", impl_->budget, " control steps exhausted"));
@@ -1104,8 +1596,18 @@ absl::StatusOr<StepResult> World::StepControl(const ControlCommand& command) {
         absl::StrCat("gripper.effort_fraction: ", effort, " outside [0, 1]"));
   }
   Sim& sim = *impl_->sim;
-  sim.SetGoal(command.position_goal_rad, command.gripper);
-  for (int k = 0; k < kPhysicsStepsPerControl; ++k) sim.PhysicsStep();
+  sim.SetGoal(command.position_goal_rad, command.gripper, command.stop_on_contact);
+  for (int k = 0; k < kPhysicsStepsPerControl; ++k) {
+    sim.PhysicsStep();
+    if (!sim.diverged().empty()) {
+      // Nothing after this is physics: every later call reports it until the next Reset.
+      impl_->diverged = absl::StrCat("the world diverged at control step ",
+                                     impl_->control_step + 1, " (physics step ", k + 1,
+                                     "): ", sim.diverged(), "; Reset the scene");
+      spdlog::error("{}", impl_->diverged);
+      return absl::FailedPreconditionError(impl_->diverged);
+    }
+  }
   sim.EndControlStep();
   ++impl_->control_step;
   StepResult result;
@@ -1117,7 +1619,7 @@ absl::StatusOr<StepResult> World::StepControl(const ControlCommand& command) {
 
 absl::StatusOr<GroundTruth> World::GetGroundTruth() const {
   EnsureOdeThreadData();
-  if (!impl_->has_scene) return absl::FailedPreconditionError("no scene: call Reset first");
+  RETURN_IF_ERROR(impl_->Usable());
   GroundTruth gt;
   for (int i = 0; i < impl_->sim->num_objects(); ++i) {
     gt.objects.push_back(impl_->sim->ObjectStateOf(i));
@@ -1133,7 +1635,7 @@ absl::StatusOr<GroundTruth> World::GetGroundTruth() const {
 
 absl::StatusOr<PlacementScore> World::ScorePlacement(int object_id) const {
   EnsureOdeThreadData();
-  if (!impl_->has_scene) return absl::FailedPreconditionError("no scene: call Reset first");
+  RETURN_IF_ERROR(impl_->Usable());
   if (object_id < 1 || object_id > impl_->sim->num_objects()) {
     return absl::NotFoundError(absl::StrCat("object_id: no object ", object_id));
   }
@@ -1145,13 +1647,18 @@ absl::StatusOr<PlacementScore> World::ScorePlacement(int object_id) const {
   score.category = CategoryOf(model.object_class);
   score.removed = state.off_table;
   score.held = state.held;
+  score.footprint_center_B = state.X_BO.translation().head<2>();
+  // Off the table (wherever it is): removed, in no zone; nothing to rasterise.
+  if (score.removed) return score;
   const auto polys = FootprintPolygons(model, state.X_BO);
   const std::vector<Zone> zones = DefaultZones();
+  const TableLayout& table = DefaultTableLayout();
 
   // Footprint area and centre on a grid over the footprint; IoU per zone on a grid over
-  // the footprint and that zone.
-  auto box_of = [](const std::vector<std::vector<Eigen::Vector2d>>& sets, Eigen::Vector2d& lo,
-                   Eigen::Vector2d& hi) {
+  // the footprint and that zone. Grids are clipped to the table (plus a rim for an object
+  // hanging over its edge), so their size is bounded whatever the pose.
+  auto box_of = [&](const std::vector<std::vector<Eigen::Vector2d>>& sets, Eigen::Vector2d& lo,
+                    Eigen::Vector2d& hi) {
     lo = Eigen::Vector2d::Constant(1e9);
     hi = Eigen::Vector2d::Constant(-1e9);
     for (const auto& poly : sets)
@@ -1159,8 +1666,10 @@ absl::StatusOr<PlacementScore> World::ScorePlacement(int object_id) const {
         lo = lo.cwiseMin(p);
         hi = hi.cwiseMax(p);
       }
-    lo -= Eigen::Vector2d::Constant(0.002);
-    hi += Eigen::Vector2d::Constant(0.002);
+    const Eigen::Vector2d rim = Eigen::Vector2d::Constant(0.3);
+    lo = (lo - Eigen::Vector2d::Constant(0.002)).cwiseMax(table.table_min - rim);
+    hi = (hi + Eigen::Vector2d::Constant(0.002)).cwiseMin(table.table_max + rim);
+    hi = hi.cwiseMax(lo + Eigen::Vector2d::Constant(kScoreCell_m));
   };
   auto raster = [](const std::vector<std::vector<Eigen::Vector2d>>& sets, const Eigen::Vector2d& lo,
                    int rows, int cols) {
@@ -1224,6 +1733,7 @@ absl::StatusOr<std::vector<PlacementScore>> World::ScoreAllPlacements() const {
 
 absl::Status World::SetObjectPose(int object_id, const Eigen::Isometry3d& X_BO) {
   EnsureOdeThreadData();
+  RETURN_IF_ERROR(impl_->Usable());
   if (object_id < 1 || object_id > impl_->sim->num_objects()) {
     return absl::NotFoundError(absl::StrCat("object_id: no object ", object_id));
   }

@@ -82,9 +82,30 @@ struct GripperCommand {
 struct ControlCommand {
   robot::JointVector position_goal_rad = robot::JointVector::Zero();
   GripperCommand gripper;
+  // Guarded motion: from the first physics step in which an arm link other than the finger
+  // pads touches something it was not touching when the control step began, or a joint
+  // stalls, every joint holds where it is for the rest of the step (JointState.contact_stop).
+  bool stop_on_contact = false;
 };
 
-// Arm state after a step. Effort is not modelled for the kinematic arm (zeros).
+// What an arm link touched during a control step.
+enum class ArmLink {
+  kBase = 0, kWaist, kShoulder, kElbow, kForearmRoll, kWristAngle, kWristRotate,
+  kFingerLeft, kFingerRight
+};
+inline constexpr int kNumArmLinks = 9;
+std::string_view ArmLinkName(ArmLink link);
+
+struct ArmContact {
+  ArmLink link = ArmLink::kBase;
+  // The other body: an object's id (index + 1), or 0 with other_is_table / the floor.
+  int other_object_id = 0;
+  bool other_is_floor = false;  // with other_object_id 0: the floor, else the table
+  double max_normal_force_n = 0.0;
+  Eigen::Vector3d p_BContact = Eigen::Vector3d::Zero();  // at the largest force
+};
+
+// Arm state after a step.
 struct JointState {
   robot::JointVector position_rad = robot::JointVector::Zero();
   robot::JointVector velocity_rad_s = robot::JointVector::Zero();
@@ -96,8 +117,17 @@ struct JointState {
   double finger_position_m = 0.0;
   double finger_velocity_m_s = 0.0;
   double squeeze_force_n = 0.0;  // force limit of the closing motor this step
-  // An arm link (not a finger: fingers get contact forces) touched the table during the last
-  // control step. The kinematic arm passes through the table; this reports it.
+  // Load torque on each joint about its axis from the arm's contacts and the gripper's load
+  // (the links' own weight is not modelled), N·m: the mean over the control step's last
+  // kContactWindowSteps physics steps (as a servo's filtered present current).
+  robot::JointVector effort_n_m = robot::JointVector::Zero();
+  // A joint's servo stalled at its torque limit during the step (StallTorque).
+  std::array<bool, robot::kNumArmJoints> stalled{};
+  // Every (link, other body) pair in contact during the step.
+  std::vector<ArmContact> contacts;
+  // The command's guard stopped the arm (ControlCommand.stop_on_contact).
+  bool contact_stop = false;
+  // An arm link (not a finger pad) touched the table during the last control step.
   bool arm_touching_table = false;
   double sim_time_s = 0.0;
 };
@@ -119,10 +149,16 @@ struct ObjectState {
   bool touching_left_finger = false;
   bool touching_right_finger = false;
   bool touching_table = false;
-  bool held = false;       // both fingers in contact and not touching the table
-  bool was_held = false;   // held at the end of some earlier control step of this episode
-  bool dropped = false;    // was_held and no longer held
-  bool off_table = false;  // fell off the table (below its surface or outside its edge)
+  bool held = false;      // both fingers in contact and not touching the table
+  bool was_held = false;  // held at the end of some earlier control step of this episode
+  // Lost while held: it was held at the end of a control step and is not at the end of a
+  // later one whose gripper command was not kOpen (slipped, knocked out, fell).
+  bool dropped = false;
+  // Let go on purpose: held, then no longer held after a step that opened the gripper.
+  bool released = false;
+  // Off the table: below its surface, outside its edge, or more than kMaxHeightAboveTable_m
+  // above it.
+  bool off_table = false;
   double lift_m = 0.0;     // centre-of-mass height above its height at episode start
 };
 
@@ -151,6 +187,40 @@ struct PlacementScore {
   bool placed_in_correct_zone = false;
 };
 
+// An object this far above the table is off it (nothing the arm lifts gets near).
+inline constexpr double kMaxHeightAboveTable_m = 1.0;
+
+// Stall torque of each joint's servo(s), N·m, at the WidowX's 12 V supply: XM430-W350
+// 4.1 N·m (ROBOTIS e-Manual, XM430-W350 specifications: 4.1 N·m at 12.0 V, 2.3 A) on waist,
+// forearm_roll and wrist_angle; two of them on shoulder and elbow (a shadow servo each,
+// shared/reference/widowx250s.md); XL430-W250 1.5 N·m (e-Manual, XL430-W250: 1.5 N·m at
+// 12.0 V, 1.4 A) on wrist_rotate.
+double StallTorque_n_m(int joint);
+
+// How the simulated arm's servos meet resistance.
+enum class ArmModel {
+  // Torque-limited position servos: contacts load the joints, and a joint whose load would
+  // exceed its stall torque stops (the default).
+  kServoLimited = 0,
+  // Ideal kinematic joints with unlimited torque (the model before issue 12), kept for the
+  // bench's before/after comparison and for tests that need it.
+  kUnlimited = 1,
+};
+
+struct WorldOptions {
+  ArmModel arm_model = ArmModel::kServoLimited;
+};
+
+// The scene Reset builds for a request without explicit objects: the classes (class_names,
+// or num_objects distinct seeded random classes) at seeded random poses in the spawn area.
+// Uniform rejection sampling with a 6 mm gap between footprints first (most scenes);
+// when that finds no room, a seeded shuffled 4 mm x 15 degree grid of candidates with the gap
+// shrinking to 3 mm and then 1 mm. Objects keep clear of the robot at its sleep pose.
+// Deterministic for a seed. INVALID_ARGUMENT for bad class names or counts;
+// RESOURCE_EXHAUSTED if even the densest pass finds no room (measured: never for up to 10
+// of the 15 classes, tests/simulator).
+absl::StatusOr<std::vector<ObjectSpec>> GenerateLayout(const ResetRequest& request);
+
 // Table and spawn-area geometry in B (metres).
 struct TableLayout {
   Eigen::Vector2d table_min{-0.30, -0.60};
@@ -177,7 +247,7 @@ absl::StatusOr<CameraModel> DefaultCamera(int width_px, int height_px, double ti
 class World {
  public:
   // An empty world (table and arm at the sleep pose, no objects). Reset before stepping.
-  World();
+  explicit World(WorldOptions options = {});
   ~World();
   World(const World&) = delete;
   World& operator=(const World&) = delete;
@@ -185,19 +255,24 @@ class World {
   // Builds a new scene, settles it (objects come to rest, up to 3 s of simulated time, not
   // counted in the episode) and starts an episode: arm at the sleep pose, gripper open,
   // step count 0. Returns the objects' states. INVALID_ARGUMENT naming the field for unknown
-  // class names, more than 10 objects, non-finite or off-table poses, overlapping explicit
-  // objects, or an absent target class; RESOURCE_EXHAUSTED if no collision-free layout is
-  // found. On error the previous scene is left untouched.
+  // class names, more than 10 objects, non-finite or off-table poses, explicit objects that
+  // overlap each other or the robot (its base and the arm at the sleep pose), or an absent
+  // target class. A generated scene always fits (GenerateLayout's documented search). On
+  // error the previous scene is left untouched. Reset also clears a diverged scene.
   absl::StatusOr<std::vector<ObjectState>> Reset(const ResetRequest& request);
 
   // Advances one control step (100 physics steps of 2 ms): the joints track the goals within
   // their velocity and acceleration limits, the gripper follows its command.
   // INVALID_ARGUMENT naming the joint for non-finite or out-of-limit goals or a bad effort;
-  // FAILED_PRECONDITION before the first Reset or once the episode's step budget is spent.
-  // Nothing changes on error.
+  // FAILED_PRECONDITION before the first Reset or once the episode's step budget is spent
+  // (nothing changes then), and when a body's state becomes non-finite or implausible
+  // (diverged(): the step stops there and every later call but Reset fails with it).
   absl::StatusOr<StepResult> StepControl(const ControlCommand& command);
 
   absl::StatusOr<GroundTruth> GetGroundTruth() const;
+
+  // Why the scene diverged (control step, physics step and the body), or empty.
+  const std::string& diverged() const;
 
   // Placement score of one object (NOT_FOUND for an unknown id), or all objects.
   absl::StatusOr<PlacementScore> ScorePlacement(int object_id) const;

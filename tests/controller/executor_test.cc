@@ -1,14 +1,17 @@
 #include "services/controller/executor.h"
 
 #include <atomic>
+#include <map>
+#include <optional>
+#include <string>
 #include <thread>
 
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "services/common/robot/kinematics.h"
 #include "services/controller/motion_controller.h"
-#include "tests/controller/planner_fixtures.h"
 #include "tests/controller/fake_arm.h"
+#include "tests/controller/planner_fixtures.h"
 #include "tests/status_matchers.h"
 
 namespace clasp::controller {
@@ -360,6 +363,246 @@ TEST(ExecutorTest, ArmErrorsStopTheRunWithThePhase) {
               StatusIs(absl::StatusCode::kUnavailable, HasSubstr("bus timeout")));
   EXPECT_EQ(arm.num_goals(), 4);
   EXPECT_EQ(arm.halt_count(), 1);
+}
+
+// The guard: what the arm feels stops the run with a named outcome.
+
+ArmContact Contact(std::string link, std::string other, int id, double force_n) {
+  ArmContact c;
+  c.link = std::move(link);
+  c.other = std::move(other);
+  c.other_object_id = id;
+  c.max_normal_force_n = force_n;
+  c.p_BContact = Eigen::Vector3d(0.3, -0.1, 0.05);
+  return c;
+}
+
+// Index of the first goal of each phase of `plan` when it runs to the end on an ideal arm.
+std::map<PhaseKind, int> FirstGoalOfPhase(const MotionPlan& plan, absl::Duration period) {
+  FakeArm dry(ArmOptions(period));
+  dry.SetObjectWidth(0.04);
+  Executor executor(&dry, BackendPaced());
+  Recorder rec;
+  EXPECT_THAT(executor.Run(plan, rec.callback()), IsOk());
+  std::map<PhaseKind, int> first;
+  int goals = 0;
+  for (const PhaseReport& r : rec.reports) {
+    if (r.event != PhaseReport::Event::kFinished) continue;
+    first.emplace(r.kind, goals);
+    goals += r.cycles;
+  }
+  return first;
+}
+
+TEST(ExecutorGuardTest, ContactStopHaltsTheRunAndNamesTheContact) {
+  const absl::Duration period = absl::Milliseconds(200);
+  FakeArm arm(ArmOptions(period));
+  arm.SetObjectWidth(0.04);
+  absl::StatusOr<MotionPlan> plan =
+      PlanGraspAndPlace(TestCommand(), arm.state().position_rad, TestConfig(period));
+  ASSERT_THAT(plan, IsOk());
+  const int hit = FirstGoalOfPhase(*plan, period).at(PhaseKind::kTransport) + 2;
+  FakeArm::Feel feel;
+  feel.contacts = {Contact("forearm_roll", "banana", 3, 4.2)};
+  feel.contact_stop = true;
+  arm.FeelFromGoal(hit, feel);
+
+  Executor executor(&arm, BackendPaced());
+  Recorder rec;
+  EXPECT_THAT(executor.Run(*plan, rec.callback()),
+              StatusIs(absl::StatusCode::kAborted,
+                       HasSubstr("unexpected contact: forearm_roll touched banana (id 3) with "
+                                 "4.2 N during TRANSPORT")));
+  // Halted right after the cycle that felt it; nothing written after the halt.
+  EXPECT_EQ(arm.num_goals(), hit + 1);
+  ASSERT_EQ(arm.halt_count(), 1);
+  EXPECT_EQ(arm.goals_at_halt()[0], arm.num_goals());
+  // Every goal was guarded.
+  for (const ArmGoal& g : arm.goals()) EXPECT_TRUE(g.stop_on_contact);
+  // The failed TRANSPORT report carries the stop.
+  ASSERT_FALSE(rec.reports.empty());
+  const PhaseReport& last = rec.reports.back();
+  EXPECT_EQ(last.event, PhaseReport::Event::kFinished);
+  EXPECT_EQ(last.kind, PhaseKind::kTransport);
+  EXPECT_FALSE(last.success);
+  ASSERT_TRUE(last.stop.has_value());
+  EXPECT_EQ(last.stop->reason, MotionStop::Reason::kUnexpectedContact);
+  EXPECT_EQ(last.stop->phase, PhaseKind::kTransport);
+  ASSERT_TRUE(last.stop->contact.has_value());
+  EXPECT_EQ(last.stop->contact->link, "forearm_roll");
+  EXPECT_EQ(last.stop->contact->other_object_id, 3);
+  EXPECT_DOUBLE_EQ(last.stop->contact->max_normal_force_n, 4.2);
+  EXPECT_TRUE(last.state.contact_stop);
+  // Earlier reports carry none.
+  for (size_t i = 0; i + 1 < rec.reports.size(); ++i) EXPECT_FALSE(rec.reports[i].stop);
+  EXPECT_FALSE(executor.running());
+}
+
+TEST(ExecutorGuardTest, AStalledJointStopsWithTheTorqueLimit) {
+  const absl::Duration period = absl::Milliseconds(200);
+  FakeArm arm(ArmOptions(period));
+  arm.SetObjectWidth(0.04);
+  absl::StatusOr<MotionPlan> plan =
+      PlanGraspAndPlace(TestCommand(), arm.state().position_rad, TestConfig(period));
+  ASSERT_THAT(plan, IsOk());
+  const int hit = FirstGoalOfPhase(*plan, period).at(PhaseKind::kDescend) + 1;
+  // A backend without contact sensing (the real arm): a stall only.
+  FakeArm::Feel feel;
+  feel.stalled[robot::kShoulder] = true;
+  feel.effort_n_m[robot::kShoulder] = -4.1;
+  feel.effort_n_m[robot::kElbow] = 2.0;
+  arm.FeelFromGoal(hit, feel);
+
+  Executor executor(&arm, BackendPaced());
+  Recorder rec;
+  EXPECT_THAT(executor.Run(*plan, rec.callback()),
+              StatusIs(absl::StatusCode::kAborted,
+                       HasSubstr("torque limit: shoulder stalled at 4.1 N·m during DESCEND")));
+  EXPECT_EQ(arm.num_goals(), hit + 1);
+  ASSERT_EQ(arm.halt_count(), 1);
+  EXPECT_EQ(arm.goals_at_halt()[0], arm.num_goals());
+  ASSERT_TRUE(rec.reports.back().stop.has_value());
+  EXPECT_EQ(rec.reports.back().stop->reason, MotionStop::Reason::kTorqueLimit);
+  EXPECT_EQ(rec.reports.back().stop->joint, robot::kShoulder);
+  EXPECT_DOUBLE_EQ(rec.reports.back().stop->effort_n_m, -4.1);
+  EXPECT_FALSE(rec.reports.back().stop->contact.has_value());
+}
+
+TEST(ExecutorGuardTest, APadTouchingAnotherObjectWhileCarryingStops) {
+  const absl::Duration period = absl::Milliseconds(200);
+  FakeArm arm(ArmOptions(period));
+  arm.SetObjectWidth(0.04);
+  absl::StatusOr<MotionPlan> plan =
+      PlanGraspAndPlace(TestCommand(), arm.state().position_rad, TestConfig(period));
+  ASSERT_THAT(plan, IsOk());
+  const std::map<PhaseKind, int> first = FirstGoalOfPhase(*plan, period);
+  // Both pads hold the cuboid (id 7) from the CLOSE on; during TRANSPORT the left pad runs
+  // into the banana (id 9).
+  FakeArm::Feel holding;
+  holding.contacts = {Contact("finger_left", "cuboid", 7, 3.0),
+                      Contact("finger_right", "cuboid", 7, 3.0)};
+  arm.FeelFromGoal(first.at(PhaseKind::kClose), holding);
+  FakeArm::Feel bump = holding;
+  bump.contacts.push_back(Contact("finger_left", "banana", 9, 1.5));
+  const int hit = first.at(PhaseKind::kTransport) + 3;
+  arm.FeelFromGoal(hit, bump);
+
+  Executor executor(&arm, BackendPaced());
+  Recorder rec;
+  EXPECT_THAT(executor.Run(*plan, rec.callback()),
+              StatusIs(absl::StatusCode::kAborted,
+                       HasSubstr("unexpected contact: finger_left touched banana (id 9) with "
+                                 "1.5 N during TRANSPORT")));
+  EXPECT_EQ(arm.num_goals(), hit + 1);
+  EXPECT_EQ(arm.halt_count(), 1);
+  ASSERT_TRUE(rec.reports.back().stop.has_value());
+  EXPECT_EQ(rec.reports.back().stop->contact->other_object_id, 9);
+}
+
+TEST(ExecutorGuardTest, TheHeldObjectTheTableAndOldTouchesDoNotStop) {
+  const absl::Duration period = absl::Milliseconds(200);
+  FakeArm arm(ArmOptions(period));
+  arm.SetObjectWidth(0.04);
+  absl::StatusOr<MotionPlan> plan =
+      PlanGraspAndPlace(TestCommand(), arm.state().position_rad, TestConfig(period));
+  ASSERT_THAT(plan, IsOk());
+  const std::map<PhaseKind, int> first = FirstGoalOfPhase(*plan, period);
+  // During DESCEND (not guarded for the pads) the right pad brushes a neighbour (id 4) and
+  // keeps touching it into the LIFT: not new, so not a stop. The pads hold id 7 from CLOSE on;
+  // a pad on the table while placing, and a light graze (below pad_contact_min_force_n) of
+  // another object while retreating, are fine too.
+  FakeArm::Feel descend;
+  descend.contacts = {Contact("finger_right", "triangular", 4, 2.0)};
+  arm.FeelFromGoal(first.at(PhaseKind::kDescend), descend);
+  FakeArm::Feel holding;
+  holding.contacts = {Contact("finger_left", "cuboid", 7, 3.0),
+                      Contact("finger_right", "cuboid", 7, 3.0),
+                      Contact("finger_right", "triangular", 4, 2.0)};
+  arm.FeelFromGoal(first.at(PhaseKind::kClose), holding);
+  FakeArm::Feel carrying;
+  carrying.contacts = {Contact("finger_left", "cuboid", 7, 3.0),
+                       Contact("finger_right", "cuboid", 7, 3.0)};
+  arm.FeelFromGoal(first.at(PhaseKind::kLift) + 2, carrying);
+  FakeArm::Feel placing = carrying;
+  placing.contacts.push_back(Contact("finger_left", "table", 0, 5.0));
+  arm.FeelFromGoal(first.at(PhaseKind::kPlaceDescend), placing);
+  FakeArm::Feel graze;
+  graze.contacts = {Contact("finger_left", "banana", 9, 0.2)};
+  arm.FeelFromGoal(first.at(PhaseKind::kRetreat), graze);
+  arm.FeelFromGoal(first.at(PhaseKind::kSleep), FakeArm::Feel{});
+
+  Executor executor(&arm, BackendPaced());
+  absl::StatusOr<ExecutionResult> result = executor.Run(*plan);
+  ASSERT_THAT(result, IsOk());
+  EXPECT_TRUE(result->completed);
+  EXPECT_EQ(arm.halt_count(), 0);
+}
+
+TEST(ExecutorGuardTest, TheGuardCanBeTurnedOff) {
+  const absl::Duration period = absl::Milliseconds(200);
+  FakeArm arm(ArmOptions(period));
+  arm.SetObjectWidth(0.04);
+  absl::StatusOr<MotionPlan> plan =
+      PlanGraspAndPlace(TestCommand(), arm.state().position_rad, TestConfig(period));
+  ASSERT_THAT(plan, IsOk());
+  FakeArm::Feel feel;
+  feel.stalled[robot::kElbow] = true;
+  feel.contacts = {Contact("elbow", "table", 0, 9.0)};
+  feel.contact_stop = true;  // only reported for guarded goals
+  arm.FeelFromGoal(3, feel);
+  ExecutorOptions options = BackendPaced();
+  options.guard_motion = false;
+  Executor executor(&arm, options);
+  absl::StatusOr<ExecutionResult> result = executor.Run(*plan);
+  ASSERT_THAT(result, IsOk());
+  EXPECT_TRUE(result->completed);
+  for (const ArmGoal& g : arm.goals()) EXPECT_FALSE(g.stop_on_contact);
+  EXPECT_FALSE(result->final_state.contact_stop);
+}
+
+TEST(ExecutorGuardTest, CheckMotionGuardNamesWhatTheBackendStoppedOn) {
+  ArmState previous;
+  previous.contacts = {Contact("wrist_angle", "table", 0, 1.0)};
+  ArmState state = previous;
+  state.contact_stop = true;
+  // Only an old contact: it is still the best name for the stop.
+  std::optional<MotionStop> stop = CheckMotionGuard(state, previous, PhaseKind::kMove, {}, 0.5);
+  ASSERT_TRUE(stop.has_value());
+  EXPECT_EQ(DescribeMotionStop(*stop),
+            "unexpected contact: wrist_angle touched table with 1.0 N during MOVE");
+  // A new contact wins over an old, stronger one.
+  state.contacts.push_back(Contact("elbow", "mug", 5, 0.3));
+  state.contacts[0].max_normal_force_n = 8.0;
+  stop = CheckMotionGuard(state, previous, PhaseKind::kMove, {}, 0.5);
+  ASSERT_TRUE(stop.has_value());
+  EXPECT_EQ(stop->contact->link, "elbow");
+  // Nothing to name.
+  state.contacts.clear();
+  stop = CheckMotionGuard(state, previous, PhaseKind::kSleep, {}, 0.5);
+  ASSERT_TRUE(stop.has_value());
+  EXPECT_EQ(DescribeMotionStop(*stop),
+            "unexpected contact: the arm's guard stopped it during SLEEP");
+  // A stall while pushing the palm on the table names both.
+  state.contact_stop = false;
+  state.stalled[robot::kWristAngle] = true;
+  state.effort_n_m[robot::kWristAngle] = 3.95;
+  state.contacts = {Contact("wrist_rotate", "table", 0, 20.0)};
+  stop = CheckMotionGuard(state, previous, PhaseKind::kDescend, {}, 0.5);
+  ASSERT_TRUE(stop.has_value());
+  EXPECT_EQ(DescribeMotionStop(*stop),
+            "torque limit: wrist_angle stalled at 4.0 N·m during DESCEND (wrist_rotate touched "
+            "table with 20.0 N)");
+  // Pads: only checked in the carrying phases.
+  state = ArmState{};
+  state.contacts = {Contact("finger_left", "banana", 9, 2.0)};
+  EXPECT_FALSE(CheckMotionGuard(state, ArmState{}, PhaseKind::kDescend, {}, 0.5));
+  EXPECT_TRUE(CheckMotionGuard(state, ArmState{}, PhaseKind::kLift, {}, 0.5));
+  EXPECT_FALSE(CheckMotionGuard(state, ArmState{}, PhaseKind::kLift, {9}, 0.5));
+  // The held object: the one both pads touch.
+  state.contacts = {Contact("finger_left", "cuboid", 7, 2.0),
+                    Contact("finger_right", "cuboid", 7, 2.0),
+                    Contact("finger_right", "banana", 9, 2.0)};
+  EXPECT_THAT(ObjectsBetweenPads(state), ElementsAre(7));
 }
 
 // MotionController: refusals outside the envelope send nothing to the arm.

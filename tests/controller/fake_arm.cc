@@ -21,6 +21,13 @@ void FakeArm::SetObjectWidth(std::optional<double> width_m) {
   object_width_m_ = width_m;
 }
 
+void FakeArm::FeelFromGoal(int goal_index, Feel feel) {
+  absl::MutexLock lock(&mu_);
+  feels_.emplace_back(goal_index, std::move(feel));
+  std::sort(feels_.begin(), feels_.end(),
+            [](const auto& a, const auto& b) { return a.first < b.first; });
+}
+
 void FakeArm::DropObjectAfterGoals(int goals) {
   absl::MutexLock lock(&mu_);
   drop_after_ = static_cast<int>(goals_.size()) + goals;
@@ -86,10 +93,21 @@ absl::Status FakeArm::WriteGoal(const ArmGoal& goal) {
   if (drop_after_ >= 0 && static_cast<int>(goals_.size()) >= drop_after_) {
     object_width_m_.reset();
   }
-  // Joints: move toward the goal as if one control period passed.
+  // What the arm feels in this cycle (the last scripted feel at or before this goal).
+  const int index = static_cast<int>(goals_.size()) - 1;
+  const Feel* feel = nullptr;
+  for (const auto& [from, f] : feels_) {
+    if (from <= index) feel = &f;
+  }
+  state_.contacts = feel ? feel->contacts : std::vector<ArmContact>{};
+  state_.stalled = feel ? feel->stalled : std::array<bool, robot::kNumArmJoints>{};
+  state_.effort_n_m = feel ? feel->effort_n_m : robot::JointVector::Zero();
+  state_.contact_stop = feel != nullptr && feel->contact_stop && goal.stop_on_contact;
+  // Joints: move toward the goal as if one control period passed (a guard stop holds them).
   const double dt = absl::ToDoubleSeconds(options_.control_period);
   const robot::JointVector before = state_.position_rad;
-  state_.position_rad += options_.tracking_fraction * (goal.position_rad - before);
+  const double tracking = state_.contact_stop ? 0.0 : options_.tracking_fraction;
+  state_.position_rad += tracking * (goal.position_rad - before);
   state_.velocity_rad_s = (state_.position_rad - before) / dt;
   // Fingers: toward the end of travel, stopping on the object when closing.
   const robot::GripperDescription& g = robot::Wx250s().gripper;

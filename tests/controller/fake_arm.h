@@ -2,9 +2,12 @@
 // FakeArm: an ideal arm for unit tests. Each WriteGoal moves the joints to the goal (or a
 // fraction of the way, to model lag) as if one control period had passed, and moves the
 // fingers toward open/closed at a fixed speed; closing stops (stalls) on a scripted object.
-// Records every goal and every Halt. Thread-safe.
+// Records every goal and every Halt. What the arm feels (contacts, stalls, a guard stop) can be
+// scripted per goal. Thread-safe.
 
+#include <array>
 #include <optional>
+#include <utility>
 #include <vector>
 
 #include "absl/status/status.h"
@@ -25,8 +28,22 @@ class FakeArm : public Arm {
     double tracking_fraction = 1.0;
   };
 
+  // What the arm feels after a goal: copied into the state that ReadState reports.
+  struct Feel {
+    std::vector<ArmContact> contacts;
+    std::array<bool, robot::kNumArmJoints> stalled{};
+    robot::JointVector effort_n_m = robot::JointVector::Zero();
+    // As a backend whose guard fired: the joints also stay where they were (the goal of
+    // that cycle is not tracked) when the goal asked for a guard.
+    bool contact_stop = false;
+  };
+
   FakeArm();
   explicit FakeArm(Options options);
+
+  // From goal `goal_index` (0-based, counting all goals) on, the state reports `feel`, until a
+  // later scripted index replaces it. Before the first scripted index it feels nothing.
+  void FeelFromGoal(int goal_index, Feel feel);
 
   // Scripts the gripper: closing stalls at half the object's width (nullopt: no object).
   void SetObjectWidth(std::optional<double> width_m);
@@ -65,6 +82,7 @@ class FakeArm : public Arm {
   std::vector<ArmGoal> goals_ ABSL_GUARDED_BY(mu_);
   std::vector<int> goals_at_halt_ ABSL_GUARDED_BY(mu_);
   std::vector<absl::Time> halt_times_ ABSL_GUARDED_BY(mu_);
+  std::vector<std::pair<int, Feel>> feels_ ABSL_GUARDED_BY(mu_);  // by goal index
 };
 
 }  // namespace clasp::controller::testing

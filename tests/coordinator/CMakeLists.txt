@@ -22,3 +22,8 @@ clasp_test(coordinator_artifacts_test
   SOURCES artifacts_test.cc
   LIBS clasp_coordinator_grpc
   TIMEOUT 60)
+
+clasp_test(coordinator_grpc_stages_test
+  SOURCES grpc_stages_test.cc
+  LIBS clasp_coordinator_grpc
+  TIMEOUT 60)

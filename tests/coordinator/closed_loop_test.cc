@@ -323,6 +323,31 @@ TEST(ClosedLoopSort, ObjectThatCannotBeGraspedIsGivenUp) {
               StatusIs(absl::StatusCode::kFailedPrecondition, ::testing::_));
 }
 
+// A robot that breaks while moving (a diverged simulator session answers FAILED_PRECONDITION
+// to every call) fails the task with that reason at once: it is not an object that cannot be
+// handled, and it is not retried.
+TEST(ClosedLoopSort, ABrokenRobotFailsTheTaskWithItsReason) {
+  for (Policy policy : {Policy::kStreaming, Policy::kAsync}) {
+    std::vector<FakeObject> objects = fakes::RowOfObjects(3, 9);
+    for (FakeObject& o : objects) o.script = {GraspScript::kArmBroken};
+    auto world = std::make_shared<FakeWorld>(std::move(objects), fakes::DefaultZones(),
+                                             ScaledLatencies(), 42);
+    RobotStages stages = world->MakeStages("r1");
+    EXPECT_THAT(RunClosedLoop(stages, "put every object in its zone", Options(policy), nullptr,
+                              nullptr, CancelToken()),
+                StatusIs(absl::StatusCode::kFailedPrecondition,
+                         HasSubstr("controller: DESCEND: sim arm step: session diverged at "
+                                   "control step 12")));
+    EXPECT_EQ(world->stats().executes, 1);
+  }
+  auto world = MakeWorld({Hammer({GraspScript::kArmBroken, GraspScript::kPlace})});
+  RobotStages stages = world->MakeStages("r1");
+  EXPECT_THAT(RunClosedLoop(stages, kHammerTask, Options(Policy::kStreaming), nullptr, nullptr,
+                            CancelToken()),
+              StatusIs(absl::StatusCode::kFailedPrecondition, HasSubstr("session diverged")));
+  EXPECT_EQ(world->stats().executes, 1);
+}
+
 TEST(ClosedLoopEvents, StreamingEventOrderFollowsAlgorithmOne) {
   auto world = MakeWorld({Hammer({})});
   RobotStages stages = world->MakeStages("r1");

@@ -69,8 +69,7 @@ class FakeController : public Controller {
  public:
   explicit FakeController(std::shared_ptr<FakeWorld> w) : w_(std::move(w)) {}
   absl::StatusOr<ExecutionResult> ExecuteGrasp(const GraspDecision& decision, const CameraModel&,
-                                               const cv::Mat&, const Zone& zone,
-                                               const PlaceHints&,
+                                               const cv::Mat&, const Zone& zone, const PlaceHints&,
                                                const ExecutionCallbacks& callbacks,
                                                absl::Time deadline,
                                                const CancelToken& cancel) override {
@@ -359,6 +358,11 @@ absl::StatusOr<ExecutionResult> FakeWorld::Execute(const GraspDecision& decision
   if (script == GraspScript::kExecFail) {
     r.message = "target unreachable";
     return r;
+  }
+  if (script == GraspScript::kArmBroken) {
+    return absl::FailedPreconditionError(
+        "DESCEND: sim arm step: session diverged at control step 12: body 'scissors' at "
+        "x = 1.2e6 m");
   }
   for (auto [phase, lat] : {std::pair{MotionPhase::kDescend, latencies_.descend},
                             std::pair{MotionPhase::kClose, latencies_.close},

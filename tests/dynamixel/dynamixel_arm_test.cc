@@ -7,6 +7,7 @@
 #include <fcntl.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <memory>
@@ -94,6 +95,55 @@ TEST(DynamixelArm, ConnectConfiguresServosAndTurnsTorqueOn) {
   EXPECT_TRUE(state->torque_enabled);
   EXPECT_LT((state->position_rad - SleepPose()).cwiseAbs().maxCoeff(), 2e-3);
   EXPECT_EQ(rig.arm->control_period(), absl::Milliseconds(20));
+}
+
+// Present Current / Present Load as N·m: XM430-W350 4.1 N·m at 2.3 A (855 counts of
+// 2.69 mA), XL430-W250 1.5 N·m at 100 % load (1000 counts of 0.1 %).
+TEST(ServoMap, EffortCountsAreLoadTorque) {
+  EXPECT_NEAR(dxl::EffortUnitsToNewtonMetres(dxl::kModelXm430W350, 855), 4.1, 0.01);
+  EXPECT_NEAR(dxl::EffortUnitsToNewtonMetres(dxl::kModelXm430W350, -100), -0.4796, 1e-3);
+  EXPECT_NEAR(dxl::kXm430NmPerAmp, 1.783, 1e-3);
+  EXPECT_DOUBLE_EQ(dxl::EffortUnitsToNewtonMetres(dxl::kModelXl430W250, 1000), 1.5);
+  EXPECT_DOUBLE_EQ(dxl::EffortUnitsToNewtonMetres(dxl::kModelXl430W250, -500), -0.75);
+  EXPECT_DOUBLE_EQ(dxl::StallTorqueNm(dxl::kModelXm430W350), 4.1);
+  EXPECT_DOUBLE_EQ(dxl::StallTorqueNm(dxl::kModelXl430W250), 1.5);
+  // The shoulder and the elbow each have a shadow sharing the load.
+  EXPECT_EQ(dxl::ServosOnJoint(robot::kWaist), 1);
+  EXPECT_EQ(dxl::ServosOnJoint(robot::kShoulder), 2);
+  EXPECT_EQ(dxl::ServosOnJoint(robot::kElbow), 2);
+  EXPECT_EQ(dxl::ServosOnJoint(robot::kWristRotate), 1);
+  EXPECT_EQ(dxl::ServosOnJoint(dxl::kGripperJoint), 0);
+}
+
+// At rest the arm feels nothing; a goal far away makes the emulated servos pull (the
+// emulator's current follows the position error) and the state reports it as torque.
+TEST(DynamixelArm, ReportsLoadTorqueAndNoStallWhileMoving) {
+  Rig rig = MakeRig({}, absl::Milliseconds(200));
+  ASSERT_THAT(rig.arm->Connect(), IsOk());
+  auto rest = rig.arm->ReadState();
+  ASSERT_THAT(rest, IsOk());
+  EXPECT_LT(rest->effort_n_m.cwiseAbs().maxCoeff(), 0.1) << rest->effort_n_m.transpose();
+  for (bool stalled : rest->stalled) EXPECT_FALSE(stalled);
+  EXPECT_TRUE(rest->contacts.empty());
+  EXPECT_FALSE(rest->contact_stop);
+  ArmGoal goal;
+  goal.position_rad = SleepPose();
+  goal.position_rad[robot::kWaist] += 1.0;
+  double max_waist_n_m = 0.0;
+  for (int i = 0; i < 20; ++i) {
+    ASSERT_THAT(rig.arm->WriteGoal(goal), IsOk());
+    absl::SleepFor(absl::Milliseconds(10));
+    auto state = rig.arm->ReadState();
+    ASSERT_THAT(state, IsOk());
+    max_waist_n_m = std::max(max_waist_n_m, std::abs(state->effort_n_m[robot::kWaist]));
+    // Pulling hard while moving is not a stall.
+    if (std::abs(state->velocity_rad_s[robot::kWaist]) > 0.1) {
+      EXPECT_FALSE(state->stalled[robot::kWaist]);
+    }
+  }
+  // The emulator caps its current at 800 counts: 800 · 2.69 mA · 1.783 N·m/A = 3.84 N·m.
+  EXPECT_GT(max_waist_n_m, 0.1);
+  EXPECT_LE(max_waist_n_m, 3.84 + 1e-6);
 }
 
 TEST(DynamixelArm, MovesHomeAndBackToSleep) {

@@ -5,3 +5,7 @@ clasp_test(simulator_session_test SOURCES session_test.cc LIBS clasp_simulator_c
 clasp_test(simulator_render_test SOURCES render_test.cc LIBS clasp_simulator_view TIMEOUT 60)
 clasp_test(simulator_service_test SOURCES simulator_service_test.cc LIBS clasp_simulator_grpc
   TIMEOUT 120)
+clasp_test(simulator_robustness_test SOURCES robustness_test.cc LIBS clasp_simulator_core
+  TIMEOUT 300)
+clasp_test(simulator_service_fuzz_test SOURCES service_fuzz_test.cc LIBS clasp_simulator_grpc
+  TIMEOUT 300)

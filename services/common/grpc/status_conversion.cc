@@ -1,6 +1,11 @@
 #include "services/common/grpc/status_conversion.h"
 
+#include <exception>
+#include <new>
 #include <string>
+
+#include "absl/strings/str_cat.h"
+#include "spdlog/spdlog.h"
 
 namespace clasp {
 
@@ -12,6 +17,19 @@ grpc::Status ToGrpcStatus(const absl::Status& status) {
 absl::Status FromGrpcStatus(const grpc::Status& status) {
   if (status.ok()) return absl::OkStatus();
   return absl::Status(static_cast<absl::StatusCode>(status.error_code()), status.error_message());
+}
+
+grpc::Status GuardedStatus(std::string_view rpc, const std::function<absl::Status()>& body) {
+  try {
+    return ToGrpcStatus(body());
+  } catch (const std::bad_alloc&) {
+    spdlog::error("{}: out of memory", rpc);
+    return grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED, absl::StrCat(std::string(rpc), ": out of memory"));
+  } catch (const std::exception& e) {
+    spdlog::error("{}: internal error: {}", rpc, e.what());
+    return grpc::Status(grpc::StatusCode::INTERNAL,
+                        absl::StrCat(std::string(rpc), ": internal error: ", e.what()));
+  }
 }
 
 }  // namespace clasp

@@ -201,7 +201,13 @@ absl::StatusOr<ArmState> DynamixelArm::ReadState() {
     } else {
       state.position_rad[spec->joint] = dynamixel::TickToRad(position);
       state.velocity_rad_s[spec->joint] = dynamixel::VelocityUnitsToRadPerSec(velocity);
-      state.effort[spec->joint] = dynamixel::EffortUnitsToAmps(spec->model_number, current);
+      // The shoulder's and elbow's shadows follow their primary and carry the same share.
+      const double servo_n_m = dynamixel::EffortUnitsToNewtonMetres(spec->model_number, current);
+      state.effort_n_m[spec->joint] = servo_n_m * dynamixel::ServosOnJoint(spec->joint);
+      state.stalled[spec->joint] =
+          std::abs(servo_n_m) >=
+              options_.stall_torque_fraction * dynamixel::StallTorqueNm(spec->model_number) &&
+          std::abs(state.velocity_rad_s[spec->joint]) < options_.stall_velocity_rad_s;
     }
   }
   last_finger_m_ = state.finger_position_m;

@@ -40,6 +40,11 @@ struct DynamixelArmOptions {
   int close_pwm_max = 350;
   // Opening stops (PWM 0) once each finger is this close to its maximum travel.
   double open_stop_margin_m = 0.001;
+  // A joint reads as stalled (ArmState::stalled) when its primary servo's output torque is
+  // at least this fraction of the servo's stall torque while the joint moves slower than
+  // stall_velocity_rad_s: the servo is pushing with all it has and getting nowhere.
+  double stall_torque_fraction = 0.95;
+  double stall_velocity_rad_s = 0.05;
 };
 
 class DynamixelArm : public Arm {
@@ -60,9 +65,12 @@ class DynamixelArm : public Arm {
   absl::Status Connect() override;
 
   // One SYNC_READ of Present Current/Velocity/Position (126..135) from the seven primary
-  // servos. FAILED_PRECONDITION if not connected, or naming the servo and its Hardware Error
-  // Status if one raises the alert (torque is then turned off on all servos); UNAVAILABLE if
-  // the bus fails after retries (torque off attempted).
+  // servos. effort_n_m is each joint's load torque: the primary's Present Current (XM430) or
+  // Present Load (XL430) as torque (dynamixel::EffortUnitsToNewtonMetres), times the servos on
+  // the joint (a shadow carries the same share); stalled as in DynamixelArmOptions; no
+  // contacts (the arm has no contact sensing). FAILED_PRECONDITION if not connected, or naming the
+  // servo and its Hardware Error Status if one raises the alert (torque is then turned off on all
+  // servos); UNAVAILABLE if the bus fails after retries (torque off attempted).
   absl::StatusOr<ArmState> ReadState() override;
 
   // One SYNC_WRITE of Goal PWM .. Goal Position (100..119) to the seven primary servos: for

@@ -70,9 +70,19 @@ double TickToRad(int32_t tick) { return (tick - kCenterTick) / kTicksPerRad; }
 
 double VelocityUnitsToRadPerSec(int32_t units) { return units * kRadPerSecPerVelocityUnit; }
 
-double EffortUnitsToAmps(uint16_t model_number, int16_t units) {
-  if (model_number == kModelXl430W250) return units * 0.001 * kXl430StallCurrentA;
-  return units * kAmpsPerCurrentUnit;
+double EffortUnitsToNewtonMetres(uint16_t model_number, int16_t units) {
+  if (model_number == kModelXl430W250) return units * 0.001 * kXl430StallTorqueNm;
+  return units * kAmpsPerCurrentUnit * kXm430NmPerAmp;
+}
+
+double StallTorqueNm(uint16_t model_number) {
+  return model_number == kModelXl430W250 ? kXl430StallTorqueNm : kXm430StallTorqueNm;
+}
+
+int ServosOnJoint(int joint) {
+  int n = 0;
+  for (const ServoSpec& s : kServos) n += s.joint == joint && joint != kGripperJoint;
+  return n;
 }
 
 double GripperRadToFingerM(double q_rad) {

@@ -119,12 +119,27 @@ double TickToRad(int32_t tick);
 // Velocity unit 0.229 rev/min per count.
 inline constexpr double kRadPerSecPerVelocityUnit = 0.229 * 2.0 * 3.14159265358979323846 / 60.0;
 double VelocityUnitsToRadPerSec(int32_t units);
-// XM430 current unit 2.69 mA per count.
+// XM430 Present Current unit: 2.69 mA per count (ROBOTIS e-Manual, XM430-W350 control table,
+// address 126).
 inline constexpr double kAmpsPerCurrentUnit = 2.69e-3;
-// XL430 reports Present Load in 0.1 % of maximum; scaled by its stall current (1.4 A at
-// 12 V, ROBOTIS XL430-W250 spec) to approximate amperes.
-inline constexpr double kXl430StallCurrentA = 1.4;
-double EffortUnitsToAmps(uint16_t model_number, int16_t units);
+// XM430-W350 at 12 V: stall torque 4.1 N·m at stall current 2.3 A (ROBOTIS e-Manual,
+// XM430-W350 specifications), so 4.1 / 2.3 = 1.783 N·m per A. Taken as linear through zero:
+// the no-load current (0.13 A) makes small torques read about 0.2 N·m high.
+inline constexpr double kXm430StallTorqueNm = 4.1;
+inline constexpr double kXm430StallCurrentA = 2.3;
+inline constexpr double kXm430NmPerAmp = kXm430StallTorqueNm / kXm430StallCurrentA;
+// XL430-W250 has no current sensor: Present Load (address 126) is in 0.1 % of its maximum
+// output. Its stall torque at 12 V is 1.5 N·m (ROBOTIS e-Manual, XL430-W250 specifications),
+// so the load torque is taken as units · 0.001 · 1.5 N·m.
+inline constexpr double kXl430StallTorqueNm = 1.5;
+// Present Current (XM430) or Present Load (XL430) counts as the servo's output torque, N·m
+// (signed as the servo reports it). Unknown models are read as XM430.
+double EffortUnitsToNewtonMetres(uint16_t model_number, int16_t units);
+// The servo's stall torque at 12 V, N·m (XM430-W350 4.1, XL430-W250 1.5).
+double StallTorqueNm(uint16_t model_number);
+// Servos driving robot joint `joint` (the primary and its shadows; the shoulder and the elbow
+// have two XM430-W350s each, so they share the joint's load); 0 for an unknown joint.
+int ServosOnJoint(int joint);
 
 // PWM: 885 counts = 100 % duty (PWM Limit default).
 inline constexpr int16_t kMaxPwm = 885;

@@ -15,17 +15,32 @@ namespace clasp::controller {
 // One arm: its backend, serialised calls, and the motion controller of the running motion.
 struct ControllerServiceImpl::ArmSlot {
   std::unique_ptr<Arm> arm;
-  std::mutex run_mu;                 // held for the length of one motion
-  std::mutex active_mu;              // guards `active`
+  std::mutex run_mu;     // held for the length of one motion
+  std::mutex active_mu;  // guards `active`
   MotionController* active = nullptr;
 };
 
 namespace {
 
+void ToProtoContact(const ArmContact& c, v1::ArmContact* out) {
+  out->set_link(c.link);
+  out->set_other(c.other);
+  out->set_other_object_id(c.other_object_id);
+  out->set_max_normal_force_n(c.max_normal_force_n);
+  out->mutable_position_base_m()->set_x(c.p_BContact.x());
+  out->mutable_position_base_m()->set_y(c.p_BContact.y());
+  out->mutable_position_base_m()->set_z(c.p_BContact.z());
+}
+
 void ToProtoArmState(const ArmState& s, v1::JointState* out) {
   ToProtoJoints(s.position_rad, out->mutable_position_rad());
   ToProtoJoints(s.velocity_rad_s, out->mutable_velocity_rad_s());
-  ToProtoJoints(s.effort, out->mutable_effort());
+  ToProtoJoints(s.effort_n_m, out->mutable_effort_n_m());
+  out->clear_stalled();
+  for (bool stalled : s.stalled) out->add_stalled(stalled);
+  out->clear_contacts();
+  for (const ArmContact& c : s.contacts) ToProtoContact(c, out->add_contacts());
+  out->set_contact_stop(s.contact_stop);
   out->set_finger_position_m(s.finger_position_m);
   out->set_finger_velocity_m_s(s.finger_velocity_m_s);
   out->set_torque_enabled(s.torque_enabled);
@@ -35,6 +50,44 @@ v1::Phase ToProtoPhase(PhaseKind kind) {
   const int k = static_cast<int>(kind);
   return (k >= 1 && k <= 10) ? static_cast<v1::Phase>(k) : v1::PHASE_UNSPECIFIED;
 }
+
+v1::MotionStop ToProtoStop(const MotionStop& stop) {
+  v1::MotionStop out;
+  out.set_reason(stop.reason == MotionStop::Reason::kTorqueLimit
+                     ? v1::STOP_REASON_TORQUE_LIMIT
+                     : v1::STOP_REASON_UNEXPECTED_CONTACT);
+  out.set_phase(ToProtoPhase(stop.phase));
+  if (stop.contact) ToProtoContact(*stop.contact, out.mutable_contact());
+  if (stop.joint >= 0 && stop.joint < robot::kNumArmJoints) {
+    out.set_joint(std::string(robot::Wx250s().joints[stop.joint].name));
+    out.set_effort_n_m(stop.effort_n_m);
+  }
+  return out;
+}
+
+// Remembers the guard's stop from the phase reports and, when the call ends, hands it to the
+// client in the trailing metadata (the only place a unary call that ends ABORTED can carry
+// it).
+class StopTrailer {
+ public:
+  explicit StopTrailer(grpc::ServerContext* context) : context_(context) {}
+  ~StopTrailer() {
+    if (stop_) {
+      context_->AddTrailingMetadata(std::string(kMotionStopTrailerKey),
+                                    ToProtoStop(*stop_).SerializeAsString());
+    }
+  }
+  void Note(const PhaseReport& report) {
+    if (report.stop) stop_ = report.stop;
+  }
+  PhaseCallback callback() {
+    return [this](const PhaseReport& report) { Note(report); };
+  }
+
+ private:
+  grpc::ServerContext* const context_;
+  std::optional<MotionStop> stop_;
+};
 
 // Mirrors the call's cancellation into the executor's flag (sync gRPC has no callback).
 class CancelWatcher {
@@ -110,9 +163,9 @@ absl::StatusOr<ExecutionResult> ControllerServiceImpl::RunMotion(
   return result;
 }
 
-grpc::Status ControllerServiceImpl::ExecuteGrasp(grpc::ServerContext* context,
-                                                 const v1::ExecuteGraspRequest* request,
-                                                 grpc::ServerWriter<v1::ExecuteGraspEvent>* writer) {
+grpc::Status ControllerServiceImpl::ExecuteGrasp(
+    grpc::ServerContext* context, const v1::ExecuteGraspRequest* request,
+    grpc::ServerWriter<v1::ExecuteGraspEvent>* writer) {
   auto run = [&]() -> absl::Status {
     // Everything is translated and validated before the arm is touched.
     ASSIGN_OR_RETURN(const GraspDecision decision,
@@ -161,19 +214,22 @@ grpc::Status ControllerServiceImpl::ExecuteGrasp(grpc::ServerContext* context,
     bool first = true;
     Placement placement;
     const double pad = planner.finger_pad_thickness_m;
+    StopTrailer trailer(context);
     auto on_phase = [&](const PhaseReport& report) {
+      trailer.Note(report);
       v1::ExecuteGraspEvent event;
       event.set_phase(ToProtoPhase(report.kind));
       event.set_status(report.event == PhaseReport::Event::kStarted ? v1::PHASE_STATUS_STARTED
-                       : report.success ? v1::PHASE_STATUS_SUCCEEDED
-                                        : v1::PHASE_STATUS_FAILED);
-      *event.mutable_time() = google::protobuf::util::TimeUtil::NanosecondsToTimestamp(
-          absl::ToUnixNanos(absl::Now()));
+                       : report.success                             ? v1::PHASE_STATUS_SUCCEEDED
+                                                                    : v1::PHASE_STATUS_FAILED);
+      *event.mutable_time() =
+          google::protobuf::util::TimeUtil::NanosecondsToTimestamp(absl::ToUnixNanos(absl::Now()));
       ToProtoArmState(report.state, event.mutable_joint_state());
       event.set_message(report.detail);
       event.set_object_grasped(report.object_grasped);
       event.set_finger_position_m(report.state.finger_position_m);
       event.set_jaw_opening_m(std::max(0.0, 2.0 * (report.state.finger_position_m - pad)));
+      if (report.stop) *event.mutable_stop() = ToProtoStop(*report.stop);
       if (first) {
         event.mutable_grasp_point_base_m()->set_x(base.p_BG.x());
         event.mutable_grasp_point_base_m()->set_y(base.p_BG.y());
@@ -193,13 +249,13 @@ grpc::Status ControllerServiceImpl::ExecuteGrasp(grpc::ServerContext* context,
       }
       writer->Write(event);
     };
-    ASSIGN_OR_RETURN(const ExecutionResult result,
-                     RunMotion(context, *slot, planner,
-                               [&](MotionController& mc, const RunControl& control) {
-                                 return mc.ExecuteGraspAndPlace(
-                                     command, on_phase, control,
-                                     [&](const MotionPlan& plan) { placement = plan.placement; });
-                               }));
+    ASSIGN_OR_RETURN(
+        const ExecutionResult result,
+        RunMotion(context, *slot, planner, [&](MotionController& mc, const RunControl& control) {
+          return mc.ExecuteGraspAndPlace(command, on_phase, control, [&](const MotionPlan& plan) {
+            placement = plan.placement;
+          });
+        }));
     (void)result;
     return absl::OkStatus();
   };
@@ -216,17 +272,18 @@ grpc::Status ControllerServiceImpl::MoveTo(grpc::ServerContext* context,
           absl::StrCat("speed_scale must be in (0, 1], got ", request->speed_scale()));
     }
     std::function<absl::StatusOr<ExecutionResult>(MotionController&, const RunControl&)> motion;
+    StopTrailer trailer(context);
     if (request->has_joints()) {
       ASSIGN_OR_RETURN(const robot::JointVector q,
                        FromProtoJoints(request->joints().position_rad(), "joints.position_rad"));
-      motion = [q, speed](MotionController& mc, const RunControl& control) {
-        return mc.MoveToJoints(q, speed, {}, control);
+      motion = [q, speed, &trailer](MotionController& mc, const RunControl& control) {
+        return mc.MoveToJoints(q, speed, trailer.callback(), control);
       };
     } else if (request->has_fingertip_pose()) {
       ASSIGN_OR_RETURN(const Eigen::Isometry3d X_BF,
                        FromProtoPose(request->fingertip_pose(), "fingertip_pose"));
-      motion = [X_BF, speed](MotionController& mc, const RunControl& control) {
-        return mc.MoveToPose(X_BF, speed, {}, control);
+      motion = [X_BF, speed, &trailer](MotionController& mc, const RunControl& control) {
+        return mc.MoveToPose(X_BF, speed, trailer.callback(), control);
       };
     } else {
       return absl::InvalidArgumentError("target: set joints or fingertip_pose");
@@ -245,10 +302,11 @@ grpc::Status ControllerServiceImpl::Sleep(grpc::ServerContext* context,
                                           v1::SleepResponse* response) {
   auto run = [&]() -> absl::Status {
     ASSIGN_OR_RETURN(std::shared_ptr<ArmSlot> slot, Slot(request->sim_session_id()));
+    StopTrailer trailer(context);
     ASSIGN_OR_RETURN(const ExecutionResult result,
                      RunMotion(context, *slot, options_.planner,
-                               [](MotionController& mc, const RunControl& control) {
-                                 return mc.Sleep(1.0, {}, control);
+                               [&trailer](MotionController& mc, const RunControl& control) {
+                                 return mc.Sleep(1.0, trailer.callback(), control);
                                }));
     ToProtoArmState(result.final_state, response->mutable_joint_state());
     return absl::OkStatus();
@@ -263,8 +321,7 @@ grpc::Status ControllerServiceImpl::GetJointState(grpc::ServerContext* /*context
     ASSIGN_OR_RETURN(std::shared_ptr<ArmSlot> slot, Slot(request->sim_session_id()));
     ASSIGN_OR_RETURN(const ArmState state, slot->arm->ReadState());
     ToProtoArmState(state, response->mutable_joint_state());
-    *response->mutable_x_base_fingertip() =
-        ToProtoPose(robot::FingertipPose(state.position_rad));
+    *response->mutable_x_base_fingertip() = ToProtoPose(robot::FingertipPose(state.position_rad));
     return absl::OkStatus();
   };
   return ToGrpcStatus(run());

@@ -8,20 +8,25 @@
 #include <memory>
 #include <mutex>
 #include <string>
+#include <string_view>
 
 #include "clasp/v1/controller.grpc.pb.h"
 #include "services/controller/motion_controller.h"
 
 namespace clasp::controller {
 
+// Binary trailing metadata key of ExecuteGrasp, MoveTo and Sleep: a serialised
+// clasp.v1.MotionStop when the guard stopped the motion (the call then ends ABORTED).
+inline constexpr std::string_view kMotionStopTrailerKey = "clasp-motion-stop-bin";
+
 // Returns the connected arm for a simulator session id (ignored by a real arm).
 using ArmFactory = std::function<absl::StatusOr<std::unique_ptr<Arm>>(const std::string&)>;
 
 struct ControllerServiceOptions {
-  PlannerConfig planner;          // zones are taken from each ExecuteGrasp request
+  PlannerConfig planner;  // zones are taken from each ExecuteGrasp request
   ExecutorOptions executor;
   Pix2BaseOptions pix2base;
-  std::string default_session;    // used when a request names no session
+  std::string default_session;  // used when a request names no session
 };
 
 class ControllerServiceImpl final : public v1::ControllerService::Service {

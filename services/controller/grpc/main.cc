@@ -5,18 +5,17 @@
 
 #include "absl/flags/flag.h"
 #include "services/common/grpc/server.h"
+#include "services/common/status_macros.h"
 #include "services/controller/dynamixel/dynamixel_arm.h"
 #include "services/controller/grpc/controller_service.h"
 #include "services/controller/grpc/serialized_arm.h"
 #include "services/controller/grpc/sim_arm.h"
-#include "services/common/status_macros.h"
 #include "spdlog/spdlog.h"
 
 ABSL_FLAG(int, port, 50052, "Port to listen on (0 = any free port)");
 ABSL_FLAG(std::string, arm, "sim", "Arm backend: sim (a simulator session) or dynamixel");
 ABSL_FLAG(std::string, sim, "127.0.0.1:50051", "--arm=sim: the simulator service address");
-ABSL_FLAG(std::string, sim_session, "",
-          "--arm=sim: session driven when a request names none");
+ABSL_FLAG(std::string, sim_session, "", "--arm=sim: session driven when a request names none");
 ABSL_FLAG(std::string, serial, "/dev/ttyDXL", "--arm=dynamixel: serial port of the U2D2");
 ABSL_FLAG(int, baud, 1000000, "--arm=dynamixel: bus baud rate");
 ABSL_FLAG(absl::Duration, control_period, absl::Milliseconds(20),
@@ -29,7 +28,15 @@ ABSL_FLAG(double, min_fingertip_height_m, -1.0,
           "Lowest fingertip height above the table, metres (default: 0.003 for --arm=sim, whose "
           "soft pads can touch the table; 0.01 for the real arm)");
 ABSL_FLAG(double, finger_pad_thickness_m, 0.008,
-          "Each finger pad's thickness inward of its finger frame (the simulated gripper's: free gap 14-58 mm)");
+          "Each finger pad's thickness inward of its finger frame (the simulated gripper's: free "
+          "gap 14-58 mm)");
+
+ABSL_FLAG(bool, guard_motion, true,
+          "Guarded motion: stop the arm and end the call ABORTED on an unexpected contact or a "
+          "joint stalled at its torque limit (services/controller/README.md)");
+ABSL_FLAG(double, pad_contact_min_force_n, 0.5,
+          "Guarded motion: a finger pad touching another object with less normal force (N) "
+          "while carrying does not stop the arm");
 
 int main(int argc, char** argv) {
   clasp::BlockTerminationSignals();
@@ -48,6 +55,13 @@ int main(int argc, char** argv) {
     return 1;
   }
   options.planner.envelope.velocity_scale = scale;
+  options.executor.guard_motion = absl::GetFlag(FLAGS_guard_motion);
+  options.executor.pad_contact_min_force_n = absl::GetFlag(FLAGS_pad_contact_min_force_n);
+  if (absl::Status s = ValidateExecutorOptions(options.executor); !s.ok()) {
+    std::fprintf(stderr, "error: --pad_contact_min_force_n: %s\n",
+                 std::string(s.message()).c_str());
+    return 1;
+  }
 
   // The fingertip floor: flat objects (scissors, 2 mm grasp) need the sim's low floor.
   double floor_m = absl::GetFlag(FLAGS_min_fingertip_height_m);

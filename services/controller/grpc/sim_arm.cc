@@ -14,7 +14,20 @@ ArmState FromProtoState(const v1::JointState& j) {
   for (int i = 0; i < robot::kNumArmJoints; ++i) {
     if (i < j.position_rad_size()) s.position_rad[i] = j.position_rad(i);
     if (i < j.velocity_rad_s_size()) s.velocity_rad_s[i] = j.velocity_rad_s(i);
+    if (i < j.effort_n_m_size()) s.effort_n_m[i] = j.effort_n_m(i);
+    if (i < j.stalled_size()) s.stalled[i] = j.stalled(i);
   }
+  s.contacts.reserve(j.contacts_size());
+  for (const v1::ArmContact& c : j.contacts()) {
+    ArmContact& out = s.contacts.emplace_back();
+    out.link = c.link();
+    out.other = c.other();
+    out.other_object_id = c.other_object_id();
+    out.max_normal_force_n = c.max_normal_force_n();
+    out.p_BContact =
+        Eigen::Vector3d(c.position_base_m().x(), c.position_base_m().y(), c.position_base_m().z());
+  }
+  s.contact_stop = j.contact_stop();
   s.finger_position_m = j.finger_position_m();
   s.finger_velocity_m_s = j.finger_velocity_m_s();
   s.torque_enabled = true;
@@ -86,26 +99,32 @@ absl::Status SimArm::StepLocked(const ArmGoal& goal) {
   req.set_session_id(session_id_);
   ToProtoJoints(goal.position_rad, req.mutable_command()->mutable_position_rad());
   switch (goal.gripper.mode) {
-    case GripperCommand::Mode::kOpen: req.mutable_command()->set_gripper(v1::GRIPPER_MODE_OPEN); break;
+    case GripperCommand::Mode::kOpen:
+      req.mutable_command()->set_gripper(v1::GRIPPER_MODE_OPEN);
+      break;
     case GripperCommand::Mode::kClose:
       req.mutable_command()->set_gripper(v1::GRIPPER_MODE_CLOSE);
       break;
-    default: req.mutable_command()->set_gripper(v1::GRIPPER_MODE_UNSPECIFIED); break;
+    default:
+      req.mutable_command()->set_gripper(v1::GRIPPER_MODE_UNSPECIFIED);
+      break;
   }
   req.mutable_command()->set_gripper_effort_fraction(goal.gripper.effort_fraction);
+  req.mutable_command()->set_stop_on_contact(goal.stop_on_contact);
   v1::StepResponse resp;
   if (!stream_->Write(req) || !stream_->Read(&resp)) {
     // The stream ended: report the simulator's reason, and reopen on the next goal.
     const grpc::Status s = stream_->Finish();
     stream_.reset();
     stream_context_.reset();
-    const absl::Status status = s.ok() ? absl::UnavailableError("simulator closed the stream")
-                                       : FromGrpcStatus(s);
+    const absl::Status status =
+        s.ok() ? absl::UnavailableError("simulator closed the stream") : FromGrpcStatus(s);
     return absl::Status(status.code(), absl::StrCat("sim arm step: ", status.message()));
   }
   last_state_ = FromProtoState(resp.joint_state());
   have_state_ = true;
   last_gripper_ = goal.gripper;
+  last_guarded_ = goal.stop_on_contact;
   return absl::OkStatus();
 }
 
@@ -120,10 +139,12 @@ absl::Status SimArm::WriteGoal(const ArmGoal& goal) {
 absl::Status SimArm::Halt() {
   std::lock_guard<std::mutex> lock(mu_);
   if (!have_state_) return absl::FailedPreconditionError("sim arm: not connected");
-  // Hold the present position for one control step, keeping the gripper's command.
+  // Hold the present position for one control step, keeping the gripper's command and the
+  // guard (a halted arm that touches something new still reports it).
   ArmGoal hold;
   hold.position_rad = last_state_.position_rad;
   hold.gripper = last_gripper_;
+  hold.stop_on_contact = last_guarded_;
   return StepLocked(hold);
 }
 

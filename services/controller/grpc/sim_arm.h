@@ -49,6 +49,7 @@ class SimArm final : public Arm {
   ArmState last_state_;
   bool have_state_ = false;
   GripperCommand last_gripper_;
+  bool last_guarded_ = false;
 };
 
 }  // namespace clasp::controller

@@ -48,26 +48,46 @@ absl::StatusOr<Scene> FromFrame(const Frame& frame) {
 
 MotionPhase ToMotionPhase(v1::Phase phase) {
   switch (phase) {
-    case v1::PHASE_DESCEND: return MotionPhase::kDescend;
-    case v1::PHASE_CLOSE: return MotionPhase::kClose;
-    case v1::PHASE_LIFT: return MotionPhase::kLift;
-    case v1::PHASE_TRANSPORT: return MotionPhase::kTransport;
-    case v1::PHASE_PLACE_DESCEND: return MotionPhase::kPlace;
-    case v1::PHASE_RELEASE: return MotionPhase::kRelease;
-    case v1::PHASE_RETREAT: return MotionPhase::kRetreat;
-    case v1::PHASE_SLEEP: return MotionPhase::kSleep;
-    default: return MotionPhase::kApproach;
+    case v1::PHASE_DESCEND:
+      return MotionPhase::kDescend;
+    case v1::PHASE_CLOSE:
+      return MotionPhase::kClose;
+    case v1::PHASE_LIFT:
+      return MotionPhase::kLift;
+    case v1::PHASE_TRANSPORT:
+      return MotionPhase::kTransport;
+    case v1::PHASE_PLACE_DESCEND:
+      return MotionPhase::kPlace;
+    case v1::PHASE_RELEASE:
+      return MotionPhase::kRelease;
+    case v1::PHASE_RETREAT:
+      return MotionPhase::kRetreat;
+    case v1::PHASE_SLEEP:
+      return MotionPhase::kSleep;
+    default:
+      return MotionPhase::kApproach;
   }
 }
 
 }  // namespace
 
-SimCamera::SimCamera(std::shared_ptr<grpc::Channel> simulator, std::string session_id,
-                     int width_px, int height_px)
+SimCamera::SimCamera(std::shared_ptr<grpc::Channel> simulator, std::string session_id, int width_px,
+                     int height_px, std::vector<Zone> zones)
     : stub_(v1::SimulatorService::NewStub(simulator)),
       session_id_(std::move(session_id)),
       width_px_(width_px),
-      height_px_(height_px) {}
+      height_px_(height_px),
+      zones_(std::move(zones)) {}
+
+void SimCamera::SetZones(std::vector<Zone> zones) {
+  std::lock_guard<std::mutex> lock(mu_);
+  zones_ = std::move(zones);
+}
+
+std::vector<Zone> SimCamera::zones() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return zones_;
+}
 
 absl::StatusOr<Frame> SimCamera::Capture(absl::Time deadline, const CancelToken& cancel) {
   v1::RenderRequest req;
@@ -78,24 +98,14 @@ absl::StatusOr<Frame> SimCamera::Capture(absl::Time deadline, const CancelToken&
   RETURN_IF_ERROR(CallWithCancel(deadline, cancel, "capture", [&](grpc::ClientContext& ctx) {
     return stub_->Render(&ctx, req, &resp);
   }));
-  // The zones are part of the setup, known to the simulator.
-  v1::GetGroundTruthRequest gt_req;
-  gt_req.set_session_id(session_id_);
-  v1::GetGroundTruthResponse gt;
-  RETURN_IF_ERROR(CallWithCancel(deadline, cancel, "capture", [&](grpc::ClientContext& ctx) {
-    return stub_->GetGroundTruth(&ctx, gt_req, &gt);
-  }));
   ASSIGN_OR_RETURN(Scene scene, FromProtoFrame(resp.frame(), "capture.frame"));
   Frame frame;
   frame.rgb = std::move(scene.rgb);
   frame.depth = std::move(scene.depth);
   frame.camera = scene.camera;
-  for (int i = 0; i < gt.zones_size(); ++i) {
-    ASSIGN_OR_RETURN(Zone z, FromProtoZone(gt.zones(i), "capture.zones"));
-    frame.zones.push_back(std::move(z));
-  }
   frame.stamp = absl::Now();
   std::lock_guard<std::mutex> lock(mu_);
+  frame.zones = zones_;
   frame.image_id = absl::StrCat(session_id_, "/frame-", ++captures_);
   return frame;
 }
@@ -138,8 +148,7 @@ GrpcReasoner::GrpcReasoner(std::shared_ptr<grpc::Channel> channel)
 absl::StatusOr<GraspDecision> GrpcReasoner::Reason(const Scene& scene, int target_id,
                                                    const std::string& instruction,
                                                    const FeedbackMemory& memory,
-                                                   absl::Time deadline,
-                                                   const CancelToken& cancel) {
+                                                   absl::Time deadline, const CancelToken& cancel) {
   v1::ReasonRequest req;
   ASSIGN_OR_RETURN(*req.mutable_scene(), ToProtoScene(scene));
   req.set_target_id(target_id);
@@ -213,14 +222,16 @@ absl::StatusOr<ExecutionResult> GrpcController::ExecuteGrasp(
   ExecutionResult result;
   bool grasped = false;
   bool completed = false;
+  // The controller's guard stopped the arm on what it felt (the call then ends ABORTED).
+  std::optional<std::string> guard_stop;
   absl::Time phase_start = absl::Now();
   const absl::Status status =
       CallWithCancel(deadline, cancel, "execute", [&](grpc::ClientContext& ctx) {
         auto reader = stub_->ExecuteGrasp(&ctx, req);
         v1::ExecuteGraspEvent event;
         while (reader->Read(&event)) {
-          const absl::Time t = absl::FromUnixNanos(
-              event.time().seconds() * 1'000'000'000LL + event.time().nanos());
+          const absl::Time t =
+              absl::FromUnixNanos(event.time().seconds() * 1'000'000'000LL + event.time().nanos());
           if (event.status() == v1::PHASE_STATUS_STARTED) {
             phase_start = t;
             if (event.phase() == v1::PHASE_TRANSPORT && callbacks.on_transport_started) {
@@ -240,6 +251,7 @@ absl::StatusOr<ExecutionResult> GrpcController::ExecuteGrasp(
           if (event.phase() == v1::PHASE_SLEEP || event.phase() == v1::PHASE_RETREAT) {
             completed = report.ok;
           }
+          if (event.has_stop()) guard_stop = event.message();
           if (!report.ok && result.message.empty()) {
             result.message = absl::StrCat(v1::Phase_Name(event.phase()), ": ", event.message());
           }
@@ -248,6 +260,14 @@ absl::StatusOr<ExecutionResult> GrpcController::ExecuteGrasp(
         }
         return reader->Finish();
       });
+  if (guard_stop && absl::IsAborted(status)) {
+    // A motion stopped on an unexpected contact or a stalled joint was pre-empted, not
+    // broken: the loop moves on to its next attempt (the arm holds where it stopped, and the
+    // next motion is planned from there). The message names the contact.
+    result.success = false;
+    result.message = *guard_stop;
+    return result;
+  }
   RETURN_IF_ERROR(status);
   // success = the motion was carried out; whether the object is held is the judger's call.
   result.success = completed;
@@ -259,9 +279,8 @@ absl::Status GrpcController::Sleep(absl::Time deadline, const CancelToken& cance
   v1::SleepRequest req;
   req.set_sim_session_id(session_id_);
   v1::SleepResponse resp;
-  return CallWithCancel(deadline, cancel, "sleep", [&](grpc::ClientContext& ctx) {
-    return stub_->Sleep(&ctx, req, &resp);
-  });
+  return CallWithCancel(deadline, cancel, "sleep",
+                        [&](grpc::ClientContext& ctx) { return stub_->Sleep(&ctx, req, &resp); });
 }
 
 absl::Status GrpcController::Stop() {
@@ -272,24 +291,40 @@ absl::Status GrpcController::Stop() {
                         [&](grpc::ClientContext& ctx) { return stub_->Stop(&ctx, req, &resp); });
 }
 
-SimScenePreparer::SimScenePreparer(std::shared_ptr<grpc::Channel> simulator,
-                                   std::string session_id)
+SimScenePreparer::SimScenePreparer(std::shared_ptr<grpc::Channel> simulator, std::string session_id)
     : stub_(v1::SimulatorService::NewStub(simulator)), session_id_(std::move(session_id)) {}
 
-absl::Status SimScenePreparer::Prepare(const v1::RobotSpec& robot, absl::Time deadline) {
-  if (robot.scene_case() == v1::RobotSpec::SCENE_NOT_SET) return absl::OkStatus();
+namespace {
+
+absl::StatusOr<std::vector<Zone>> ZonesOf(const v1::ResetResponse& resp, const char* what) {
+  std::vector<Zone> zones;
+  zones.reserve(resp.zones_size());
+  for (int i = 0; i < resp.zones_size(); ++i) {
+    ASSIGN_OR_RETURN(Zone z, FromProtoZone(resp.zones(i), absl::StrCat(what, ".zones[", i, "]")));
+    zones.push_back(std::move(z));
+  }
+  return zones;
+}
+
+}  // namespace
+
+absl::StatusOr<std::optional<std::vector<Zone>>> SimScenePreparer::Prepare(
+    const v1::RobotSpec& robot, absl::Time deadline) {
+  if (robot.scene_case() == v1::RobotSpec::SCENE_NOT_SET) return std::nullopt;
   v1::ResetRequest req;
   req.set_session_id(session_id_);
   req.set_episode_type(v1::EPISODE_TYPE_TASK);
   if (robot.has_sim_random()) *req.mutable_random() = robot.sim_random();
   if (robot.has_sim_spec()) *req.mutable_spec() = robot.sim_spec();
   v1::ResetResponse resp;
-  return CallWithCancel(deadline, CancelToken(), "reset scene", [&](grpc::ClientContext& ctx) {
-    return stub_->Reset(&ctx, req, &resp);
-  });
+  RETURN_IF_ERROR(
+      CallWithCancel(deadline, CancelToken(), "reset scene",
+                     [&](grpc::ClientContext& ctx) { return stub_->Reset(&ctx, req, &resp); }));
+  ASSIGN_OR_RETURN(std::vector<Zone> zones, ZonesOf(resp, "reset scene"));
+  return zones;
 }
 
-absl::StatusOr<std::string> SimScenePreparer::CreateSession(
+absl::StatusOr<SimSession> SimScenePreparer::CreateSession(
     const std::shared_ptr<grpc::Channel>& simulator, int camera_px) {
   auto stub = v1::SimulatorService::NewStub(simulator);
   v1::ResetRequest req;
@@ -299,24 +334,40 @@ absl::StatusOr<std::string> SimScenePreparer::CreateSession(
   req.mutable_camera()->set_width_px(camera_px);
   req.mutable_camera()->set_height_px(camera_px);
   v1::ResetResponse resp;
-  RETURN_IF_ERROR(CallWithCancel(absl::Now() + absl::Seconds(60), CancelToken(),
-                                 "create simulator session", [&](grpc::ClientContext& ctx) {
-                                   return stub->Reset(&ctx, req, &resp);
-                                 }));
-  return resp.session_id();
+  RETURN_IF_ERROR(
+      CallWithCancel(absl::Now() + absl::Seconds(60), CancelToken(), "create simulator session",
+                     [&](grpc::ClientContext& ctx) { return stub->Reset(&ctx, req, &resp); }));
+  SimSession session;
+  session.id = resp.session_id();
+  ASSIGN_OR_RETURN(session.zones, ZonesOf(resp, "create simulator session"));
+  return session;
 }
 
-RobotStages SimRobotStages(const std::string& name, const std::string& session_id,
+RobotStages SimRobotStages(const std::string& name, const SimSession& session,
                            const ServiceChannels& channels, int camera_px) {
   RobotStages stages;
   stages.robot_name = name;
-  stages.camera = std::make_shared<SimCamera>(channels.simulator, session_id, camera_px, camera_px);
+  auto camera = std::make_shared<SimCamera>(channels.simulator, session.id, camera_px, camera_px,
+                                            session.zones);
+  stages.camera = camera;
   stages.perception = std::make_shared<GrpcPerception>(channels.perception);
   stages.reasoner = std::make_shared<GrpcReasoner>(channels.reasoner);
   stages.judger = std::make_shared<GrpcJudger>(channels.judger);
-  stages.controller = std::make_shared<GrpcController>(channels.controller, session_id);
+  stages.controller = std::make_shared<GrpcController>(channels.controller, session.id);
   // The overhead camera sees the zones unoccluded only with the arm back at sleep.
   stages.view_clear_after = MotionPhase::kSleep;
+  // A task's scene: reset the session, then capture with the zones that Reset answered.
+  auto preparer = std::make_shared<SimScenePreparer>(channels.simulator, session.id);
+  stages.prepare = [preparer, camera](const std::string& setup_bytes,
+                                      absl::Time deadline) -> absl::Status {
+    v1::RobotSpec spec;
+    if (!spec.ParseFromString(setup_bytes)) {
+      return absl::InvalidArgumentError("robot: unreadable scene setup");
+    }
+    ASSIGN_OR_RETURN(std::optional<std::vector<Zone>> zones, preparer->Prepare(spec, deadline));
+    if (zones) camera->SetZones(std::move(*zones));
+    return absl::OkStatus();
+  };
   return stages;
 }
 
@@ -324,9 +375,9 @@ RobotStages SimRobotStages(const std::string& name, const std::string& session_i
 
 namespace clasp::coordinator {
 
-absl::StatusOr<std::unique_ptr<TaskManager>> BuildSimTaskManager(
-    const ServiceChannels& channels, const CoordinatorSetup& setup,
-    const std::atomic<bool>* stop) {
+absl::StatusOr<std::unique_ptr<TaskManager>> BuildSimTaskManager(const ServiceChannels& channels,
+                                                                 const CoordinatorSetup& setup,
+                                                                 const std::atomic<bool>* stop) {
   if (setup.sim_robots < 1) {
     return absl::InvalidArgumentError(
         absl::StrCat("sim_robots must be >= 1, got ", setup.sim_robots));
@@ -334,7 +385,7 @@ absl::StatusOr<std::unique_ptr<TaskManager>> BuildSimTaskManager(
   std::vector<RobotStages> robots;
   const absl::Time give_up = absl::Now() + setup.startup_timeout;
   for (int i = 0; i < setup.sim_robots; ++i) {
-    absl::StatusOr<std::string> session;
+    absl::StatusOr<SimSession> session;
     // The simulator may still be starting (compose, Kubernetes): retry UNAVAILABLE.
     while (true) {
       session = SimScenePreparer::CreateSession(channels.simulator, setup.camera_px);
@@ -346,14 +397,6 @@ absl::StatusOr<std::unique_ptr<TaskManager>> BuildSimTaskManager(
     RobotStages stages =
         SimRobotStages(absl::StrCat("sim-", i), *session, channels, setup.camera_px);
     if (setup.modelled_latency) AddModelledLatency(stages, *setup.modelled_latency);
-    auto preparer = std::make_shared<SimScenePreparer>(channels.simulator, *session);
-    stages.prepare = [preparer](const std::string& setup_bytes, absl::Time deadline) {
-      v1::RobotSpec spec;
-      if (!spec.ParseFromString(setup_bytes)) {
-        return absl::InvalidArgumentError("robot: unreadable scene setup");
-      }
-      return preparer->Prepare(spec, deadline);
-    };
     robots.push_back(std::move(stages));
   }
   return TaskManager::Create(setup.manager, std::move(robots));

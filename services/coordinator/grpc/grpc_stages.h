@@ -17,9 +17,9 @@
 #include "clasp/v1/reasoner.grpc.pb.h"
 #include "clasp/v1/simulator.grpc.pb.h"
 #include "grpcpp/channel.h"
+#include "services/coordinator/modelled_latency.h"
 #include "services/coordinator/stages.h"
 #include "services/coordinator/task_manager.h"
-#include "services/coordinator/modelled_latency.h"
 
 namespace clasp::coordinator {
 
@@ -32,20 +32,27 @@ struct ServiceChannels {
   std::shared_ptr<grpc::Channel> judger;
 };
 
-// Captures RGB-D frames of a simulator session from its calibrated camera.
+// Captures RGB-D frames of a simulator session from its calibrated camera. The category
+// zones are the robot's configuration, not something to observe: they come from the
+// session's Reset answers (SetZones) and go into every Frame; a capture is one Render call.
 class SimCamera final : public Camera {
  public:
   SimCamera(std::shared_ptr<grpc::Channel> simulator, std::string session_id, int width_px,
-            int height_px);
+            int height_px, std::vector<Zone> zones = {});
   absl::StatusOr<Frame> Capture(absl::Time deadline, const CancelToken& cancel) override;
+
+  // Replaces the zones later captures carry (after a Reset). Safe from any thread.
+  void SetZones(std::vector<Zone> zones);
+  std::vector<Zone> zones() const;
 
  private:
   std::unique_ptr<v1::SimulatorService::Stub> stub_;
   const std::string session_id_;
   const int width_px_;
   const int height_px_;
-  std::mutex mu_;
-  int captures_ = 0;
+  mutable std::mutex mu_;
+  std::vector<Zone> zones_;  // guarded by mu_
+  int captures_ = 0;         // guarded by mu_
 };
 
 class GrpcPerception final : public Perception {
@@ -63,9 +70,8 @@ class GrpcReasoner final : public Reasoner {
  public:
   explicit GrpcReasoner(std::shared_ptr<grpc::Channel> channel);
   absl::StatusOr<GraspDecision> Reason(const Scene& scene, int target_id,
-                                       const std::string& instruction,
-                                       const FeedbackMemory& memory, absl::Time deadline,
-                                       const CancelToken& cancel) override;
+                                       const std::string& instruction, const FeedbackMemory& memory,
+                                       absl::Time deadline, const CancelToken& cancel) override;
 
  private:
   std::unique_ptr<v1::ReasonerService::Stub> stub_;
@@ -102,23 +108,33 @@ class GrpcController final : public Controller {
   const std::string session_id_;
 };
 
+// A simulator session as the coordinator configures its robot from it.
+struct SimSession {
+  std::string id;
+  std::vector<Zone> zones;  // the category zones of its table, from the Reset that made it
+};
+
 // Resets a simulated robot's world to the scene of a task (RobotSpec.sim_random/sim_spec).
 class SimScenePreparer {
  public:
   SimScenePreparer(std::shared_ptr<grpc::Channel> simulator, std::string session_id);
-  // Resets the session's world; INVALID_ARGUMENT from the simulator for a bad scene.
-  absl::Status Prepare(const v1::RobotSpec& robot, absl::Time deadline);
-  // Creates a new simulator session with an empty-table scene; returns its id.
-  static absl::StatusOr<std::string> CreateSession(const std::shared_ptr<grpc::Channel>& simulator,
-                                                   int camera_px);
+  // Resets the session's world and returns its zones from the Reset answer (nullopt when the
+  // spec carries no scene and nothing was reset); INVALID_ARGUMENT from the simulator for a
+  // bad scene (the zones named "reset scene.zones[i]" if the answer's are malformed).
+  absl::StatusOr<std::optional<std::vector<Zone>>> Prepare(const v1::RobotSpec& robot,
+                                                           absl::Time deadline);
+  // Creates a new simulator session with a one-object scene; returns its id and zones.
+  static absl::StatusOr<SimSession> CreateSession(const std::shared_ptr<grpc::Channel>& simulator,
+                                                  int camera_px);
 
  private:
   std::unique_ptr<v1::SimulatorService::Stub> stub_;
   const std::string session_id_;
 };
 
-// The stages of one simulated robot (its own simulator session).
-RobotStages SimRobotStages(const std::string& name, const std::string& session_id,
+// The stages of one simulated robot (its own simulator session): its camera carries the
+// session's zones, and its `prepare` resets the session and hands the camera the new zones.
+RobotStages SimRobotStages(const std::string& name, const SimSession& session,
                            const ServiceChannels& channels, int camera_px);
 
 }  // namespace clasp::coordinator
@@ -127,8 +143,8 @@ namespace clasp::coordinator {
 
 // What the coordinator binary (and clasp-stack) are configured with.
 struct CoordinatorSetup {
-  int sim_robots = 1;    // robots "sim-0" .. "sim-{n-1}", each its own simulator session
-  int camera_px = 512;   // square observation size the robots capture at
+  int sim_robots = 1;   // robots "sim-0" .. "sim-{n-1}", each its own simulator session
+  int camera_px = 512;  // square observation size the robots capture at
   absl::Duration startup_timeout = absl::Seconds(60);  // waiting for the simulator
   TaskManagerOptions manager;
   // Benchmarks only: every robot's reasoner and judger wait this long first (a VLM's latency).

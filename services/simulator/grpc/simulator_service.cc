@@ -14,9 +14,27 @@ namespace {
 
 constexpr double kMaxTiltRad = 10.0 * M_PI / 180.0;
 
-void ToProtoJointState(const JointState& j, v1::JointState* out) {
+void ToProtoJointState(const JointState& j, const std::vector<ObjectState>& objects,
+                       v1::JointState* out) {
   ToProtoJoints(j.position_rad, out->mutable_position_rad());
   ToProtoJoints(j.velocity_rad_s, out->mutable_velocity_rad_s());
+  ToProtoJoints(j.effort_n_m, out->mutable_effort_n_m());
+  for (const bool stalled : j.stalled) out->add_stalled(stalled);
+  for (const ArmContact& c : j.contacts) {
+    v1::ArmContact* pc = out->add_contacts();
+    pc->set_link(std::string(ArmLinkName(c.link)));
+    pc->set_other_object_id(c.other_object_id);
+    if (c.other_object_id > 0 && c.other_object_id <= static_cast<int>(objects.size())) {
+      pc->set_other(objects[c.other_object_id - 1].class_name);
+    } else {
+      pc->set_other(c.other_is_floor ? "floor" : "table");
+    }
+    pc->set_max_normal_force_n(c.max_normal_force_n);
+    pc->mutable_position_base_m()->set_x(c.p_BContact.x());
+    pc->mutable_position_base_m()->set_y(c.p_BContact.y());
+    pc->mutable_position_base_m()->set_z(c.p_BContact.z());
+  }
+  out->set_contact_stop(j.contact_stop);
   out->set_finger_position_m(j.finger_position_m);
   out->set_finger_velocity_m_s(j.finger_velocity_m_s);
   out->set_torque_enabled(true);
@@ -30,6 +48,7 @@ void ToProtoObjectState(const ObjectState& o, v1::ObjectState* out) {
   out->set_held(o.held);
   out->set_dropped(o.dropped);
   out->set_off_table(o.off_table);
+  out->set_released(o.released);
 }
 
 absl::StatusOr<ControlCommand> FromProtoCommand(const v1::JointCommand& command) {
@@ -39,8 +58,12 @@ absl::StatusOr<ControlCommand> FromProtoCommand(const v1::JointCommand& command)
   switch (command.gripper()) {
     case v1::GRIPPER_MODE_OPEN: out.gripper.mode = GripperCommand::Mode::kOpen; break;
     case v1::GRIPPER_MODE_CLOSE: out.gripper.mode = GripperCommand::Mode::kClose; break;
-    default: out.gripper.mode = GripperCommand::Mode::kHold; break;
+    case v1::GRIPPER_MODE_UNSPECIFIED: out.gripper.mode = GripperCommand::Mode::kHold; break;
+    default:
+      return absl::InvalidArgumentError(
+          absl::StrCat("command.gripper: unknown gripper mode ", command.gripper()));
   }
+  out.stop_on_contact = command.stop_on_contact();
   const double effort = command.gripper_effort_fraction();
   if (!std::isfinite(effort) || effort < 0.0 || effort > 1.0) {
     return absl::InvalidArgumentError(absl::StrCat(
@@ -66,7 +89,11 @@ absl::StatusOr<ResetRequest> FromProtoReset(const v1::ResetRequest& request) {
   switch (request.episode_type()) {
     case v1::EPISODE_TYPE_PUT_ON: out.episode = EpisodeKind::kPutOn; break;
     case v1::EPISODE_TYPE_TASK: out.episode = EpisodeKind::kTask; break;
-    default: out.episode = EpisodeKind::kGrasp; break;
+    case v1::EPISODE_TYPE_UNSPECIFIED:
+    case v1::EPISODE_TYPE_GRASP: out.episode = EpisodeKind::kGrasp; break;
+    default:
+      return absl::InvalidArgumentError(
+          absl::StrCat("episode_type: unknown episode type ", request.episode_type()));
   }
   return out;
 }
@@ -144,7 +171,7 @@ grpc::Status SimulatorServiceImpl::Reset(grpc::ServerContext* /*context*/,
     response->set_target_id(gt.target_object_id);
     return absl::OkStatus();
   };
-  return ToGrpcStatus(run());
+  return GuardedStatus("Reset", run);
 }
 
 absl::Status SimulatorServiceImpl::StepOne(const v1::StepRequest& request,
@@ -155,7 +182,13 @@ absl::Status SimulatorServiceImpl::StepOne(const v1::StepRequest& request,
   }
   ASSIGN_OR_RETURN(SessionManager::Lease lease, sessions_.Acquire(request.session_id()));
   ASSIGN_OR_RETURN(const StepResult step, lease.world().StepControl(command));
-  ToProtoJointState(step.joints, response->mutable_joint_state());
+  // Contacts name the touched object by its label.
+  std::vector<ObjectState> objects;
+  if (!step.joints.contacts.empty()) {
+    ASSIGN_OR_RETURN(const GroundTruth gt, lease.world().GetGroundTruth());
+    objects = gt.objects;
+  }
+  ToProtoJointState(step.joints, objects, response->mutable_joint_state());
   response->set_step_index(step.control_step);
   response->set_steps_remaining(step.steps_remaining);
   response->set_sim_time_s(step.joints.sim_time_s);
@@ -170,7 +203,7 @@ absl::Status SimulatorServiceImpl::StepOne(const v1::StepRequest& request,
 grpc::Status SimulatorServiceImpl::Step(grpc::ServerContext* /*context*/,
                                         const v1::StepRequest* request,
                                         v1::StepResponse* response) {
-  return ToGrpcStatus(StepOne(*request, response));
+  return GuardedStatus("Step", [&] { return StepOne(*request, response); });
 }
 
 grpc::Status SimulatorServiceImpl::StreamSteps(
@@ -181,7 +214,9 @@ grpc::Status SimulatorServiceImpl::StreamSteps(
     if (context->IsCancelled()) return grpc::Status(grpc::StatusCode::CANCELLED, "cancelled");
     v1::StepResponse response;
     // A rejected step ends the stream with its error; the world is unchanged by it.
-    if (absl::Status s = StepOne(request, &response); !s.ok()) return ToGrpcStatus(s);
+    const grpc::Status s =
+        GuardedStatus("StreamSteps", [&] { return StepOne(request, &response); });
+    if (!s.ok()) return s;
     if (!stream->Write(response)) break;
   }
   return grpc::Status::OK;
@@ -190,6 +225,9 @@ grpc::Status SimulatorServiceImpl::StreamSteps(
 absl::StatusOr<v1::Frame> SimulatorServiceImpl::RenderFrame(SessionManager::Lease& lease,
                                                             int width_px, int height_px,
                                                             bool instance_ids) {
+  if (!lease.world().diverged().empty()) {
+    return absl::FailedPreconditionError(lease.world().diverged());
+  }
   ASSIGN_OR_RETURN(const CameraConfig config, CameraOf(lease.id()));
   const int w = width_px > 0 ? width_px : config.width_px;
   const int h = height_px > 0 ? height_px : (width_px > 0 ? width_px : config.height_px);
@@ -219,7 +257,7 @@ grpc::Status SimulatorServiceImpl::Render(grpc::ServerContext* /*context*/,
                                  request->include_instance_ids()));
     return absl::OkStatus();
   };
-  return ToGrpcStatus(run());
+  return GuardedStatus("Render", run);
 }
 
 grpc::Status SimulatorServiceImpl::StreamFrames(grpc::ServerContext* context,
@@ -236,12 +274,13 @@ grpc::Status SimulatorServiceImpl::StreamFrames(grpc::ServerContext* context,
     if (context->IsCancelled()) break;
     v1::RenderResponse response;
     {
-      absl::StatusOr<SessionManager::Lease> lease = sessions_.Acquire(request->session_id());
-      if (!lease.ok()) return ToGrpcStatus(lease.status());
-      absl::StatusOr<v1::Frame> frame =
-          RenderFrame(*lease, request->width_px(), request->height_px(), false);
-      if (!frame.ok()) return ToGrpcStatus(frame.status());
-      *response.mutable_frame() = std::move(frame).value();
+      const grpc::Status s = GuardedStatus("StreamFrames", [&]() -> absl::Status {
+        ASSIGN_OR_RETURN(SessionManager::Lease lease, sessions_.Acquire(request->session_id()));
+        ASSIGN_OR_RETURN(*response.mutable_frame(),
+                         RenderFrame(lease, request->width_px(), request->height_px(), false));
+        return absl::OkStatus();
+      });
+      if (!s.ok()) return s;
     }
     if (!writer->Write(response)) break;
     next += period;
@@ -257,7 +296,7 @@ grpc::Status SimulatorServiceImpl::GetGroundTruth(grpc::ServerContext* /*context
     ASSIGN_OR_RETURN(SessionManager::Lease lease, sessions_.Acquire(request->session_id()));
     ASSIGN_OR_RETURN(const GroundTruth gt, lease.world().GetGroundTruth());
     for (const ObjectState& o : gt.objects) ToProtoObjectState(o, response->add_objects());
-    ToProtoJointState(gt.joints, response->mutable_joint_state());
+    ToProtoJointState(gt.joints, gt.objects, response->mutable_joint_state());
     response->set_held_object_id(gt.held_object_id);
     response->set_sim_time_s(gt.joints.sim_time_s);
     response->set_step_index(gt.control_step);
@@ -265,7 +304,7 @@ grpc::Status SimulatorServiceImpl::GetGroundTruth(grpc::ServerContext* /*context
     response->set_target_id(gt.target_object_id);
     return absl::OkStatus();
   };
-  return ToGrpcStatus(run());
+  return GuardedStatus("GetGroundTruth", run);
 }
 
 grpc::Status SimulatorServiceImpl::ScorePlacement(grpc::ServerContext* /*context*/,
@@ -290,7 +329,7 @@ grpc::Status SimulatorServiceImpl::ScorePlacement(grpc::ServerContext* /*context
     response->set_removed(score.removed);
     return absl::OkStatus();
   };
-  return ToGrpcStatus(run());
+  return GuardedStatus("ScorePlacement", run);
 }
 
 grpc::Status SimulatorServiceImpl::CloseSession(grpc::ServerContext* /*context*/,
