@@ -24,13 +24,13 @@ struct ThreadCpuClock {
   }
 };
 
-int Run() {
+int Run(WorldOptions options, const char* label) {
   using Clock = ThreadCpuClock;
   double held_wall_s = 0.0, all_wall_s = 0.0;
   long held_steps = 0, all_steps = 0, held_ok = 0;
   constexpr int kEpisodes = 6;
   for (int episode = 0; episode < kEpisodes; ++episode) {
-    World world;
+    World world(options);
     ResetRequest req;
     req.seed = 100 + episode;
     req.class_names = {"cuboid", "banana", "hammer", "duck", "lego", "pliers", "ball", "pear"};
@@ -65,9 +65,9 @@ int Run() {
                 world.GetGroundTruth()->held_object_id == 1 ? "yes" : "no");
   }
   std::printf(
-      "(thread CPU time)\n8 objects, arm moving, object held: %.0f physics steps/s, real-time "
-      "factor %.1fx\n",
-      held_steps / held_wall_s, held_steps * kPhysicsDt_s / held_wall_s);
+      "%s (thread CPU time)\n8 objects, arm moving, object held: %.0f physics steps/s, "
+      "real-time factor %.1fx\n",
+      label, held_steps / held_wall_s, held_steps * kPhysicsDt_s / held_wall_s);
   std::printf(
       "whole episodes (approach, grasp, lift, carry): %.0f physics steps/s, "
       "real-time factor %.1fx (%ld picks held after transport of %d)\n",
@@ -78,4 +78,11 @@ int Run() {
 }  // namespace
 }  // namespace clasp::sim
 
-int main() { return clasp::sim::Run(); }
+// Before and after issue 12 in one run: the kinematic arm with unlimited torque, then the
+// servo-limited arm (contact loads, stalls) that the simulator now uses.
+int main() {
+  using clasp::sim::ArmModel;
+  if (int rc = clasp::sim::Run({ArmModel::kUnlimited}, "before: unlimited kinematic arm"); rc != 0)
+    return rc;
+  return clasp::sim::Run({ArmModel::kServoLimited}, "after: servo-limited arm");
+}

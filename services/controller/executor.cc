@@ -111,7 +111,11 @@ std::optional<MotionStop> CheckMotionGuard(const ArmState& state, const ArmState
                                      })
                          : nullptr;
   int stalled_joint = -1;
-  for (int j = 0; j < robot::kNumArmJoints; ++j) {
+  // Lifting, retreating and going to sleep move away from what loads the arm (pads that
+  // pressed on an object or the table): a servo yielding to that load is not a collision.
+  const bool leaving =
+      phase == PhaseKind::kLift || phase == PhaseKind::kRetreat || phase == PhaseKind::kSleep;
+  for (int j = 0; j < robot::kNumArmJoints && !leaving; ++j) {
     if (state.stalled[j] && (stalled_joint < 0 || std::abs(state.effort_n_m[j]) >
                                                       std::abs(state.effort_n_m[stalled_joint]))) {
       stalled_joint = j;
@@ -325,7 +329,11 @@ absl::StatusOr<ExecutionResult> Executor::Run(const MotionPlan& plan, const Phas
     }
     const ArmState previous = state;
     ASSIGN_OR_RETURN(state, ReadState());
-    if (options_.guard_motion) {
+    // Gripper phases hold the arm still: the pads squeezing (even a flat object pinned on
+    // the table) load it, and there is no motion to stop.
+    const bool arm_moving = running != PhaseKind::kOpen && running != PhaseKind::kClose &&
+                            running != PhaseKind::kRelease;
+    if (options_.guard_motion && arm_moving) {
       stop = CheckMotionGuard(state, previous, running, held_ids, options_.pad_contact_min_force_n);
       if (stop) return Interrupt::kGuard;
     }

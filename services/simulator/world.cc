@@ -921,10 +921,11 @@ void Sim::PhysicsStep() {
   q_ = q_next;
   v_ = v_next;
 
-  // The guard of a stop_on_contact command: a new contact of a link other than the pads, or
-  // a stalled joint, stops every joint where it is for the rest of the control step.
+  // The guard of a stop_on_contact command: a new contact of a link other than the pads
+  // stops every joint where it is for the rest of the control step. (A stall is reported,
+  // not a trip: a servo yielding to a load it is moving away from is no collision.)
   if (guarded_ && !contact_stop_) {
-    bool trip = std::any_of(stalled_.begin(), stalled_.end(), [](bool b) { return b; });
+    bool trip = false;
     for (int link = 0; link <= static_cast<int>(ArmLink::kWristRotate) && !trip; ++link) {
       trip = (touching_now_[link] & ~touching_at_start_[link]).any();
     }

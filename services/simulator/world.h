@@ -83,8 +83,8 @@ struct ControlCommand {
   robot::JointVector position_goal_rad = robot::JointVector::Zero();
   GripperCommand gripper;
   // Guarded motion: from the first physics step in which an arm link other than the finger
-  // pads touches something it was not touching when the control step began, or a joint
-  // stalls, every joint holds where it is for the rest of the step (JointState.contact_stop).
+  // pads touches something it was not touching when the control step began, every joint
+  // holds where it is for the rest of the step (JointState.contact_stop).
   bool stop_on_contact = false;
 };
 

@@ -201,6 +201,7 @@ absl::StatusOr<ExecutionOutcome> SimTrialBench::Execute(const std::string& sessi
   v1::ExecuteGraspEvent e;
   while (reader->Read(&e)) {
     if (e.status() == v1::PHASE_STATUS_STARTED) continue;
+    if (e.has_stop() && e.stop().reason() != v1::STOP_REASON_UNSPECIFIED) out.guard_stopped = true;
     if (e.status() == v1::PHASE_STATUS_FAILED && out.message.empty()) {
       out.message = absl::StrCat(v1::Phase_Name(e.phase()), ": ", e.message());
     }
@@ -217,6 +218,17 @@ absl::StatusOr<ExecutionOutcome> SimTrialBench::Execute(const std::string& sessi
   const grpc::Status status = reader->Finish();
   out.motion_ok = status.ok();
   if (!status.ok() && out.message.empty()) out.message = status.error_message();
+  if (out.guard_stopped) {
+    // The arm stopped where it touched: back to sleep, as the coordinator's loop does.
+    grpc::ClientContext sleep_ctx;
+    sleep_ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(30));
+    v1::SleepRequest sleep;
+    sleep.set_sim_session_id(session);
+    v1::SleepResponse slept;
+    const grpc::Status s = controller->stub->Sleep(&sleep_ctx, sleep, &slept);
+    out.motion_ok = s.ok();
+    if (!s.ok()) out.message = absl::StrCat(out.message, "; sleep after the stop: ", s.error_message());
+  }
   ASSIGN_OR_RETURN(out.at_end, Truth(session, decision.target_id));
   return out;
 }

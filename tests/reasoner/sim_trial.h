@@ -42,6 +42,9 @@ struct ObjectTruth {
 
 struct ExecutionOutcome {
   bool motion_ok = false;        // the ExecuteGrasp stream ended OK
+  // The controller's motion guard stopped the arm (unexpected contact or a torque limit):
+  // a real, failed attempt; the arm was then sent to sleep (motion_ok if that worked).
+  bool guard_stopped = false;
   std::string message;           // first failed phase or the stream's error
   bool object_grasped = false;   // controller's CLOSE report (fingers stalled on something)
   double final_opening_m = 0.0;  // jaw opening at the end of CLOSE (what the judger gets)

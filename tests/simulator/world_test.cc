@@ -393,8 +393,10 @@ TEST(BadInputTest, StepRejectsBadGoalsAndEnforcesTheBudget) {
   EXPECT_EQ(world.GetGroundTruth().value().step_budget, 120);
 }
 
+// The unlimited arm (the model before the servo-limited one) passes into the table and says
+// so; the servo-limited arm stalls on its pads first (robustness_test.cc).
 TEST(ArmContactTest, ArmDrivenIntoTheTableIsReported) {
-  World world;
+  World world({ArmModel::kUnlimited});
   ResetRequest req;
   req.objects = {{"ball", 0.30, 0.15, 0.0}};
   ASSERT_THAT(world.Reset(req), IsOk());

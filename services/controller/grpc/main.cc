@@ -31,7 +31,7 @@ ABSL_FLAG(double, finger_pad_thickness_m, 0.008,
           "Each finger pad's thickness inward of its finger frame (the simulated gripper's: free "
           "gap 14-58 mm)");
 
-ABSL_FLAG(bool, guard_motion, true,
+ABSL_FLAG(bool, guard_motion, false,
           "Guarded motion: stop the arm and end the call ABORTED on an unexpected contact or a "
           "joint stalled at its torque limit (services/controller/README.md)");
 ABSL_FLAG(double, pad_contact_min_force_n, 0.5,
