@@ -69,8 +69,8 @@ struct ArmGoal {
   robot::JointVector position_rad = robot::JointVector::Zero();
   GripperCommand gripper;
   // A guarded goal: the backend holds the servos from the first instant an arm link other
-  // than the finger pads touches something it was not touching when the cycle began, or a
-  // joint stalls, and reports ArmState::contact_stop. Backends without contact sensing (the
+  // than the finger pads touches something it was not touching when the cycle began, and
+  // reports ArmState::contact_stop (stalls are reported in ArmState::stalled, not stopped on). Backends without contact sensing (the
   // real arm) ignore it; the executor then stops on ArmState::stalled.
   bool stop_on_contact = false;
 };

@@ -50,10 +50,11 @@ struct ExecutorOptions {
   // before the deadline.
   bool refuse_if_deadline_too_short = true;
   // Guarded motion: every goal goes out with ArmGoal::stop_on_contact, and after every cycle
-  // the run stops (the arm is halted, Run returns ABORTED, the phase's report carries a
-  // MotionStop) when the state reports contact_stop, a stalled joint, or, in the phases that
-  // carry or leave the object (LIFT, TRANSPORT, PLACE_DESCEND, RETREAT, SLEEP), a finger pad
-  // newly touching an object other than the held one. See CheckMotionGuard.
+  // of a moving phase (gripper phases hold the arm still and are not checked) the run stops
+  // (the arm is halted, Run returns ABORTED, the phase's report carries a MotionStop) when
+  // the state reports contact_stop, a stalled joint, or, in the phases that carry or leave
+  // the object (LIFT, TRANSPORT, PLACE_DESCEND, RETREAT, SLEEP), a finger pad newly touching
+  // an object other than the held one. See CheckMotionGuard.
   bool guard_motion = true;
   // A finger pad touching another object with less than this normal force does not stop the
   // run, N: 0.5 N is below the friction that holds a 100 g object on the table (μ ≈ 0.5), so
@@ -89,7 +90,8 @@ std::vector<int> ObjectsBetweenPads(const ArmState& state);
 //  - state.contact_stop (the backend's guard fired): it names the strongest non-pad contact
 //    that `previous` did not have, else a stalled joint, else a stray pad contact, else the
 //    strongest non-pad contact;
-//  - a joint stalled (kTorqueLimit, the stalled joint with the largest |effort|);
+//  - a joint stalled (kTorqueLimit, the stalled joint with the largest |effort|), except
+//    in LIFT, RETREAT and SLEEP (moving away from what loaded the arm);
 //  - during LIFT, TRANSPORT, PLACE_DESCEND, RETREAT or SLEEP, a finger pad touches an object
 //    that is neither held nor touched by that pad in `previous`, with at least
 //    pad_contact_min_force_n (kUnexpectedContact).

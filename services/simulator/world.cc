@@ -309,11 +309,13 @@ class Sim {
     return &infos_.back();
   }
   dGeomID MakeGeom(const PartSpec& part);
-  void UpdateArmBodies(const robot::JointVector& q, const robot::JointVector& q_next);
+  // Poses the links at q with the velocities that carry them to q_next in one physics step;
+  // returns the link poses at q_next.
+  robot::LinkPoses UpdateArmBodies(const robot::JointVector& q, const robot::JointVector& q_next);
   void BuildArm();
   void NoteContact(ArmLink link, int other, double force_n, const Eigen::Vector3d& p_BC);
-  // Joint load torques from this physics step's contact feedback, slider feedback and
-  // table presses (links at q_next).
+  // Joint load torques from this physics step's contact feedback and table presses (links at
+  // q_next).
   robot::JointVector JointLoads(const robot::LinkPoses& poses) const;
   void CheckDivergence();
 
@@ -351,9 +353,9 @@ class Sim {
   int effort_samples_ = 0;
   std::array<bool, robot::kNumArmJoints> stalled_{};
   std::array<std::array<ContactAggregate, kNumOthers>, kNumArmLinks> arm_contacts_{};
-  TouchSet touching_now_{};         // this physics step
-  TouchSet touching_at_start_{};    // the last physics step of the previous control step
-  bool guarded_ = false;            // this control step's stop_on_contact
+  TouchSet touching_now_{};       // this physics step
+  TouchSet touching_at_start_{};  // the last physics step of the previous control step
+  bool guarded_ = false;          // this control step's stop_on_contact
   bool contact_stop_ = false;
   std::string diverged_;
 };
@@ -615,9 +617,12 @@ void Sim::NearCallback(void* data, dGeomID a, dGeomID b) { static_cast<Sim*>(dat
 // The contact-bookkeeping index of a geom that is not part of the arm.
 int OtherIndex(const GeomInfo* info) {
   switch (info->kind) {
-    case GeomInfo::kFloor: return kOtherFloor;
-    case GeomInfo::kObject: return 2 + info->object;
-    default: return kOtherTable;
+    case GeomInfo::kFloor:
+      return kOtherFloor;
+    case GeomInfo::kObject:
+      return 2 + info->object;
+    default:
+      return kOtherTable;
   }
 }
 
@@ -746,7 +751,8 @@ void Sim::Collide(dGeomID a, dGeomID b) {
   }
 }
 
-void Sim::UpdateArmBodies(const robot::JointVector& q, const robot::JointVector& q_next) {
+robot::LinkPoses Sim::UpdateArmBodies(const robot::JointVector& q,
+                                      const robot::JointVector& q_next) {
   const robot::LinkPoses now = robot::ForwardKinematics(q);
   const robot::LinkPoses next = robot::ForwardKinematics(q_next);
   for (int i = 0; i < robot::kNumArmJoints; ++i) {
@@ -760,37 +766,30 @@ void Sim::UpdateArmBodies(const robot::JointVector& q, const robot::JointVector&
     dBodySetLinearVel(links_[i], v.x(), v.y(), v.z());
     dBodySetAngularVel(links_[i], w.x(), w.y(), w.z());
   }
+  return next;
 }
 
 robot::JointVector Sim::JointLoads(const robot::LinkPoses& poses) const {
   // Every contact is a force at a point on the link that carries it; the pads are carried by
   // the gripper (wrist_rotate) link. Only contact forces load the joints: the fingers' own
   // motor, stop and inertial forces stay inside the gripper (its servo's business).
-  struct PointForce {
-    int link;  // joint index of the carrying link
-    Eigen::Vector3d p_B, f_B;
+  const robot::ArmDescription& arm = robot::Wx250s();
+  robot::JointVector tau = robot::JointVector::Zero();
+  // A force on link `link` loads joint j for every j up to it (joint j carries links j..5).
+  auto add = [&](int link, const Eigen::Vector3d& p_B, const Eigen::Vector3d& f_B) {
+    for (int j = 0; j <= link; ++j) {
+      const Eigen::Vector3d axis = poses.X_BL[j].linear() * arm.joints[j].axis;
+      tau[j] += axis.dot((p_B - poses.X_BL[j].translation()).cross(f_B));
+    }
   };
-  std::vector<PointForce> forces;
-  auto vec = [](const dReal* v) { return Eigen::Vector3d(v[0], v[1], v[2]); };
   for (const ArmContactJoint& c : arm_joints_) {
     if (c.link == ArmLink::kBase) continue;  // static
     const bool pad = c.link == ArmLink::kFingerLeft || c.link == ArmLink::kFingerRight;
-    const int link = pad ? robot::kWristRotate : static_cast<int>(c.link) - 1;
-    forces.push_back({link, c.p_BC, vec(c.arm_is_body1 ? c.fb.f1 : c.fb.f2)});
+    const dReal* f = c.arm_is_body1 ? c.fb.f1 : c.fb.f2;
+    add(pad ? robot::kWristRotate : static_cast<int>(c.link) - 1, c.p_BC,
+        Eigen::Vector3d(f[0], f[1], f[2]));
   }
-  for (const TablePress& press : table_presses_) {
-    forces.push_back({press.joint, press.p_BC, press.f_B});
-  }
-  const robot::ArmDescription& arm = robot::Wx250s();
-  robot::JointVector tau = robot::JointVector::Zero();
-  for (int j = 0; j < robot::kNumArmJoints; ++j) {
-    const Eigen::Vector3d axis = poses.X_BL[j].linear() * arm.joints[j].axis;
-    const Eigen::Vector3d o = poses.X_BL[j].translation();
-    // Joint j carries every link from j outward.
-    for (const PointForce& pf : forces) {
-      if (pf.link >= j) tau[j] += axis.dot((pf.p_B - o).cross(pf.f_B));
-    }
-  }
+  for (const TablePress& press : table_presses_) add(press.joint, press.p_BC, press.f_B);
   return tau;
 }
 
@@ -802,7 +801,8 @@ void Sim::CheckDivergence() {
   const Eigen::Vector3d hi(table.table_max.x() + kDivergenceMargin_m,
                            table.table_max.y() + kDivergenceMargin_m,
                            kMaxHeightAboveTable_m + kDivergenceMargin_m);
-  auto check = [&](dBodyID body, const std::string& name) {
+  // `name` is called only for the report, so that nothing is formatted on the hot path.
+  auto check = [&](dBodyID body, auto name) {
     const dReal* p = dBodyGetPosition(body);
     const dReal* v = dBodyGetLinearVel(body);
     const dReal* w = dBodyGetAngularVel(body);
@@ -813,19 +813,24 @@ void Sim::CheckDivergence() {
         (pos.array() < lo.array()).any() || (pos.array() > hi.array()).any() ||
         speed > kDivergenceSpeed_m_s || spin > kDivergenceSpin_rad_s) {
       diverged_ = absl::StrFormat("%s at (%.4g, %.4g, %.4g) m moving at %.4g m/s, %.4g rad/s",
-                                  name, pos.x(), pos.y(), pos.z(), speed, spin);
+                                  name(), pos.x(), pos.y(), pos.z(), speed, spin);
       return false;
     }
     return true;
   };
   for (int i = 0; i < num_objects(); ++i) {
-    if (!check(objects_[i].body, absl::StrCat(ObjectClassName(objects_[i].object_class),
-                                              " (object ", i + 1, ")"))) {
+    if (!check(objects_[i].body, [&] {
+          return absl::StrCat(ObjectClassName(objects_[i].object_class), " (object ", i + 1, ")");
+        })) {
       return;
     }
   }
   for (int k = 0; k < 2; ++k) {
-    if (!check(fingers_[k], k == 0 ? "finger_left" : "finger_right")) return;
+    if (!check(fingers_[k], [k] {
+          return std::string(ArmLinkName(k == 0 ? ArmLink::kFingerLeft : ArmLink::kFingerRight));
+        })) {
+      return;
+    }
   }
 }
 
@@ -841,8 +846,9 @@ void Sim::PhysicsStep() {
     contact_stop_ = false;
   }
   // Servo model: every joint tracks its goal within its velocity and acceleration limits.
-  // A servo-limited joint whose load exceeds its stall torque cannot move against it: it
-  // holds (and restarts from rest), as a position-controlled Dynamixel at its current limit.
+  // A servo-limited joint whose load exceeds its stall torque cannot move against it: it is
+  // back-driven to its stall torque (below) and restarts from rest, as a position-controlled
+  // Dynamixel at its current limit.
   const bool limited = options_.arm_model == ArmModel::kServoLimited;
   robot::JointVector q_next, v_next;
   for (int i = 0; i < robot::kNumArmJoints; ++i) {
@@ -861,7 +867,7 @@ void Sim::PhysicsStep() {
       stalled_[i] = true;
     }
   }
-  UpdateArmBodies(q_, q_next);
+  const robot::LinkPoses poses_next = UpdateArmBodies(q_, q_next);
 
   // Gripper motors: force-limited velocity servos; closing adds a PD balance term that keeps
   // the jaw pair centred on the gripper.
@@ -911,7 +917,6 @@ void Sim::PhysicsStep() {
     }
     NoteContact(c.link, c.other, std::max(0.0, f_on_arm.dot(c.normal_on_arm)), c.p_BC);
   }
-  const robot::LinkPoses poses_next = robot::ForwardKinematics(q_next);
   load_n_m_ = limited ? JointLoads(poses_next) : robot::JointVector::Zero();
   if (step_in_control_ >= kPhysicsStepsPerControl - kContactWindowSteps) {
     effort_sum_n_m_ += load_n_m_;
@@ -1027,6 +1032,7 @@ JointState Sim::State() const {
       ArmContact c;
       c.link = static_cast<ArmLink>(link);
       c.other_object_id = other >= 2 ? other - 1 : 0;
+      if (c.other_object_id > 0) c.other_class = objects_[c.other_object_id - 1].object_class;
       c.other_is_floor = other == kOtherFloor;
       c.max_normal_force_n = agg.max_force_n;
       c.p_BContact = agg.p_BC;
@@ -1328,8 +1334,9 @@ absl::StatusOr<std::vector<ObjectSpec>> GenerateLayout(const ResetRequest& reque
   });
   std::vector<std::optional<ObjectSpec>> placed(classes.size());
   std::vector<FootprintBox> boxes;
-  auto fits = [&](const ObjectModel& m, const FootprintBox& box) {
-    return InsideRect(box, t.spawn_min, t.spawn_max) && !NearRobot(m, box) &&
+  // Inside the area up to `area_hi`, clear of the robot and of every box placed so far.
+  auto fits = [&](const ObjectModel& m, const FootprintBox& box, const Eigen::Vector2d& area_hi) {
+    return InsideRect(box, t.spawn_min, area_hi) && !NearRobot(m, box) &&
            std::none_of(boxes.begin(), boxes.end(),
                         [&](const FootprintBox& o) { return Overlap(box, o); });
   };
@@ -1352,7 +1359,7 @@ absl::StatusOr<std::vector<ObjectSpec>> GenerateLayout(const ResetRequest& reque
       for (int attempt = 0; attempt < 300 && !placed[idx]; ++attempt) {
         const double x = ux(rng), y = uy(rng), yaw = uyaw(rng);
         const FootprintBox box = FootprintOf(m, x, y, yaw, kSpawnMargin_m);
-        if (!fits(m, box)) continue;
+        if (!fits(m, box, t.spawn_max)) continue;
         boxes.push_back(box);
         placed[idx] = spec_of(classes[idx], x, y, yaw);
       }
@@ -1382,9 +1389,9 @@ absl::StatusOr<std::vector<ObjectSpec>> GenerateLayout(const ResetRequest& reque
     bool extended;
     bool packed;
   };
-  for (const Pass& pass : {Pass{kSpawnMargin_m, false, false}, Pass{0.003, false, false},
-                           Pass{0.001, false, false}, Pass{0.001, true, false},
-                           Pass{0.001, true, true}}) {
+  for (const Pass& pass :
+       {Pass{kSpawnMargin_m, false, false}, Pass{0.003, false, false}, Pass{0.001, false, false},
+        Pass{0.001, true, false}, Pass{0.001, true, true}}) {
     if (complete) break;
     if (candidates.empty()) {
       candidates.resize(static_cast<size_t>(nx) * ny * kGridYaws);
@@ -1392,18 +1399,10 @@ absl::StatusOr<std::vector<ObjectSpec>> GenerateLayout(const ResetRequest& reque
       std::shuffle(candidates.begin(), candidates.end(), rng);
     }
     if (pass.packed) {
-      std::stable_sort(candidates.begin(), candidates.end(), [&](int a, int b) {
-        return a / (ny * kGridYaws) < b / (ny * kGridYaws);
-      });
+      std::stable_sort(candidates.begin(), candidates.end(),
+                       [&](int a, int b) { return a / (ny * kGridYaws) < b / (ny * kGridYaws); });
     }
-    const double margin = pass.margin_m;
-    const bool extended = pass.extended;
-    const Eigen::Vector2d hi = extended ? area_max : t.spawn_max;
-    auto fits_in = [&](const ObjectModel& m, const FootprintBox& box) {
-      return InsideRect(box, t.spawn_min, hi) && !NearRobot(m, box) &&
-             std::none_of(boxes.begin(), boxes.end(),
-                          [&](const FootprintBox& o) { return Overlap(box, o); });
-    };
+    const Eigen::Vector2d hi = pass.extended ? area_max : t.spawn_max;
     boxes.clear();
     std::fill(placed.begin(), placed.end(), std::nullopt);
     complete = true;
@@ -1413,8 +1412,8 @@ absl::StatusOr<std::vector<ObjectSpec>> GenerateLayout(const ResetRequest& reque
         const double x = t.spawn_min.x() + kGridStep_m * (c / (ny * kGridYaws));
         const double y = t.spawn_min.y() + kGridStep_m * ((c / kGridYaws) % ny);
         const double yaw = -kPi + 2.0 * kPi * (c % kGridYaws) / kGridYaws;
-        const FootprintBox box = FootprintOf(m, x, y, yaw, margin);
-        if (!fits_in(m, box)) continue;
+        const FootprintBox box = FootprintOf(m, x, y, yaw, pass.margin_m);
+        if (!fits(m, box, hi)) continue;
         boxes.push_back(box);
         placed[idx] = spec_of(classes[idx], x, y, yaw);
         break;
@@ -1426,9 +1425,9 @@ absl::StatusOr<std::vector<ObjectSpec>> GenerateLayout(const ResetRequest& reque
     }
   }
   if (!complete) {
-    return absl::ResourceExhaustedError(absl::StrCat(
-        "seed ", request.seed, ": no collision-free layout found for ", classes.size(),
-        " objects"));
+    return absl::ResourceExhaustedError(absl::StrCat("seed ", request.seed,
+                                                     ": no collision-free layout found for ",
+                                                     classes.size(), " objects"));
   }
   std::vector<ObjectSpec> specs;
   for (const auto& p : placed) specs.push_back(*p);
@@ -1440,23 +1439,35 @@ double StallTorque_n_m(int joint) {
   constexpr double kXl430W250_n_m = 1.5;
   switch (joint) {
     case robot::kShoulder:
-    case robot::kElbow: return 2.0 * kXm430W350_n_m;
-    case robot::kWristRotate: return kXl430W250_n_m;
-    default: return kXm430W350_n_m;
+    case robot::kElbow:
+      return 2.0 * kXm430W350_n_m;
+    case robot::kWristRotate:
+      return kXl430W250_n_m;
+    default:
+      return kXm430W350_n_m;
   }
 }
 
 std::string_view ArmLinkName(ArmLink link) {
   switch (link) {
-    case ArmLink::kBase: return "base";
-    case ArmLink::kWaist: return "waist";
-    case ArmLink::kShoulder: return "shoulder";
-    case ArmLink::kElbow: return "elbow";
-    case ArmLink::kForearmRoll: return "forearm_roll";
-    case ArmLink::kWristAngle: return "wrist_angle";
-    case ArmLink::kWristRotate: return "wrist_rotate";
-    case ArmLink::kFingerLeft: return "finger_left";
-    case ArmLink::kFingerRight: return "finger_right";
+    case ArmLink::kBase:
+      return "base";
+    case ArmLink::kWaist:
+      return "waist";
+    case ArmLink::kShoulder:
+      return "shoulder";
+    case ArmLink::kElbow:
+      return "elbow";
+    case ArmLink::kForearmRoll:
+      return "forearm_roll";
+    case ArmLink::kWristAngle:
+      return "wrist_angle";
+    case ArmLink::kWristRotate:
+      return "wrist_rotate";
+    case ArmLink::kFingerLeft:
+      return "finger_left";
+    case ArmLink::kFingerRight:
+      return "finger_right";
   }
   return "unknown";
 }
@@ -1542,7 +1553,8 @@ absl::StatusOr<std::vector<ObjectState>> World::Reset(const ResetRequest& reques
   for (size_t i = 0; i < specs.size(); ++i) {
     sim->AddObject(classes[i], PlanarPose(specs[i].x_m, specs[i].y_m, 0.0005, specs[i].yaw_rad));
   }
-  // An object inside the robot is flung out by the first contact (PHYSICS.md, "Reset").
+  // An object inside the robot is flung out by the first contact (PHYSICS.md, "Scenes that
+  // cannot break").
   for (int i = 0; i < sim->num_objects(); ++i) {
     if (sim->TouchesRobot(i)) {
       return absl::InvalidArgumentError(absl::StrFormat(
@@ -1602,9 +1614,9 @@ absl::StatusOr<StepResult> World::StepControl(const ControlCommand& command) {
     sim.PhysicsStep();
     if (!sim.diverged().empty()) {
       // Nothing after this is physics: every later call reports it until the next Reset.
-      impl_->diverged = absl::StrCat("the world diverged at control step ",
-                                     impl_->control_step + 1, " (physics step ", k + 1,
-                                     "): ", sim.diverged(), "; Reset the scene");
+      impl_->diverged =
+          absl::StrCat("the world diverged at control step ", impl_->control_step + 1,
+                       " (physics step ", k + 1, "): ", sim.diverged(), "; Reset the scene");
       spdlog::error("{}", impl_->diverged);
       return absl::FailedPreconditionError(impl_->diverged);
     }

@@ -84,23 +84,33 @@ struct ControlCommand {
   GripperCommand gripper;
   // Guarded motion: from the first physics step in which an arm link other than the finger
   // pads touches something it was not touching when the control step began, every joint
-  // holds where it is for the rest of the step (JointState.contact_stop).
+  // holds where it is for the rest of the step (JointState.contact_stop). Stalls are
+  // reported (JointState.stalled), not stopped on.
   bool stop_on_contact = false;
 };
 
 // What an arm link touched during a control step.
 enum class ArmLink {
-  kBase = 0, kWaist, kShoulder, kElbow, kForearmRoll, kWristAngle, kWristRotate,
-  kFingerLeft, kFingerRight
+  kBase = 0,
+  kWaist,
+  kShoulder,
+  kElbow,
+  kForearmRoll,
+  kWristAngle,
+  kWristRotate,
+  kFingerLeft,
+  kFingerRight
 };
 inline constexpr int kNumArmLinks = 9;
 std::string_view ArmLinkName(ArmLink link);
 
 struct ArmContact {
   ArmLink link = ArmLink::kBase;
-  // The other body: an object's id (index + 1), or 0 with other_is_table / the floor.
+  // The other body: an object (its id, index + 1, and class), or with other_object_id 0 the
+  // floor (other_is_floor) or the table.
   int other_object_id = 0;
-  bool other_is_floor = false;  // with other_object_id 0: the floor, else the table
+  ObjectClass other_class = ObjectClass::kUnknown;
+  bool other_is_floor = false;
   double max_normal_force_n = 0.0;
   Eigen::Vector3d p_BContact = Eigen::Vector3d::Zero();  // at the largest force
 };
@@ -121,7 +131,7 @@ struct JointState {
   // (the links' own weight is not modelled), N·m: the mean over the control step's last
   // kContactWindowSteps physics steps (as a servo's filtered present current).
   robot::JointVector effort_n_m = robot::JointVector::Zero();
-  // A joint's servo stalled at its torque limit during the step (StallTorque).
+  // A joint's servo stalled at its torque limit during the step (StallTorque_n_m).
   std::array<bool, robot::kNumArmJoints> stalled{};
   // Every (link, other body) pair in contact during the step.
   std::vector<ArmContact> contacts;
@@ -151,15 +161,15 @@ struct ObjectState {
   bool touching_table = false;
   bool held = false;      // both fingers in contact and not touching the table
   bool was_held = false;  // held at the end of some earlier control step of this episode
-  // Lost while held: it was held at the end of a control step and is not at the end of a
-  // later one whose gripper command was not kOpen (slipped, knocked out, fell).
+  // Lost while held: it was held, and neither pad touches it any more after a control step
+  // whose gripper command was not kOpen (slipped, knocked out, fell).
   bool dropped = false;
   // Let go on purpose: held, then no longer held after a step that opened the gripper.
   bool released = false;
   // Off the table: below its surface, outside its edge, or more than kMaxHeightAboveTable_m
   // above it.
   bool off_table = false;
-  double lift_m = 0.0;     // centre-of-mass height above its height at episode start
+  double lift_m = 0.0;  // centre-of-mass height above its height at episode start
 };
 
 struct GroundTruth {
@@ -215,7 +225,9 @@ struct WorldOptions {
 // or num_objects distinct seeded random classes) at seeded random poses in the spawn area.
 // Uniform rejection sampling with a 6 mm gap between footprints first (most scenes);
 // when that finds no room, a seeded shuffled 4 mm x 15 degree grid of candidates with the gap
-// shrinking to 3 mm and then 1 mm. Objects keep clear of the robot at its sleep pose.
+// shrinking to 3 mm and then 1 mm, then also the reachable strip beyond the spawn area (to
+// x 0.54 m), then that grid column by column from the robot outward (PHYSICS.md). Objects
+// keep clear of the robot at its sleep pose.
 // Deterministic for a seed. INVALID_ARGUMENT for bad class names or counts;
 // RESOURCE_EXHAUSTED if even the densest pass finds no room (measured: never for up to 10
 // of the 15 classes, tests/simulator).

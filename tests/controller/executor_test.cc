@@ -394,31 +394,41 @@ std::map<PhaseKind, int> FirstGoalOfPhase(const MotionPlan& plan, absl::Duration
   return first;
 }
 
-TEST(ExecutorGuardTest, ContactStopHaltsTheRunAndNamesTheContact) {
-  const absl::Duration period = absl::Milliseconds(200);
-  FakeArm arm(ArmOptions(period));
-  arm.SetObjectWidth(0.04);
-  absl::StatusOr<MotionPlan> plan =
-      PlanGraspAndPlace(TestCommand(), arm.state().position_rad, TestConfig(period));
-  ASSERT_THAT(plan, IsOk());
-  const int hit = FirstGoalOfPhase(*plan, period).at(PhaseKind::kTransport) + 2;
+// The guard tests run a grasp-and-place plan on a fake arm closing on a 4 cm object.
+class ExecutorGuardTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    arm_.SetObjectWidth(0.04);
+    absl::StatusOr<MotionPlan> plan =
+        PlanGraspAndPlace(TestCommand(), arm_.state().position_rad, TestConfig(kPeriod));
+    ASSERT_THAT(plan, IsOk());
+    plan_ = *std::move(plan);
+  }
+
+  const absl::Duration kPeriod = absl::Milliseconds(200);
+  FakeArm arm_{ArmOptions(kPeriod)};
+  MotionPlan plan_;
+};
+
+TEST_F(ExecutorGuardTest, ContactStopHaltsTheRunAndNamesTheContact) {
+  const int hit = FirstGoalOfPhase(plan_, kPeriod).at(PhaseKind::kTransport) + 2;
   FakeArm::Feel feel;
   feel.contacts = {Contact("forearm_roll", "banana", 3, 4.2)};
   feel.contact_stop = true;
-  arm.FeelFromGoal(hit, feel);
+  arm_.FeelFromGoal(hit, feel);
 
-  Executor executor(&arm, BackendPaced());
+  Executor executor(&arm_, BackendPaced());
   Recorder rec;
-  EXPECT_THAT(executor.Run(*plan, rec.callback()),
+  EXPECT_THAT(executor.Run(plan_, rec.callback()),
               StatusIs(absl::StatusCode::kAborted,
                        HasSubstr("unexpected contact: forearm_roll touched banana (id 3) with "
                                  "4.2 N during TRANSPORT")));
   // Halted right after the cycle that felt it; nothing written after the halt.
-  EXPECT_EQ(arm.num_goals(), hit + 1);
-  ASSERT_EQ(arm.halt_count(), 1);
-  EXPECT_EQ(arm.goals_at_halt()[0], arm.num_goals());
+  EXPECT_EQ(arm_.num_goals(), hit + 1);
+  ASSERT_EQ(arm_.halt_count(), 1);
+  EXPECT_EQ(arm_.goals_at_halt()[0], arm_.num_goals());
   // Every goal was guarded.
-  for (const ArmGoal& g : arm.goals()) EXPECT_TRUE(g.stop_on_contact);
+  for (const ArmGoal& g : arm_.goals()) EXPECT_TRUE(g.stop_on_contact);
   // The failed TRANSPORT report carries the stop.
   ASSERT_FALSE(rec.reports.empty());
   const PhaseReport& last = rec.reports.back();
@@ -438,29 +448,23 @@ TEST(ExecutorGuardTest, ContactStopHaltsTheRunAndNamesTheContact) {
   EXPECT_FALSE(executor.running());
 }
 
-TEST(ExecutorGuardTest, AStalledJointStopsWithTheTorqueLimit) {
-  const absl::Duration period = absl::Milliseconds(200);
-  FakeArm arm(ArmOptions(period));
-  arm.SetObjectWidth(0.04);
-  absl::StatusOr<MotionPlan> plan =
-      PlanGraspAndPlace(TestCommand(), arm.state().position_rad, TestConfig(period));
-  ASSERT_THAT(plan, IsOk());
-  const int hit = FirstGoalOfPhase(*plan, period).at(PhaseKind::kDescend) + 1;
+TEST_F(ExecutorGuardTest, AStalledJointStopsWithTheTorqueLimit) {
+  const int hit = FirstGoalOfPhase(plan_, kPeriod).at(PhaseKind::kDescend) + 1;
   // A backend without contact sensing (the real arm): a stall only.
   FakeArm::Feel feel;
   feel.stalled[robot::kShoulder] = true;
   feel.effort_n_m[robot::kShoulder] = -4.1;
   feel.effort_n_m[robot::kElbow] = 2.0;
-  arm.FeelFromGoal(hit, feel);
+  arm_.FeelFromGoal(hit, feel);
 
-  Executor executor(&arm, BackendPaced());
+  Executor executor(&arm_, BackendPaced());
   Recorder rec;
-  EXPECT_THAT(executor.Run(*plan, rec.callback()),
+  EXPECT_THAT(executor.Run(plan_, rec.callback()),
               StatusIs(absl::StatusCode::kAborted,
                        HasSubstr("torque limit: shoulder stalled at 4.1 N·m during DESCEND")));
-  EXPECT_EQ(arm.num_goals(), hit + 1);
-  ASSERT_EQ(arm.halt_count(), 1);
-  EXPECT_EQ(arm.goals_at_halt()[0], arm.num_goals());
+  EXPECT_EQ(arm_.num_goals(), hit + 1);
+  ASSERT_EQ(arm_.halt_count(), 1);
+  EXPECT_EQ(arm_.goals_at_halt()[0], arm_.num_goals());
   ASSERT_TRUE(rec.reports.back().stop.has_value());
   EXPECT_EQ(rec.reports.back().stop->reason, MotionStop::Reason::kTorqueLimit);
   EXPECT_EQ(rec.reports.back().stop->joint, robot::kShoulder);
@@ -468,99 +472,81 @@ TEST(ExecutorGuardTest, AStalledJointStopsWithTheTorqueLimit) {
   EXPECT_FALSE(rec.reports.back().stop->contact.has_value());
 }
 
-TEST(ExecutorGuardTest, APadTouchingAnotherObjectWhileCarryingStops) {
-  const absl::Duration period = absl::Milliseconds(200);
-  FakeArm arm(ArmOptions(period));
-  arm.SetObjectWidth(0.04);
-  absl::StatusOr<MotionPlan> plan =
-      PlanGraspAndPlace(TestCommand(), arm.state().position_rad, TestConfig(period));
-  ASSERT_THAT(plan, IsOk());
-  const std::map<PhaseKind, int> first = FirstGoalOfPhase(*plan, period);
+TEST_F(ExecutorGuardTest, APadTouchingAnotherObjectWhileCarryingStops) {
+  const std::map<PhaseKind, int> first = FirstGoalOfPhase(plan_, kPeriod);
   // Both pads hold the cuboid (id 7) from the CLOSE on; during TRANSPORT the left pad runs
   // into the banana (id 9).
   FakeArm::Feel holding;
   holding.contacts = {Contact("finger_left", "cuboid", 7, 3.0),
                       Contact("finger_right", "cuboid", 7, 3.0)};
-  arm.FeelFromGoal(first.at(PhaseKind::kClose), holding);
+  arm_.FeelFromGoal(first.at(PhaseKind::kClose), holding);
   FakeArm::Feel bump = holding;
   bump.contacts.push_back(Contact("finger_left", "banana", 9, 1.5));
   const int hit = first.at(PhaseKind::kTransport) + 3;
-  arm.FeelFromGoal(hit, bump);
+  arm_.FeelFromGoal(hit, bump);
 
-  Executor executor(&arm, BackendPaced());
+  Executor executor(&arm_, BackendPaced());
   Recorder rec;
-  EXPECT_THAT(executor.Run(*plan, rec.callback()),
+  EXPECT_THAT(executor.Run(plan_, rec.callback()),
               StatusIs(absl::StatusCode::kAborted,
                        HasSubstr("unexpected contact: finger_left touched banana (id 9) with "
                                  "1.5 N during TRANSPORT")));
-  EXPECT_EQ(arm.num_goals(), hit + 1);
-  EXPECT_EQ(arm.halt_count(), 1);
+  EXPECT_EQ(arm_.num_goals(), hit + 1);
+  EXPECT_EQ(arm_.halt_count(), 1);
   ASSERT_TRUE(rec.reports.back().stop.has_value());
   EXPECT_EQ(rec.reports.back().stop->contact->other_object_id, 9);
 }
 
-TEST(ExecutorGuardTest, TheHeldObjectTheTableAndOldTouchesDoNotStop) {
-  const absl::Duration period = absl::Milliseconds(200);
-  FakeArm arm(ArmOptions(period));
-  arm.SetObjectWidth(0.04);
-  absl::StatusOr<MotionPlan> plan =
-      PlanGraspAndPlace(TestCommand(), arm.state().position_rad, TestConfig(period));
-  ASSERT_THAT(plan, IsOk());
-  const std::map<PhaseKind, int> first = FirstGoalOfPhase(*plan, period);
+TEST_F(ExecutorGuardTest, TheHeldObjectTheTableAndOldTouchesDoNotStop) {
+  const std::map<PhaseKind, int> first = FirstGoalOfPhase(plan_, kPeriod);
   // During DESCEND (not guarded for the pads) the right pad brushes a neighbour (id 4) and
   // keeps touching it into the LIFT: not new, so not a stop. The pads hold id 7 from CLOSE on;
   // a pad on the table while placing, and a light graze (below pad_contact_min_force_n) of
   // another object while retreating, are fine too.
   FakeArm::Feel descend;
   descend.contacts = {Contact("finger_right", "triangular", 4, 2.0)};
-  arm.FeelFromGoal(first.at(PhaseKind::kDescend), descend);
+  arm_.FeelFromGoal(first.at(PhaseKind::kDescend), descend);
   FakeArm::Feel holding;
   holding.contacts = {Contact("finger_left", "cuboid", 7, 3.0),
                       Contact("finger_right", "cuboid", 7, 3.0),
                       Contact("finger_right", "triangular", 4, 2.0)};
-  arm.FeelFromGoal(first.at(PhaseKind::kClose), holding);
+  arm_.FeelFromGoal(first.at(PhaseKind::kClose), holding);
   FakeArm::Feel carrying;
   carrying.contacts = {Contact("finger_left", "cuboid", 7, 3.0),
                        Contact("finger_right", "cuboid", 7, 3.0)};
-  arm.FeelFromGoal(first.at(PhaseKind::kLift) + 2, carrying);
+  arm_.FeelFromGoal(first.at(PhaseKind::kLift) + 2, carrying);
   FakeArm::Feel placing = carrying;
   placing.contacts.push_back(Contact("finger_left", "table", 0, 5.0));
-  arm.FeelFromGoal(first.at(PhaseKind::kPlaceDescend), placing);
+  arm_.FeelFromGoal(first.at(PhaseKind::kPlaceDescend), placing);
   FakeArm::Feel graze;
   graze.contacts = {Contact("finger_left", "banana", 9, 0.2)};
-  arm.FeelFromGoal(first.at(PhaseKind::kRetreat), graze);
-  arm.FeelFromGoal(first.at(PhaseKind::kSleep), FakeArm::Feel{});
+  arm_.FeelFromGoal(first.at(PhaseKind::kRetreat), graze);
+  arm_.FeelFromGoal(first.at(PhaseKind::kSleep), FakeArm::Feel{});
 
-  Executor executor(&arm, BackendPaced());
-  absl::StatusOr<ExecutionResult> result = executor.Run(*plan);
+  Executor executor(&arm_, BackendPaced());
+  absl::StatusOr<ExecutionResult> result = executor.Run(plan_);
   ASSERT_THAT(result, IsOk());
   EXPECT_TRUE(result->completed);
-  EXPECT_EQ(arm.halt_count(), 0);
+  EXPECT_EQ(arm_.halt_count(), 0);
 }
 
-TEST(ExecutorGuardTest, TheGuardCanBeTurnedOff) {
-  const absl::Duration period = absl::Milliseconds(200);
-  FakeArm arm(ArmOptions(period));
-  arm.SetObjectWidth(0.04);
-  absl::StatusOr<MotionPlan> plan =
-      PlanGraspAndPlace(TestCommand(), arm.state().position_rad, TestConfig(period));
-  ASSERT_THAT(plan, IsOk());
+TEST_F(ExecutorGuardTest, TheGuardCanBeTurnedOff) {
   FakeArm::Feel feel;
   feel.stalled[robot::kElbow] = true;
   feel.contacts = {Contact("elbow", "table", 0, 9.0)};
   feel.contact_stop = true;  // only reported for guarded goals
-  arm.FeelFromGoal(3, feel);
+  arm_.FeelFromGoal(3, feel);
   ExecutorOptions options = BackendPaced();
   options.guard_motion = false;
-  Executor executor(&arm, options);
-  absl::StatusOr<ExecutionResult> result = executor.Run(*plan);
+  Executor executor(&arm_, options);
+  absl::StatusOr<ExecutionResult> result = executor.Run(plan_);
   ASSERT_THAT(result, IsOk());
   EXPECT_TRUE(result->completed);
-  for (const ArmGoal& g : arm.goals()) EXPECT_FALSE(g.stop_on_contact);
+  for (const ArmGoal& g : arm_.goals()) EXPECT_FALSE(g.stop_on_contact);
   EXPECT_FALSE(result->final_state.contact_stop);
 }
 
-TEST(ExecutorGuardTest, CheckMotionGuardNamesWhatTheBackendStoppedOn) {
+TEST_F(ExecutorGuardTest, CheckMotionGuardNamesWhatTheBackendStoppedOn) {
   ArmState previous;
   previous.contacts = {Contact("wrist_angle", "table", 0, 1.0)};
   ArmState state = previous;

@@ -38,7 +38,6 @@
 #include <random>
 #include <thread>
 
-
 #include "gtest/gtest.h"
 #include "services/common/status_macros.h"
 #include "services/judger/judger.h"

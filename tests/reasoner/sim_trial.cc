@@ -227,7 +227,8 @@ absl::StatusOr<ExecutionOutcome> SimTrialBench::Execute(const std::string& sessi
     v1::SleepResponse slept;
     const grpc::Status s = controller->stub->Sleep(&sleep_ctx, sleep, &slept);
     out.motion_ok = s.ok();
-    if (!s.ok()) out.message = absl::StrCat(out.message, "; sleep after the stop: ", s.error_message());
+    if (!s.ok())
+      out.message = absl::StrCat(out.message, "; sleep after the stop: ", s.error_message());
   }
   ASSIGN_OR_RETURN(out.at_end, Truth(session, decision.target_id));
   return out;

@@ -5,9 +5,9 @@
 #include <cmath>
 #include <cstdio>
 
+#include "absl/strings/str_cat.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
-#include "absl/strings/str_cat.h"
 #include "services/common/robot/kinematics.h"
 #include "services/simulator/world.h"
 #include "tests/simulator/grasp_script.h"
@@ -41,8 +41,8 @@ TEST(ResetValidationTest, ObjectInsideTheRobotIsRefusedNamingIt) {
   EXPECT_THAT(world.Reset(req), StatusIs(absl::StatusCode::kInvalidArgument,
                                          AllOf(HasSubstr("objects[0]"), HasSubstr("robot"))));
   // Nothing was built: the world still has no scene.
-  EXPECT_THAT(world.GetGroundTruth(), StatusIs(absl::StatusCode::kFailedPrecondition,
-                                               HasSubstr("no scene")));
+  EXPECT_THAT(world.GetGroundTruth(),
+              StatusIs(absl::StatusCode::kFailedPrecondition, HasSubstr("no scene")));
   // The same objects clear of the base are fine.
   req.objects[0] = {"scissors", 0.22, 0.16, 0.0};
   ASSERT_THAT(world.Reset(req), IsOk());
@@ -62,8 +62,8 @@ TEST(ResetValidationTest, ObjectsNearTheRobotAreRefusedOrStayPut) {
           req.objects = {{name, x, y, yaw}};
           const auto states = world.Reset(req);
           if (!states.ok()) {
-            EXPECT_THAT(states, StatusIs(absl::StatusCode::kInvalidArgument,
-                                         HasSubstr("objects[0]")));
+            EXPECT_THAT(states,
+                        StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("objects[0]")));
             ++refused;
             continue;
           }
@@ -247,10 +247,11 @@ TEST(ServoArmTest, AGuardedSweepStopsAtTheFirstTouchInsteadOfPushing) {
   const SweepResult guarded = SweepThroughCylinder({}, /*guarded=*/true);
   const SweepResult unguarded = SweepThroughCylinder({}, /*guarded=*/false);
   const SweepResult unlimited = SweepThroughCylinder({ArmModel::kUnlimited}, false);
-  std::printf("cylinder pushed by the sweep: guarded %.1f mm (stop: %d, %s), servo-limited "
-              "unguarded %.1f mm, unlimited arm %.1f mm\n",
-              1000 * guarded.displacement_m, guarded.contact_stop, guarded.contact.c_str(),
-              1000 * unguarded.displacement_m, 1000 * unlimited.displacement_m);
+  std::printf(
+      "cylinder pushed by the sweep: guarded %.1f mm (stop: %d, %s), servo-limited "
+      "unguarded %.1f mm, unlimited arm %.1f mm\n",
+      1000 * guarded.displacement_m, guarded.contact_stop, guarded.contact.c_str(),
+      1000 * unguarded.displacement_m, 1000 * unlimited.displacement_m);
   EXPECT_TRUE(guarded.contact_stop);
   EXPECT_THAT(guarded.contact, HasSubstr("-1"));
   EXPECT_LT(guarded.displacement_m, 0.004);
@@ -288,10 +289,11 @@ TEST(ServoArmTest, ATopDownPressOnTheTableStopsAboveIt) {
   robot::JointVector unused;
   bool unused_stall = false;
   const double z_unlimited = press({ArmModel::kUnlimited}, &unused, &unused_stall);
-  std::printf("fingertip commanded to -30 mm: servo-limited arm stops at %.1f mm (effort "
-              "shoulder %.2f, elbow %.2f, wrist %.2f N m), unlimited arm reaches %.1f mm\n",
-              1000 * z_limited, effort[robot::kShoulder], effort[robot::kElbow],
-              effort[robot::kWristAngle], 1000 * z_unlimited);
+  std::printf(
+      "fingertip commanded to -30 mm: servo-limited arm stops at %.1f mm (effort "
+      "shoulder %.2f, elbow %.2f, wrist %.2f N m), unlimited arm reaches %.1f mm\n",
+      1000 * z_limited, effort[robot::kShoulder], effort[robot::kElbow], effort[robot::kWristAngle],
+      1000 * z_unlimited);
   EXPECT_GT(z_limited, -0.002);
   EXPECT_TRUE(stalled);
   EXPECT_LT(z_unlimited, -0.015);

@@ -24,7 +24,8 @@ grpc::Status GuardedStatus(std::string_view rpc, const std::function<absl::Statu
     return ToGrpcStatus(body());
   } catch (const std::bad_alloc&) {
     spdlog::error("{}: out of memory", rpc);
-    return grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED, absl::StrCat(std::string(rpc), ": out of memory"));
+    return grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
+                        absl::StrCat(std::string(rpc), ": out of memory"));
   } catch (const std::exception& e) {
     spdlog::error("{}: internal error: {}", rpc, e.what());
     return grpc::Status(grpc::StatusCode::INTERNAL,

@@ -14,8 +14,7 @@ namespace {
 
 constexpr double kMaxTiltRad = 10.0 * M_PI / 180.0;
 
-void ToProtoJointState(const JointState& j, const std::vector<ObjectState>& objects,
-                       v1::JointState* out) {
+void ToProtoJointState(const JointState& j, v1::JointState* out) {
   ToProtoJoints(j.position_rad, out->mutable_position_rad());
   ToProtoJoints(j.velocity_rad_s, out->mutable_velocity_rad_s());
   ToProtoJoints(j.effort_n_m, out->mutable_effort_n_m());
@@ -24,11 +23,9 @@ void ToProtoJointState(const JointState& j, const std::vector<ObjectState>& obje
     v1::ArmContact* pc = out->add_contacts();
     pc->set_link(std::string(ArmLinkName(c.link)));
     pc->set_other_object_id(c.other_object_id);
-    if (c.other_object_id > 0 && c.other_object_id <= static_cast<int>(objects.size())) {
-      pc->set_other(objects[c.other_object_id - 1].class_name);
-    } else {
-      pc->set_other(c.other_is_floor ? "floor" : "table");
-    }
+    pc->set_other(c.other_object_id > 0 ? std::string(ObjectClassName(c.other_class))
+                  : c.other_is_floor    ? "floor"
+                                        : "table");
     pc->set_max_normal_force_n(c.max_normal_force_n);
     pc->mutable_position_base_m()->set_x(c.p_BContact.x());
     pc->mutable_position_base_m()->set_y(c.p_BContact.y());
@@ -182,13 +179,7 @@ absl::Status SimulatorServiceImpl::StepOne(const v1::StepRequest& request,
   }
   ASSIGN_OR_RETURN(SessionManager::Lease lease, sessions_.Acquire(request.session_id()));
   ASSIGN_OR_RETURN(const StepResult step, lease.world().StepControl(command));
-  // Contacts name the touched object by its label.
-  std::vector<ObjectState> objects;
-  if (!step.joints.contacts.empty()) {
-    ASSIGN_OR_RETURN(const GroundTruth gt, lease.world().GetGroundTruth());
-    objects = gt.objects;
-  }
-  ToProtoJointState(step.joints, objects, response->mutable_joint_state());
+  ToProtoJointState(step.joints, response->mutable_joint_state());
   response->set_step_index(step.control_step);
   response->set_steps_remaining(step.steps_remaining);
   response->set_sim_time_s(step.joints.sim_time_s);
@@ -296,7 +287,7 @@ grpc::Status SimulatorServiceImpl::GetGroundTruth(grpc::ServerContext* /*context
     ASSIGN_OR_RETURN(SessionManager::Lease lease, sessions_.Acquire(request->session_id()));
     ASSIGN_OR_RETURN(const GroundTruth gt, lease.world().GetGroundTruth());
     for (const ObjectState& o : gt.objects) ToProtoObjectState(o, response->add_objects());
-    ToProtoJointState(gt.joints, gt.objects, response->mutable_joint_state());
+    ToProtoJointState(gt.joints, response->mutable_joint_state());
     response->set_held_object_id(gt.held_object_id);
     response->set_sim_time_s(gt.joints.sim_time_s);
     response->set_step_index(gt.control_step);
