@@ -17,6 +17,7 @@
 namespace clasp::controller {
 
 // Link names of the WidowX 250S as contacts name them (JointState.contacts on the wire).
+inline constexpr std::string_view kBaseLink = "base";
 inline constexpr std::string_view kFingerLeftLink = "finger_left";
 inline constexpr std::string_view kFingerRightLink = "finger_right";
 
@@ -32,6 +33,8 @@ struct ArmContact {
 
   // The finger pads are meant to touch things (grasping); every other link is not.
   bool is_finger_pad() const { return link == kFingerLeftLink || link == kFingerRightLink; }
+  // The base does not move: something touching it was not hit by the arm.
+  bool is_base() const { return link == kBaseLink; }
 };
 
 // Measured state of the arm at one instant.

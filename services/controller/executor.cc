@@ -97,8 +97,12 @@ std::optional<MotionStop> CheckMotionGuard(const ArmState& state, const ArmState
   const auto held = [&](int id) {
     return std::find(held_object_ids.begin(), held_object_ids.end(), id) != held_object_ids.end();
   };
-  const ArmContact* new_link = Strongest(
-      state, [&](const ArmContact& c) { return !c.is_finger_pad() && !HadContact(previous, c); });
+  // A link newly touching something; not the base (it does not move) nor the payload (held
+  // between the pads, it may swing against the wrist).
+  const ArmContact* new_link = Strongest(state, [&](const ArmContact& c) {
+    return !c.is_finger_pad() && !c.is_base() && !held(c.other_object_id) &&
+           !HadContact(previous, c);
+  });
   const ArmContact* any_link =
       Strongest(state, [](const ArmContact& c) { return !c.is_finger_pad(); });
   const ArmContact* stray_pad =
@@ -312,6 +316,7 @@ absl::StatusOr<ExecutionResult> Executor::Run(const MotionPlan& plan, const Phas
   // The guard's context: the running phase, the objects held between the pads (those both
   // pads touch at the start and at the end of each CLOSE), and the stop once it fires.
   PhaseKind running = PhaseKind::kUnspecified;
+  bool running_guarded = true;
   std::vector<int> held_ids = ObjectsBetweenPads(state);
   std::optional<MotionStop> stop;
 
@@ -319,7 +324,7 @@ absl::StatusOr<ExecutionResult> Executor::Run(const MotionPlan& plan, const Phas
   auto cycle = [&](const ArmGoal& goal) -> absl::StatusOr<Interrupt> {
     if (Interrupt why = Poll(control); why != Interrupt::kNone) return why;
     ArmGoal guarded = goal;
-    guarded.stop_on_contact = options_.guard_motion;
+    guarded.stop_on_contact = options_.guard_motion && running_guarded;
     ASSIGN_OR_RETURN(Interrupt why, Write(guarded));
     if (why != Interrupt::kNone) return why;
     ++result.cycles;
@@ -333,7 +338,7 @@ absl::StatusOr<ExecutionResult> Executor::Run(const MotionPlan& plan, const Phas
     // the table) load it, and there is no motion to stop.
     const bool arm_moving = running != PhaseKind::kOpen && running != PhaseKind::kClose &&
                             running != PhaseKind::kRelease;
-    if (options_.guard_motion && arm_moving) {
+    if (options_.guard_motion && running_guarded && arm_moving) {
       stop = CheckMotionGuard(state, previous, running, held_ids, options_.pad_contact_min_force_n);
       if (stop) return Interrupt::kGuard;
     }
@@ -355,6 +360,7 @@ absl::StatusOr<ExecutionResult> Executor::Run(const MotionPlan& plan, const Phas
     r.event = PhaseReport::Event::kFinished;
     result.phases_run.push_back(phase.kind);
     running = phase.kind;
+    running_guarded = phase.guarded;
 
     // A failure report, then the status.
     auto fail = [&](absl::Status s) {

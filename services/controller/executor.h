@@ -49,7 +49,8 @@ struct ExecutorOptions {
   // Refuse (DEADLINE_EXCEEDED, nothing moves) when the plan's nominal duration does not fit
   // before the deadline.
   bool refuse_if_deadline_too_short = true;
-  // Guarded motion: every goal goes out with ArmGoal::stop_on_contact, and after every cycle
+  // Guarded motion: every goal of a guarded phase (Phase::guarded; all but a rise out of
+  // contact on the way to sleep) goes out with ArmGoal::stop_on_contact, and after every cycle
   // of a moving phase (gripper phases hold the arm still and are not checked) the run stops
   // (the arm is halted, Run returns ABORTED, the phase's report carries a MotionStop) when
   // the state reports contact_stop, a stalled joint, or, in the phases that carry or leave

@@ -61,14 +61,18 @@ class PlanBuilder {
   }
 
   absl::Status AddLine(PhaseKind kind, const Eigen::Vector3d& p_BGoal, double yaw_rad,
-                       const GripperCommand& gripper) {
+                       const GripperCommand& gripper, bool guarded = true) {
     const Eigen::Vector3d p_BStart = robot::FingertipPose(q_).translation();
     ASSIGN_OR_RETURN(const CartesianLine line, CartesianLine::Create(p_BStart, p_BGoal, yaw_rad, q_,
                                                                      limits_, config_.cartesian));
     ASSIGN_OR_RETURN(const std::vector<JointVector> q,
                      SampleCartesianLine(line, config_.control_period));
-    return AddMotion(kind, q, gripper);
+    return AddMotion(kind, q, gripper, guarded);
   }
+
+  // To the sleep pose from wherever the arm is, as a recovery: a top-down gripper below
+  // sleep_clearance_m first rises straight up to it (defined below).
+  absl::Status AddSleepFromHere(const GripperCommand& gripper);
 
   void AddGripper(PhaseKind kind, const GripperCommand& gripper) {
     Phase phase;
@@ -78,24 +82,18 @@ class PlanBuilder {
     phase.gripper = gripper;
     phase.gripper_timeout = config_.gripper_timeout;
     phase.nominal_duration = config_.gripper_timeout;
-    plan_.phases.push_back(std::move(phase));
+    phases_->push_back(std::move(phase));
   }
 
-  // Plans `phase_kind` from the present end as an empty-grasp recovery (not in the main line).
-  absl::Status AddRecoveryJointMove(PhaseKind kind, const JointVector& q_goal,
-                                    const GripperCommand& gripper) {
-    ASSIGN_OR_RETURN(const JointMove move, JointMove::Create(q_, q_goal, limits_));
-    ASSIGN_OR_RETURN(const std::vector<JointVector> q,
-                     SampleJointMove(move, config_.control_period));
-    Phase phase;
-    phase.kind = kind;
-    phase.q_start_rad = q_;
-    phase.q_end_rad = q.back();
-    phase.gripper = gripper;
-    phase.goals = ToGoals(q, gripper);
-    phase.nominal_duration = config_.control_period * static_cast<int64_t>(q.size());
-    plan_.on_empty_grasp.push_back(std::move(phase));
-    return absl::OkStatus();
+  // Phases added between BeginRecovery and EndRecovery are the empty-grasp recovery
+  // (MotionPlan::on_empty_grasp), from the present end; the main line then goes on from there.
+  void BeginRecovery() {
+    main_q_ = q_;
+    phases_ = &plan_.on_empty_grasp;
+  }
+  void EndRecovery() {
+    q_ = main_q_;
+    phases_ = &plan_.phases;
   }
 
   absl::StatusOr<MotionPlan> Finish() {
@@ -105,7 +103,7 @@ class PlanBuilder {
 
  private:
   absl::Status AddMotion(PhaseKind kind, const std::vector<JointVector>& q,
-                         const GripperCommand& gripper) {
+                         const GripperCommand& gripper, bool guarded = true) {
     Phase phase;
     phase.kind = kind;
     phase.q_start_rad = q_;
@@ -113,15 +111,18 @@ class PlanBuilder {
     phase.gripper = gripper;
     phase.goals = ToGoals(q, gripper);
     phase.nominal_duration = config_.control_period * static_cast<int64_t>(q.size());
+    phase.guarded = guarded;
     q_ = q.back();
-    plan_.phases.push_back(std::move(phase));
+    phases_->push_back(std::move(phase));
     return absl::OkStatus();
   }
 
   const PlannerConfig& config_;
   JointLimits limits_;
   JointVector q_;
+  JointVector main_q_;
   MotionPlan plan_;
+  std::vector<Phase>* phases_ = &plan_.phases;
 };
 
 // Prefixes a planning error with the phase it happened in, keeping the code.
@@ -158,6 +159,44 @@ Eigen::Vector2d Rotate(double angle_rad, const Eigen::Vector2d& v) {
 double JawYaw(const JointVector& q) {
   const Eigen::Vector3d jaw = robot::FingertipPose(q).linear().col(1);
   return std::atan2(-jaw.x(), jaw.y());
+}
+
+// A gripper within this angle of pointing straight down counts as top-down.
+constexpr double kTopDownTolRad = 10.0 * kPi / 180.0;
+
+absl::Status PlanBuilder::AddSleepFromHere(const GripperCommand& gripper) {
+  const Eigen::Isometry3d X_BF = robot::FingertipPose(q_);
+  const double yaw = JawYaw(q_);
+  const Eigen::AngleAxisd tilt(robot::TopDownRotation(yaw).transpose() * X_BF.linear());
+  const double clear_z = config_.envelope.table_z_m + config_.sleep_clearance_m;
+  if (tilt.angle() < kTopDownTolRad && X_BF.translation().z() < clear_z) {
+    // Straight up and unguarded: it leaves what the arm touches (a stop leaves the pads or a
+    // link against an object), and nothing on a table is above the gripper. Where no
+    // straight line is feasible (near the workspace's edge), the joint move goes directly.
+    Eigen::Vector3d p_BClear = X_BF.translation();
+    p_BClear.z() = clear_z;
+    (void)AddLine(PhaseKind::kSleep, p_BClear, yaw, gripper, /*guarded=*/false);
+  }
+  return AddJointMove(PhaseKind::kSleep, robot::Wx250s().sleep_pose_rad, gripper);
+}
+
+// The envelope for a recovery from q: a stop can leave the arm below the height floors (a
+// servo back-driven by the load it stalled on), so the floors are lowered to where the arm
+// is; the recovery then never takes it lower than it started.
+PlannerConfig RecoveryFrom(const PlannerConfig& config, const JointVector& q) {
+  PlannerConfig c = config;
+  if (!q.allFinite()) return c;
+  constexpr double kMarginM = 1e-4;
+  SafetyEnvelope& e = c.envelope;
+  const robot::LinkPoses poses = robot::ForwardKinematics(q);
+  const double fingertip_m = poses.X_BF.translation().z() - e.table_z_m;
+  e.min_fingertip_height_m =
+      std::clamp(fingertip_m - kMarginM, kMarginM, e.min_fingertip_height_m);
+  for (int i : {robot::kForearmRoll, robot::kWristAngle, robot::kWristRotate}) {
+    const double link_m = poses.X_BL[i].translation().z() - e.table_z_m;
+    e.min_link_height_m = std::clamp(link_m - kMarginM, kMarginM, e.min_link_height_m);
+  }
+  return c;
 }
 
 // Top-down IK whose jaw axis points along yaw_rad itself, not its half-turn (robot's
@@ -341,6 +380,7 @@ absl::Status ValidatePlannerConfig(const PlannerConfig& c) {
   RETURN_IF_ERROR(positive(c.place_hover_height_m, "place_hover_height_m"));
   RETURN_IF_ERROR(non_negative(c.place_clearance_m, "place_clearance_m"));
   RETURN_IF_ERROR(positive(c.retreat_height_m, "retreat_height_m"));
+  RETURN_IF_ERROR(positive(c.sleep_clearance_m, "sleep_clearance_m"));
   RETURN_IF_ERROR(non_negative(c.width_clearance_m, "width_clearance_m"));
   if (!std::isfinite(c.finger_pad_thickness_m) || c.finger_pad_thickness_m < 0.0 ||
       c.finger_pad_thickness_m >= robot::Wx250s().gripper.finger_min_m) {
@@ -474,9 +514,9 @@ absl::StatusOr<MotionPlan> PlanGraspAndPlace(const GraspPlaceCommand& cmd,
   RETURN_IF_ERROR(
       InPhase(PhaseKind::kLift, b.AddLine(PhaseKind::kLift, p_lift, cmd.yaw_rad, squeeze)));
   if (cmd.end_at_sleep) {
-    RETURN_IF_ERROR(
-        InPhase(PhaseKind::kSleep,
-                b.AddRecoveryJointMove(PhaseKind::kSleep, robot::Wx250s().sleep_pose_rad, open)));
+    b.BeginRecovery();
+    RETURN_IF_ERROR(InPhase(PhaseKind::kSleep, b.AddSleepFromHere(open)));
+    b.EndRecovery();
   }
 
   // The release: the object's centre on the target if it can be, else the grasp point.
@@ -559,11 +599,11 @@ absl::StatusOr<MotionPlan> PlanSleep(const JointVector& q_start, const PlannerCo
                                      double velocity_scale) {
   RETURN_IF_ERROR(ValidatePlannerConfig(config));
   RETURN_IF_ERROR(CheckVelocityScale(velocity_scale));
-  RETURN_IF_ERROR(CheckStart(config, q_start));
-  PlanBuilder b(config, q_start, velocity_scale);
+  const PlannerConfig recovery = RecoveryFrom(config, q_start);
+  RETURN_IF_ERROR(CheckStart(recovery, q_start));
+  PlanBuilder b(recovery, q_start, velocity_scale);
   GripperCommand hold;
-  RETURN_IF_ERROR(InPhase(PhaseKind::kSleep,
-                          b.AddJointMove(PhaseKind::kSleep, robot::Wx250s().sleep_pose_rad, hold)));
+  RETURN_IF_ERROR(InPhase(PhaseKind::kSleep, b.AddSleepFromHere(hold)));
   return b.Finish();
 }
 

@@ -57,6 +57,9 @@ struct Phase {
   absl::Duration gripper_timeout = absl::ZeroDuration();
   // Nominal duration (motion phases: goals x period; gripper phases: the timeout).
   absl::Duration nominal_duration = absl::ZeroDuration();
+  // The executor's motion guard watches this phase (ExecutorOptions::guard_motion); false
+  // only for a straight rise out of contact on the way to sleep.
+  bool guarded = true;
 
   bool is_gripper_phase() const { return goals.empty(); }
 };
@@ -115,6 +118,11 @@ struct PlannerConfig {
   double place_clearance_m = 0.01;
   // Straight-up retreat after the release, metres.
   double retreat_height_m = 0.08;
+  // Going to sleep from lower than this above the table (PlanSleep, the empty-grasp
+  // recovery), a top-down gripper first rises straight up to it, metres: above the objects
+  // of a desktop scene (the simulator's are at most 8 cm tall), so that the joint move to
+  // the sleep pose sweeps nothing.
+  double sleep_clearance_m = 0.10;
   // The jaws must open at least this much wider than the object on each side, metres.
   double width_clearance_m = 0.002;
   // Thickness of each finger pad inward of its finger frame, metres: the free gap between
@@ -198,7 +206,10 @@ absl::StatusOr<MotionPlan> PlanMoveToPose(const Eigen::Isometry3d& X_BF,
                                           const PlannerConfig& config, GripperCommand gripper = {},
                                           double velocity_scale = 1.0);
 
-// A joint-space move (phase SLEEP) to the wx250s sleep pose.
+// To the wx250s sleep pose from wherever the arm is, including where a guard stop left it:
+// a top-down gripper below sleep_clearance_m first rises straight up to it (an unguarded
+// SLEEP phase), then a joint-space move (SLEEP). A start below the envelope's height floors
+// is accepted; the plan goes no lower than it starts.
 absl::StatusOr<MotionPlan> PlanSleep(const robot::JointVector& q_start_rad,
                                      const PlannerConfig& config, double velocity_scale = 1.0);
 

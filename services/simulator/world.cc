@@ -53,15 +53,29 @@ constexpr double kSleepAngular_rad_s = 0.02;
 constexpr int kSleepSteps = 50;
 constexpr double kTableThickness_m = 0.04;
 constexpr double kFloorZ_m = -0.75;
-// The table is rigid; a kinematic link pressed into it (ODE makes no contact between the
-// kinematic arm and the static table) meets a stiff spring of this rate, so that the joints
-// feel the table: 1 mm deep is 100 N.
-constexpr double kTableStiffness_n_m = 1e5;
+// The arm's links are stiff but not rigid (plastic covers, gear backlash): their contacts are
+// springs of this rate per contact point, 1 mm deep is 100 N. A kinematic link pressed into
+// the table (ODE makes no contact between the kinematic arm and the static table) meets this
+// spring, so that the joints feel the table. A link pressing an object against the table is
+// a soft contact of the same rate with kLinkDamping_n_s_m: a rigid one would ask the solver
+// for an infinite force (the kinematic link does not yield inside the step) and fling the
+// object (seed 7300141: a cylinder pressed by the gripper spun to 3130 rad/s in one step).
+constexpr double kLinkStiffness_n_m = 1e5;
+// Under critical damping for a 60 g object on kLinkStiffness_n_m (2 sqrt(k m) = 155 N s/m).
+constexpr double kLinkDamping_n_s_m = 100.0;
+constexpr double kLinkErp =
+    kPhysicsDt_s * kLinkStiffness_n_m / (kPhysicsDt_s * kLinkStiffness_n_m + kLinkDamping_n_s_m);
+constexpr double kLinkCfm = 1.0 / (kPhysicsDt_s * kLinkStiffness_n_m + kLinkDamping_n_s_m);
 // An overloaded servo yields by (load - stall torque) / this per physics step (then its load
 // falls back to the stall torque). Stiffer than the contacts it yields to, seen from the
 // joints (a 1e5 N/m contact 0.4 m out is 1.6e4 N·m/rad), so that yielding converges
 // without oscillating; not a servo datasheet figure.
 constexpr double kBackDriveStiffness_n_m_rad = 1e5;
+// A servo stalls on its load as its rotor feels it: the contact load low-passed with this
+// time constant. A rigid touch resolves in one 2 ms physics step as a force spike (it scales
+// with 1/dt) that a geared servo's rotor inertia integrates away; a sustained press stalls
+// it 20 ms later. Not a datasheet figure: ten physics steps.
+constexpr double kServoLoadTau_s = 0.02;
 // Divergence: a body outside this box around the table, or faster than these speeds, is no
 // longer physics (a dropped object reaches 3.8 m/s at the floor; the arm moves < 2 m/s).
 constexpr double kDivergenceMargin_m = 1.0;
@@ -347,8 +361,10 @@ class Sim {
   // the feedback during dWorldStep).
   std::deque<ArmContactJoint> arm_joints_;
   std::vector<TablePress> table_presses_;
-  // Load torques of the last physics step (the servos react to them in the next one).
+  // Load torques of the last physics step, and as the servos feel them (low-passed over
+  // kServoLoadTau_s; they react to it in the next step).
   robot::JointVector load_n_m_ = robot::JointVector::Zero();
+  robot::JointVector servo_load_n_m_ = robot::JointVector::Zero();
   robot::JointVector effort_sum_n_m_ = robot::JointVector::Zero();
   int effort_samples_ = 0;
   std::array<bool, robot::kNumArmJoints> stalled_{};
@@ -650,7 +666,7 @@ void Sim::Collide(dGeomID a, dGeomID b) {
   const auto* ib = static_cast<const GeomInfo*>(dGeomGetData(b));
   if (!dyn_a && !dyn_b) {
     // ODE makes no contact between the kinematic arm and the static table. A link pressed
-    // into the table meets a stiff spring instead (kTableStiffness_n_m), which loads the
+    // into the table meets a stiff spring instead (kLinkStiffness_n_m), which loads the
     // joints; the link itself is not pushed back (its servos stall, see PhysicsStep).
     const bool link_a = ba != nullptr && ia->kind == GeomInfo::kArm;
     const bool link_b = bb != nullptr && ib->kind == GeomInfo::kArm;
@@ -662,7 +678,7 @@ void Sim::Collide(dGeomID a, dGeomID b) {
     for (int i = 0; i < n; ++i) {
       // ODE's normal pushes the first geom out of the second.
       const Eigen::Vector3d normal(g[i].normal[0], g[i].normal[1], g[i].normal[2]);
-      const Eigen::Vector3d f_B = (link_a ? 1.0 : -1.0) * kTableStiffness_n_m * g[i].depth * normal;
+      const Eigen::Vector3d f_B = (link_a ? 1.0 : -1.0) * kLinkStiffness_n_m * g[i].depth * normal;
       const Eigen::Vector3d p(g[i].pos[0], g[i].pos[1], g[i].pos[2]);
       table_presses_.push_back({static_cast<int>(link->link) - 1, p, f_B});
       NoteContact(link->link, kOtherTable, f_B.norm(), p);
@@ -719,6 +735,10 @@ void Sim::Collide(dGeomID a, dGeomID b) {
       c.surface.mode |= dContactSoftERP | dContactSoftCFM;
       c.surface.soft_erp = kPadErp;
       c.surface.soft_cfm = kPadCfm;
+    } else if (ia->kind == GeomInfo::kArm || ib->kind == GeomInfo::kArm) {
+      c.surface.mode |= dContactSoftERP | dContactSoftCFM;
+      c.surface.soft_erp = kLinkErp;
+      c.surface.soft_cfm = kLinkCfm;
     }
     c.surface.mu = kFriction;
     c.surface.bounce = 0.0;
@@ -856,13 +876,14 @@ void Sim::PhysicsStep() {
                                    arm.joints[i].max_acceleration_rad_s2, kPhysicsDt_s);
     q_next[i] = s.position_rad;
     v_next[i] = s.velocity_rad_s;
-    const double excess_n_m = std::abs(load_n_m_[i]) - StallTorque_n_m(i);
-    if (limited && excess_n_m > 0.0 && load_n_m_[i] * (q_next[i] - q_[i]) <= 0.0) {
+    const double load = servo_load_n_m_[i];
+    const double excess_n_m = std::abs(load) - StallTorque_n_m(i);
+    if (limited && excess_n_m > 0.0 && load * (q_next[i] - q_[i]) <= 0.0) {
       // Overloaded while pushing against the load (or holding): the servo is back-driven
       // along the load until the load is down to its stall torque.
       const double yield_rad = std::min(excess_n_m / kBackDriveStiffness_n_m_rad,
                                         arm.joints[i].max_velocity_rad_s * kPhysicsDt_s);
-      q_next[i] = q_[i] + std::copysign(yield_rad, load_n_m_[i]);
+      q_next[i] = q_[i] + std::copysign(yield_rad, load);
       v_next[i] = 0.0;
       stalled_[i] = true;
     }
@@ -918,6 +939,7 @@ void Sim::PhysicsStep() {
     NoteContact(c.link, c.other, std::max(0.0, f_on_arm.dot(c.normal_on_arm)), c.p_BC);
   }
   load_n_m_ = limited ? JointLoads(poses_next) : robot::JointVector::Zero();
+  servo_load_n_m_ += (kPhysicsDt_s / (kServoLoadTau_s + kPhysicsDt_s)) * (load_n_m_ - servo_load_n_m_);
   if (step_in_control_ >= kPhysicsStepsPerControl - kContactWindowSteps) {
     effort_sum_n_m_ += load_n_m_;
     ++effort_samples_;
@@ -926,13 +948,20 @@ void Sim::PhysicsStep() {
   q_ = q_next;
   v_ = v_next;
 
-  // The guard of a stop_on_contact command: a new contact of a link other than the pads
-  // stops every joint where it is for the rest of the control step. (A stall is reported,
-  // not a trip: a servo yielding to a load it is moving away from is no collision.)
+  // The guard of a stop_on_contact command: a new contact of a moving link other than the
+  // pads stops every joint where it is for the rest of the control step. Not a trip: the
+  // fixed base (it does not move into anything), the payload (an object between both pads
+  // that touches the wrist is carried, not hit), and a stall (a servo yielding to a load it
+  // is moving away from is no collision; it is reported).
   if (guarded_ && !contact_stop_) {
+    auto payload = touching_now_[static_cast<int>(ArmLink::kFingerLeft)] &
+                   touching_now_[static_cast<int>(ArmLink::kFingerRight)];
+    payload.reset(kOtherTable);
+    payload.reset(kOtherFloor);
     bool trip = false;
-    for (int link = 0; link <= static_cast<int>(ArmLink::kWristRotate) && !trip; ++link) {
-      trip = (touching_now_[link] & ~touching_at_start_[link]).any();
+    for (int link = static_cast<int>(ArmLink::kWaist);
+         link <= static_cast<int>(ArmLink::kWristRotate) && !trip; ++link) {
+      trip = (touching_now_[link] & ~touching_at_start_[link] & ~payload).any();
     }
     contact_stop_ = trip;
   }

@@ -546,6 +546,19 @@ TEST_F(ExecutorGuardTest, TheGuardCanBeTurnedOff) {
   EXPECT_FALSE(result->final_state.contact_stop);
 }
 
+TEST_F(ExecutorGuardTest, AnUnguardedPhaseIsNeitherGuardedNorStopped) {
+  for (Phase& phase : plan_.phases) phase.guarded = false;
+  FakeArm::Feel feel;
+  feel.stalled[robot::kShoulder] = true;
+  feel.contacts = {Contact("wrist_rotate", "duck", 4, 6.0)};
+  arm_.FeelFromGoal(2, feel);
+  Executor executor(&arm_, BackendPaced());
+  absl::StatusOr<ExecutionResult> result = executor.Run(plan_);
+  ASSERT_THAT(result, IsOk());
+  EXPECT_TRUE(result->completed);
+  for (const ArmGoal& g : arm_.goals()) EXPECT_FALSE(g.stop_on_contact);
+}
+
 TEST_F(ExecutorGuardTest, CheckMotionGuardNamesWhatTheBackendStoppedOn) {
   ArmState previous;
   previous.contacts = {Contact("wrist_angle", "table", 0, 1.0)};
@@ -584,6 +597,20 @@ TEST_F(ExecutorGuardTest, CheckMotionGuardNamesWhatTheBackendStoppedOn) {
   EXPECT_FALSE(CheckMotionGuard(state, ArmState{}, PhaseKind::kDescend, {}, 0.5));
   EXPECT_TRUE(CheckMotionGuard(state, ArmState{}, PhaseKind::kLift, {}, 0.5));
   EXPECT_FALSE(CheckMotionGuard(state, ArmState{}, PhaseKind::kLift, {9}, 0.5));
+  // The base does not move, and the payload may swing against the wrist: neither is a hit.
+  state = ArmState{};
+  state.contact_stop = false;
+  state.contacts = {Contact("base", "screwdriver", 3, 5.0)};
+  EXPECT_FALSE(CheckMotionGuard(state, ArmState{}, PhaseKind::kPlaceDescend, {}, 0.5));
+  state.contacts = {Contact("wrist_rotate", "hammer", 1, 9.8)};
+  state.contact_stop = true;
+  stop = CheckMotionGuard(state, ArmState{}, PhaseKind::kTransport, {1}, 0.5);
+  ASSERT_TRUE(stop.has_value());  // the backend stopped: still named, by the only contact
+  EXPECT_EQ(stop->contact->link, "wrist_rotate");
+  state.contacts.push_back(Contact("elbow", "mug", 5, 0.3));
+  stop = CheckMotionGuard(state, ArmState{}, PhaseKind::kTransport, {1}, 0.5);
+  ASSERT_TRUE(stop.has_value());
+  EXPECT_EQ(stop->contact->link, "elbow");  // the new non-payload contact is the name
   // The held object: the one both pads touch.
   state.contacts = {Contact("finger_left", "cuboid", 7, 2.0),
                     Contact("finger_right", "cuboid", 7, 2.0),

@@ -45,6 +45,44 @@ double TopDownError(const Eigen::Isometry3d& X_BF, double yaw_rad) {
   return std::min(std::abs(err.angle()), std::abs(kPi - err.angle()));
 }
 
+// Sleep from where a guard stop leaves the arm: low over the table, even below the
+// envelope's fingertip floor. It rises straight up (unguarded) to sleep_clearance_m, then
+// moves to the sleep pose; it never goes lower than it started.
+TEST(MotionPlanTest, SleepFromAStopRisesStraightUpFirst) {
+  const PlannerConfig config = TestConfig();
+  for (double z_m : {0.5 * config.envelope.min_fingertip_height_m, 0.04}) {
+    SCOPED_TRACE(z_m);
+    absl::StatusOr<JointVector> q_low =
+        robot::SolveTopDownIk(Eigen::Vector3d(0.30, 0.05, z_m), 0.4, robot::Wx250s().home_pose_rad);
+    ASSERT_THAT(q_low, IsOk());
+    absl::StatusOr<MotionPlan> sleep = PlanSleep(*q_low, config);
+    ASSERT_THAT(sleep, IsOk());
+    ASSERT_EQ(sleep->phases.size(), 2u);
+    const Phase& rise = sleep->phases[0];
+    EXPECT_EQ(rise.kind, PhaseKind::kSleep);
+    EXPECT_FALSE(rise.guarded);
+    const Eigen::Vector3d p0 = robot::FingertipPose(*q_low).translation();
+    double z_prev = p0.z();
+    for (const ArmGoal& g : rise.goals) {
+      const Eigen::Vector3d p = robot::FingertipPose(g.position_rad).translation();
+      EXPECT_LT((p - p0).head<2>().norm(), 1e-3);
+      EXPECT_GE(p.z(), z_prev - 1e-6);
+      z_prev = p.z();
+    }
+    EXPECT_NEAR(z_prev, config.envelope.table_z_m + config.sleep_clearance_m, 1e-3);
+    EXPECT_TRUE(sleep->phases[1].guarded);
+    EXPECT_EQ(sleep->phases[1].q_end_rad, robot::Wx250s().sleep_pose_rad);
+  }
+  // From above the clearance: straight to the sleep pose, guarded.
+  absl::StatusOr<JointVector> q_high = robot::SolveTopDownIk(Eigen::Vector3d(0.30, 0.05, 0.15),
+                                                             0.4, robot::Wx250s().home_pose_rad);
+  ASSERT_THAT(q_high, IsOk());
+  absl::StatusOr<MotionPlan> sleep = PlanSleep(*q_high, config);
+  ASSERT_THAT(sleep, IsOk());
+  ASSERT_EQ(sleep->phases.size(), 1u);
+  EXPECT_TRUE(sleep->phases[0].guarded);
+}
+
 TEST(MotionPlanTest, GraspAndPlaceHasAllPhasesInOrderAndHitsTheTargets) {
   const PlannerConfig config = TestConfig();
   const GraspPlaceCommand cmd = TestCommand();
@@ -397,8 +435,8 @@ TEST(MotionPlanTest, MoveToAndSleepPlans) {
 
   absl::StatusOr<MotionPlan> sleep = PlanSleep(q1, config);
   ASSERT_THAT(sleep, IsOk());
-  EXPECT_EQ(sleep->phases[0].kind, PhaseKind::kSleep);
-  EXPECT_EQ(sleep->phases[0].q_end_rad, robot::Wx250s().sleep_pose_rad);
+  EXPECT_EQ(sleep->phases.back().kind, PhaseKind::kSleep);
+  EXPECT_EQ(sleep->phases.back().q_end_rad, robot::Wx250s().sleep_pose_rad);
 
   // Refusals: a joint goal beyond the limits, a pose under the table clearance.
   JointVector beyond = q1;

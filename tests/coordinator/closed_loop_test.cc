@@ -336,15 +336,15 @@ TEST(ClosedLoopSort, ABrokenRobotFailsTheTaskWithItsReason) {
     EXPECT_THAT(RunClosedLoop(stages, "put every object in its zone", Options(policy), nullptr,
                               nullptr, CancelToken()),
                 StatusIs(absl::StatusCode::kFailedPrecondition,
-                         HasSubstr("controller: DESCEND: sim arm step: session diverged at "
-                                   "control step 12")));
+                         HasSubstr("controller: DESCEND: sim arm step: the world diverged "
+                                   "at control step 12")));
     EXPECT_EQ(world->stats().executes, 1);
   }
   auto world = MakeWorld({Hammer({GraspScript::kArmBroken, GraspScript::kPlace})});
   RobotStages stages = world->MakeStages("r1");
   EXPECT_THAT(RunClosedLoop(stages, kHammerTask, Options(Policy::kStreaming), nullptr, nullptr,
                             CancelToken()),
-              StatusIs(absl::StatusCode::kFailedPrecondition, HasSubstr("session diverged")));
+              StatusIs(absl::StatusCode::kFailedPrecondition, HasSubstr("the world diverged")));
   EXPECT_EQ(world->stats().executes, 1);
 }
 

@@ -361,8 +361,9 @@ absl::StatusOr<ExecutionResult> FakeWorld::Execute(const GraspDecision& decision
   }
   if (script == GraspScript::kArmBroken) {
     return absl::FailedPreconditionError(
-        "DESCEND: sim arm step: session diverged at control step 12: body 'scissors' at "
-        "x = 1.2e6 m");
+        "DESCEND: sim arm step: the world diverged at control step 12 (physics step 40): "
+        "scissors (object 1) at (1.2e+06, 0.05, 0.01) m moving at 95 m/s, 12 rad/s; Reset the "
+        "scene");
   }
   for (auto [phase, lat] : {std::pair{MotionPhase::kDescend, latencies_.descend},
                             std::pair{MotionPhase::kClose, latencies_.close},

@@ -25,8 +25,8 @@ enum class GraspScript {
   kMiss,      // jaws close on nothing (opening 0), object stays; motion completes
   kExecFail,  // motion fails after the approach (ExecutionResult.success = false)
   kKnockOff,  // object is knocked off the table during the lift (perception loses it)
-  // After the approach the robot breaks: FAILED_PRECONDITION "session diverged at control
-  // step 12: ..." (what a diverged simulator session answers to every call).
+  // After the approach the robot breaks: FAILED_PRECONDITION "the world diverged at
+  // control step 12 ..." (what a diverged simulator session answers to every call).
   kArmBroken,
 };
 

@@ -268,13 +268,14 @@ TEST(SimJudge, VerdictMatchesTheSimulatorAndTheShiftHelps) {
   }
   std::printf("verdict accuracy %d / %d (%.1f%%), %d attempts skipped\n", correct, ran,
               ran ? 100.0 * correct / ran : 0.0, n - ran);
-  // No address-space cap any more: a world that diverges (seed 7300141: the cylinder spins
-  // up to 3130 rad/s at control step 13) now fails its calls with FAILED_PRECONDITION instead
-  // of allocating without bound. Attempts still skipped: that divergence, and perturbed
-  // grasps that the servo-limited arm's guard stopped (a pad landing on the object) where the
-  // arm could not then be put back to sleep.
-  EXPECT_GE(ran, 0.9 * n) << "too many attempts could not run";
-  EXPECT_GE(correct, 0.97 * ran);
+  // Every attempt runs: a perturbed grasp that the servo-limited arm's guard stops (a pad
+  // landing on the object, the palm touching it) is an attempt like any other: the arm rises
+  // out of contact to sleep and the judger sees what it left. No address-space cap: the
+  // world that used to diverge here (seed 7300141, a cylinder pressed rigidly against the
+  // table by the gripper) no longer does, and a diverged world fails its calls with
+  // FAILED_PRECONDITION instead of allocating.
+  EXPECT_EQ(ran, n) << "every attempt must run";
+  EXPECT_GE(correct, 0.975 * ran);  // measured 294 / 300 (98.0%)
   // A real mix of outcomes: each of success and adjustment is at least 15% of the attempts.
   const int successes = confusion[1][0] + confusion[1][1] + confusion[1][2] + confusion[1][3];
   const int adjusts = confusion[2][0] + confusion[2][1] + confusion[2][2] + confusion[2][3];

@@ -303,5 +303,37 @@ TEST(ServoArmTest, ATopDownPressOnTheTableStopsAboveIt) {
   }
 }
 
+
+// The gripper's palm pressed 1 cm down onto a standing cylinder (the judger test's seed
+// 7300141): with rigid link contacts the kinematic palm crushed it against the table and
+// ODE flung it at 60 m/s, 3130 rad/s. Link contacts are stiff springs: the cylinder stays
+// where it stood, upright, and the servos stall on it.
+TEST(ServoArmTest, APalmPressingAnObjectOntoTheTableKeepsTheWorldWhole) {
+  World world;
+  ResetRequest req;
+  req.objects = {{"cylinder", 0.25, 0.10, 0.0}};
+  ASSERT_THAT(world.Reset(req), IsOk());
+  const Eigen::Vector3d p0 = world.GetGroundTruth()->objects[0].X_BO.translation();
+  testing::Scripter s(world);
+  const GripperCommand open{GripperCommand::Mode::kOpen, 1.0};
+  ASSERT_THAT(s.Begin(Eigen::Vector3d(0.25, 0.10, 0.15), 0.0), IsOk());
+  // Open jaws (58 mm) straddle the 40 mm cylinder; the palm, 50 mm above the fingertip,
+  // meets its top (60 mm) at a fingertip height of 10 mm.
+  ASSERT_THAT(s.MoveTo(Eigen::Vector3d(0.25, 0.10, 0.02), 0.0, 0.1, open, 2), IsOk());
+  ASSERT_THAT(s.MoveTo(Eigen::Vector3d(0.25, 0.10, 0.0), 0.0, 0.02, open, 5), IsOk());
+  const absl::StatusOr<GroundTruth> gt = world.GetGroundTruth();
+  ASSERT_THAT(gt, IsOk());
+  const ObjectState& o = gt->objects[0];
+  const Eigen::Vector3d p1 = o.X_BO.translation();
+  const double tilt_rad = std::acos(std::clamp(o.X_BO.linear()(2, 2), -1.0, 1.0));
+  bool stalled = false;
+  for (bool b : gt->joints.stalled) stalled |= b;
+  std::printf("palm press on a cylinder: moved %.1f mm, tilted %.1f deg, stalled %d\n",
+              1000 * (p1 - p0).norm(), tilt_rad * 180.0 / 3.14159265, stalled);
+  EXPECT_LT((p1 - p0).norm(), 0.005);
+  EXPECT_LT(tilt_rad, 0.1);
+  EXPECT_TRUE(stalled);
+}
+
 }  // namespace
 }  // namespace clasp::sim

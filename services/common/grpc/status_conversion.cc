@@ -21,7 +21,13 @@ absl::Status FromGrpcStatus(const grpc::Status& status) {
 
 grpc::Status GuardedStatus(std::string_view rpc, const std::function<absl::Status()>& body) {
   try {
-    return ToGrpcStatus(body());
+    const absl::Status s = body();
+    if (s.code() == absl::StatusCode::kUnknown) {
+      // UNKNOWN says nothing (a peer's unexplained failure passed on): the handler failed
+      // for a reason of its own, named by the message.
+      return grpc::Status(grpc::StatusCode::INTERNAL, std::string(s.message()));
+    }
+    return ToGrpcStatus(s);
   } catch (const std::bad_alloc&) {
     spdlog::error("{}: out of memory", rpc);
     return grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
@@ -30,6 +36,10 @@ grpc::Status GuardedStatus(std::string_view rpc, const std::function<absl::Statu
     spdlog::error("{}: internal error: {}", rpc, e.what());
     return grpc::Status(grpc::StatusCode::INTERNAL,
                         absl::StrCat(std::string(rpc), ": internal error: ", e.what()));
+  } catch (...) {
+    spdlog::error("{}: internal error: a non-standard exception", rpc);
+    return grpc::Status(grpc::StatusCode::INTERNAL,
+                        absl::StrCat(std::string(rpc), ": internal error: a non-standard exception"));
   }
 }
 

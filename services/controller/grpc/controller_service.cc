@@ -259,7 +259,7 @@ grpc::Status ControllerServiceImpl::ExecuteGrasp(
     (void)result;
     return absl::OkStatus();
   };
-  return ToGrpcStatus(run());
+  return GuardedStatus("ExecuteGrasp", run);
 }
 
 grpc::Status ControllerServiceImpl::MoveTo(grpc::ServerContext* context,
@@ -294,7 +294,7 @@ grpc::Status ControllerServiceImpl::MoveTo(grpc::ServerContext* context,
     ToProtoArmState(result.final_state, response->mutable_joint_state());
     return absl::OkStatus();
   };
-  return ToGrpcStatus(run());
+  return GuardedStatus("MoveTo", run);
 }
 
 grpc::Status ControllerServiceImpl::Sleep(grpc::ServerContext* context,
@@ -311,7 +311,7 @@ grpc::Status ControllerServiceImpl::Sleep(grpc::ServerContext* context,
     ToProtoArmState(result.final_state, response->mutable_joint_state());
     return absl::OkStatus();
   };
-  return ToGrpcStatus(run());
+  return GuardedStatus("Sleep", run);
 }
 
 grpc::Status ControllerServiceImpl::GetJointState(grpc::ServerContext* /*context*/,
@@ -324,7 +324,7 @@ grpc::Status ControllerServiceImpl::GetJointState(grpc::ServerContext* /*context
     *response->mutable_x_base_fingertip() = ToProtoPose(robot::FingertipPose(state.position_rad));
     return absl::OkStatus();
   };
-  return ToGrpcStatus(run());
+  return GuardedStatus("GetJointState", run);
 }
 
 grpc::Status ControllerServiceImpl::Stop(grpc::ServerContext* /*context*/,
@@ -346,7 +346,7 @@ grpc::Status ControllerServiceImpl::Stop(grpc::ServerContext* /*context*/,
     ToProtoArmState(state, response->mutable_joint_state());
     return absl::OkStatus();
   };
-  return ToGrpcStatus(run());
+  return GuardedStatus("Stop", run);
 }
 
 }  // namespace clasp::controller

@@ -2,6 +2,7 @@
 
 #include <thread>
 
+#include "absl/cleanup/cleanup.h"
 #include "absl/strings/str_cat.h"
 #include "absl/time/clock.h"
 #include "google/protobuf/util/time_util.h"
@@ -139,12 +140,13 @@ absl::StatusOr<std::string> CoordinatorServiceImpl::Submit(const v1::SubmitTaskR
 grpc::Status CoordinatorServiceImpl::SubmitTask(grpc::ServerContext* /*context*/,
                                                 const v1::SubmitTaskRequest* request,
                                                 v1::SubmitTaskResponse* response) {
-  bool existed = false;
-  absl::StatusOr<std::string> id = Submit(*request, &existed);
-  if (!id.ok()) return ToGrpcStatus(id.status());
-  response->set_task_id(*id);
-  response->set_already_existed(existed);
-  return grpc::Status::OK;
+  return GuardedStatus("SubmitTask", [&]() -> absl::Status {
+    bool existed = false;
+    ASSIGN_OR_RETURN(const std::string id, Submit(*request, &existed));
+    response->set_task_id(id);
+    response->set_already_existed(existed);
+    return absl::OkStatus();
+  });
 }
 
 absl::Status CoordinatorServiceImpl::Stream(grpc::ServerContext* context,
@@ -163,7 +165,12 @@ absl::Status CoordinatorServiceImpl::Stream(grpc::ServerContext* context,
       absl::SleepFor(absl::Milliseconds(20));
     }
   });
-  const absl::Status s = manager->Watch(
+  // Joined however the watch ends (an exception too: a joinable thread would terminate us).
+  const absl::Cleanup join_watcher = [&] {
+    done.store(true);
+    watcher.join();
+  };
+  return manager->Watch(
       task_id, from_sequence,
       [&](const TaskEvent& event) {
         v1::TaskEvent out = ToProtoEvent(event);
@@ -173,77 +180,70 @@ absl::Status CoordinatorServiceImpl::Stream(grpc::ServerContext* context,
         return writer->Write(out);
       },
       stop);
-  done.store(true);
-  watcher.join();
-  return s;
 }
 
 grpc::Status CoordinatorServiceImpl::WatchTask(grpc::ServerContext* context,
                                                const v1::WatchTaskRequest* request,
                                                grpc::ServerWriter<v1::TaskEvent>* writer) {
-  if (request->task_id().empty()) {
-    return ToGrpcStatus(absl::InvalidArgumentError("task_id is required"));
-  }
-  if (request->from_sequence() < 0) {
-    return ToGrpcStatus(absl::InvalidArgumentError("from_sequence must be >= 0"));
-  }
-  return ToGrpcStatus(Stream(context, request->task_id(), request->from_sequence(), writer));
+  return GuardedStatus("WatchTask", [&]() -> absl::Status {
+    if (request->task_id().empty()) return absl::InvalidArgumentError("task_id is required");
+    if (request->from_sequence() < 0) {
+      return absl::InvalidArgumentError("from_sequence must be >= 0");
+    }
+    return Stream(context, request->task_id(), request->from_sequence(), writer);
+  });
 }
 
 grpc::Status CoordinatorServiceImpl::RunTask(grpc::ServerContext* context,
                                              const v1::SubmitTaskRequest* request,
                                              grpc::ServerWriter<v1::TaskEvent>* writer) {
-  absl::StatusOr<std::string> id = Submit(*request, nullptr);
-  if (!id.ok()) return ToGrpcStatus(id.status());
-  return ToGrpcStatus(Stream(context, *id, 0, writer));
+  return GuardedStatus("RunTask", [&]() -> absl::Status {
+    ASSIGN_OR_RETURN(const std::string id, Submit(*request, nullptr));
+    return Stream(context, id, 0, writer);
+  });
 }
 
 grpc::Status CoordinatorServiceImpl::GetTask(grpc::ServerContext* /*context*/,
                                              const v1::GetTaskRequest* request,
                                              v1::Task* response) {
-  if (request->task_id().empty()) {
-    return ToGrpcStatus(absl::InvalidArgumentError("task_id is required"));
-  }
-  absl::StatusOr<TaskManager*> manager = Manager();
-  if (!manager.ok()) return ToGrpcStatus(manager.status());
-  absl::StatusOr<TaskRecord> r = (*manager)->Get(request->task_id());
-  if (!r.ok()) return ToGrpcStatus(r.status());
-  *response = ToProtoTask(*r);
-  return grpc::Status::OK;
+  return GuardedStatus("GetTask", [&]() -> absl::Status {
+    if (request->task_id().empty()) return absl::InvalidArgumentError("task_id is required");
+    ASSIGN_OR_RETURN(TaskManager* const manager, Manager());
+    ASSIGN_OR_RETURN(const TaskRecord r, manager->Get(request->task_id()));
+    *response = ToProtoTask(r);
+    return absl::OkStatus();
+  });
 }
 
 grpc::Status CoordinatorServiceImpl::ListTasks(grpc::ServerContext* /*context*/,
                                                const v1::ListTasksRequest* request,
                                                v1::ListTasksResponse* response) {
-  if (request->page_size() < 0) {
-    return ToGrpcStatus(absl::InvalidArgumentError("page_size must be >= 0"));
-  }
-  std::optional<TaskState> filter;
-  const int state = static_cast<int>(request->state());
-  if (state >= 1 && state <= 5) filter = static_cast<TaskState>(state);
-  absl::StatusOr<TaskManager*> manager = Manager();
-  if (!manager.ok()) return ToGrpcStatus(manager.status());
-  const std::vector<TaskRecord> records = (*manager)->List(filter);
-  for (const TaskRecord& r : records) {
-    if (request->page_size() > 0 && response->tasks_size() >= request->page_size()) break;
-    *response->add_tasks() = ToProtoTask(r);
-  }
-  return grpc::Status::OK;
+  return GuardedStatus("ListTasks", [&]() -> absl::Status {
+    if (request->page_size() < 0) return absl::InvalidArgumentError("page_size must be >= 0");
+    std::optional<TaskState> filter;
+    const int state = static_cast<int>(request->state());
+    if (state >= 1 && state <= 5) filter = static_cast<TaskState>(state);
+    ASSIGN_OR_RETURN(TaskManager* const manager, Manager());
+    const std::vector<TaskRecord> records = manager->List(filter);
+    for (const TaskRecord& r : records) {
+      if (request->page_size() > 0 && response->tasks_size() >= request->page_size()) break;
+      *response->add_tasks() = ToProtoTask(r);
+    }
+    return absl::OkStatus();
+  });
 }
 
 grpc::Status CoordinatorServiceImpl::CancelTask(grpc::ServerContext* /*context*/,
                                                 const v1::CancelTaskRequest* request,
                                                 v1::Task* response) {
-  if (request->task_id().empty()) {
-    return ToGrpcStatus(absl::InvalidArgumentError("task_id is required"));
-  }
-  absl::StatusOr<TaskManager*> manager = Manager();
-  if (!manager.ok()) return ToGrpcStatus(manager.status());
-  if (absl::Status s = (*manager)->Cancel(request->task_id()); !s.ok()) return ToGrpcStatus(s);
-  absl::StatusOr<TaskRecord> r = (*manager)->Get(request->task_id());
-  if (!r.ok()) return ToGrpcStatus(r.status());
-  *response = ToProtoTask(*r);
-  return grpc::Status::OK;
+  return GuardedStatus("CancelTask", [&]() -> absl::Status {
+    if (request->task_id().empty()) return absl::InvalidArgumentError("task_id is required");
+    ASSIGN_OR_RETURN(TaskManager* const manager, Manager());
+    RETURN_IF_ERROR(manager->Cancel(request->task_id()));
+    ASSIGN_OR_RETURN(const TaskRecord r, manager->Get(request->task_id()));
+    *response = ToProtoTask(r);
+    return absl::OkStatus();
+  });
 }
 
 absl::Status CoordinatorServiceImpl::Artifacts(const std::string& task_id,
@@ -291,7 +291,7 @@ absl::Status CoordinatorServiceImpl::Artifacts(const std::string& task_id,
 grpc::Status CoordinatorServiceImpl::GetTaskArtifacts(grpc::ServerContext* /*context*/,
                                                       const v1::GetTaskArtifactsRequest* request,
                                                       v1::TaskArtifacts* response) {
-  return ToGrpcStatus(Artifacts(request->task_id(), response));
+  return GuardedStatus("GetTaskArtifacts", [&] { return Artifacts(request->task_id(), response); });
 }
 
 }  // namespace clasp::coordinator

@@ -29,10 +29,11 @@ absl::StatusOr<Judgement> JudgeProto(const v1::JudgeRequest& request, const Judg
 grpc::Status JudgerServiceImpl::Judge(grpc::ServerContext* /*context*/,
                                       const v1::JudgeRequest* request,
                                       v1::JudgeResponse* response) {
-  absl::StatusOr<Judgement> judgement = JudgeProto(*request, config_);
-  if (!judgement.ok()) return ToGrpcStatus(judgement.status());
-  *response->mutable_judgement() = ToProtoJudgement(*judgement);
-  return grpc::Status::OK;
+  return GuardedStatus("Judge", [&]() -> absl::Status {
+    ASSIGN_OR_RETURN(const Judgement judgement, JudgeProto(*request, config_));
+    *response->mutable_judgement() = ToProtoJudgement(judgement);
+    return absl::OkStatus();
+  });
 }
 
 }  // namespace clasp::judger

@@ -67,12 +67,11 @@ PerceptionServiceImpl::PerceptionServiceImpl(Perceiver perceiver,
       default_backend_(default_backend),
       base_options_(std::move(base_options)) {}
 
-grpc::Status PerceptionServiceImpl::PerceiveOne(const v1::PerceiveRequest& request,
+absl::Status PerceptionServiceImpl::PerceiveOne(const v1::PerceiveRequest& request,
                                                 StreamState* state,
                                                 v1::PerceiveResponse* response) const {
   const absl::Time start = absl::Now();
-  absl::StatusOr<Scene> frame = FromProtoFrame(request.frame(), "frame");
-  if (!frame.ok()) return ToGrpcStatus(frame.status());
+  ASSIGN_OR_RETURN(const Scene frame, FromProtoFrame(request.frame(), "frame"));
   PerceiveOptions options = base_options_;
   options.backend = default_backend_;
   if (request.backend() == v1::PERCEPTION_BACKEND_GEOMETRIC) {
@@ -82,48 +81,41 @@ grpc::Status PerceptionServiceImpl::PerceiveOne(const v1::PerceiveRequest& reque
     options.backend = PerceptionBackend::kOracle;
   }
   for (int i = 0; i < request.zones_size(); ++i) {
-    absl::StatusOr<Zone> z = FromProtoZone(request.zones(i), absl::StrCat("zones[", i, "]"));
-    if (!z.ok()) return ToGrpcStatus(z.status());
-    options.zones.push_back(*z);
+    ASSIGN_OR_RETURN(Zone z, FromProtoZone(request.zones(i), absl::StrCat("zones[", i, "]")));
+    options.zones.push_back(std::move(z));
   }
   OracleInput oracle;
   if (options.backend == PerceptionBackend::kOracle) {
-    absl::StatusOr<OracleInput> o = OracleFrom(request);
-    if (!o.ok()) return ToGrpcStatus(o.status());
-    oracle = std::move(o).value();
+    ASSIGN_OR_RETURN(oracle, OracleFrom(request));
     options.oracle = &oracle;
   }
 
   StreamState unary_state;
-  absl::StatusOr<PerceptionResult> result = perceiver_.PerceiveWithState(
-      frame->rgb, frame->depth, frame->camera, request.instruction(), options,
-      state != nullptr ? state : &unary_state);
-  if (!result.ok()) return ToGrpcStatus(result.status());
+  ASSIGN_OR_RETURN(const PerceptionResult result,
+                   perceiver_.PerceiveWithState(frame.rgb, frame.depth, frame.camera,
+                                                request.instruction(), options,
+                                                state != nullptr ? state : &unary_state));
   // An instruction whose target matches nothing is NOT_FOUND, naming what was seen.
-  if (!request.instruction().empty() && !result->target_status.ok()) {
-    return ToGrpcStatus(result->target_status);
-  }
+  if (!request.instruction().empty() && !result.target_status.ok()) return result.target_status;
 
-  absl::StatusOr<v1::Scene> scene = ToProtoScene(result->scene);
-  if (!scene.ok()) return ToGrpcStatus(scene.status());
-  *response->mutable_scene() = std::move(scene).value();
-  for (const TargetCandidate& c : result->candidates) {
+  ASSIGN_OR_RETURN(*response->mutable_scene(), ToProtoScene(result.scene));
+  for (const TargetCandidate& c : result.candidates) {
     v1::TargetCandidate* out = response->add_candidates();
     out->set_object_id(c.object_id);
     out->set_score(c.score);
     out->set_reason(c.reason);
   }
-  if (result->instruction.has_value()) {
-    *response->mutable_parsed() = ToProtoParsed(*result->instruction, result->destination);
+  if (result.instruction.has_value()) {
+    *response->mutable_parsed() = ToProtoParsed(*result.instruction, result.destination);
   }
   response->set_latency_s(absl::ToDoubleSeconds(absl::Now() - start));
-  return grpc::Status::OK;
+  return absl::OkStatus();
 }
 
 grpc::Status PerceptionServiceImpl::Perceive(grpc::ServerContext* /*context*/,
                                              const v1::PerceiveRequest* request,
                                              v1::PerceiveResponse* response) {
-  return PerceiveOne(*request, nullptr, response);
+  return GuardedStatus("Perceive", [&] { return PerceiveOne(*request, nullptr, response); });
 }
 
 grpc::Status PerceptionServiceImpl::StreamPerceive(
@@ -134,7 +126,9 @@ grpc::Status PerceptionServiceImpl::StreamPerceive(
   while (!context->IsCancelled() && stream->Read(&request)) {
     v1::PerceiveResponse response;
     // A bad frame ends the stream with its error; the client may open a new one.
-    if (grpc::Status s = PerceiveOne(request, &state, &response); !s.ok()) return s;
+    const grpc::Status s = GuardedStatus(
+        "StreamPerceive", [&] { return PerceiveOne(request, &state, &response); });
+    if (!s.ok()) return s;
     if (!stream->Write(response)) break;
   }
   return context->IsCancelled() ? grpc::Status(grpc::StatusCode::CANCELLED, "cancelled")

@@ -20,7 +20,7 @@ class PerceptionServiceImpl final : public v1::PerceptionService::Service {
 
  private:
   // Runs one request, updating `state` when given (streams keep their table model).
-  grpc::Status PerceiveOne(const v1::PerceiveRequest& request, StreamState* state,
+  absl::Status PerceiveOne(const v1::PerceiveRequest& request, StreamState* state,
                            v1::PerceiveResponse* response) const;
 
   Perceiver perceiver_;

@@ -75,44 +75,46 @@ std::unique_ptr<ReasonerServiceImpl> ReasonerServiceImpl::AnalyticOnly() {
 grpc::Status ReasonerServiceImpl::Reason(grpc::ServerContext* context,
                                          const v1::ReasonRequest* request,
                                          v1::ReasonResponse* response) {
-  absl::StatusOr<ReasonInputs> in =
-      Translate(*request, analytic_.get(), vlm_.get(), default_backend_);
-  if (!in.ok()) return ToGrpcStatus(in.status());
-  absl::StatusOr<GraspDecision> decision = in->reasoner->Reason(
-      in->scene, request->target_id(), request->instruction(), in->memory, OptionsFor(context));
-  if (!decision.ok()) return ToGrpcStatus(decision.status());
-  *response->mutable_decision() = ToProtoDecision(*decision);
-  return grpc::Status::OK;
+  return GuardedStatus("Reason", [&]() -> absl::Status {
+    ASSIGN_OR_RETURN(const ReasonInputs in,
+                     Translate(*request, analytic_.get(), vlm_.get(), default_backend_));
+    ASSIGN_OR_RETURN(const GraspDecision decision,
+                     in.reasoner->Reason(in.scene, request->target_id(), request->instruction(),
+                                         in.memory, OptionsFor(context)));
+    *response->mutable_decision() = ToProtoDecision(decision);
+    return absl::OkStatus();
+  });
 }
 
 grpc::Status ReasonerServiceImpl::ReasonStream(grpc::ServerContext* context,
                                                const v1::ReasonRequest* request,
                                                grpc::ServerWriter<v1::ReasonStreamEvent>* writer) {
-  absl::StatusOr<ReasonInputs> in =
-      Translate(*request, analytic_.get(), vlm_.get(), default_backend_);
-  if (!in.ok()) return ToGrpcStatus(in.status());
-  // Candidates stream as they are scored; a failed write (client gone) stops the search.
-  auto on_event = [writer](const ReasonEvent& event) {
-    if (event.kind != ReasonEvent::Kind::kCandidate) return true;
-    v1::ReasonStreamEvent out;
-    v1::ScoredCandidate* c = out.mutable_candidate();
-    c->mutable_grasp()->mutable_p1()->set_u_px(event.candidate.grasp.p1_px.x());
-    c->mutable_grasp()->mutable_p1()->set_v_px(event.candidate.grasp.p1_px.y());
-    c->mutable_grasp()->mutable_p2()->set_u_px(event.candidate.grasp.p2_px.x());
-    c->mutable_grasp()->mutable_p2()->set_v_px(event.candidate.grasp.p2_px.y());
-    c->set_energy(event.candidate.terms.total);
-    c->set_feasible(true);
-    c->set_reason(event.candidate.affordance);
-    return writer->Write(out);
-  };
-  absl::StatusOr<GraspDecision> decision =
-      in->reasoner->ReasonStream(in->scene, request->target_id(), request->instruction(),
-                                 in->memory, OptionsFor(context), on_event);
-  if (!decision.ok()) return ToGrpcStatus(decision.status());
-  v1::ReasonStreamEvent last;
-  *last.mutable_decision() = ToProtoDecision(*decision);
-  writer->Write(last);
-  return grpc::Status::OK;
+  return GuardedStatus("ReasonStream", [&]() -> absl::Status {
+    ASSIGN_OR_RETURN(const ReasonInputs in,
+                     Translate(*request, analytic_.get(), vlm_.get(), default_backend_));
+    // Candidates stream as they are scored; a failed write (client gone) stops the search.
+    auto on_event = [writer](const ReasonEvent& event) {
+      if (event.kind != ReasonEvent::Kind::kCandidate) return true;
+      v1::ReasonStreamEvent out;
+      v1::ScoredCandidate* c = out.mutable_candidate();
+      c->mutable_grasp()->mutable_p1()->set_u_px(event.candidate.grasp.p1_px.x());
+      c->mutable_grasp()->mutable_p1()->set_v_px(event.candidate.grasp.p1_px.y());
+      c->mutable_grasp()->mutable_p2()->set_u_px(event.candidate.grasp.p2_px.x());
+      c->mutable_grasp()->mutable_p2()->set_v_px(event.candidate.grasp.p2_px.y());
+      c->set_energy(event.candidate.terms.total);
+      c->set_feasible(true);
+      c->set_reason(event.candidate.affordance);
+      return writer->Write(out);
+    };
+    ASSIGN_OR_RETURN(const GraspDecision decision,
+                     in.reasoner->ReasonStream(in.scene, request->target_id(),
+                                               request->instruction(), in.memory,
+                                               OptionsFor(context), on_event));
+    v1::ReasonStreamEvent last;
+    *last.mutable_decision() = ToProtoDecision(decision);
+    writer->Write(last);
+    return absl::OkStatus();
+  });
 }
 
 }  // namespace clasp::reasoner

@@ -326,12 +326,12 @@ grpc::Status SimulatorServiceImpl::ScorePlacement(grpc::ServerContext* /*context
 grpc::Status SimulatorServiceImpl::CloseSession(grpc::ServerContext* /*context*/,
                                                 const v1::CloseSessionRequest* request,
                                                 v1::CloseSessionResponse* /*response*/) {
-  absl::Status s = sessions_.CloseSession(request->session_id());
-  if (s.ok()) {
+  return GuardedStatus("CloseSession", [&]() -> absl::Status {
+    RETURN_IF_ERROR(sessions_.CloseSession(request->session_id()));
     std::lock_guard<std::mutex> lock(cameras_mu_);
     cameras_.erase(request->session_id());
-  }
-  return ToGrpcStatus(s);
+    return absl::OkStatus();
+  });
 }
 
 }  // namespace clasp::sim
