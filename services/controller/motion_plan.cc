@@ -190,8 +190,7 @@ PlannerConfig RecoveryFrom(const PlannerConfig& config, const JointVector& q) {
   SafetyEnvelope& e = c.envelope;
   const robot::LinkPoses poses = robot::ForwardKinematics(q);
   const double fingertip_m = poses.X_BF.translation().z() - e.table_z_m;
-  e.min_fingertip_height_m =
-      std::clamp(fingertip_m - kMarginM, kMarginM, e.min_fingertip_height_m);
+  e.min_fingertip_height_m = std::clamp(fingertip_m - kMarginM, kMarginM, e.min_fingertip_height_m);
   for (int i : {robot::kForearmRoll, robot::kWristAngle, robot::kWristRotate}) {
     const double link_m = poses.X_BL[i].translation().z() - e.table_z_m;
     e.min_link_height_m = std::clamp(link_m - kMarginM, kMarginM, e.min_link_height_m);

@@ -939,7 +939,8 @@ void Sim::PhysicsStep() {
     NoteContact(c.link, c.other, std::max(0.0, f_on_arm.dot(c.normal_on_arm)), c.p_BC);
   }
   load_n_m_ = limited ? JointLoads(poses_next) : robot::JointVector::Zero();
-  servo_load_n_m_ += (kPhysicsDt_s / (kServoLoadTau_s + kPhysicsDt_s)) * (load_n_m_ - servo_load_n_m_);
+  servo_load_n_m_ +=
+      (kPhysicsDt_s / (kServoLoadTau_s + kPhysicsDt_s)) * (load_n_m_ - servo_load_n_m_);
   if (step_in_control_ >= kPhysicsStepsPerControl - kContactWindowSteps) {
     effort_sum_n_m_ += load_n_m_;
     ++effort_samples_;

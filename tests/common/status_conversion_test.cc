@@ -34,7 +34,8 @@ TEST(GuardedStatusTest, NoHandlerAnswersUnknown) {
       GuardedStatus("Rpc", [] { return absl::UnknownError("peer: Socket closed"); });
   EXPECT_EQ(unknown.error_code(), grpc::StatusCode::INTERNAL);
   EXPECT_EQ(unknown.error_message(), "peer: Socket closed");
-  const grpc::Status oom = GuardedStatus("Render", []() -> absl::Status { throw std::bad_alloc(); });
+  const grpc::Status oom =
+      GuardedStatus("Render", []() -> absl::Status { throw std::bad_alloc(); });
   EXPECT_EQ(oom.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED);
   EXPECT_EQ(oom.error_message(), "Render: out of memory");
   const grpc::Status thrown = GuardedStatus(

@@ -74,8 +74,8 @@ TEST(MotionPlanTest, SleepFromAStopRisesStraightUpFirst) {
     EXPECT_EQ(sleep->phases[1].q_end_rad, robot::Wx250s().sleep_pose_rad);
   }
   // From above the clearance: straight to the sleep pose, guarded.
-  absl::StatusOr<JointVector> q_high = robot::SolveTopDownIk(Eigen::Vector3d(0.30, 0.05, 0.15),
-                                                             0.4, robot::Wx250s().home_pose_rad);
+  absl::StatusOr<JointVector> q_high =
+      robot::SolveTopDownIk(Eigen::Vector3d(0.30, 0.05, 0.15), 0.4, robot::Wx250s().home_pose_rad);
   ASSERT_THAT(q_high, IsOk());
   absl::StatusOr<MotionPlan> sleep = PlanSleep(*q_high, config);
   ASSERT_THAT(sleep, IsOk());

@@ -303,7 +303,6 @@ TEST(ServoArmTest, ATopDownPressOnTheTableStopsAboveIt) {
   }
 }
 
-
 // The gripper's palm pressed 1 cm down onto a standing cylinder (the judger test's seed
 // 7300141): with rigid link contacts the kinematic palm crushed it against the table and
 // ODE flung it at 60 m/s, 3130 rad/s. Link contacts are stiff springs: the cylinder stays

@@ -38,8 +38,9 @@ grpc::Status GuardedStatus(std::string_view rpc, const std::function<absl::Statu
                         absl::StrCat(std::string(rpc), ": internal error: ", e.what()));
   } catch (...) {
     spdlog::error("{}: internal error: a non-standard exception", rpc);
-    return grpc::Status(grpc::StatusCode::INTERNAL,
-                        absl::StrCat(std::string(rpc), ": internal error: a non-standard exception"));
+    return grpc::Status(
+        grpc::StatusCode::INTERNAL,
+        absl::StrCat(std::string(rpc), ": internal error: a non-standard exception"));
   }
 }
 

@@ -91,10 +91,10 @@ absl::Status PerceptionServiceImpl::PerceiveOne(const v1::PerceiveRequest& reque
   }
 
   StreamState unary_state;
-  ASSIGN_OR_RETURN(const PerceptionResult result,
-                   perceiver_.PerceiveWithState(frame.rgb, frame.depth, frame.camera,
-                                                request.instruction(), options,
-                                                state != nullptr ? state : &unary_state));
+  ASSIGN_OR_RETURN(
+      const PerceptionResult result,
+      perceiver_.PerceiveWithState(frame.rgb, frame.depth, frame.camera, request.instruction(),
+                                   options, state != nullptr ? state : &unary_state));
   // An instruction whose target matches nothing is NOT_FOUND, naming what was seen.
   if (!request.instruction().empty() && !result.target_status.ok()) return result.target_status;
 
@@ -126,8 +126,8 @@ grpc::Status PerceptionServiceImpl::StreamPerceive(
   while (!context->IsCancelled() && stream->Read(&request)) {
     v1::PerceiveResponse response;
     // A bad frame ends the stream with its error; the client may open a new one.
-    const grpc::Status s = GuardedStatus(
-        "StreamPerceive", [&] { return PerceiveOne(request, &state, &response); });
+    const grpc::Status s =
+        GuardedStatus("StreamPerceive", [&] { return PerceiveOne(request, &state, &response); });
     if (!s.ok()) return s;
     if (!stream->Write(response)) break;
   }

@@ -106,10 +106,10 @@ grpc::Status ReasonerServiceImpl::ReasonStream(grpc::ServerContext* context,
       c->set_reason(event.candidate.affordance);
       return writer->Write(out);
     };
-    ASSIGN_OR_RETURN(const GraspDecision decision,
-                     in.reasoner->ReasonStream(in.scene, request->target_id(),
-                                               request->instruction(), in.memory,
-                                               OptionsFor(context), on_event));
+    ASSIGN_OR_RETURN(
+        const GraspDecision decision,
+        in.reasoner->ReasonStream(in.scene, request->target_id(), request->instruction(), in.memory,
+                                  OptionsFor(context), on_event));
     v1::ReasonStreamEvent last;
     *last.mutable_decision() = ToProtoDecision(decision);
     writer->Write(last);
