@@ -3,8 +3,15 @@
 #include <utility>
 
 #include "absl/strings/str_cat.h"
+#include "services/common/status_macros.h"
 
 namespace clasp::sim {
+std::string QuotedSessionId(const std::string& session_id) {
+  constexpr size_t kMaxQuoted = 64;
+  if (session_id.size() <= kMaxQuoted) return absl::StrCat("'", session_id, "'");
+  return absl::StrCat("'", session_id.substr(0, kMaxQuoted), "...' (", session_id.size(),
+                      " bytes)");
+}
 
 SessionManager::Lease::Lease(std::shared_ptr<Session> s, std::unique_lock<std::mutex> lock,
                              std::function<absl::Time()> clock)
@@ -39,7 +46,8 @@ absl::StatusOr<std::shared_ptr<SessionManager::Session>> SessionManager::Find(
   std::lock_guard<std::mutex> lock(mu_);
   auto it = sessions_.find(session_id);
   if (it == sessions_.end()) {
-    return absl::NotFoundError(absl::StrCat("session_id: no session '", session_id, "'"));
+    return absl::NotFoundError(
+        absl::StrCat("session_id: no session ", QuotedSessionId(session_id)));
   }
   return it->second;
 }
@@ -50,7 +58,8 @@ absl::StatusOr<SessionManager::Lease> SessionManager::Acquire(const std::string&
   std::unique_lock<std::mutex> lock((*s)->mu);
   // Closed while we waited?
   if (!Find(session_id).ok()) {
-    return absl::NotFoundError(absl::StrCat("session_id: session '", session_id, "' closed"));
+    return absl::NotFoundError(
+        absl::StrCat("session_id: session ", QuotedSessionId(session_id), " closed"));
   }
   return Lease(*s, std::move(lock), clock_);
 }
@@ -72,13 +81,21 @@ absl::Status SessionManager::CloseSession(const std::string& session_id) {
     std::lock_guard<std::mutex> lock(mu_);
     auto it = sessions_.find(session_id);
     if (it == sessions_.end()) {
-      return absl::NotFoundError(absl::StrCat("session_id: no session '", session_id, "'"));
+      return absl::NotFoundError(
+          absl::StrCat("session_id: no session ", QuotedSessionId(session_id)));
     }
     doomed = std::move(it->second);
     sessions_.erase(it);
   }
   // The world is destroyed (with ODE data for this thread) when the last holder lets go.
   EnsureOdeThreadData();
+  return absl::OkStatus();
+}
+
+absl::Status SessionManager::Touch(const std::string& session_id) {
+  ASSIGN_OR_RETURN(const std::shared_ptr<Session> s, Find(session_id));
+  std::unique_lock<std::mutex> lock(s->mu, std::try_to_lock);
+  if (lock.owns_lock()) s->last_used = clock_();
   return absl::OkStatus();
 }
 

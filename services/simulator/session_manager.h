@@ -18,6 +18,11 @@
 
 namespace clasp::sim {
 
+// A session id as error messages quote it: ids are short ("session-12"); a client's 10 MB
+// string must not come back in a status (it would overflow the client's metadata limit), so
+// long ones are cut to 64 bytes and their length.
+std::string QuotedSessionId(const std::string& session_id);
+
 struct SessionOptions {
   absl::Duration idle_timeout = absl::Minutes(10);  // sessions unused this long expire
   int max_sessions = 64;
@@ -70,6 +75,11 @@ class SessionManager {
   // Closes a session; a current lease holder keeps its world until it lets go. NOT_FOUND
   // for unknown ids.
   absl::Status CloseSession(const std::string& session_id);
+
+  // Marks the session used now (a leased one is in use anyway). NOT_FOUND for unknown ids.
+  absl::Status Touch(const std::string& session_id);
+
+  absl::Duration idle_timeout() const { return options_.idle_timeout; }
 
   // Removes sessions idle longer than the timeout and not currently leased; returns how many.
   int ExpireIdle();

@@ -19,3 +19,7 @@ clasp_library(clasp_controller_sim_pick_place
   LIBS clasp_controller_grpc clasp_simulator_grpc clasp_perception)
 clasp_test(clasp_controller_sim_pick_place_test SOURCES sim_pick_place_test.cc
   LIBS clasp_controller_sim_pick_place TIMEOUT 180)
+
+# Issue 19: idle arms are released; many short sessions leave the thread count flat.
+clasp_test(clasp_controller_session_lifetime_test SOURCES session_lifetime_test.cc
+  LIBS clasp_controller_grpc clasp_simulator_grpc TIMEOUT 180)

@@ -25,5 +25,5 @@ clasp_test(coordinator_artifacts_test
 
 clasp_test(coordinator_grpc_stages_test
   SOURCES grpc_stages_test.cc
-  LIBS clasp_coordinator_grpc
+  LIBS clasp_coordinator_grpc clasp_simulator_grpc
   TIMEOUT 60)

@@ -7,6 +7,7 @@
 #include <atomic>
 #include <mutex>
 #include <string>
+#include <thread>
 
 #include "clasp/v1/controller.grpc.pb.h"
 #include "clasp/v1/simulator.grpc.pb.h"
@@ -14,6 +15,7 @@
 #include "gtest/gtest.h"
 #include "services/common/grpc/proto_conversions.h"
 #include "services/common/grpc/server.h"
+#include "services/simulator/grpc/simulator_service.h"
 #include "tests/status_matchers.h"
 
 namespace clasp::coordinator {
@@ -172,6 +174,57 @@ TEST(GrpcController, AContactStopIsAFailedMotionThatNamesTheContact) {
   // Pre-empted by a Stop (no MotionStop): still an error.
   EXPECT_THAT(controller.Sleep(absl::Now() + absl::Seconds(10), {}),
               StatusIs(absl::StatusCode::kAborted, HasSubstr("stopped during SLEEP")));
+}
+
+// A robot left idle past the simulator's idle timeout, while another client keeps creating
+// sessions (which is when idle ones expire), still runs its next task: its SimSessionKeeper
+// keeps the session alive. A session nobody keeps alive expires as before.
+TEST(SimSessionKeeperTest, AnIdleRobotKeepsItsSessionWhileOthersComeAndGo) {
+  sim::SessionOptions sessions;
+  sessions.idle_timeout = absl::Milliseconds(600);
+  sim::SimulatorServiceImpl simulator(sessions);
+  GrpcServer server(ServerOptions{"127.0.0.1", 0, absl::Seconds(1)});
+  server.AddService(&simulator, "clasp.v1.SimulatorService");
+  ASSERT_THAT(server.Start(), IsOk());
+  const std::shared_ptr<grpc::Channel> channel = server.InProcessChannel();
+  ServiceChannels channels{channel, channel, channel, channel, channel};
+
+  absl::StatusOr<SimSession> robot_session = SimScenePreparer::CreateSession(channel, 64);
+  ASSERT_THAT(robot_session, IsOk());
+  absl::StatusOr<SimSession> abandoned = SimScenePreparer::CreateSession(channel, 64);
+  ASSERT_THAT(abandoned, IsOk());
+  RobotStages robot = SimRobotStages("sim-0", *robot_session, channels, 64);
+
+  // Another client creates (and closes) a session every 100 ms for 2 s: > 3 idle timeouts.
+  auto stub = v1::SimulatorService::NewStub(channel);
+  for (int i = 0; i < 20; ++i) {
+    absl::SleepFor(absl::Milliseconds(100));
+    v1::ResetRequest reset;
+    reset.mutable_random()->set_seed(i);
+    v1::ResetResponse created;
+    grpc::ClientContext ctx;
+    ASSERT_TRUE(stub->Reset(&ctx, reset, &created).ok());
+    v1::CloseSessionRequest close;
+    close.set_session_id(created.session_id());
+    v1::CloseSessionResponse closed;
+    grpc::ClientContext close_ctx;
+    ASSERT_TRUE(stub->CloseSession(&close_ctx, close, &closed).ok());
+  }
+
+  // The robot's next task: reset its world to the task's scene and capture.
+  v1::RobotSpec spec;
+  spec.mutable_sim_random()->set_seed(7);
+  spec.mutable_sim_random()->set_num_objects(3);
+  EXPECT_THAT(robot.prepare(spec.SerializeAsString(), absl::Now() + absl::Seconds(10)), IsOk());
+  EXPECT_THAT(robot.camera->Capture(absl::Now() + absl::Seconds(10), CancelToken()), IsOk());
+  // The abandoned session expired.
+  v1::KeepAliveRequest keep;
+  keep.set_session_id(abandoned->id);
+  v1::KeepAliveResponse kept;
+  grpc::ClientContext keep_ctx;
+  EXPECT_EQ(stub->KeepAlive(&keep_ctx, keep, &kept).error_code(), grpc::StatusCode::NOT_FOUND);
+  robot = RobotStages{};  // stops the keeper before the server goes
+  server.Shutdown();
 }
 
 }  // namespace

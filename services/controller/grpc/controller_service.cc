@@ -15,6 +15,7 @@ namespace clasp::controller {
 // One arm: its backend, serialised calls, and the motion controller of the running motion.
 struct ControllerServiceImpl::ArmSlot {
   std::unique_ptr<Arm> arm;
+  absl::Time last_used;  // guarded by slots_mu_
   std::mutex run_mu;     // held for the length of one motion
   std::mutex active_mu;  // guards `active`
   MotionController* active = nullptr;
@@ -127,13 +128,37 @@ ControllerServiceImpl::~ControllerServiceImpl() {
 absl::StatusOr<std::shared_ptr<ControllerServiceImpl::ArmSlot>> ControllerServiceImpl::Slot(
     const std::string& session_id) {
   const std::string id = session_id.empty() ? options_.default_session : session_id;
-  std::lock_guard<std::mutex> lock(slots_mu_);
-  if (auto it = slots_.find(id); it != slots_.end()) return it->second;
-  ASSIGN_OR_RETURN(std::unique_ptr<Arm> arm, factory_(id));
-  auto slot = std::make_shared<ArmSlot>();
-  slot->arm = std::move(arm);
-  slots_[id] = slot;
-  return slot;
+  std::vector<std::shared_ptr<ArmSlot>> idle;  // released after the lock
+  absl::StatusOr<std::shared_ptr<ArmSlot>> found;
+  {
+    std::lock_guard<std::mutex> lock(slots_mu_);
+    const absl::Time now = absl::Now();
+    if (options_.arm_idle_timeout > absl::ZeroDuration()) {
+      // Only slots no call holds (a running motion holds its slot).
+      for (auto it = slots_.begin(); it != slots_.end();) {
+        if (it->first != id && it->second.use_count() == 1 &&
+            now - it->second->last_used > options_.arm_idle_timeout) {
+          idle.push_back(std::move(it->second));
+          it = slots_.erase(it);
+        } else {
+          ++it;
+        }
+      }
+    }
+    if (auto it = slots_.find(id); it != slots_.end()) {
+      found = it->second;
+    } else if (absl::StatusOr<std::unique_ptr<Arm>> arm = factory_(id); arm.ok()) {
+      auto slot = std::make_shared<ArmSlot>();
+      slot->arm = std::move(arm).value();
+      slots_[id] = slot;
+      found = std::move(slot);
+    } else {
+      found = arm.status();
+    }
+    if (found.ok()) (*found)->last_used = now;
+  }
+  for (const std::shared_ptr<ArmSlot>& slot : idle) slot->arm->Release().IgnoreError();
+  return found;
 }
 
 absl::StatusOr<ExecutionResult> ControllerServiceImpl::RunMotion(

@@ -27,6 +27,10 @@ struct ControllerServiceOptions {
   ExecutorOptions executor;
   Pix2BaseOptions pix2base;
   std::string default_session;  // used when a request names no session
+  // An arm no call has used this long is released (a simulated arm closes its step stream and
+  // its thread) when another session's arm is next looked up; it reconnects on its next use.
+  // Zero: never (a real arm, opened once at startup).
+  absl::Duration arm_idle_timeout = absl::ZeroDuration();
 };
 
 class ControllerServiceImpl final : public v1::ControllerService::Service {
@@ -47,7 +51,8 @@ class ControllerServiceImpl final : public v1::ControllerService::Service {
 
  private:
   struct ArmSlot;
-  // The arm for a session, connected on first use.
+  // The arm for a session, connected on first use; releases other arms idle past
+  // arm_idle_timeout.
   absl::StatusOr<std::shared_ptr<ArmSlot>> Slot(const std::string& session_id);
   // Runs `motion` on the slot's arm with the call's deadline and cancellation; one motion at
   // a time per arm (FAILED_PRECONDITION while another runs).

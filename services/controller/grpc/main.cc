@@ -20,6 +20,9 @@ ABSL_FLAG(std::string, serial, "/dev/ttyDXL", "--arm=dynamixel: serial port of t
 ABSL_FLAG(int, baud, 1000000, "--arm=dynamixel: bus baud rate");
 ABSL_FLAG(absl::Duration, control_period, absl::Milliseconds(20),
           "--arm=dynamixel: control period (the simulator always steps 0.2 s, 5 Hz)");
+ABSL_FLAG(absl::Duration, sim_arm_idle_timeout, absl::Minutes(2),
+          "--arm=sim: a session's arm unused this long is released (its step stream closed); it "
+          "reconnects on its next use");
 ABSL_FLAG(bool, sim_real_time, false,
           "--arm=sim: pace the simulated arm in wall time (one 0.2 s step per 0.2 s, like the "
           "real arm) instead of as fast as the simulator steps; for watching and timing tests");
@@ -81,6 +84,11 @@ int main(int argc, char** argv) {
                                   : ExecutorOptions::Pacing::kBackend;
     options.executor.empty_grasp_margin_m = kSimEmptyGraspMargin_m;
     options.planner.control_period = absl::Milliseconds(200);
+    options.arm_idle_timeout = absl::GetFlag(FLAGS_sim_arm_idle_timeout);
+    if (options.arm_idle_timeout <= absl::ZeroDuration()) {
+      std::fprintf(stderr, "error: --sim_arm_idle_timeout must be > 0\n");
+      return 1;
+    }
     factory = [channel](const std::string& session) -> absl::StatusOr<std::unique_ptr<Arm>> {
       if (session.empty()) {
         return absl::InvalidArgumentError(

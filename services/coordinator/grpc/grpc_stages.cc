@@ -1,5 +1,6 @@
 #include "services/coordinator/grpc/grpc_stages.h"
 
+#include <algorithm>
 #include <thread>
 
 #include "absl/strings/str_cat.h"
@@ -7,6 +8,7 @@
 #include "services/common/grpc/proto_conversions.h"
 #include "services/common/grpc/status_conversion.h"
 #include "services/common/status_macros.h"
+#include "spdlog/spdlog.h"
 
 namespace clasp::coordinator {
 namespace {
@@ -343,6 +345,53 @@ absl::StatusOr<SimSession> SimScenePreparer::CreateSession(
   return session;
 }
 
+SimSessionKeeper::SimSessionKeeper(std::shared_ptr<grpc::Channel> simulator, std::string session_id)
+    : stub_(v1::SimulatorService::NewStub(simulator)),
+      session_id_(std::move(session_id)),
+      thread_([this] { Run(); }) {}
+
+SimSessionKeeper::~SimSessionKeeper() {
+  {
+    absl::MutexLock lock(&mu_);
+    stop_ = true;
+  }
+  thread_.join();
+}
+
+int64_t SimSessionKeeper::kept_alive() const {
+  absl::MutexLock lock(&mu_);
+  return kept_alive_;
+}
+
+void SimSessionKeeper::Run() {
+  // Until the first answer says otherwise: well within the simulator's default 10 minutes.
+  absl::Duration period = absl::Minutes(1);
+  bool reported_gone = false;
+  while (true) {
+    v1::KeepAliveRequest req;
+    req.set_session_id(session_id_);
+    v1::KeepAliveResponse resp;
+    grpc::ClientContext ctx;
+    ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(10));
+    const grpc::Status s = stub_->KeepAlive(&ctx, req, &resp);
+    if (s.ok()) {
+      absl::MutexLock lock(&mu_);
+      ++kept_alive_;
+      if (resp.idle_timeout_s() > 0.0) {
+        period = std::clamp(absl::Seconds(resp.idle_timeout_s() / 3.0), absl::Milliseconds(100),
+                            absl::Minutes(1));
+      }
+      reported_gone = false;
+    } else if (s.error_code() == grpc::StatusCode::NOT_FOUND && !reported_gone) {
+      spdlog::error("simulator session {} is gone: {}", session_id_, s.error_message());
+      reported_gone = true;
+    }
+    // UNAVAILABLE (the simulator restarting) and the like: try again next period.
+    absl::MutexLock lock(&mu_);
+    if (mu_.AwaitWithTimeout(absl::Condition(&stop_), period)) return;
+  }
+}
+
 RobotStages SimRobotStages(const std::string& name, const SimSession& session,
                            const ServiceChannels& channels, int camera_px) {
   RobotStages stages;
@@ -358,8 +407,9 @@ RobotStages SimRobotStages(const std::string& name, const SimSession& session,
   stages.view_clear_after = MotionPhase::kSleep;
   // A task's scene: reset the session, then capture with the zones that Reset answered.
   auto preparer = std::make_shared<SimScenePreparer>(channels.simulator, session.id);
-  stages.prepare = [preparer, camera](const std::string& setup_bytes,
-                                      absl::Time deadline) -> absl::Status {
+  auto keeper = std::make_shared<SimSessionKeeper>(channels.simulator, session.id);
+  stages.prepare = [preparer, camera, keeper](const std::string& setup_bytes,
+                                              absl::Time deadline) -> absl::Status {
     v1::RobotSpec spec;
     if (!spec.ParseFromString(setup_bytes)) {
       return absl::InvalidArgumentError("robot: unreadable scene setup");

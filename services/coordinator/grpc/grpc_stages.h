@@ -4,12 +4,16 @@
 // session, driven by the controller through that session's id.
 
 #include <atomic>
+#include <cstdint>
 #include <memory>
 #include <mutex>
 #include <optional>
 #include <string>
+#include <thread>
 #include <vector>
 
+#include "absl/base/thread_annotations.h"
+#include "absl/synchronization/mutex.h"
 #include "clasp/v1/controller.grpc.pb.h"
 #include "clasp/v1/coordinator.pb.h"
 #include "clasp/v1/judger.grpc.pb.h"
@@ -132,8 +136,34 @@ class SimScenePreparer {
   const std::string session_id_;
 };
 
+// Keeps a simulator session alive for as long as this object lives (its robot's lifetime):
+// KeepAlive at a third of the simulator's idle timeout (from its first answer), so that a
+// robot left idle keeps its world while other clients create sessions. If the coordinator
+// goes away the calls stop and the session expires, as an abandoned one should.
+class SimSessionKeeper {
+ public:
+  SimSessionKeeper(std::shared_ptr<grpc::Channel> simulator, std::string session_id);
+  ~SimSessionKeeper();  // stops the calls and joins
+  SimSessionKeeper(const SimSessionKeeper&) = delete;
+  SimSessionKeeper& operator=(const SimSessionKeeper&) = delete;
+
+  // KeepAlive calls answered OK so far.
+  int64_t kept_alive() const;
+
+ private:
+  void Run();
+
+  std::unique_ptr<v1::SimulatorService::Stub> stub_;
+  const std::string session_id_;
+  mutable absl::Mutex mu_;
+  bool stop_ ABSL_GUARDED_BY(mu_) = false;
+  int64_t kept_alive_ ABSL_GUARDED_BY(mu_) = 0;
+  std::thread thread_;
+};
+
 // The stages of one simulated robot (its own simulator session): its camera carries the
-// session's zones, and its `prepare` resets the session and hands the camera the new zones.
+// session's zones, its `prepare` resets the session and hands the camera the new zones, and
+// a SimSessionKeeper (held by `prepare`) keeps the session from expiring.
 RobotStages SimRobotStages(const std::string& name, const SimSession& session,
                            const ServiceChannels& channels, int camera_px);
 

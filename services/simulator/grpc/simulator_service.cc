@@ -104,7 +104,8 @@ absl::StatusOr<SimulatorServiceImpl::CameraConfig> SimulatorServiceImpl::CameraO
   std::lock_guard<std::mutex> lock(cameras_mu_);
   const auto it = cameras_.find(session_id);
   if (it == cameras_.end()) {
-    return absl::NotFoundError(absl::StrCat("session_id: no session '", session_id, "'"));
+    return absl::NotFoundError(
+        absl::StrCat("session_id: no session ", QuotedSessionId(session_id)));
   }
   return it->second;
 }
@@ -321,6 +322,16 @@ grpc::Status SimulatorServiceImpl::ScorePlacement(grpc::ServerContext* /*context
     return absl::OkStatus();
   };
   return GuardedStatus("ScorePlacement", run);
+}
+
+grpc::Status SimulatorServiceImpl::KeepAlive(grpc::ServerContext* /*context*/,
+                                             const v1::KeepAliveRequest* request,
+                                             v1::KeepAliveResponse* response) {
+  return GuardedStatus("KeepAlive", [&]() -> absl::Status {
+    RETURN_IF_ERROR(sessions_.Touch(request->session_id()));
+    response->set_idle_timeout_s(absl::ToDoubleSeconds(sessions_.idle_timeout()));
+    return absl::OkStatus();
+  });
 }
 
 grpc::Status SimulatorServiceImpl::CloseSession(grpc::ServerContext* /*context*/,

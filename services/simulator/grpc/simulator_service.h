@@ -37,6 +37,8 @@ class SimulatorServiceImpl final : public v1::SimulatorService::Service {
                               v1::ScorePlacementResponse* response) override;
   grpc::Status CloseSession(grpc::ServerContext* context, const v1::CloseSessionRequest* request,
                             v1::CloseSessionResponse* response) override;
+  grpc::Status KeepAlive(grpc::ServerContext* context, const v1::KeepAliveRequest* request,
+                         v1::KeepAliveResponse* response) override;
 
  private:
   struct CameraConfig {
