@@ -60,6 +60,7 @@ int main(int argc, char** argv) {
                                            ? clasp::controller::ExecutorOptions::Pacing::kRealTime
                                            : clasp::controller::ExecutorOptions::Pacing::kBackend;
   controller_options.executor.empty_grasp_margin_m = clasp::controller::kSimEmptyGraspMargin_m;
+  controller_options.arm_idle_timeout = clasp::controller::kSimArmIdleTimeout;
   controller_options.planner.finger_pad_thickness_m = 0.008;  // the simulated pads (PHYSICS.md)
   controller_options.planner.envelope.min_fingertip_height_m =
       clasp::controller::kSimMinFingertipHeight_m;

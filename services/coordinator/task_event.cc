@@ -1,5 +1,6 @@
 #include "services/coordinator/task_event.h"
 
+#include "absl/strings/str_cat.h"
 #include "nlohmann/json.hpp"
 
 namespace clasp::coordinator {
@@ -47,6 +48,29 @@ const char* EventStageName(EventStage stage) {
   return "unspecified";
 }
 
+const char* TaskStateName(TaskState state) {
+  switch (state) {
+    case TaskState::kUnspecified:
+      return "UNSPECIFIED";
+    case TaskState::kQueued:
+      return "QUEUED";
+    case TaskState::kRunning:
+      return "RUNNING";
+    case TaskState::kSucceeded:
+      return "SUCCEEDED";
+    case TaskState::kFailed:
+      return "FAILED";
+    case TaskState::kCancelled:
+      return "CANCELLED";
+  }
+  return "UNKNOWN";
+}
+
+bool IsTerminal(TaskState state) {
+  return state == TaskState::kSucceeded || state == TaskState::kFailed ||
+         state == TaskState::kCancelled;
+}
+
 EventStage EventStageFromName(const std::string& name) {
   for (const StageName& s : kStageNames) {
     if (name == s.name) return s.stage;
@@ -71,6 +95,7 @@ std::string TaskEventToJson(const TaskEvent& e) {
   j["code"] = static_cast<int>(e.code);
   j["message"] = e.message;
   j["speculative"] = e.speculative;
+  j["task_state"] = static_cast<int>(e.task_state);
   return j.dump();
 }
 
@@ -94,6 +119,13 @@ absl::StatusOr<TaskEvent> TaskEventFromJson(const std::string& json) {
     e.code = static_cast<absl::StatusCode>(j.at("code").get<int>());
     e.message = j.at("message").get<std::string>();
     e.speculative = j.at("speculative").get<bool>();
+    // Absent in events stored before events carried the task's state.
+    const int state = j.value("task_state", 0);
+    if (state < 0 || state > static_cast<int>(TaskState::kCancelled)) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("event json: task_state ", state, " is not known"));
+    }
+    e.task_state = static_cast<TaskState>(state);
   } catch (const nlohmann::json::exception& ex) {
     return absl::InvalidArgumentError(std::string("event json: ") + ex.what());
   }

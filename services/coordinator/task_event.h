@@ -33,6 +33,19 @@ enum class EventStage {
 const char* EventStageName(EventStage stage);
 EventStage EventStageFromName(const std::string& name);
 
+// A task's life: QUEUED -> RUNNING -> SUCCEEDED | FAILED | CANCELLED. kUnspecified only marks
+// an event not yet recorded by the task manager (or stored before events carried a state).
+enum class TaskState {
+  kUnspecified = 0,
+  kQueued = 1,
+  kRunning = 2,
+  kSucceeded = 3,
+  kFailed = 4,
+  kCancelled = 5,
+};
+const char* TaskStateName(TaskState state);  // "QUEUED", ...
+bool IsTerminal(TaskState state);
+
 struct TaskEvent {
   int64_t sequence = 0;  // 1-based per task, assigned by the task manager; 0 before that
   std::string task_id;
@@ -49,6 +62,11 @@ struct TaskEvent {
   absl::StatusCode code = absl::StatusCode::kOk;  // the step's status
   std::string message;
   bool speculative = false;  // computed ahead of need by the ASYNC policy
+  // The task's state once this event happened, set by the task manager under its lock as it
+  // records the event (the loop leaves it kUnspecified): RUNNING for the loop's steps, and the
+  // terminal state on task_finished, which the manager records only after the task has ended.
+  // Readers take it from here, never from a separate lookup that could race the update.
+  TaskState task_state = TaskState::kUnspecified;
 };
 
 // Receives events as they happen. Emit may be called from several threads.
@@ -59,7 +77,8 @@ class EventSink {
 };
 
 // JSON round trip (times as Unix microseconds) for persistence. INVALID_ARGUMENT for text that
-// is not an event object.
+// is not an event object or names an unknown task state; an event stored without a task state
+// (before events carried one) reads back kUnspecified.
 std::string TaskEventToJson(const TaskEvent& event);
 absl::StatusOr<TaskEvent> TaskEventFromJson(const std::string& json);
 

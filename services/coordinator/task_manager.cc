@@ -15,6 +15,9 @@ struct TaskManager::Entry {
   std::vector<TaskEvent> events;  // every event, sequence 1..n
   CancelToken cancel;
   bool cancel_requested = false;
+  // The loop's task_finished event, held back until RunTask has set the terminal state: it is
+  // recorded together with that state, so no reader sees a finished task RUNNING.
+  std::optional<TaskEvent> pending_finish;
 };
 
 // Routes one task's loop events into the manager.
@@ -24,6 +27,10 @@ class TaskManager::Sink : public EventSink {
       : manager_(manager), entry_(std::move(entry)) {}
   void Emit(TaskEvent event) override {
     std::lock_guard<std::mutex> lock(manager_->mu_);
+    if (event.stage == EventStage::kTaskFinished) {
+      entry_->pending_finish = std::move(event);
+      return;
+    }
     manager_->AppendEventLocked(*entry_, std::move(event));
   }
 
@@ -47,6 +54,25 @@ bool SameSpec(const TaskSpec& a, const TaskSpec& b) {
          a.max_attempts == b.max_attempts;
 }
 
+// Length bounds first: nothing longer is stored, looked up or echoed whole.
+absl::Status ValidateClientStrings(const TaskSpec& spec) {
+  const auto check = [](const char* field, const std::string& value, int limit) {
+    if (static_cast<int>(value.size()) <= limit) return absl::OkStatus();
+    return absl::InvalidArgumentError(
+        absl::StrCat(field, " is ", value.size(), " bytes long (limit ", limit, ")"));
+  };
+  if (absl::Status s = check("client_id", spec.client_id, kMaxClientIdBytes); !s.ok()) return s;
+  if (absl::Status s = check("idempotency_key", spec.idempotency_key, kMaxIdempotencyKeyBytes);
+      !s.ok()) {
+    return s;
+  }
+  return check("robot", spec.robot, kMaxRobotNameBytes);
+}
+
+absl::Status TaskNotFound(const std::string& task_id) {
+  return absl::NotFoundError(absl::StrCat("task_id ", QuoteForMessage(task_id), " not found"));
+}
+
 TaskEvent FinishEvent(const std::string& message) {
   TaskEvent e;
   e.stage = EventStage::kTaskFinished;
@@ -57,6 +83,21 @@ TaskEvent FinishEvent(const std::string& message) {
 }
 
 }  // namespace
+
+std::string QuoteForMessage(std::string_view s) {
+  constexpr size_t kMaxQuotedBytes = 32;
+  std::string out = "'";
+  for (const char c : s.substr(0, kMaxQuotedBytes)) {
+    if (c >= 0x20 && c < 0x7f && c != '\\' && c != '\'') {
+      out.push_back(c);
+    } else {
+      absl::StrAppend(&out, absl::StrFormat("\\x%02x", static_cast<unsigned char>(c)));
+    }
+  }
+  out.push_back('\'');
+  if (s.size() > kMaxQuotedBytes) absl::StrAppend(&out, "... (", s.size(), " bytes)");
+  return out;
+}
 
 absl::StatusOr<std::unique_ptr<TaskManager>> TaskManager::Create(TaskManagerOptions options,
                                                                  std::vector<RobotStages> robots) {
@@ -104,6 +145,15 @@ absl::Status TaskManager::Recover() {
     absl::StatusOr<std::vector<TaskEvent>> events = store_->LoadEvents(r.id, 0);
     if (!events.ok()) return events.status();
     entry->events = std::move(*events);
+    // Events stored before events carried a state: the loop's steps ran while RUNNING; a last
+    // task_finished is the task's end.
+    for (TaskEvent& e : entry->events) {
+      if (e.task_state != TaskState::kUnspecified) continue;
+      const bool last = &e == &entry->events.back();
+      e.task_state = last && e.stage == EventStage::kTaskFinished && IsTerminal(r.state)
+                         ? r.state
+                         : TaskState::kRunning;
+    }
     next_order_ = std::max(next_order_, r.submit_order + 1);
     entry->record = std::move(r);
     TaskRecord& rec = entry->record;
@@ -144,6 +194,7 @@ void TaskManager::PersistLocked(const Entry& entry) {
 void TaskManager::AppendEventLocked(Entry& entry, TaskEvent event) {
   event.task_id = entry.record.id;
   event.sequence = ++entry.record.last_sequence;
+  event.task_state = entry.record.state;
   (void)store_->AppendEvent(event);
   entry.events.push_back(std::move(event));
   event_cv_.notify_all();
@@ -163,8 +214,8 @@ absl::Status TaskManager::ValidateSpec(const TaskSpec& spec) const {
   if (robots_.count(spec.robot) == 0) {
     std::vector<std::string> names;
     for (const auto& [name, robot] : robots_) names.push_back(name);
-    return absl::InvalidArgumentError(
-        absl::StrCat("robot '", spec.robot, "' is not one of: ", absl::StrJoin(names, ", ")));
+    return absl::InvalidArgumentError(absl::StrCat("robot ", QuoteForMessage(spec.robot),
+                                                   " is not one of: ", absl::StrJoin(names, ", ")));
   }
   if (spec.policy != Policy::kStreaming && spec.policy != Policy::kAsync) {
     return absl::InvalidArgumentError(
@@ -177,14 +228,15 @@ absl::Status TaskManager::ValidateSpec(const TaskSpec& spec) const {
 absl::StatusOr<std::string> TaskManager::Submit(const TaskSpec& spec) {
   std::lock_guard<std::mutex> lock(mu_);
   if (stopping_) return absl::UnavailableError("coordinator is shutting down");
+  if (absl::Status s = ValidateClientStrings(spec); !s.ok()) return s;
   // Idempotent resubmission wins over every other check: the task already exists.
   if (!spec.idempotency_key.empty()) {
     auto it = idempotency_.find({spec.client_id, spec.idempotency_key});
     if (it != idempotency_.end()) {
       if (!SameSpec(tasks_.at(it->second)->record.spec, spec)) {
-        return absl::AlreadyExistsError(absl::StrCat("idempotency_key '", spec.idempotency_key,
-                                                     "' already names task ", it->second,
-                                                     " with a different spec"));
+        return absl::AlreadyExistsError(
+            absl::StrCat("idempotency_key ", QuoteForMessage(spec.idempotency_key),
+                         " already names task ", it->second, " with a different spec"));
       }
       return it->second;
     }
@@ -197,7 +249,7 @@ absl::StatusOr<std::string> TaskManager::Submit(const TaskSpec& spec) {
   }
   if (queued >= options_.max_queued_per_client) {
     return absl::ResourceExhaustedError(
-        absl::StrCat("client_id '", spec.client_id, "' already has ", queued,
+        absl::StrCat("client_id ", QuoteForMessage(spec.client_id), " already has ", queued,
                      " queued tasks (limit ", options_.max_queued_per_client, ")"));
   }
 
@@ -222,8 +274,7 @@ absl::StatusOr<std::string> TaskManager::Submit(const TaskSpec& spec) {
 absl::StatusOr<TaskRecord> TaskManager::Get(const std::string& task_id) const {
   std::lock_guard<std::mutex> lock(mu_);
   auto it = tasks_.find(task_id);
-  if (it == tasks_.end())
-    return absl::NotFoundError(absl::StrCat("task_id '", task_id, "' not found"));
+  if (it == tasks_.end()) return TaskNotFound(task_id);
   return it->second->record;
 }
 
@@ -242,9 +293,7 @@ absl::Status TaskManager::Cancel(const std::string& task_id) {
   {
     std::lock_guard<std::mutex> lock(mu_);
     auto it = tasks_.find(task_id);
-    if (it == tasks_.end()) {
-      return absl::NotFoundError(absl::StrCat("task_id '", task_id, "' not found"));
-    }
+    if (it == tasks_.end()) return TaskNotFound(task_id);
     Entry& e = *it->second;
     switch (e.record.state) {
       case TaskState::kQueued: {
@@ -266,8 +315,8 @@ absl::Status TaskManager::Cancel(const std::string& task_id) {
         controller = robots_.at(e.record.spec.robot).stages.controller;
         break;
       default:
-        return absl::FailedPreconditionError(
-            absl::StrCat("task '", task_id, "' already ended: ", TaskStateName(e.record.state)));
+        return absl::FailedPreconditionError(absl::StrCat(
+            "task ", QuoteForMessage(task_id), " already ended: ", TaskStateName(e.record.state)));
     }
   }
   // Halt the arm now rather than at the next step; outside the lock (it is a remote call).
@@ -286,9 +335,7 @@ absl::Status TaskManager::Watch(const std::string& task_id, int64_t from_sequenc
   {
     std::lock_guard<std::mutex> lock(mu_);
     auto it = tasks_.find(task_id);
-    if (it == tasks_.end()) {
-      return absl::NotFoundError(absl::StrCat("task_id '", task_id, "' not found"));
-    }
+    if (it == tasks_.end()) return TaskNotFound(task_id);
     entry = it->second;
   }
   int64_t next = std::max<int64_t>(from_sequence, 1);
@@ -320,8 +367,7 @@ absl::StatusOr<TaskRecord> TaskManager::WaitUntilDone(const std::string& task_id
                                                       absl::Duration timeout) const {
   std::unique_lock<std::mutex> lock(mu_);
   auto it = tasks_.find(task_id);
-  if (it == tasks_.end())
-    return absl::NotFoundError(absl::StrCat("task_id '", task_id, "' not found"));
+  if (it == tasks_.end()) return TaskNotFound(task_id);
   std::shared_ptr<Entry> entry = it->second;
   const bool done = event_cv_.wait_for(lock, absl::ToChronoMilliseconds(timeout),
                                        [&] { return IsTerminal(entry->record.state); });
@@ -455,7 +501,9 @@ void TaskManager::RunTask(const std::shared_ptr<Entry>& entry, Robot& robot) {
     rec.state = TaskState::kCancelled;
     rec.reason = "cancelled by client";
   } else if (stopping_ && result.status().code() == absl::StatusCode::kCancelled) {
-    // Shut down mid-task: leave it RUNNING on disk, as a crash would; the next start fails it.
+    // Shut down mid-task: leave it RUNNING on disk, as a crash would; the next start fails it
+    // (and records its only task_finished event then).
+    entry->pending_finish.reset();
     event_cv_.notify_all();
     return;
   } else {
@@ -465,7 +513,17 @@ void TaskManager::RunTask(const std::shared_ptr<Entry>& entry, Robot& robot) {
   }
   rec.finished = absl::Now();
   PersistLocked(*entry);
-  event_cv_.notify_all();
+  // task_finished is recorded only now, under the same lock as the terminal state, so it
+  // carries that state (a loop that returned before emitting one gets one made here).
+  const bool from_loop = entry->pending_finish.has_value();
+  TaskEvent finish = from_loop ? std::move(*entry->pending_finish) : FinishEvent(rec.reason);
+  entry->pending_finish.reset();
+  if (!from_loop && !result.ok()) finish.code = result.status().code();
+  if (rec.state == TaskState::kCancelled) {
+    finish.decision = "cancelled";
+    finish.code = absl::StatusCode::kCancelled;
+  }
+  AppendEventLocked(*entry, std::move(finish));
 }
 
 }  // namespace clasp::coordinator

@@ -18,6 +18,7 @@
 #include <mutex>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <thread>
 #include <vector>
 
@@ -33,13 +34,24 @@
 
 namespace clasp::coordinator {
 
+// Bounds on a client's strings, in bytes. Submit refuses longer ones (nothing that long is
+// stored); the RPC edge checks the same bounds before anything else.
+inline constexpr int kMaxClientIdBytes = 128;
+inline constexpr int kMaxIdempotencyKeyBytes = 128;
+inline constexpr int kMaxRobotNameBytes = 128;
+
+// A client's string as error messages show it: single-quoted, at most its first 32 bytes
+// (then "...(N bytes)"), bytes outside printable ASCII hex-escaped. Errors never echo more, so
+// a huge id cannot blow up the status (gRPC carries the message in a size-limited header).
+std::string QuoteForMessage(std::string_view s);
+
 struct TaskManagerOptions {
   std::string data_dir;            // required: where coordinator.db lives
   int worker_threads = 4;          // tasks running at once (across robots), >= 1
   int stage_threads = 4;           // ASYNC background pool shared by all tasks, >= 1
   int max_queued_per_client = 16;  // QUEUED tasks one client_id may have, >= 1
   int max_attempts_limit = 10;     // upper bound accepted for TaskSpec::max_attempts
-  int max_instruction_chars = 500;
+  int max_instruction_chars = 500;  // bytes of TaskSpec::instruction
   int max_objects = 30;  // sort-the-table bound (LoopOptions::max_objects)
   StageTimeouts timeouts;
   RetryPolicy retry;
@@ -63,7 +75,8 @@ class TaskManager {
   // Queues a task and returns its id. Same non-empty (client_id, idempotency_key) as an
   // earlier task with the same instruction, robot, policy and max_attempts → that task's id (also
   // across restarts); with a different spec → ALREADY_EXISTS. INVALID_ARGUMENT naming the field
-  // for an empty or overlong instruction, an unknown robot, max_attempts outside
+  // for an empty or overlong instruction, a client_id, idempotency_key or robot longer than its
+  // bound above (checked first), an unknown robot or policy, max_attempts outside
   // [1, max_attempts_limit] or a deadline already past; RESOURCE_EXHAUSTED when the client
   // already has max_queued_per_client queued tasks; UNAVAILABLE after Shutdown().
   absl::StatusOr<std::string> Submit(const TaskSpec& spec);
@@ -81,9 +94,11 @@ class TaskManager {
 
   // Calls on_event for every event of the task with sequence >= from_sequence: stored ones
   // first, then live ones as they happen, and returns OK once the task has ended and every
-  // event was delivered (or on_event returned false). NOT_FOUND for an unknown id,
-  // INVALID_ARGUMENT for from_sequence < 0, CANCELLED when `stop` fires first (the caller's
-  // stream went away). on_event runs on the calling thread without internal locks held.
+  // event was delivered (or on_event returned false). Each event carries the task's state as
+  // it was recorded (TaskEvent::task_state); the last one, task_finished, is recorded together
+  // with the terminal state, so it carries the state Get() returns from then on. NOT_FOUND for an
+  // unknown id, INVALID_ARGUMENT for from_sequence < 0, CANCELLED when `stop` fires first (the
+  // caller's stream went away). on_event runs on the calling thread without internal locks held.
   absl::Status Watch(const std::string& task_id, int64_t from_sequence,
                      const std::function<bool(const TaskEvent&)>& on_event,
                      const CancelToken& stop = CancelToken()) const;
@@ -112,7 +127,8 @@ class TaskManager {
   absl::Status Recover();
   void WorkerLoop();
   void RunTask(const std::shared_ptr<Entry>& entry, Robot& robot);
-  // Assigns the next sequence, keeps, persists and broadcasts an event. mu_ held.
+  // Assigns the next sequence and the task's current state, keeps, persists and broadcasts an
+  // event. mu_ held.
   void AppendEventLocked(Entry& entry, TaskEvent event);
   void PersistLocked(const Entry& entry);
   absl::Status ValidateSpec(const TaskSpec& spec) const;

@@ -10,27 +10,6 @@
 
 namespace clasp::coordinator {
 
-const char* TaskStateName(TaskState state) {
-  switch (state) {
-    case TaskState::kQueued:
-      return "QUEUED";
-    case TaskState::kRunning:
-      return "RUNNING";
-    case TaskState::kSucceeded:
-      return "SUCCEEDED";
-    case TaskState::kFailed:
-      return "FAILED";
-    case TaskState::kCancelled:
-      return "CANCELLED";
-  }
-  return "UNKNOWN";
-}
-
-bool IsTerminal(TaskState state) {
-  return state == TaskState::kSucceeded || state == TaskState::kFailed ||
-         state == TaskState::kCancelled;
-}
-
 namespace {
 
 int64_t ToMicros(absl::Time t) {

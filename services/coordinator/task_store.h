@@ -19,10 +19,6 @@ struct sqlite3;
 
 namespace clasp::coordinator {
 
-enum class TaskState { kQueued = 1, kRunning = 2, kSucceeded = 3, kFailed = 4, kCancelled = 5 };
-const char* TaskStateName(TaskState state);  // "QUEUED", ...
-bool IsTerminal(TaskState state);
-
 // What a client asks for.
 struct TaskSpec {
   std::string instruction;  // natural language, 1..500 characters

@@ -27,3 +27,13 @@ clasp_test(coordinator_grpc_stages_test
   SOURCES grpc_stages_test.cc
   LIBS clasp_coordinator_grpc clasp_simulator_grpc
   TIMEOUT 60)
+
+clasp_test(coordinator_event_state_test
+  SOURCES event_state_test.cc
+  LIBS clasp_coordinator_grpc clasp_coordinator_fakes
+  TIMEOUT 60)
+
+clasp_test(coordinator_bad_input_test
+  SOURCES bad_input_test.cc
+  LIBS clasp_coordinator_grpc clasp_coordinator_fakes
+  TIMEOUT 60)

@@ -361,12 +361,161 @@ TEST(TaskManager, RestartRequeuesQueuedAndFailsInterruptedTasks) {
     EXPECT_EQ(events.back().stage, EventStage::kTaskFinished);
     EXPECT_EQ(events.back().message, "interrupted by restart");
     for (size_t i = 0; i < events.size(); ++i) EXPECT_EQ(events[i].sequence, int64_t(i + 1));
+    // Only the restart's verdict ended it (the loop cut short by Shutdown recorded none), and
+    // it carries the state the task was failed with.
+    EXPECT_EQ(events.back().task_state, TaskState::kFailed);
+    for (size_t i = 0; i + 1 < events.size(); ++i) {
+      EXPECT_NE(events[i].stage, EventStage::kTaskFinished) << i;
+      EXPECT_EQ(events[i].task_state, TaskState::kRunning) << i;
+    }
     // New tasks get later submission order than the recovered ones.
     absl::StatusOr<std::string> next = (*m)->Submit(Spec());
     ASSERT_TRUE(next.ok());
     EXPECT_GT((*m)->Get(*next)->submit_order, (*m)->Get(queued_id)->submit_order);
     ASSERT_TRUE((*m)->WaitUntilDone(*next, absl::Seconds(10)).ok());
   }
+}
+
+// Every event carries the state the task had when it was recorded; task_finished is recorded
+// with the terminal state, whichever way the task ended.
+TEST(TaskManager, EventsCarryTheStateTheyWereRecordedIn) {
+  auto world = World(absl::Milliseconds(100));
+  auto m = TaskManager::Create(Options(FreshDir("states")), {world->MakeStages("r1")});
+  ASSERT_TRUE(m.ok()) << m.status();
+  const auto events_of = [&](const std::string& id) {
+    std::vector<TaskEvent> events;
+    EXPECT_THAT((*m)->Watch(id, 0,
+                            [&](const TaskEvent& e) {
+                              events.push_back(e);
+                              return true;
+                            }),
+                IsOk());
+    return events;
+  };
+  absl::StatusOr<std::string> succeeded = (*m)->Submit(Spec());
+  absl::StatusOr<std::string> cancelled_queued = (*m)->Submit(Spec());
+  TaskSpec missing = Spec();
+  missing.instruction = "put the banana in the toys zone";  // not on the table
+  absl::StatusOr<std::string> failed = (*m)->Submit(missing);
+  absl::StatusOr<std::string> cancelled_running = (*m)->Submit(Spec());
+  ASSERT_TRUE(succeeded.ok() && cancelled_queued.ok() && failed.ok() && cancelled_running.ok());
+  ASSERT_THAT((*m)->Cancel(*cancelled_queued), IsOk());
+  ASSERT_TRUE(WaitRunning(**m, *cancelled_running));
+  // Cancelled in the middle of its pick.
+  const absl::Time give_up = absl::Now() + absl::Seconds(5);
+  while (world->stats().executes < 2 && absl::Now() < give_up) {
+    absl::SleepFor(absl::Milliseconds(1));
+  }
+  ASSERT_EQ(world->stats().executes, 2);
+  ASSERT_THAT((*m)->Cancel(*cancelled_running), IsOk());
+
+  const std::vector<std::pair<std::string, TaskState>> expected = {
+      {*succeeded, TaskState::kSucceeded},
+      {*cancelled_queued, TaskState::kCancelled},
+      {*failed, TaskState::kFailed},
+      {*cancelled_running, TaskState::kCancelled}};
+  for (const auto& [id, state] : expected) {
+    SCOPED_TRACE(TaskStateName(state));
+    const std::vector<TaskEvent> events = events_of(id);
+    ASSERT_FALSE(events.empty());
+    EXPECT_EQ(events.back().stage, EventStage::kTaskFinished);
+    EXPECT_EQ(events.back().task_state, state);
+    EXPECT_EQ((*m)->Get(id)->state, state);
+    for (size_t i = 0; i + 1 < events.size(); ++i) {
+      EXPECT_EQ(events[i].task_state, TaskState::kRunning) << EventStageName(events[i].stage);
+    }
+  }
+  EXPECT_EQ(events_of(*cancelled_queued).size(), 1u);
+  const TaskEvent cancelled_end = events_of(*cancelled_running).back();
+  EXPECT_EQ(cancelled_end.decision, "cancelled");
+  EXPECT_EQ(cancelled_end.code, absl::StatusCode::kCancelled);
+}
+
+// Events stored before events carried a state read back RUNNING, the final one terminal.
+TEST(TaskManager, RecoversTheStateOfEventsStoredWithoutOne) {
+  const std::string dir = FreshDir("oldevents");
+  {
+    auto store = TaskStore::Open(dir);
+    ASSERT_TRUE(store.ok()) << store.status();
+    TaskRecord r;
+    r.id = "task-old";
+    r.submit_order = 1;
+    r.spec = Spec();
+    r.state = TaskState::kSucceeded;
+    ASSERT_THAT((*store)->Insert(r), IsOk());
+    TaskEvent e;
+    e.task_id = r.id;
+    for (EventStage stage : {EventStage::kTaskStarted, EventStage::kTaskFinished}) {
+      ++e.sequence;
+      e.stage = stage;
+      ASSERT_THAT((*store)->AppendEvent(e), IsOk());  // task_state kUnspecified, as before
+    }
+  }
+  auto world = World();
+  auto m = TaskManager::Create(Options(dir), {world->MakeStages("r1")});
+  ASSERT_TRUE(m.ok()) << m.status();
+  std::vector<TaskState> states;
+  ASSERT_THAT((*m)->Watch("task-old", 0,
+                          [&](const TaskEvent& e) {
+                            states.push_back(e.task_state);
+                            return true;
+                          }),
+              IsOk());
+  EXPECT_EQ(states, (std::vector<TaskState>{TaskState::kRunning, TaskState::kSucceeded}));
+}
+
+TEST(TaskEvent, JsonCarriesTheTaskState) {
+  TaskEvent e;
+  e.stage = EventStage::kTaskFinished;
+  e.task_state = TaskState::kCancelled;
+  absl::StatusOr<TaskEvent> back = TaskEventFromJson(TaskEventToJson(e));
+  ASSERT_TRUE(back.ok()) << back.status();
+  EXPECT_EQ(back->task_state, TaskState::kCancelled);
+  // Without the field (stored before it existed): unspecified.
+  std::string old = TaskEventToJson(e);
+  old.replace(old.find(",\"task_state\":5"), std::string(",\"task_state\":5").size(), "");
+  back = TaskEventFromJson(old);
+  ASSERT_TRUE(back.ok()) << back.status() << " " << old;
+  EXPECT_EQ(back->task_state, TaskState::kUnspecified);
+  std::string bad = TaskEventToJson(e);
+  bad.replace(bad.find("\"task_state\":5"), std::string("\"task_state\":5").size(),
+              "\"task_state\":9");
+  EXPECT_THAT(TaskEventFromJson(bad),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("task_state 9")));
+}
+
+// Overlong client strings are refused before anything is stored or looked up, and no error
+// quotes more than a short prefix of what the client sent.
+TEST(TaskManager, BoundsClientStringsAndQuotesOnlyAPrefix) {
+  auto world = World();
+  auto m = TaskManager::Create(Options(FreshDir("strings")), {world->MakeStages("r1")});
+  ASSERT_TRUE(m.ok()) << m.status();
+  const std::string huge(10 << 20, 'x');
+  TaskSpec s = Spec("r1", std::string(kMaxClientIdBytes + 1, 'c'));
+  EXPECT_THAT((*m)->Submit(s), StatusIs(absl::StatusCode::kInvalidArgument,
+                                        HasSubstr("client_id is 129 bytes long (limit 128)")));
+  s = Spec();
+  s.idempotency_key = huge;
+  EXPECT_THAT((*m)->Submit(s),
+              StatusIs(absl::StatusCode::kInvalidArgument,
+                       HasSubstr("idempotency_key is 10485760 bytes long (limit 128)")));
+  EXPECT_THAT((*m)->Submit(Spec(huge)),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("robot is 10485760 bytes")));
+  // At the bound: accepted.
+  s = Spec("r1", std::string(kMaxClientIdBytes, 'c'));
+  s.idempotency_key = std::string(kMaxIdempotencyKeyBytes, 'k');
+  absl::StatusOr<std::string> id = (*m)->Submit(s);
+  ASSERT_TRUE(id.ok()) << id.status();
+  EXPECT_EQ((*m)->List().size(), 1u);
+  ASSERT_TRUE((*m)->WaitUntilDone(*id, absl::Seconds(10)).ok());
+
+  const absl::Status not_found = (*m)->Get(huge).status();
+  EXPECT_THAT(not_found, StatusIs(absl::StatusCode::kNotFound, HasSubstr("task_id 'xxx")));
+  EXPECT_LT(not_found.message().size(), 100u) << not_found.message();
+  EXPECT_LT((*m)->Cancel(huge).message().size(), 100u);
+  EXPECT_EQ(QuoteForMessage("abc"), "'abc'");
+  EXPECT_EQ(QuoteForMessage(std::string("a\x01'\\\xff", 5)), "'a\\x01\\x27\\x5c\\xff'");
+  EXPECT_EQ(QuoteForMessage(std::string(40, 'z')), "'" + std::string(32, 'z') + "'... (40 bytes)");
 }
 
 TEST(TaskManager, CreateValidatesOptions) {

@@ -24,3 +24,10 @@ clasp_test(coordinator_resilience_e2e_test
   TIMEOUT 600)
 add_dependencies(coordinator_resilience_e2e_test clasp-simulator clasp-controller
   clasp-perception clasp-reasoner clasp-judger clasp-coordinator)
+
+# Issue 19: malformed requests at every stage service's edge (in-process, localhost gRPC).
+clasp_test(stage_bad_input_test
+  SOURCES stage_bad_input_test.cc
+  LIBS clasp_simulator_grpc clasp_controller_grpc clasp_perception_grpc clasp_reasoner_grpc
+       clasp_judger_grpc
+  TIMEOUT 60)

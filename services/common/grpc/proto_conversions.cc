@@ -569,15 +569,32 @@ v1::Judgement ToProtoJudgement(const Judgement& j) {
   return out;
 }
 
-Judgement FromProtoJudgement(const v1::Judgement& j) {
-  Judgement out;
+absl::StatusOr<Judgement> FromProtoJudgement(const v1::Judgement& j, const std::string& field) {
   const int v = static_cast<int>(j.verdict());
-  out.verdict = (v >= 0 && v <= 3) ? static_cast<Verdict>(v) : Verdict::kUnspecified;
+  if (v < 0 || v > 3) {
+    return absl::InvalidArgumentError(absl::StrCat(field, ".verdict: unknown verdict ", v));
+  }
+  const v1::GraspCorrection& c = j.correction();
+  for (const auto& [value, name] :
+       {std::pair{c.shift_px().x(), "shift_px.x"}, std::pair{c.shift_px().y(), "shift_px.y"},
+        std::pair{c.shift_m().x(), "shift_m.x"}, std::pair{c.shift_m().y(), "shift_m.y"},
+        std::pair{c.rotate_rad(), "rotate_rad"}, std::pair{c.width_change_m(), "width_change_m"}}) {
+    if (!std::isfinite(value)) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(field, ".correction.", name, " is not finite"));
+    }
+  }
+  if (!(j.placement_iou() >= 0.0 && j.placement_iou() <= 1.0)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(field, ".placement_iou must be in [0, 1], got ", j.placement_iou()));
+  }
+  Judgement out;
+  out.verdict = static_cast<Verdict>(v);
   out.rationale = j.rationale();
-  out.correction.shift_px = {j.correction().shift_px().x(), j.correction().shift_px().y()};
-  out.correction.shift_m = {j.correction().shift_m().x(), j.correction().shift_m().y()};
-  out.correction.rotate_rad = j.correction().rotate_rad();
-  out.correction.width_change_m = j.correction().width_change_m();
+  out.correction.shift_px = {c.shift_px().x(), c.shift_px().y()};
+  out.correction.shift_m = {c.shift_m().x(), c.shift_m().y()};
+  out.correction.rotate_rad = c.rotate_rad();
+  out.correction.width_change_m = c.width_change_m();
   out.placed_in_correct_zone = j.placed_in_correct_zone();
   out.placement_iou = j.placement_iou();
   return out;

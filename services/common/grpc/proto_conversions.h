@@ -72,7 +72,10 @@ absl::StatusOr<GraspDecision> FromProtoDecision(const v1::GraspDecision& decisio
                                                 const std::string& field);
 
 v1::Judgement ToProtoJudgement(const Judgement& judgement);
-Judgement FromProtoJudgement(const v1::Judgement& judgement);
+// INVALID_ARGUMENT naming `field` for an unknown verdict, a non-finite correction or an IoU
+// outside [0, 1].
+absl::StatusOr<Judgement> FromProtoJudgement(const v1::Judgement& judgement,
+                                             const std::string& field);
 
 // Joint vectors: exactly six finite values, else INVALID_ARGUMENT.
 absl::StatusOr<robot::JointVector> FromProtoJoints(const google::protobuf::RepeatedField<double>& q,

@@ -128,6 +128,12 @@ ControllerServiceImpl::~ControllerServiceImpl() {
 absl::StatusOr<std::shared_ptr<ControllerServiceImpl::ArmSlot>> ControllerServiceImpl::Slot(
     const std::string& session_id) {
   const std::string id = session_id.empty() ? options_.default_session : session_id;
+  // Simulator ids are short ("session-12"); a long one is refused before it is echoed.
+  constexpr size_t kMaxSessionIdBytes = 128;
+  if (id.size() > kMaxSessionIdBytes) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("sim_session_id: ", id.size(), " bytes, at most ", kMaxSessionIdBytes));
+  }
   std::vector<std::shared_ptr<ArmSlot>> idle;  // released after the lock
   absl::StatusOr<std::shared_ptr<ArmSlot>> found;
   {

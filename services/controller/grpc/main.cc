@@ -20,7 +20,7 @@ ABSL_FLAG(std::string, serial, "/dev/ttyDXL", "--arm=dynamixel: serial port of t
 ABSL_FLAG(int, baud, 1000000, "--arm=dynamixel: bus baud rate");
 ABSL_FLAG(absl::Duration, control_period, absl::Milliseconds(20),
           "--arm=dynamixel: control period (the simulator always steps 0.2 s, 5 Hz)");
-ABSL_FLAG(absl::Duration, sim_arm_idle_timeout, absl::Minutes(2),
+ABSL_FLAG(absl::Duration, sim_arm_idle_timeout, clasp::controller::kSimArmIdleTimeout,
           "--arm=sim: a session's arm unused this long is released (its step stream closed); it "
           "reconnects on its next use");
 ABSL_FLAG(bool, sim_real_time, false,

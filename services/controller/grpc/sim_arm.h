@@ -20,6 +20,9 @@ inline constexpr double kSimMinFingertipHeight_m = 0.003;
 // at their travel limit, so 1 mm tells a 16 mm scissors grip from an empty close (the
 // executor's 3 mm default suits real servos' backlash).
 inline constexpr double kSimEmptyGraspMargin_m = 0.001;
+// A simulated arm unused this long is released (ControllerServiceOptions::arm_idle_timeout):
+// its step stream holds a thread on each side, and sessions come and go.
+inline constexpr absl::Duration kSimArmIdleTimeout = absl::Minutes(2);
 
 class SimArm final : public Arm {
  public:

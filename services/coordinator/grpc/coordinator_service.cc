@@ -1,5 +1,8 @@
 #include "services/coordinator/grpc/coordinator_service.h"
 
+#include <cmath>
+#include <condition_variable>
+#include <mutex>
 #include <thread>
 
 #include "absl/cleanup/cleanup.h"
@@ -13,6 +16,38 @@ namespace clasp::coordinator {
 namespace {
 
 using google::protobuf::util::TimeUtil;
+
+// Bounds on request fields, checked before anything else is done with a request (the client
+// strings' bounds are the task manager's: kMaxClientIdBytes and friends).
+constexpr int kMaxTaskIdBytes = 64;        // ValidateTaskId's bound; ours are "task-" + 16 hex
+constexpr int kMaxLabelBytes = 64;         // class names are at most 14 bytes
+constexpr int kMaxSceneObjects = 10;       // the simulator's bound on a scene
+constexpr int kMaxSceneLabels = 15;        // one per object class
+constexpr int64_t kMaxDeadlineS = 604800;  // 7 days: a sort of 30 objects takes minutes
+
+absl::Status CheckLength(const std::string& field, const std::string& value, int limit_bytes) {
+  if (static_cast<int64_t>(value.size()) <= limit_bytes) return absl::OkStatus();
+  return absl::InvalidArgumentError(
+      absl::StrCat(field, " is ", value.size(), " bytes long (limit ", limit_bytes, ")"));
+}
+
+absl::Status CheckFinite(const std::string& field, double value) {
+  if (std::isfinite(value)) return absl::OkStatus();
+  return absl::InvalidArgumentError(absl::StrCat(field, " must be finite, got ", value));
+}
+
+// A task id as the coordinator makes them; the length is checked before the characters so an
+// error never quotes more than a prefix.
+absl::Status CheckTaskId(const std::string& task_id) {
+  if (task_id.empty()) return absl::InvalidArgumentError("task_id is required");
+  RETURN_IF_ERROR(CheckLength("task_id", task_id, kMaxTaskIdBytes));
+  if (!ValidateTaskId(task_id).ok()) {
+    return absl::InvalidArgumentError(absl::StrCat("task_id ", QuoteForMessage(task_id),
+                                                   " has a character other than letters, "
+                                                   "digits, '-' and '_'"));
+  }
+  return absl::OkStatus();
+}
 
 google::protobuf::Timestamp ToTimestamp(absl::Time t) {
   if (t == absl::InfinitePast() || t == absl::InfiniteFuture()) return {};
@@ -66,32 +101,87 @@ v1::TaskEvent ToProtoEvent(const TaskEvent& e) {
   out.set_status_code(static_cast<int>(e.code));
   out.set_message(e.message);
   out.set_speculative(e.speculative);
+  out.set_task_state(ToProtoState(e.task_state));
   return out;
 }
 
-// Class names are checked here so that a bad scene is refused at submission, not when the
-// task starts; positions are the simulator's to check.
+absl::Status CheckLabel(const std::string& field, const std::string& label) {
+  RETURN_IF_ERROR(CheckLength(field, label, kMaxLabelBytes));
+  if (ObjectClassFromName(label) == ObjectClass::kUnknown) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(field, ": unknown class ", QuoteForMessage(label)));
+  }
+  return absl::OkStatus();
+}
+
+// Class names, counts and finite numbers are checked here so that a bad scene is refused at
+// submission, not when the task starts; positions are the simulator's to check.
 absl::Status ValidateScene(const v1::RobotSpec& robot) {
-  for (int i = 0; i < robot.sim_random().labels_size(); ++i) {
-    if (ObjectClassFromName(robot.sim_random().labels(i)) == ObjectClass::kUnknown) {
-      return absl::InvalidArgumentError(absl::StrCat("robot.sim_random.labels[", i,
-                                                     "]: unknown class '",
-                                                     robot.sim_random().labels(i), "'"));
+  if (robot.has_sim_random()) {
+    const v1::RandomScene& random = robot.sim_random();
+    if (random.num_objects() < 0 || random.num_objects() > kMaxSceneObjects) {
+      return absl::InvalidArgumentError(absl::StrCat("robot.sim_random.num_objects must be in 0..",
+                                                     kMaxSceneObjects, ", got ",
+                                                     random.num_objects()));
+    }
+    if (random.labels_size() > kMaxSceneLabels) {
+      return absl::InvalidArgumentError(absl::StrCat("robot.sim_random.labels has ",
+                                                     random.labels_size(), " entries (limit ",
+                                                     kMaxSceneLabels, ")"));
+    }
+    for (int i = 0; i < random.labels_size(); ++i) {
+      RETURN_IF_ERROR(
+          CheckLabel(absl::StrCat("robot.sim_random.labels[", i, "]"), random.labels(i)));
     }
   }
-  if (robot.has_sim_random() &&
-      (robot.sim_random().num_objects() < 0 || robot.sim_random().num_objects() > 10)) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "robot.sim_random.num_objects must be in 0..10, got ", robot.sim_random().num_objects()));
-  }
-  for (int i = 0; i < robot.sim_spec().objects_size(); ++i) {
-    if (ObjectClassFromName(robot.sim_spec().objects(i).label()) == ObjectClass::kUnknown) {
-      return absl::InvalidArgumentError(absl::StrCat("robot.sim_spec.objects[", i,
-                                                     "].label: unknown class '",
-                                                     robot.sim_spec().objects(i).label(), "'"));
+  if (robot.has_sim_spec()) {
+    const v1::SceneSpec& spec = robot.sim_spec();
+    if (spec.objects_size() > kMaxSceneObjects) {
+      return absl::InvalidArgumentError(absl::StrCat("robot.sim_spec.objects has ",
+                                                     spec.objects_size(), " entries (limit ",
+                                                     kMaxSceneObjects, ")"));
+    }
+    for (int i = 0; i < spec.objects_size(); ++i) {
+      const v1::ObjectPlacement& o = spec.objects(i);
+      const std::string field = absl::StrCat("robot.sim_spec.objects[", i, "]");
+      RETURN_IF_ERROR(CheckLabel(field + ".label", o.label()));
+      RETURN_IF_ERROR(CheckFinite(field + ".x_m", o.x_m()));
+      RETURN_IF_ERROR(CheckFinite(field + ".y_m", o.y_m()));
+      RETURN_IF_ERROR(CheckFinite(field + ".yaw_rad", o.yaw_rad()));
     }
   }
   return absl::OkStatus();
+}
+
+// Every field's shape and bound, before the request is turned into a task (the task manager
+// then checks what depends on its configuration: instruction length, max_attempts, robot).
+absl::Status ValidateSubmitRequest(const v1::SubmitTaskRequest& request) {
+  if (!v1::Policy_IsValid(request.policy())) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("policy ", static_cast<int>(request.policy()),
+                     " is not one of POLICY_UNSPECIFIED, POLICY_STREAMING, POLICY_ASYNC"));
+  }
+  RETURN_IF_ERROR(CheckLength("client_id", request.client_id(), kMaxClientIdBytes));
+  RETURN_IF_ERROR(
+      CheckLength("idempotency_key", request.idempotency_key(), kMaxIdempotencyKeyBytes));
+  RETURN_IF_ERROR(CheckLength("robot.name", request.robot().name(), kMaxRobotNameBytes));
+  if (request.has_deadline()) {
+    const int64_t seconds = request.deadline().seconds();
+    const int32_t nanos = request.deadline().nanos();
+    if (seconds < 0 || nanos < 0) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("deadline must be >= 0, got ", seconds, " s ", nanos, " ns"));
+    }
+    if (nanos > 999'999'999) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("deadline.nanos must be in [0, 999999999], got ", nanos));
+    }
+    if (seconds > kMaxDeadlineS) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("deadline must be at most ", kMaxDeadlineS, " s, got ", seconds, " s"));
+    }
+  }
+  return ValidateScene(request.robot());
 }
 
 }  // namespace
@@ -107,6 +197,7 @@ absl::StatusOr<TaskManager*> CoordinatorServiceImpl::Manager() const {
 
 absl::StatusOr<std::string> CoordinatorServiceImpl::Submit(const v1::SubmitTaskRequest& request,
                                                            bool* existed) {
+  RETURN_IF_ERROR(ValidateSubmitRequest(request));
   const absl::Time now = absl::Now();
   TaskSpec spec;
   spec.instruction = request.instruction();
@@ -115,17 +206,11 @@ absl::StatusOr<std::string> CoordinatorServiceImpl::Submit(const v1::SubmitTaskR
   spec.robot = request.robot().name().empty() ? "sim-0" : request.robot().name();
   spec.client_id = request.client_id();
   spec.idempotency_key = request.idempotency_key();
-  if (request.has_deadline()) {
-    const int64_t ms = TimeUtil::DurationToMilliseconds(request.deadline());
-    if (ms < 0) {
-      return absl::InvalidArgumentError(absl::StrCat("deadline must be >= 0, got ", ms, " ms"));
-    }
-    spec.deadline = now + (ms == 0 ? default_deadline_ : absl::Milliseconds(ms));
-  } else {
-    spec.deadline = now + default_deadline_;
-  }
+  // In range (validated above): at most kMaxDeadlineS seconds.
+  const absl::Duration deadline =
+      absl::Seconds(request.deadline().seconds()) + absl::Nanoseconds(request.deadline().nanos());
+  spec.deadline = now + (deadline == absl::ZeroDuration() ? default_deadline_ : deadline);
   if (request.robot().scene_case() != v1::RobotSpec::SCENE_NOT_SET) {
-    RETURN_IF_ERROR(ValidateScene(request.robot()));
     spec.setup = request.robot().SerializeAsString();
   }
   ASSIGN_OR_RETURN(TaskManager* const manager, Manager());
@@ -155,40 +240,44 @@ absl::Status CoordinatorServiceImpl::Stream(grpc::ServerContext* context,
   ASSIGN_OR_RETURN(TaskManager* const manager, Manager());
   // The watch ends when the task ends, the client goes away, or a write fails.
   CancelToken stop;
-  std::atomic<bool> done{false};
+  std::mutex done_mu;
+  std::condition_variable done_cv;
+  bool done = false;
   std::thread watcher([&] {
-    while (!done.load()) {
+    std::unique_lock<std::mutex> lock(done_mu);
+    while (!done) {
       if (context->IsCancelled()) {
         stop.Cancel();
         return;
       }
-      absl::SleepFor(absl::Milliseconds(20));
+      done_cv.wait_for(lock, std::chrono::milliseconds(20));
     }
   });
-  // Joined however the watch ends (an exception too: a joinable thread would terminate us).
+  // Joined however the watch ends (an exception too: a joinable thread would terminate us);
+  // woken at once, so a finished watch does not wait out the poll.
   const absl::Cleanup join_watcher = [&] {
-    done.store(true);
+    {
+      std::lock_guard<std::mutex> lock(done_mu);
+      done = true;
+    }
+    done_cv.notify_all();
     watcher.join();
   };
+  // The task state sent with each event is the one recorded with it (TaskEvent::task_state),
+  // not a fresh lookup: the task may have moved on since.
   return manager->Watch(
       task_id, from_sequence,
-      [&](const TaskEvent& event) {
-        v1::TaskEvent out = ToProtoEvent(event);
-        if (absl::StatusOr<TaskRecord> r = manager->Get(task_id); r.ok()) {
-          out.set_task_state(ToProtoState(r->state));
-        }
-        return writer->Write(out);
-      },
-      stop);
+      [&](const TaskEvent& event) { return writer->Write(ToProtoEvent(event)); }, stop);
 }
 
 grpc::Status CoordinatorServiceImpl::WatchTask(grpc::ServerContext* context,
                                                const v1::WatchTaskRequest* request,
                                                grpc::ServerWriter<v1::TaskEvent>* writer) {
   return GuardedStatus("WatchTask", [&]() -> absl::Status {
-    if (request->task_id().empty()) return absl::InvalidArgumentError("task_id is required");
+    RETURN_IF_ERROR(CheckTaskId(request->task_id()));
     if (request->from_sequence() < 0) {
-      return absl::InvalidArgumentError("from_sequence must be >= 0");
+      return absl::InvalidArgumentError(
+          absl::StrCat("from_sequence must be >= 0, got ", request->from_sequence()));
     }
     return Stream(context, request->task_id(), request->from_sequence(), writer);
   });
@@ -207,7 +296,7 @@ grpc::Status CoordinatorServiceImpl::GetTask(grpc::ServerContext* /*context*/,
                                              const v1::GetTaskRequest* request,
                                              v1::Task* response) {
   return GuardedStatus("GetTask", [&]() -> absl::Status {
-    if (request->task_id().empty()) return absl::InvalidArgumentError("task_id is required");
+    RETURN_IF_ERROR(CheckTaskId(request->task_id()));
     ASSIGN_OR_RETURN(TaskManager* const manager, Manager());
     ASSIGN_OR_RETURN(const TaskRecord r, manager->Get(request->task_id()));
     *response = ToProtoTask(r);
@@ -219,10 +308,18 @@ grpc::Status CoordinatorServiceImpl::ListTasks(grpc::ServerContext* /*context*/,
                                                const v1::ListTasksRequest* request,
                                                v1::ListTasksResponse* response) {
   return GuardedStatus("ListTasks", [&]() -> absl::Status {
-    if (request->page_size() < 0) return absl::InvalidArgumentError("page_size must be >= 0");
+    if (request->page_size() < 0) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("page_size must be >= 0, got ", request->page_size()));
+    }
+    if (!v1::TaskState_IsValid(request->state())) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("state ", static_cast<int>(request->state()), " is not a TaskState (0..5)"));
+    }
     std::optional<TaskState> filter;
-    const int state = static_cast<int>(request->state());
-    if (state >= 1 && state <= 5) filter = static_cast<TaskState>(state);
+    if (request->state() != v1::TASK_STATE_UNSPECIFIED) {
+      filter = static_cast<TaskState>(static_cast<int>(request->state()));
+    }
     ASSIGN_OR_RETURN(TaskManager* const manager, Manager());
     const std::vector<TaskRecord> records = manager->List(filter);
     for (const TaskRecord& r : records) {
@@ -237,7 +334,7 @@ grpc::Status CoordinatorServiceImpl::CancelTask(grpc::ServerContext* /*context*/
                                                 const v1::CancelTaskRequest* request,
                                                 v1::Task* response) {
   return GuardedStatus("CancelTask", [&]() -> absl::Status {
-    if (request->task_id().empty()) return absl::InvalidArgumentError("task_id is required");
+    RETURN_IF_ERROR(CheckTaskId(request->task_id()));
     ASSIGN_OR_RETURN(TaskManager* const manager, Manager());
     RETURN_IF_ERROR(manager->Cancel(request->task_id()));
     ASSIGN_OR_RETURN(const TaskRecord r, manager->Get(request->task_id()));
@@ -248,7 +345,7 @@ grpc::Status CoordinatorServiceImpl::CancelTask(grpc::ServerContext* /*context*/
 
 absl::Status CoordinatorServiceImpl::Artifacts(const std::string& task_id,
                                                v1::TaskArtifacts* response) const {
-  RETURN_IF_ERROR(ValidateTaskId(task_id));
+  RETURN_IF_ERROR(CheckTaskId(task_id));
   ASSIGN_OR_RETURN(TaskManager* const manager, Manager());
   ASSIGN_OR_RETURN(const TaskRecord record, manager->Get(task_id));
   // The events stored so far (up to the record's last sequence, so a running task's watch

@@ -192,7 +192,7 @@ absl::StatusOr<Judgement> GrpcJudger::Judge(const Scene& before, const Scene& af
   RETURN_IF_ERROR(CallWithCancel(deadline, cancel, "judge", [&](grpc::ClientContext& ctx) {
     return stub_->Judge(&ctx, req, &resp);
   }));
-  return FromProtoJudgement(resp.judgement());
+  return FromProtoJudgement(resp.judgement(), "judge response: judgement");
 }
 
 GrpcController::GrpcController(std::shared_ptr<grpc::Channel> channel, std::string sim_session_id)

@@ -1,5 +1,8 @@
 #include "services/judger/grpc/judger_service.h"
 
+#include <cmath>
+
+#include "absl/strings/str_cat.h"
 #include "services/common/grpc/proto_conversions.h"
 #include "services/common/grpc/status_conversion.h"
 #include "services/common/status_macros.h"
@@ -16,7 +19,13 @@ absl::StatusOr<Judgement> JudgeProto(const v1::JudgeRequest& request, const Judg
   input.before = &before;
   input.after = &after;
   ASSIGN_OR_RETURN(input.decision, FromProtoDecision(request.decision(), "decision"));
-  if (request.final_opening_m() > 0.0) input.final_opening_m = request.final_opening_m();
+  // 0 = not reported; otherwise a jaw opening the gripper can have (0..0.1 m).
+  const double opening_m = request.final_opening_m();
+  if (!std::isfinite(opening_m) || opening_m < 0.0 || opening_m > 0.1) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("final_opening_m must be in [0, 0.1] m (0 = unknown), got ", opening_m));
+  }
+  if (opening_m > 0.0) input.final_opening_m = opening_m;
   for (int i = 0; i < request.zones_size(); ++i) {
     ASSIGN_OR_RETURN(Zone z, FromProtoZone(request.zones(i), "zones[" + std::to_string(i) + "]"));
     input.zones.push_back(std::move(z));

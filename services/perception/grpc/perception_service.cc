@@ -40,18 +40,22 @@ absl::StatusOr<OracleInput> OracleFrom(const v1::PerceiveRequest& request) {
   }
   ASSIGN_OR_RETURN(oracle.instance_ids,
                    FromProtoInstanceIds(request.frame().instance_ids(), "frame.instance_ids"));
+  // Ranges first: the table is sized by the largest id.
+  constexpr int kMaxOracleId = 99;
+  for (const auto& [id, label] : request.oracle_labels()) {
+    if (id <= 0 || id > kMaxOracleId) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("oracle_labels: object id ", id, " must be in 1..", kMaxOracleId));
+    }
+  }
   int max_id = 0;
   for (const auto& [id, label] : request.oracle_labels()) max_id = std::max(max_id, id);
   oracle.classes.assign(max_id, ObjectClass::kUnknown);
   for (const auto& [id, label] : request.oracle_labels()) {
-    if (id <= 0 || id > 99) {
-      return absl::InvalidArgumentError(
-          absl::StrCat("oracle_labels: object id ", id, " must be in 1..99"));
-    }
     const ObjectClass c = ObjectClassFromName(label);
     if (c == ObjectClass::kUnknown) {
       return absl::InvalidArgumentError(
-          absl::StrCat("oracle_labels[", id, "]: unknown class '", label, "'"));
+          absl::StrCat("oracle_labels[", id, "]: unknown class '", label.substr(0, 64), "'"));
     }
     oracle.classes[id - 1] = c;
   }
@@ -74,6 +78,10 @@ absl::Status PerceptionServiceImpl::PerceiveOne(const v1::PerceiveRequest& reque
   ASSIGN_OR_RETURN(const Scene frame, FromProtoFrame(request.frame(), "frame"));
   PerceiveOptions options = base_options_;
   options.backend = default_backend_;
+  if (!v1::PerceptionBackend_IsValid(request.backend())) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("backend: unknown perception backend ", request.backend()));
+  }
   if (request.backend() == v1::PERCEPTION_BACKEND_GEOMETRIC) {
     options.backend = PerceptionBackend::kGeometric;
   }

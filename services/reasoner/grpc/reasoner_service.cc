@@ -34,10 +34,15 @@ absl::StatusOr<ReasonInputs> Translate(const v1::ReasonRequest& request, const R
       ASSIGN_OR_RETURN(before_storage, FromProtoScene(entry.before(), field + ".before"));
       before = &before_storage;
     }
-    if (absl::Status s = in.memory.Record(*before, decision, FromProtoJudgement(entry.judgement()));
-        !s.ok()) {
+    ASSIGN_OR_RETURN(const Judgement judgement,
+                     FromProtoJudgement(entry.judgement(), field + ".judgement"));
+    if (absl::Status s = in.memory.Record(*before, decision, judgement); !s.ok()) {
       return absl::Status(s.code(), absl::StrCat(field, ": ", s.message()));
     }
+  }
+  if (!v1::ReasonerBackend_IsValid(request.backend())) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("backend: unknown reasoner backend ", request.backend()));
   }
   Backend backend = default_backend;
   if (request.backend() == v1::REASONER_BACKEND_ANALYTIC) backend = Backend::kAnalytic;

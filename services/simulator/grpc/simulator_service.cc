@@ -6,6 +6,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/time/clock.h"
 #include "services/common/grpc/proto_conversions.h"
+#include "services/common/grpc/server.h"
 #include "services/common/grpc/status_conversion.h"
 #include "services/common/status_macros.h"
 
@@ -226,6 +227,16 @@ absl::StatusOr<v1::Frame> SimulatorServiceImpl::RenderFrame(SessionManager::Leas
   if (w > kMaxImageSidePx || h > kMaxImageSidePx) {
     return absl::InvalidArgumentError(
         absl::StrCat("width_px/height_px must be within 1..4096, got ", w, "x", h));
+  }
+  // The answer must fit one gRPC message: up to 3 bytes a pixel of PNG RGB (incompressible
+  // worst case), 4 of float depth and, with instance ids, 4 more; 1 MiB for the rest.
+  const int64_t bytes_per_px = instance_ids ? 11 : 7;
+  const int64_t max_pixels = (kMaxGrpcMessageBytes - (int64_t{1} << 20)) / bytes_per_px;
+  if (int64_t{w} * h > max_pixels) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "width_px x height_px: ", w, "x", h, " does not fit the ", kMaxGrpcMessageBytes >> 20,
+        " MiB message limit (at most ", max_pixels, " pixels", instance_ids ? " with" : " without",
+        " instance ids, e.g. 2048x2048)"));
   }
   ASSIGN_OR_RETURN(const CameraModel camera, DefaultCamera(w, h, config.tilt_rad));
   ASSIGN_OR_RETURN(const render::RenderedFrame rendered,
