@@ -16,6 +16,15 @@ if(CCACHE_PROGRAM)
   set(CMAKE_C_COMPILER_LAUNCHER ${CCACHE_PROGRAM})
 endif()
 
+# Fuzzing (scripts/fuzz): clang, all code instrumented for libFuzzer with ASan and UBSan;
+# only the fuzz/ targets are meant to be built in such a tree.
+option(CLASP_FUZZ "Build the libFuzzer targets of fuzz/ (clang)" OFF)
+if(CLASP_FUZZ)
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined
+                      -fno-sanitize-recover=undefined -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
 list(APPEND CMAKE_MODULE_PATH ${CMAKE_CURRENT_SOURCE_DIR}/cmake)
 include(ClaspHelpers)
 
@@ -52,4 +61,7 @@ add_subdirectory(tools)
 add_subdirectory(tests)
 if(benchmark_FOUND)
   add_subdirectory(bench)
+endif()
+if(CLASP_FUZZ)
+  add_subdirectory(fuzz)
 endif()

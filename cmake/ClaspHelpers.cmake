@@ -23,7 +23,12 @@ function(clasp_incomplete name out)
   endforeach()
 endfunction()
 function(clasp_warnings target)
-  target_compile_options(${target} PRIVATE -Wall -Wextra -Wpedantic -Werror)
+  if(CLASP_FUZZ)
+    # clang's warnings differ from g++'s; the g++ build is the one that keeps them at zero.
+    target_compile_options(${target} PRIVATE -Wall -Wextra)
+  else()
+    target_compile_options(${target} PRIVATE -Wall -Wextra -Wpedantic -Werror)
+  endif()
 endfunction()
 
 # clasp_library(NAME SOURCES ... [LIBS ...]): one static library per component.

@@ -33,7 +33,8 @@ ABSL_FLAG(std::string, addr, "127.0.0.1:50050", "Coordinator address (clasp-stac
 ABSL_FLAG(bool, json, false, "Print JSON lines instead of a progress display");
 ABSL_FLAG(int64_t, seed, -1, "Simulated robots: reset the world to a random scene of this seed");
 ABSL_FLAG(int, objects, 0, "With --seed: number of objects (0 = random 1..10)");
-ABSL_FLAG(std::string, labels, "", "With --seed: comma-separated classes to draw from");
+ABSL_FLAG(std::string, labels, "",
+          "With --seed: comma-separated classes, one object each (--objects is then ignored)");
 ABSL_FLAG(std::string, robot, "", "Robot name (default sim-0)");
 ABSL_FLAG(std::string, policy, "async", "async or streaming");
 ABSL_FLAG(int, max_attempts, 3, "Attempts per object (Algorithm 1's M), 1..10");
