@@ -431,8 +431,14 @@ TEST(ClosedLoopCancel, CancelDuringMotionStopsWithoutSleeping) {
   auto world = MakeWorld({Hammer({})}, lat);
   RobotStages stages = world->MakeStages("r1");
   CancelToken cancel;
+  // Cancel once the motion is under way (not after a fixed time: a loaded machine may not
+  // have reached it yet).
   std::thread canceller([&] {
-    absl::SleepFor(absl::Milliseconds(50));
+    const absl::Time give_up = absl::Now() + absl::Seconds(5);
+    while (world->stats().executes == 0 && absl::Now() < give_up) {
+      absl::SleepFor(absl::Milliseconds(5));
+    }
+    absl::SleepFor(absl::Milliseconds(20));
     cancel.Cancel();
   });
   const absl::Time start = absl::Now();
