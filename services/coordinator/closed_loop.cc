@@ -392,9 +392,12 @@ std::shared_ptr<Speculation> Runner::StartSpeculation(const Detection& before,
     std::lock_guard<std::mutex> lock(spec_mu_);
     outstanding_.push_back(spec);
   }
-  spec->next = pool_->Submit([this, spec, before, exclude = std::move(exclude), next_obj] {
-    return PlanNext(before, exclude, next_obj, spec->token, true);
-  });
+  // The job holds the token, not `spec`: the future's shared state keeps the job (and its
+  // copy of P) alive, so capturing `spec` would be a cycle that leaked both with every plan.
+  spec->next =
+      pool_->Submit([this, token = spec->token, before, exclude = std::move(exclude), next_obj] {
+        return PlanNext(before, exclude, next_obj, token, true);
+      });
   return spec;
 }
 

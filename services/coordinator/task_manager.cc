@@ -18,6 +18,9 @@ struct TaskManager::Entry {
   // The loop's task_finished event, held back until RunTask has set the terminal state: it is
   // recorded together with that state, so no reader sees a finished task RUNNING.
   std::optional<TaskEvent> pending_finish;
+  // A write of the record or of an event failed: the store's copy is incomplete, so the task
+  // leaves memory only once RepersistLocked has rewritten it.
+  bool store_stale = false;
 };
 
 // Routes one task's loop events into the manager.
@@ -73,6 +76,18 @@ absl::Status TaskNotFound(const std::string& task_id) {
   return absl::NotFoundError(absl::StrCat("task_id ", QuoteForMessage(task_id), " not found"));
 }
 
+// Events stored before events carried a state: the loop's steps ran while RUNNING; a last
+// task_finished is the task's end. `events` must run to the task's last stored event.
+void FillMissingStates(const TaskRecord& record, std::vector<TaskEvent>& events) {
+  for (TaskEvent& e : events) {
+    if (e.task_state != TaskState::kUnspecified) continue;
+    const bool last = &e == &events.back() && e.sequence >= record.last_sequence;
+    e.task_state = last && e.stage == EventStage::kTaskFinished && IsTerminal(record.state)
+                       ? record.state
+                       : TaskState::kRunning;
+  }
+}
+
 TaskEvent FinishEvent(const std::string& message) {
   TaskEvent e;
   e.stage = EventStage::kTaskFinished;
@@ -104,11 +119,16 @@ absl::StatusOr<std::unique_ptr<TaskManager>> TaskManager::Create(TaskManagerOpti
   if (options.data_dir.empty()) return absl::InvalidArgumentError("data_dir is empty");
   if (robots.empty()) return absl::InvalidArgumentError("robots is empty");
   if (options.worker_threads < 1 || options.stage_threads < 1 ||
-      options.max_queued_per_client < 1 || options.max_attempts_limit < 1 ||
-      options.max_instruction_chars < 1 || options.max_objects < 1) {
+      options.max_queued_per_client < 1 || options.max_queued_tasks < 1 ||
+      options.max_attempts_limit < 1 || options.max_instruction_chars < 1 ||
+      options.max_objects < 1) {
     return absl::InvalidArgumentError(
-        "worker_threads, stage_threads, max_queued_per_client, max_attempts_limit, "
-        "max_instruction_chars and max_objects must all be >= 1");
+        "worker_threads, stage_threads, max_queued_per_client, max_queued_tasks, "
+        "max_attempts_limit, max_instruction_chars and max_objects must all be >= 1");
+  }
+  if (options.max_finished_tasks_in_memory < 0) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "max_finished_tasks_in_memory must be >= 0, got ", options.max_finished_tasks_in_memory));
   }
   absl::StatusOr<std::unique_ptr<TaskStore>> store = TaskStore::Open(options.data_dir);
   if (!store.ok()) return store.status();
@@ -137,32 +157,23 @@ TaskManager::TaskManager(TaskManagerOptions options, std::unique_ptr<TaskStore> 
 TaskManager::~TaskManager() { Shutdown(); }
 
 absl::Status TaskManager::Recover() {
-  absl::StatusOr<std::vector<TaskRecord>> records = store_->LoadTasks();
+  absl::StatusOr<int64_t> max_order = store_->MaxSubmitOrder();
+  if (!max_order.ok()) return max_order.status();
+  // Only what a restart acts on is loaded; finished tasks stay on disk until asked for.
+  absl::StatusOr<std::vector<TaskRecord>> records = store_->LoadUnfinishedTasks();
   if (!records.ok()) return records.status();
   std::lock_guard<std::mutex> lock(mu_);
+  next_order_ = *max_order + 1;
   for (TaskRecord& r : *records) {
     auto entry = std::make_shared<Entry>();
     absl::StatusOr<std::vector<TaskEvent>> events = store_->LoadEvents(r.id, 0);
     if (!events.ok()) return events.status();
     entry->events = std::move(*events);
-    // Events stored before events carried a state: the loop's steps ran while RUNNING; a last
-    // task_finished is the task's end.
-    for (TaskEvent& e : entry->events) {
-      if (e.task_state != TaskState::kUnspecified) continue;
-      const bool last = &e == &entry->events.back();
-      e.task_state = last && e.stage == EventStage::kTaskFinished && IsTerminal(r.state)
-                         ? r.state
-                         : TaskState::kRunning;
-    }
-    next_order_ = std::max(next_order_, r.submit_order + 1);
+    FillMissingStates(r, entry->events);
     entry->record = std::move(r);
     TaskRecord& rec = entry->record;
     rec.last_sequence = entry->events.empty() ? 0 : entry->events.back().sequence;
     tasks_[rec.id] = entry;
-    order_.push_back(rec.id);
-    if (!rec.spec.idempotency_key.empty()) {
-      idempotency_[{rec.spec.client_id, rec.spec.idempotency_key}] = rec.id;
-    }
     // A task that was running when the process went away is not resumed.
     if (rec.state == TaskState::kRunning) {
       rec.state = TaskState::kFailed;
@@ -170,6 +181,7 @@ absl::Status TaskManager::Recover() {
       rec.finished = absl::Now();
       PersistLocked(*entry);
       AppendEventLocked(*entry, FinishEvent(rec.reason));
+      RetireLocked(rec.id);
     } else if (rec.state == TaskState::kQueued) {
       auto robot = robots_.find(rec.spec.robot);
       if (robot == robots_.end()) {
@@ -178,6 +190,7 @@ absl::Status TaskManager::Recover() {
         rec.finished = absl::Now();
         PersistLocked(*entry);
         AppendEventLocked(*entry, FinishEvent(rec.reason));
+        RetireLocked(rec.id);
       } else {
         robot->second.queue.push_back(rec.id);
       }
@@ -186,18 +199,71 @@ absl::Status TaskManager::Recover() {
   return absl::OkStatus();
 }
 
-void TaskManager::PersistLocked(const Entry& entry) {
-  // The in-memory record stays authoritative if the disk write fails; the next update retries.
-  (void)store_->Update(entry.record);
+void TaskManager::PersistLocked(Entry& entry) {
+  // The in-memory record stays authoritative if the disk write fails; the next update, or the
+  // rewrite before the task leaves memory, retries.
+  if (!store_->Update(entry.record).ok()) entry.store_stale = true;
 }
 
 void TaskManager::AppendEventLocked(Entry& entry, TaskEvent event) {
   event.task_id = entry.record.id;
   event.sequence = ++entry.record.last_sequence;
   event.task_state = entry.record.state;
-  (void)store_->AppendEvent(event);
+  if (!store_->AppendEvent(event).ok()) entry.store_stale = true;
   entry.events.push_back(std::move(event));
   event_cv_.notify_all();
+}
+
+bool TaskManager::RepersistLocked(Entry& entry) {
+  if (!entry.store_stale) return true;
+  if (!store_->Update(entry.record).ok()) return false;
+  for (const TaskEvent& e : entry.events) {
+    const absl::Status s = store_->AppendEvent(e);
+    if (!s.ok() && !absl::IsAlreadyExists(s)) return false;
+  }
+  entry.store_stale = false;
+  return true;
+}
+
+void TaskManager::RetireLocked(const std::string& task_id) {
+  finished_.push_back(task_id);
+  // Oldest first. A task whose disk copy is incomplete and cannot be rewritten stays (memory
+  // over the bound while the disk fails, rather than a task lost); the others go.
+  const size_t bound = static_cast<size_t>(options_.max_finished_tasks_in_memory);
+  size_t i = 0;
+  while (finished_.size() > bound && i < finished_.size()) {
+    auto it = tasks_.find(finished_[i]);
+    if (it != tasks_.end() && !RepersistLocked(*it->second)) {
+      ++i;
+      continue;
+    }
+    // Watchers still holding the entry finish from it; new readers go to the store.
+    if (it != tasks_.end()) tasks_.erase(it);
+    finished_.erase(finished_.begin() + static_cast<std::ptrdiff_t>(i));
+  }
+}
+
+absl::StatusOr<TaskRecord> TaskManager::LoadStored(const std::string& task_id) const {
+  absl::StatusOr<TaskRecord> record = store_->LoadTask(task_id);
+  if (absl::IsNotFound(record.status())) return TaskNotFound(task_id);
+  return record;
+}
+
+absl::Status TaskManager::ReplayStored(const std::string& task_id, int64_t from_sequence,
+                                       const std::function<bool(const TaskEvent&)>& on_event,
+                                       const CancelToken& stop) const {
+  // Only finished tasks leave memory, so what is stored is all there will be.
+  absl::StatusOr<TaskRecord> record = LoadStored(task_id);
+  if (!record.ok()) return record.status();
+  absl::StatusOr<std::vector<TaskEvent>> events =
+      store_->LoadEvents(task_id, std::max<int64_t>(from_sequence, 1));
+  if (!events.ok()) return events.status();
+  FillMissingStates(*record, *events);
+  for (const TaskEvent& e : *events) {
+    if (stop.cancelled()) return absl::CancelledError("watch stopped by caller");
+    if (!on_event(e)) return absl::OkStatus();
+  }
+  return absl::OkStatus();
 }
 
 absl::Status TaskManager::ValidateSpec(const TaskSpec& spec) const {
@@ -229,28 +295,46 @@ absl::StatusOr<std::string> TaskManager::Submit(const TaskSpec& spec) {
   std::lock_guard<std::mutex> lock(mu_);
   if (stopping_) return absl::UnavailableError("coordinator is shutting down");
   if (absl::Status s = ValidateClientStrings(spec); !s.ok()) return s;
-  // Idempotent resubmission wins over every other check: the task already exists.
+  // Idempotent resubmission wins over every other check: the task already exists. The store
+  // (its unique index, written before a task is accepted) knows every key, also of tasks that
+  // have left memory.
   if (!spec.idempotency_key.empty()) {
-    auto it = idempotency_.find({spec.client_id, spec.idempotency_key});
-    if (it != idempotency_.end()) {
-      if (!SameSpec(tasks_.at(it->second)->record.spec, spec)) {
+    absl::StatusOr<std::optional<std::string>> existing =
+        store_->FindByIdempotencyKey(spec.client_id, spec.idempotency_key);
+    if (!existing.ok()) return existing.status();
+    if (existing->has_value()) {
+      const std::string& id = **existing;
+      auto it = tasks_.find(id);
+      absl::StatusOr<TaskRecord> earlier =
+          it != tasks_.end() ? absl::StatusOr<TaskRecord>(it->second->record) : LoadStored(id);
+      if (!earlier.ok()) return earlier.status();
+      if (!SameSpec(earlier->spec, spec)) {
         return absl::AlreadyExistsError(
             absl::StrCat("idempotency_key ", QuoteForMessage(spec.idempotency_key),
-                         " already names task ", it->second, " with a different spec"));
+                         " already names task ", id, " with a different spec"));
       }
-      return it->second;
+      return id;
     }
   }
   if (absl::Status s = ValidateSpec(spec); !s.ok()) return s;
+  // Queued tasks are all in the robots' queues (bounded by max_queued_tasks).
   int queued = 0;
-  for (const auto& [id, entry] : tasks_) {
-    queued +=
-        entry->record.state == TaskState::kQueued && entry->record.spec.client_id == spec.client_id;
+  int queued_by_client = 0;
+  for (const auto& [name, robot] : robots_) {
+    for (const std::string& id : robot.queue) {
+      ++queued;
+      queued_by_client += tasks_.at(id)->record.spec.client_id == spec.client_id;
+    }
   }
-  if (queued >= options_.max_queued_per_client) {
-    return absl::ResourceExhaustedError(
-        absl::StrCat("client_id ", QuoteForMessage(spec.client_id), " already has ", queued,
-                     " queued tasks (limit ", options_.max_queued_per_client, ")"));
+  if (queued_by_client >= options_.max_queued_per_client) {
+    return absl::ResourceExhaustedError(absl::StrCat(
+        "client_id ", QuoteForMessage(spec.client_id), " already has ", queued_by_client,
+        " queued tasks (limit ", options_.max_queued_per_client, ")"));
+  }
+  if (queued >= options_.max_queued_tasks) {
+    return absl::ResourceExhaustedError(absl::StrCat("the coordinator already has ", queued,
+                                                     " queued tasks (max_queued_tasks ",
+                                                     options_.max_queued_tasks, ")"));
   }
 
   auto entry = std::make_shared<Entry>();
@@ -264,27 +348,44 @@ absl::StatusOr<std::string> TaskManager::Submit(const TaskSpec& spec) {
   rec.created = absl::Now();
   if (absl::Status s = store_->Insert(rec); !s.ok()) return s;
   tasks_[rec.id] = entry;
-  order_.push_back(rec.id);
-  if (!spec.idempotency_key.empty()) idempotency_[{spec.client_id, spec.idempotency_key}] = rec.id;
   robots_.at(spec.robot).queue.push_back(rec.id);
   work_cv_.notify_all();
   return rec.id;
 }
 
 absl::StatusOr<TaskRecord> TaskManager::Get(const std::string& task_id) const {
-  std::lock_guard<std::mutex> lock(mu_);
-  auto it = tasks_.find(task_id);
-  if (it == tasks_.end()) return TaskNotFound(task_id);
-  return it->second->record;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    auto it = tasks_.find(task_id);
+    if (it != tasks_.end()) return it->second->record;
+  }
+  // Not in memory: finished long ago (its stored copy is final), or unknown.
+  return LoadStored(task_id);
 }
 
-std::vector<TaskRecord> TaskManager::List(std::optional<TaskState> state) const {
+std::vector<TaskRecord> TaskManager::List(std::optional<TaskState> state, int limit) const {
+  const size_t n =
+      static_cast<size_t>(limit <= 0 ? kMaxListedTasks : std::min(limit, kMaxListedTasks));
   std::lock_guard<std::mutex> lock(mu_);
-  std::vector<TaskRecord> out;
-  for (const std::string& id : order_) {
-    const TaskRecord& r = tasks_.at(id)->record;
-    if (!state || r.state == *state) out.push_back(r);
+  // By submission order: the store's newest, then the tasks in memory over them (their record
+  // is authoritative should a disk write have failed).
+  std::map<int64_t, TaskRecord> newest;
+  absl::StatusOr<std::vector<TaskRecord>> stored =
+      store_->LoadNewestTasks(state, static_cast<int>(n));
+  if (stored.ok()) {
+    for (TaskRecord& r : *stored) {
+      if (tasks_.count(r.id) == 0) newest.emplace(r.submit_order, std::move(r));
+    }
   }
+  for (const auto& [id, entry] : tasks_) {
+    if (!state || entry->record.state == *state) {
+      newest[entry->record.submit_order] = entry->record;
+    }
+  }
+  while (newest.size() > n) newest.erase(newest.begin());
+  std::vector<TaskRecord> out;
+  out.reserve(newest.size());
+  for (auto& [order, r] : newest) out.push_back(std::move(r));
   return out;
 }
 
@@ -293,7 +394,13 @@ absl::Status TaskManager::Cancel(const std::string& task_id) {
   {
     std::lock_guard<std::mutex> lock(mu_);
     auto it = tasks_.find(task_id);
-    if (it == tasks_.end()) return TaskNotFound(task_id);
+    if (it == tasks_.end()) {
+      // Only finished tasks leave memory.
+      absl::StatusOr<TaskRecord> stored = LoadStored(task_id);
+      if (!stored.ok()) return stored.status();
+      return absl::FailedPreconditionError(absl::StrCat(
+          "task ", QuoteForMessage(task_id), " already ended: ", TaskStateName(stored->state)));
+    }
     Entry& e = *it->second;
     switch (e.record.state) {
       case TaskState::kQueued: {
@@ -307,6 +414,7 @@ absl::Status TaskManager::Cancel(const std::string& task_id) {
         ev.decision = "cancelled";
         ev.code = absl::StatusCode::kCancelled;
         AppendEventLocked(e, std::move(ev));
+        RetireLocked(task_id);
         return absl::OkStatus();
       }
       case TaskState::kRunning:
@@ -335,9 +443,9 @@ absl::Status TaskManager::Watch(const std::string& task_id, int64_t from_sequenc
   {
     std::lock_guard<std::mutex> lock(mu_);
     auto it = tasks_.find(task_id);
-    if (it == tasks_.end()) return TaskNotFound(task_id);
-    entry = it->second;
+    if (it != tasks_.end()) entry = it->second;
   }
+  if (entry == nullptr) return ReplayStored(task_id, from_sequence, on_event, stop);
   int64_t next = std::max<int64_t>(from_sequence, 1);
   for (;;) {
     std::vector<TaskEvent> batch;
@@ -367,7 +475,11 @@ absl::StatusOr<TaskRecord> TaskManager::WaitUntilDone(const std::string& task_id
                                                       absl::Duration timeout) const {
   std::unique_lock<std::mutex> lock(mu_);
   auto it = tasks_.find(task_id);
-  if (it == tasks_.end()) return TaskNotFound(task_id);
+  if (it == tasks_.end()) {
+    // Only finished tasks leave memory.
+    lock.unlock();
+    return LoadStored(task_id);
+  }
   std::shared_ptr<Entry> entry = it->second;
   const bool done = event_cv_.wait_for(lock, absl::ToChronoMilliseconds(timeout),
                                        [&] { return IsTerminal(entry->record.state); });
@@ -384,6 +496,18 @@ std::vector<std::string> TaskManager::robot_names() const {
   std::vector<std::string> names;
   for (const auto& [name, robot] : robots_) names.push_back(name);
   return names;
+}
+
+TaskManagerFootprint TaskManager::Footprint() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  TaskManagerFootprint f;
+  f.tasks_in_memory = static_cast<int>(tasks_.size());
+  f.finished_tasks_in_memory = static_cast<int>(finished_.size());
+  for (const auto& [name, robot] : robots_) f.queued_tasks += static_cast<int>(robot.queue.size());
+  for (const auto& [id, entry] : tasks_) {
+    f.events_in_memory += static_cast<int64_t>(entry->events.size());
+  }
+  return f;
 }
 
 void TaskManager::Shutdown() {
@@ -437,6 +561,7 @@ void TaskManager::WorkerLoop() {
         rec.finished = absl::Now();
         PersistLocked(*entry);
         AppendEventLocked(*entry, FinishEvent(rec.reason));
+        RetireLocked(rec.id);
         continue;
       }
       robot->busy = true;
@@ -524,6 +649,7 @@ void TaskManager::RunTask(const std::shared_ptr<Entry>& entry, Robot& robot) {
     finish.code = absl::StatusCode::kCancelled;
   }
   AppendEventLocked(*entry, std::move(finish));
+  RetireLocked(rec.id);
 }
 
 }  // namespace clasp::coordinator

@@ -8,6 +8,12 @@
 // Create(), QUEUED tasks are queued again in submission order; tasks found RUNNING (the process
 // died or was shut down mid-task) are FAILED with reason "interrupted by restart" — they are
 // not resumed, because a half-executed grasp cannot be resumed safely without re-perceiving.
+//
+// Memory: queued and running tasks are held in memory, and at most
+// max_finished_tasks_in_memory finished ones (with their events; the most recently finished).
+// Older finished tasks are read back from the store by Get, Watch, WaitUntilDone, Cancel and
+// List, so memory depends on the configuration, not on uptime. There is no store-less mode: a
+// data_dir is required.
 
 #include <condition_variable>
 #include <cstdint>
@@ -40,6 +46,10 @@ inline constexpr int kMaxClientIdBytes = 128;
 inline constexpr int kMaxIdempotencyKeyBytes = 128;
 inline constexpr int kMaxRobotNameBytes = 128;
 
+// Most tasks one List() call returns (the newest ones): a reply stays well under gRPC's 4 MiB
+// default receive limit (a task is at most ~1 KB on the wire) whatever the store holds.
+inline constexpr int kMaxListedTasks = 1000;
+
 // A client's string as error messages show it: single-quoted, at most its first 32 bytes
 // (then "...(N bytes)"), bytes outside printable ASCII hex-escaped. Errors never echo more, so
 // a huge id cannot blow up the status (gRPC carries the message in a size-limited header).
@@ -50,6 +60,12 @@ struct TaskManagerOptions {
   int worker_threads = 4;          // tasks running at once (across robots), >= 1
   int stage_threads = 4;           // ASYNC background pool shared by all tasks, >= 1
   int max_queued_per_client = 16;  // QUEUED tasks one client_id may have, >= 1
+  // QUEUED tasks across all clients, >= 1: client ids are the clients' to choose, so the
+  // per-client bound alone does not bound the queues.
+  int max_queued_tasks = 1000;
+  // Finished tasks (and their events) kept in memory, the most recently finished, >= 0;
+  // older ones are read from the store. Each costs its events: ~30 KB in the soak (~31 events).
+  int max_finished_tasks_in_memory = 1000;
   int max_attempts_limit = 10;     // upper bound accepted for TaskSpec::max_attempts
   int max_instruction_chars = 500;  // bytes of TaskSpec::instruction
   int max_objects = 30;  // sort-the-table bound (LoopOptions::max_objects)
@@ -58,6 +74,15 @@ struct TaskManagerOptions {
   // Where every task's attempt frames are kept for GetTaskArtifacts (LoopOptions::artifacts);
   // may be null (nothing kept).
   std::shared_ptr<AttemptRecorder> artifacts;
+};
+
+// What a TaskManager holds in memory right now (Footprint()): each count is bounded by the
+// options, whatever the uptime.
+struct TaskManagerFootprint {
+  int tasks_in_memory = 0;           // queued + running + finished_tasks_in_memory
+  int finished_tasks_in_memory = 0;  // <= max_finished_tasks_in_memory (unless the disk fails)
+  int queued_tasks = 0;              // <= max_queued_tasks
+  int64_t events_in_memory = 0;      // events of the tasks in memory
 };
 
 class TaskManager {
@@ -78,14 +103,19 @@ class TaskManager {
   // for an empty or overlong instruction, a client_id, idempotency_key or robot longer than its
   // bound above (checked first), an unknown robot or policy, max_attempts outside
   // [1, max_attempts_limit] or a deadline already past; RESOURCE_EXHAUSTED when the client
-  // already has max_queued_per_client queued tasks; UNAVAILABLE after Shutdown().
+  // already has max_queued_per_client queued tasks, or max_queued_tasks are queued in all;
+  // UNAVAILABLE after Shutdown(); the store's error if the idempotency lookup fails.
   absl::StatusOr<std::string> Submit(const TaskSpec& spec);
 
-  // The task's current record. NOT_FOUND naming task_id.
+  // The task's current record, from memory or, for a task finished long ago, the store.
+  // NOT_FOUND naming task_id; the store's error (INTERNAL, UNAVAILABLE) if it cannot be read.
   absl::StatusOr<TaskRecord> Get(const std::string& task_id) const;
 
-  // Every task in submission order, optionally only those in `state`.
-  std::vector<TaskRecord> List(std::optional<TaskState> state = std::nullopt) const;
+  // The newest `limit` tasks (<= 0 or above kMaxListedTasks: kMaxListedTasks), optionally only
+  // those in `state`, in submission order (oldest of them first); finished tasks no longer in
+  // memory come from the store. If the store cannot be read, only the tasks in memory.
+  std::vector<TaskRecord> List(std::optional<TaskState> state = std::nullopt,
+                               int limit = kMaxListedTasks) const;
 
   // A queued task becomes CANCELLED at once; a running one stops at its next step (its token
   // is cancelled and the robot's controller Stop() is called) and becomes CANCELLED when the
@@ -99,6 +129,8 @@ class TaskManager {
   // with the terminal state, so it carries the state Get() returns from then on. NOT_FOUND for an
   // unknown id, INVALID_ARGUMENT for from_sequence < 0, CANCELLED when `stop` fires first (the
   // caller's stream went away). on_event runs on the calling thread without internal locks held.
+  // A finished task no longer in memory replays its stored events (the store's error if they
+  // cannot be read).
   absl::Status Watch(const std::string& task_id, int64_t from_sequence,
                      const std::function<bool(const TaskEvent&)>& on_event,
                      const CancelToken& stop = CancelToken()) const;
@@ -108,6 +140,9 @@ class TaskManager {
                                            absl::Duration timeout) const;
 
   std::vector<std::string> robot_names() const;
+
+  // What is held in memory now (for monitoring, and for tests of the bounds).
+  TaskManagerFootprint Footprint() const;
 
   // Stops accepting tasks, cancels running ones (controllers stopped) and joins the workers.
   // Queued tasks stay QUEUED and running ones stay RUNNING in the store, exactly as after a
@@ -125,12 +160,24 @@ class TaskManager {
 
   TaskManager(TaskManagerOptions options, std::unique_ptr<TaskStore> store);
   absl::Status Recover();
+  // A task that is not in memory, from the store: NOT_FOUND naming task_id if not stored.
+  absl::StatusOr<TaskRecord> LoadStored(const std::string& task_id) const;
+  // Replays a stored (finished) task's events from from_sequence; see Watch.
+  absl::Status ReplayStored(const std::string& task_id, int64_t from_sequence,
+                            const std::function<bool(const TaskEvent&)>& on_event,
+                            const CancelToken& stop) const;
+  // The task has just ended: it joins the finished tasks in memory, and the oldest finished
+  // ones beyond max_finished_tasks_in_memory leave memory. mu_ held.
+  void RetireLocked(const std::string& task_id);
+  // Rewrites a task whose earlier writes failed (record and every event); true when the store
+  // then holds all of it. mu_ held.
+  bool RepersistLocked(Entry& entry);
   void WorkerLoop();
   void RunTask(const std::shared_ptr<Entry>& entry, Robot& robot);
   // Assigns the next sequence and the task's current state, keeps, persists and broadcasts an
   // event. mu_ held.
   void AppendEventLocked(Entry& entry, TaskEvent event);
-  void PersistLocked(const Entry& entry);
+  void PersistLocked(Entry& entry);
   absl::Status ValidateSpec(const TaskSpec& spec) const;
 
   const TaskManagerOptions options_;
@@ -140,9 +187,10 @@ class TaskManager {
   mutable std::mutex mu_;
   std::condition_variable work_cv_;
   mutable std::condition_variable event_cv_;
+  // Queued, running and the most recently finished tasks (see the file comment). Idempotency
+  // keys are looked up in the store (its unique index), so no per-key map grows with uptime.
   std::map<std::string, std::shared_ptr<Entry>> tasks_;
-  std::vector<std::string> order_;  // task ids in submission order
-  std::map<std::pair<std::string, std::string>, std::string> idempotency_;
+  std::deque<std::string> finished_;  // finished task ids in tasks_, oldest end first
   std::map<std::string, Robot> robots_;
   int64_t next_order_ = 1;
   bool stopping_ = false;

@@ -2,6 +2,7 @@
 
 #include <sqlite3.h>
 
+#include <algorithm>
 #include <filesystem>
 #include <system_error>
 
@@ -80,12 +81,24 @@ CREATE TABLE IF NOT EXISTS tasks (
   setup_b64 TEXT NOT NULL DEFAULT '');
 CREATE UNIQUE INDEX IF NOT EXISTS tasks_idempotency
   ON tasks(client_id, idempotency_key) WHERE idempotency_key != '';
+-- ListTasks reads the newest tasks (all, or in one state) without scanning the table.
+CREATE INDEX IF NOT EXISTS tasks_submit_order ON tasks(submit_order);
+CREATE INDEX IF NOT EXISTS tasks_state_submit_order ON tasks(state, submit_order);
 CREATE TABLE IF NOT EXISTS events (
   task_id TEXT NOT NULL,
   sequence INTEGER NOT NULL,
   json TEXT NOT NULL,
   PRIMARY KEY (task_id, sequence));
 )sql";
+
+// Every TaskRecord column, then the highest stored event sequence (the record's last_sequence:
+// the events' primary key makes it one index lookup per row) and the setup.
+constexpr const char* kTaskColumns =
+    "SELECT id, submit_order, instruction, max_attempts, policy, robot, client_id, "
+    "idempotency_key, deadline_us, state, reason, created_us, started_us, finished_us, "
+    "objects_placed, objects_total, attempts, "
+    "(SELECT COALESCE(MAX(sequence), 0) FROM events WHERE events.task_id = tasks.id), "
+    "setup_b64";
 
 }  // namespace
 
@@ -189,16 +202,12 @@ absl::Status TaskStore::AppendEvent(const TaskEvent& e) {
   return absl::OkStatus();
 }
 
-absl::StatusOr<std::vector<TaskRecord>> TaskStore::LoadTasks() const {
-  std::lock_guard<std::mutex> lock(mu_);
-  Statement st(db_,
-               "SELECT id, submit_order, instruction, max_attempts, policy, robot, client_id, "
-               "idempotency_key, deadline_us, state, reason, created_us, started_us, finished_us, "
-               "objects_placed, objects_total, attempts, "
-               "(SELECT COALESCE(MAX(sequence), 0) FROM events WHERE events.task_id = tasks.id), "
-               "setup_b64 "
-               "FROM tasks ORDER BY submit_order");
+absl::StatusOr<std::vector<TaskRecord>> TaskStore::SelectTasksLocked(
+    const std::string& sql, const std::function<void(sqlite3_stmt*)>& bind) const {
+  const std::string query = absl::StrCat(kTaskColumns, " ", sql);
+  Statement st(db_, query.c_str());
   if (!st.ok()) return SqliteError(db_, "prepare load");
+  bind(st.get());
   std::vector<TaskRecord> out;
   int rc;
   while ((rc = sqlite3_step(st.get())) == SQLITE_ROW) {
@@ -228,6 +237,57 @@ absl::StatusOr<std::vector<TaskRecord>> TaskStore::LoadTasks() const {
   }
   if (rc != SQLITE_DONE) return SqliteError(db_, "load tasks");
   return out;
+}
+
+absl::StatusOr<std::vector<TaskRecord>> TaskStore::LoadTasks() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return SelectTasksLocked("FROM tasks ORDER BY submit_order", [](sqlite3_stmt*) {});
+}
+
+absl::StatusOr<std::vector<TaskRecord>> TaskStore::LoadUnfinishedTasks() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return SelectTasksLocked("FROM tasks WHERE state IN (?1, ?2) ORDER BY submit_order",
+                           [](sqlite3_stmt* st) {
+                             sqlite3_bind_int64(st, 1, static_cast<int64_t>(TaskState::kQueued));
+                             sqlite3_bind_int64(st, 2, static_cast<int64_t>(TaskState::kRunning));
+                           });
+}
+
+absl::StatusOr<TaskRecord> TaskStore::LoadTask(const std::string& task_id) const {
+  std::lock_guard<std::mutex> lock(mu_);
+  absl::StatusOr<std::vector<TaskRecord>> rows =
+      SelectTasksLocked("FROM tasks WHERE id = ?1", [&](sqlite3_stmt* st) {
+        sqlite3_bind_text(st, 1, task_id.data(), static_cast<int>(task_id.size()),
+                          SQLITE_TRANSIENT);
+      });
+  if (!rows.ok()) return rows.status();
+  if (rows->empty()) return absl::NotFoundError(absl::StrCat("task_id '", task_id, "' not stored"));
+  return std::move(rows->front());
+}
+
+absl::StatusOr<std::vector<TaskRecord>> TaskStore::LoadNewestTasks(std::optional<TaskState> state,
+                                                                   int limit) const {
+  if (limit < 1) return absl::InvalidArgumentError(absl::StrCat("limit must be >= 1, got ", limit));
+  std::lock_guard<std::mutex> lock(mu_);
+  // Newest first through the submit_order indexes, then turned back into submission order.
+  absl::StatusOr<std::vector<TaskRecord>> rows =
+      SelectTasksLocked(state ? "FROM tasks WHERE state = ?2 ORDER BY submit_order DESC LIMIT ?1"
+                              : "FROM tasks ORDER BY submit_order DESC LIMIT ?1",
+                        [&](sqlite3_stmt* st) {
+                          sqlite3_bind_int64(st, 1, limit);
+                          if (state) sqlite3_bind_int64(st, 2, static_cast<int64_t>(*state));
+                        });
+  if (!rows.ok()) return rows.status();
+  std::reverse(rows->begin(), rows->end());
+  return rows;
+}
+
+absl::StatusOr<int64_t> TaskStore::MaxSubmitOrder() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  Statement st(db_, "SELECT COALESCE(MAX(submit_order), 0) FROM tasks");
+  if (!st.ok()) return SqliteError(db_, "prepare max order");
+  if (sqlite3_step(st.get()) != SQLITE_ROW) return SqliteError(db_, "max order");
+  return st.Int(0);
 }
 
 absl::StatusOr<std::vector<TaskEvent>> TaskStore::LoadEvents(const std::string& task_id,

@@ -3,6 +3,7 @@
 // manager writes through every state change and event, and reloads them on restart.
 
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <mutex>
 #include <optional>
@@ -16,6 +17,7 @@
 #include "services/coordinator/task_event.h"
 
 struct sqlite3;
+struct sqlite3_stmt;
 
 namespace clasp::coordinator {
 
@@ -65,8 +67,20 @@ class TaskStore {
   // Stores one event (its task_id and sequence set). ALREADY_EXISTS for a repeated sequence.
   absl::Status AppendEvent(const TaskEvent& event);
 
-  // Every task, in submission order, with last_sequence filled in.
+  // Every task, in submission order, with last_sequence filled in. Reads the whole table:
+  // for tools and tests; the task manager reads only what it needs (below).
   absl::StatusOr<std::vector<TaskRecord>> LoadTasks() const;
+  // The QUEUED and RUNNING tasks, in submission order, with last_sequence filled in (what a
+  // restart must act on; finished tasks stay on disk).
+  absl::StatusOr<std::vector<TaskRecord>> LoadUnfinishedTasks() const;
+  // One task, with last_sequence filled in. NOT_FOUND naming task_id when it is not stored.
+  absl::StatusOr<TaskRecord> LoadTask(const std::string& task_id) const;
+  // The newest `limit` (>= 1) tasks, only those in `state` if given, in submission order
+  // (oldest of them first), with last_sequence filled in. INVALID_ARGUMENT for limit < 1.
+  absl::StatusOr<std::vector<TaskRecord>> LoadNewestTasks(std::optional<TaskState> state,
+                                                          int limit) const;
+  // The highest submit_order stored, 0 when there is no task.
+  absl::StatusOr<int64_t> MaxSubmitOrder() const;
   // The task's events with sequence >= from_sequence, in order.
   absl::StatusOr<std::vector<TaskEvent>> LoadEvents(const std::string& task_id,
                                                     int64_t from_sequence) const;
@@ -79,6 +93,10 @@ class TaskStore {
  private:
   TaskStore(sqlite3* db, std::string path) : db_(db), path_(std::move(path)) {}
   absl::Status Exec(const char* sql) const;
+  // Runs a SELECT of kTaskColumns (`sql` starts after the column list: "FROM tasks ...") with
+  // integer/text parameters bound by `bind`, and reads every row. mu_ held.
+  absl::StatusOr<std::vector<TaskRecord>> SelectTasksLocked(
+      const std::string& sql, const std::function<void(sqlite3_stmt*)>& bind) const;
 
   mutable std::mutex mu_;
   sqlite3* db_;

@@ -37,3 +37,13 @@ clasp_test(coordinator_bad_input_test
   SOURCES bad_input_test.cc
   LIBS clasp_coordinator_grpc clasp_coordinator_fakes
   TIMEOUT 60)
+
+clasp_test(coordinator_retention_test
+  SOURCES retention_test.cc
+  LIBS clasp_coordinator_grpc clasp_coordinator_fakes
+  TIMEOUT 60)
+
+clasp_test(coordinator_loop_memory_test
+  SOURCES loop_memory_test.cc
+  LIBS clasp_coordinator_core clasp_coordinator_fakes
+  TIMEOUT 60)

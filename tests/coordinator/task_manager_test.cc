@@ -1,8 +1,10 @@
 #include "services/coordinator/task_manager.h"
 
 #include <atomic>
+#include <deque>
 #include <filesystem>
 #include <memory>
+#include <thread>
 
 #include "absl/strings/str_cat.h"
 #include "absl/time/clock.h"
@@ -20,6 +22,7 @@ using fakes::FakeObject;
 using fakes::FakeWorld;
 using fakes::GraspScript;
 using ::testing::HasSubstr;
+using ::testing::SizeIs;
 
 constexpr char kHammerTask[] = "put the hammer in the tools zone";
 
@@ -595,6 +598,256 @@ TEST(TaskStore, PersistsTasksEventsAndKeys) {
               StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("data_dir")));
   // WAL mode is on: the write-ahead log sits beside the open database.
   EXPECT_TRUE(std::filesystem::exists(dir + "/coordinator.db-wal"));
+}
+
+// Issue 19: memory grew with every task ever run (~47 KB each). Only the most recently finished
+// tasks stay in memory; the others are read back from the store, whatever the API asks.
+TEST(TaskManagerMemory, FinishedTasksInMemoryStayWithinTheBoundAndReadBackFromTheStore) {
+  constexpr int kTasks = 3000;
+  constexpr int kRobots = 4;
+  constexpr int kCap = 100;
+  constexpr int kOutstandingPerRobot = 8;  // submitted and not yet waited for, per robot
+  const std::string dir = FreshDir("bounded");
+  std::vector<std::shared_ptr<FakeWorld>> worlds;
+  std::vector<RobotStages> robots;
+  for (int r = 0; r < kRobots; ++r) {
+    worlds.push_back(std::make_shared<FakeWorld>(std::vector<FakeObject>{Hammer()},
+                                                 fakes::DefaultZones(), fakes::FakeLatencies{}));
+    robots.push_back(worlds.back()->MakeStages(absl::StrCat("r", r)));
+  }
+  TaskManagerOptions o = Options(dir);
+  o.worker_threads = kRobots;
+  o.max_finished_tasks_in_memory = kCap;
+  auto m = TaskManager::Create(o, std::move(robots));
+  ASSERT_TRUE(m.ok()) << m.status();
+
+  // Sampled all along: the largest footprint seen.
+  std::atomic<bool> done{false};
+  TaskManagerFootprint peak;
+  std::thread sampler([&] {
+    while (!done.load()) {
+      const TaskManagerFootprint f = (*m)->Footprint();
+      peak.tasks_in_memory = std::max(peak.tasks_in_memory, f.tasks_in_memory);
+      peak.finished_tasks_in_memory =
+          std::max(peak.finished_tasks_in_memory, f.finished_tasks_in_memory);
+      peak.events_in_memory = std::max(peak.events_in_memory, f.events_in_memory);
+      absl::SleepFor(absl::Milliseconds(1));
+    }
+  });
+  // Every task carries an idempotency key, task i of robot r being the key "k-<i>".
+  std::vector<std::string> ids(kTasks);
+  std::vector<TaskRecord> ended(kTasks);
+  std::atomic<int> failures{0};
+  std::vector<std::thread> clients;
+  for (int r = 0; r < kRobots; ++r) {
+    clients.emplace_back([&, r] {
+      std::deque<int> outstanding;
+      const auto wait_oldest = [&] {
+        const int i = outstanding.front();
+        outstanding.pop_front();
+        absl::StatusOr<TaskRecord> rec = (*m)->WaitUntilDone(ids[i], absl::Seconds(30));
+        if (!rec.ok() || rec->state != TaskState::kSucceeded) ++failures;
+        if (rec.ok()) ended[i] = *rec;
+      };
+      for (int i = r; i < kTasks; i += kRobots) {
+        TaskSpec s = Spec(absl::StrCat("r", r), absl::StrCat("c", r));
+        s.idempotency_key = absl::StrCat("k-", i);
+        absl::StatusOr<std::string> id = (*m)->Submit(s);
+        if (!id.ok()) {
+          ++failures;
+          continue;
+        }
+        ids[i] = *id;
+        outstanding.push_back(i);
+        if (static_cast<int>(outstanding.size()) >= kOutstandingPerRobot) wait_oldest();
+      }
+      while (!outstanding.empty()) wait_oldest();
+    });
+  }
+  for (std::thread& t : clients) t.join();
+  done.store(true);
+  sampler.join();
+  ASSERT_EQ(failures.load(), 0);
+
+  // The bound held all along; everything else in memory was queued or running.
+  const TaskManagerFootprint end = (*m)->Footprint();
+  EXPECT_EQ(end.finished_tasks_in_memory, kCap);
+  EXPECT_EQ(end.tasks_in_memory, kCap);
+  EXPECT_LE(peak.finished_tasks_in_memory, kCap);
+  EXPECT_LE(peak.tasks_in_memory, kCap + kRobots * kOutstandingPerRobot);
+  const int64_t events_per_task = ended[0].last_sequence;
+  ASSERT_GE(events_per_task, 10);
+  EXPECT_LE(peak.events_in_memory, (kCap + kRobots * kOutstandingPerRobot) * events_per_task);
+
+  // The first task left memory long ago: its final state comes from the store.
+  absl::StatusOr<TaskRecord> first = (*m)->Get(ids[0]);
+  ASSERT_TRUE(first.ok()) << first.status();
+  EXPECT_EQ(first->state, TaskState::kSucceeded);
+  EXPECT_EQ(first->reason, "placed hammer in the tools zone after 1 attempt(s)");
+  EXPECT_EQ(first->reason, ended[0].reason);
+  // (The store keeps whole microseconds.)
+  EXPECT_EQ(absl::ToUnixMicros(first->finished), absl::ToUnixMicros(ended[0].finished));
+  EXPECT_EQ(first->objects_placed, 1);
+  EXPECT_EQ(first->last_sequence, events_per_task);
+  // Its events replay from the store, in order, ending with the terminal state.
+  std::vector<TaskEvent> events;
+  ASSERT_THAT((*m)->Watch(ids[0], 0,
+                          [&](const TaskEvent& e) {
+                            events.push_back(e);
+                            return true;
+                          }),
+              IsOk());
+  ASSERT_THAT(events, SizeIs(events_per_task));
+  for (size_t i = 0; i < events.size(); ++i) {
+    EXPECT_EQ(events[i].sequence, static_cast<int64_t>(i + 1));
+    EXPECT_EQ(events[i].task_id, ids[0]);
+  }
+  EXPECT_EQ(events.front().stage, EventStage::kTaskStarted);
+  EXPECT_EQ(events.back().stage, EventStage::kTaskFinished);
+  EXPECT_EQ(events.back().task_state, TaskState::kSucceeded);
+  std::vector<int64_t> tail;
+  ASSERT_THAT((*m)->Watch(ids[0], events_per_task,
+                          [&](const TaskEvent& e) {
+                            tail.push_back(e.sequence);
+                            return true;
+                          }),
+              IsOk());
+  EXPECT_EQ(tail, std::vector<int64_t>{events_per_task});
+  // The other calls know it too.
+  absl::StatusOr<TaskRecord> waited = (*m)->WaitUntilDone(ids[0], absl::Milliseconds(1));
+  ASSERT_TRUE(waited.ok()) << waited.status();
+  EXPECT_EQ(waited->state, TaskState::kSucceeded);
+  EXPECT_THAT((*m)->Cancel(ids[0]), StatusIs(absl::StatusCode::kFailedPrecondition,
+                                             HasSubstr("already ended: SUCCEEDED")));
+  EXPECT_THAT((*m)->Get("task-0000000000000000"),
+              StatusIs(absl::StatusCode::kNotFound, HasSubstr("task_id 'task-0000000000000000'")));
+  EXPECT_THAT((*m)->Watch("task-0000000000000000", 0, [](const TaskEvent&) { return true; }),
+              StatusIs(absl::StatusCode::kNotFound, HasSubstr("task_id")));
+  // Its idempotency key still names it (the store's index), and still refuses another spec.
+  TaskSpec again = Spec("r0", "c0");
+  again.idempotency_key = "k-0";
+  EXPECT_EQ((*m)->Submit(again).value_or(""), ids[0]);
+  again.instruction = "put the hammer in the toys zone";
+  EXPECT_THAT((*m)->Submit(again),
+              StatusIs(absl::StatusCode::kAlreadyExists, HasSubstr("already names task")));
+
+  // List: the newest kMaxListedTasks by default, in submission order; fewer on request.
+  const std::vector<TaskRecord> listed = (*m)->List();
+  ASSERT_THAT(listed, SizeIs(kMaxListedTasks));
+  for (size_t i = 1; i < listed.size(); ++i) {
+    EXPECT_LT(listed[i - 1].submit_order, listed[i].submit_order);
+  }
+  const std::vector<TaskRecord> last10 = (*m)->List(TaskState::kSucceeded, 10);
+  ASSERT_THAT(last10, SizeIs(10));
+  EXPECT_EQ(last10.back().id, listed.back().id);
+  EXPECT_EQ(last10.front().id, listed[listed.size() - 10].id);
+  EXPECT_THAT((*m)->List(TaskState::kSucceeded, 5000), SizeIs(kMaxListedTasks));
+  EXPECT_THAT((*m)->List(TaskState::kFailed), SizeIs(0));
+
+  // A restart loads only what it must act on: nothing here; the rest is read on demand.
+  (*m)->Shutdown();
+  m->reset();
+  std::vector<RobotStages> again_robots;
+  for (int r = 0; r < kRobots; ++r)
+    again_robots.push_back(worlds[r]->MakeStages(absl::StrCat("r", r)));
+  auto restarted = TaskManager::Create(o, std::move(again_robots));
+  ASSERT_TRUE(restarted.ok()) << restarted.status();
+  EXPECT_EQ((*restarted)->Footprint().tasks_in_memory, 0);
+  EXPECT_EQ((*restarted)->Get(ids[0]).value_or(TaskRecord()).state, TaskState::kSucceeded);
+  absl::StatusOr<std::string> next = (*restarted)->Submit(Spec("r0"));
+  ASSERT_TRUE(next.ok()) << next.status();
+  EXPECT_EQ((*restarted)->Get(*next)->submit_order, kTasks + 1);
+  ASSERT_TRUE((*restarted)->WaitUntilDone(*next, absl::Seconds(10)).ok());
+}
+
+// The queues are bounded across clients, not only per client: client ids are the clients' to
+// choose, so 3,000 of them could otherwise queue 16 tasks each.
+TEST(TaskManagerMemory, QueuedTasksAreBoundedAcrossClients) {
+  constexpr int kMaxQueued = 50;
+  fakes::FakeLatencies l;
+  l.transport = fakes::Fixed(absl::Seconds(20));
+  auto world =
+      std::make_shared<FakeWorld>(std::vector<FakeObject>{Hammer()}, fakes::DefaultZones(), l);
+  TaskManagerOptions o = Options(FreshDir("queued"));
+  o.max_queued_tasks = kMaxQueued;
+  auto m = TaskManager::Create(o, {world->MakeStages("r1")});
+  ASSERT_TRUE(m.ok()) << m.status();
+  absl::StatusOr<std::string> running = (*m)->Submit(Spec());
+  ASSERT_TRUE(running.ok());
+  ASSERT_TRUE(WaitRunning(**m, *running));
+  int accepted = 0;
+  absl::Status refused;
+  for (int i = 0; i < 3000; ++i) {
+    absl::StatusOr<std::string> id = (*m)->Submit(Spec("r1", absl::StrCat("client-", i)));
+    if (id.ok()) {
+      ++accepted;
+    } else {
+      refused = id.status();
+    }
+  }
+  EXPECT_EQ(accepted, kMaxQueued);
+  EXPECT_THAT(refused, StatusIs(absl::StatusCode::kResourceExhausted,
+                                HasSubstr("already has 50 queued tasks (max_queued_tasks 50)")));
+  const TaskManagerFootprint f = (*m)->Footprint();
+  EXPECT_EQ(f.queued_tasks, kMaxQueued);
+  EXPECT_EQ(f.tasks_in_memory, kMaxQueued + 1);
+  // Nothing refused was stored either.
+  EXPECT_THAT((*m)->List(), SizeIs(kMaxQueued + 1));
+  // A queued task that is cancelled makes room again.
+  ASSERT_THAT((*m)->Cancel((*m)->List(TaskState::kQueued).front().id), IsOk());
+  EXPECT_TRUE((*m)->Submit(Spec("r1", "late")).ok());
+  EXPECT_EQ((*m)->Footprint().queued_tasks, kMaxQueued);
+  EXPECT_THAT(TaskManager::Create(
+                  [] {
+                    TaskManagerOptions bad = Options(FreshDir("queued-bad"));
+                    bad.max_finished_tasks_in_memory = -1;
+                    return bad;
+                  }(),
+                  {world->MakeStages("r2")}),
+              StatusIs(absl::StatusCode::kInvalidArgument,
+                       HasSubstr("max_finished_tasks_in_memory must be >= 0, got -1")));
+}
+
+// With no finished task kept in memory at all, every finished task is answered by the store,
+// including the one a client is waiting on as it ends.
+TEST(TaskManagerMemory, ZeroFinishedTasksInMemoryStillAnswersEverything) {
+  auto world = World();
+  TaskManagerOptions o = Options(FreshDir("zero"));
+  o.max_finished_tasks_in_memory = 0;
+  auto m = TaskManager::Create(o, {world->MakeStages("r1")});
+  ASSERT_TRUE(m.ok()) << m.status();
+  std::vector<std::string> ids;
+  for (int i = 0; i < 5; ++i) {
+    absl::StatusOr<std::string> id = (*m)->Submit(Spec());
+    ASSERT_TRUE(id.ok()) << id.status();
+    ids.push_back(*id);
+  }
+  std::vector<TaskEvent> live;
+  ASSERT_THAT((*m)->Watch(ids.back(), 0,
+                          [&](const TaskEvent& e) {
+                            live.push_back(e);
+                            return true;
+                          }),
+              IsOk());
+  ASSERT_FALSE(live.empty());
+  EXPECT_EQ(live.back().stage, EventStage::kTaskFinished);
+  for (const std::string& id : ids) {
+    absl::StatusOr<TaskRecord> r = (*m)->WaitUntilDone(id, absl::Seconds(10));
+    ASSERT_TRUE(r.ok()) << r.status();
+    EXPECT_EQ(r->state, TaskState::kSucceeded);
+  }
+  EXPECT_EQ((*m)->Footprint().tasks_in_memory, 0);
+  EXPECT_EQ((*m)->Footprint().events_in_memory, 0);
+  EXPECT_THAT((*m)->List(), SizeIs(5));
+  std::vector<TaskEvent> replayed;
+  ASSERT_THAT((*m)->Watch(ids.back(), 0,
+                          [&](const TaskEvent& e) {
+                            replayed.push_back(e);
+                            return true;
+                          }),
+              IsOk());
+  ASSERT_EQ(replayed.size(), live.size());
+  EXPECT_EQ(replayed.back().task_state, TaskState::kSucceeded);
 }
 
 }  // namespace

@@ -1,5 +1,6 @@
 #include "services/common/grpc/server.h"
 
+#include <malloc.h>
 #include <pthread.h>
 #include <signal.h>
 
@@ -50,6 +51,11 @@ void SetUpLogging(const std::string& service_name) {
 
 std::vector<char*> InitBinary(int argc, char** argv, const std::string& service_name,
                               const std::string& usage) {
+  // Two malloc arenas, not glibc's 8 per core: freed frame buffers otherwise stay held in
+  // per-thread arenas. The coordinator soak (bench/coordinator/soak, 10 min, 4 robots): RSS
+  // 321 -> 445 MB with the default, flat 236 -> 253 MB with 2 arenas, and no slower.
+  // MALLOC_ARENA_MAX in the environment still wins.
+  if (std::getenv("MALLOC_ARENA_MAX") == nullptr) mallopt(M_ARENA_MAX, 2);
   absl::SetProgramUsageMessage(usage);
   std::vector<char*> positional = absl::ParseCommandLine(argc, argv);
   SetUpLogging(service_name);

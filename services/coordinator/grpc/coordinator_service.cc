@@ -321,9 +321,8 @@ grpc::Status CoordinatorServiceImpl::ListTasks(grpc::ServerContext* /*context*/,
       filter = static_cast<TaskState>(static_cast<int>(request->state()));
     }
     ASSIGN_OR_RETURN(TaskManager* const manager, Manager());
-    const std::vector<TaskRecord> records = manager->List(filter);
-    for (const TaskRecord& r : records) {
-      if (request->page_size() > 0 && response->tasks_size() >= request->page_size()) break;
+    // The newest page_size tasks (0 or more than kMaxListedTasks: kMaxListedTasks).
+    for (const TaskRecord& r : manager->List(filter, request->page_size())) {
       *response->add_tasks() = ToProtoTask(r);
     }
     return absl::OkStatus();

@@ -25,6 +25,10 @@ ABSL_FLAG(int, sim_robots, 1, "Simulated robots sim-0 .. sim-N-1 (one simulator 
 ABSL_FLAG(int, camera_px, 512, "Observation size (square) the robots capture at");
 ABSL_FLAG(int, workers, 4, "Tasks running at once across robots");
 ABSL_FLAG(int, max_queued_per_client, 16, "Queued tasks one client may have");
+ABSL_FLAG(int, max_queued_tasks, 1000, "Queued tasks across all clients");
+ABSL_FLAG(int, max_finished_tasks_in_memory, 1000,
+          "Finished tasks (and their events) kept in memory, the most recent; older ones are "
+          "read back from the task store under --data_dir");
 ABSL_FLAG(std::string, modelled_vlm_latency_s, "",
           "Benchmarks only: LO,HI seconds every reasoner and judger call waits first, drawn "
           "uniformly (a VLM's latency for the Table IV comparison); empty = none");
@@ -50,6 +54,8 @@ int main(int argc, char** argv) {
   setup.manager.data_dir = absl::GetFlag(FLAGS_data_dir);
   setup.manager.worker_threads = absl::GetFlag(FLAGS_workers);
   setup.manager.max_queued_per_client = absl::GetFlag(FLAGS_max_queued_per_client);
+  setup.manager.max_queued_tasks = absl::GetFlag(FLAGS_max_queued_tasks);
+  setup.manager.max_finished_tasks_in_memory = absl::GetFlag(FLAGS_max_finished_tasks_in_memory);
   absl::StatusOr<std::optional<ModelledLatency>> latency = ParseModelledLatency(
       absl::GetFlag(FLAGS_modelled_vlm_latency_s), "--modelled_vlm_latency_s");
   if (!latency.ok()) {
