@@ -299,14 +299,8 @@ int main(int argc, char** argv) {
     return 1;
   }
   std::shared_ptr<grpc::Channel> self;
-  clasp::controller::ControllerServiceOptions controller_options;
-  controller_options.executor.pacing = clasp::controller::ExecutorOptions::Pacing::kBackend;
-  controller_options.executor.empty_grasp_margin_m = clasp::controller::kSimEmptyGraspMargin_m;
-  controller_options.arm_idle_timeout = clasp::controller::kSimArmIdleTimeout;
-  controller_options.planner.finger_pad_thickness_m = 0.008;  // the simulated pads (PHYSICS.md)
-  controller_options.planner.envelope.min_fingertip_height_m =
-      clasp::controller::kSimMinFingertipHeight_m;
-  controller_options.pix2base.min_fingertip_height_m = clasp::controller::kSimMinFingertipHeight_m;
+  const clasp::controller::ControllerServiceOptions controller_options =
+      clasp::controller::SimControllerOptions();
   clasp::controller::ControllerServiceImpl controller(
       [&self](
           const std::string& session) -> absl::StatusOr<std::unique_ptr<clasp::controller::Arm>> {

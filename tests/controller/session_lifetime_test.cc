@@ -88,7 +88,13 @@ TEST(ControllerSessionLifetimeTest, FiveHundredSessionsLeaveTheThreadCountWhereI
     rig.OneSession(100 + i);
     if (::testing::Test::HasFatalFailure()) return;
   }
-  const int after = ThreadCount();
+  // gRPC's server pools grow with concurrent calls and shrink a moment later: on a loaded
+  // machine give them up to 3 s to wind down before counting.
+  int after = ThreadCount();
+  for (const absl::Time give_up = absl::Now() + absl::Seconds(3);
+       after > before + 4 && absl::Now() < give_up; after = ThreadCount()) {
+    absl::SleepFor(absl::Milliseconds(50));
+  }
   std::printf("threads: %d after warm-up, %d after 500 sessions\n", before, after);
   EXPECT_LE(after, before + 4);
 }

@@ -10,6 +10,7 @@
 #include "clasp/v1/simulator.grpc.pb.h"
 #include "grpcpp/channel.h"
 #include "services/controller/arm.h"
+#include "services/controller/grpc/controller_service.h"
 
 namespace clasp::controller {
 
@@ -23,6 +24,20 @@ inline constexpr double kSimEmptyGraspMargin_m = 0.001;
 // A simulated arm unused this long is released (ControllerServiceOptions::arm_idle_timeout):
 // its step stream holds a thread on each side, and sessions come and go.
 inline constexpr absl::Duration kSimArmIdleTimeout = absl::Minutes(2);
+
+// The controller's settings for simulated arms (one per simulator session), as clasp-stack
+// and the in-process benches run them: stepped as fast as the simulator goes, the simulated
+// pads and fingertip floor, idle arms released.
+inline ControllerServiceOptions SimControllerOptions() {
+  ControllerServiceOptions options;
+  options.executor.pacing = ExecutorOptions::Pacing::kBackend;
+  options.executor.empty_grasp_margin_m = kSimEmptyGraspMargin_m;
+  options.arm_idle_timeout = kSimArmIdleTimeout;
+  options.planner.finger_pad_thickness_m = 0.008;  // the simulated pads (PHYSICS.md)
+  options.planner.envelope.min_fingertip_height_m = kSimMinFingertipHeight_m;
+  options.pix2base.min_fingertip_height_m = kSimMinFingertipHeight_m;
+  return options;
+}
 
 class SimArm final : public Arm {
  public:
