@@ -28,6 +28,21 @@ int ThreadCount() {
   return n;
 }
 
+// gRPC's pools grow with concurrent calls and shrink a moment later; on a loaded machine the
+// count after a burst of calls settles within a few seconds. The count once it has held
+// still for 300 ms (or after 3 s).
+int SettledThreadCount() {
+  int last = ThreadCount();
+  absl::Time steady_since = absl::Now();
+  for (const absl::Time give_up = absl::Now() + absl::Seconds(3);
+       absl::Now() - steady_since < absl::Milliseconds(300) && absl::Now() < give_up;) {
+    absl::SleepFor(absl::Milliseconds(20));
+    const int now = ThreadCount();
+    if (now != last) last = now, steady_since = absl::Now();
+  }
+  return last;
+}
+
 struct Rig {
   sim::SimulatorServiceImpl simulator;
   std::shared_ptr<grpc::Channel> self;
@@ -83,7 +98,7 @@ struct Rig {
 TEST(ControllerSessionLifetimeTest, FiveHundredSessionsLeaveTheThreadCountWhereItWas) {
   Rig rig(absl::Milliseconds(1));
   for (int i = 0; i < 5; ++i) rig.OneSession(i);  // warm-up: gRPC's own pools
-  const int before = ThreadCount();
+  const int before = SettledThreadCount();
   for (int i = 0; i < 500; ++i) {
     rig.OneSession(100 + i);
     if (::testing::Test::HasFatalFailure()) return;
@@ -103,9 +118,13 @@ TEST(ControllerSessionLifetimeTest, WithoutTheIdleReleaseEverySessionKeepsAThrea
   // The control: arms are never released, one step stream stays open per session.
   Rig rig(absl::ZeroDuration());
   for (int i = 0; i < 5; ++i) rig.OneSession(i);
-  const int before = ThreadCount();
+  // Counted once gRPC's pools have shrunk back: a pool thread retiring during the 20
+  // sessions would otherwise hide one of the held streams (seen in CI: 36 against 37).
+  const int before = SettledThreadCount();
   for (int i = 0; i < 20; ++i) rig.OneSession(100 + i);
-  EXPECT_GE(ThreadCount(), before + 20);
+  const int after = SettledThreadCount();
+  std::printf("threads: %d after warm-up, %d after 20 sessions kept\n", before, after);
+  EXPECT_GE(after, before + 20);
 }
 
 }  // namespace
