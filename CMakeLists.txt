@@ -6,9 +6,19 @@ set(CMAKE_CXX_STANDARD 20)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
 set(CMAKE_CXX_EXTENSIONS OFF)
 set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
-if(NOT CMAKE_BUILD_TYPE)
-  set(CMAKE_BUILD_TYPE RelWithDebInfo CACHE STRING "Build type" FORCE)
+# Default: Release, optimised without debug info. Release is -O2 here, not CMake's -O3: the
+# same code as RelWithDebInfo (what the measured figures were taken with; -g does not change
+# code generation, nor the -Werror warnings) in ~25 % less compile time, where -O3 adds ~10 %.
+# -DCMAKE_BUILD_TYPE=RelWithDebInfo (or Debug) when debug info is wanted.
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
 endif()
+foreach(lang C CXX)
+  if(CMAKE_${lang}_FLAGS_RELEASE STREQUAL "-O3 -DNDEBUG")
+    set(CMAKE_${lang}_FLAGS_RELEASE "-O2 -DNDEBUG" CACHE STRING
+        "Flags used by the ${lang} compiler during Release builds." FORCE)
+  endif()
+endforeach()
 
 find_program(CCACHE_PROGRAM ccache)
 if(CCACHE_PROGRAM)
@@ -36,7 +46,10 @@ find_package(Protobuf REQUIRED)
 find_package(gRPC CONFIG REQUIRED)
 find_package(absl CONFIG REQUIRED)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
-find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs ml)
+# OpenCV core, imgproc, imgcodecs, ml only, found without OpenCVConfig.cmake (Debian ships
+# it only in libopencv-dev, which pulls in every module): cmake/FindClaspOpenCV.cmake. It
+# defines the opencv_* targets and OpenCV_LIBS / OpenCV_INCLUDE_DIRS as the config would.
+find_package(ClaspOpenCV REQUIRED)
 find_package(spdlog REQUIRED)
 find_package(nlohmann_json REQUIRED)
 find_package(CURL REQUIRED)

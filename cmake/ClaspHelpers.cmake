@@ -58,6 +58,9 @@ function(clasp_binary name)
 endfunction()
 
 # clasp_test(NAME SOURCES ... [LIBS ...] [LABELS ...] [TIMEOUT s]): a GoogleTest binary run by ctest.
+# LABELS (default `unit`): `unit` runs in seconds and links libraries only; `eval` runs many
+# simulated scenes and guards a published figure; `e2e` starts processes or a multi-service
+# stack. `ctest -L unit` is the fast set.
 function(clasp_test name)
   cmake_parse_arguments(ARG "" "TIMEOUT" "SOURCES;LIBS;LABELS" ${ARGN})
   clasp_incomplete(${name} skip ${ARG_SOURCES})
@@ -74,9 +77,10 @@ function(clasp_test name)
   endif()
   set_tests_properties(${name} PROPERTIES TIMEOUT ${ARG_TIMEOUT}
     ENVIRONMENT "CLASP_BIN_DIR=${PROJECT_BINARY_DIR}/bin;CLASP_SOURCE_DIR=${PROJECT_SOURCE_DIR}")
-  if(ARG_LABELS)
-    set_tests_properties(${name} PROPERTIES LABELS "${ARG_LABELS}")
+  if(NOT ARG_LABELS)
+    set(ARG_LABELS unit)
   endif()
+  set_tests_properties(${name} PROPERTIES LABELS "${ARG_LABELS}")
 endfunction()
 
 # clasp_bench(NAME SOURCES ... [LIBS ...]): a Google Benchmark program in build/bench.

@@ -12,6 +12,5 @@ endfunction()
 
 clasp_fuzzer(fuzz_dxl_packet SOURCES fuzz_dxl_packet.cc LIBS clasp_dynamixel)
 clasp_fuzzer(fuzz_decision_json SOURCES fuzz_decision_json.cc LIBS clasp_reasoner)
-clasp_fuzzer(fuzz_instruction SOURCES fuzz_instruction.cc
-  LIBS clasp_perception clasp_coordinator_core)
+clasp_fuzzer(fuzz_instruction SOURCES fuzz_instruction.cc LIBS clasp_language)
 clasp_fuzzer(fuzz_proto_conversions SOURCES fuzz_proto_conversions.cc LIBS clasp_grpc_common)

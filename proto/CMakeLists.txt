@@ -1,6 +1,7 @@
 # All CLASP protos and the gRPC health service, generated once into one library.
 set(CLASP_PROTOS
   clasp/v1/common.proto
+  clasp/v1/cell.proto
   clasp/v1/simulator.proto
   clasp/v1/controller.proto
   clasp/v1/perception.proto

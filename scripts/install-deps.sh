@@ -2,24 +2,46 @@
 # Installs everything CLASP needs to build and test, from Debian 12's packages: the
 # toolchain too, since a fresh machine may have only bash and apt. Idempotent: does nothing
 # when every package is present. Works as root or through sudo.
+#   scripts/install-deps.sh          everything: build, tests, benchmarks, lint, fuzzing
+#   scripts/install-deps.sh --demo   only what scripts/demo needs to build its binaries
+# On a bare Debian 12 (debootstrap minbase) the full set is 278 packages, 294 MB to
+# download; --demo is 242 packages, 222 MB. (It was 465 packages, 404 MB with libopencv-dev,
+# which depends on every OpenCV module: VTK, Qt, GStreamer, ...)
 set -euo pipefail
+
+demo_only=0
+case "${1:-}" in
+  "") ;;
+  --demo) demo_only=1 ;;
+  *) echo "usage: scripts/install-deps.sh [--demo]" >&2; exit 2 ;;
+esac
 
 packages=(
   # toolchain
-  build-essential cmake pkg-config ccache
+  build-essential cmake ninja-build pkg-config ccache
   # gRPC 1.51 and Protobuf 3.21 (protobuf-compiler-grpc provides grpc_cpp_plugin, which
   # find_package(gRPC CONFIG) checks for); grpc-proto has health.proto / reflection.proto
   libgrpc++-dev protobuf-compiler-grpc protobuf-compiler libprotobuf-dev grpc-proto
   libabsl-dev
-  # vision, maths, physics
-  libopencv-dev libeigen3-dev libode-dev
+  # vision: only the OpenCV modules the code uses (cmake/FindClaspOpenCV.cmake finds them;
+  # imgcodecs still brings GDAL, core brings Mesa's libGL), maths, physics
+  libopencv-core-dev libopencv-imgproc-dev libopencv-imgcodecs-dev libopencv-ml-dev
+  libeigen3-dev libode-dev
   # logging, JSON, HTTP, storage
   libspdlog-dev nlohmann-json3-dev libcurl4-openssl-dev libsqlite3-dev
-  # tests and benchmarks
-  libgtest-dev libgmock-dev libbenchmark-dev
-  # fuzzing (scripts/fuzz): clang with libFuzzer and the sanitizer runtimes
-  clang libclang-rt-14-dev
+  # tests (the configure step requires GoogleTest)
+  libgtest-dev libgmock-dev
 )
+if [ "$demo_only" -eq 0 ]; then
+  packages+=(
+    # benchmarks (bench/ is built only when this is present)
+    libbenchmark-dev
+    # fuzzing (scripts/fuzz): clang with libFuzzer and the sanitizer runtimes
+    clang libclang-rt-14-dev
+    # lint (scripts/lint: git clang-format and git diff against the base commit)
+    clang-format clang-tidy git
+  )
+fi
 
 missing=()
 for p in "${packages[@]}"; do

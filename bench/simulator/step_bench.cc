@@ -49,9 +49,9 @@ int Run(WorldOptions options, const char* label) {
     int k = 0;
     const auto t2 = Clock::now();
     while (world.GetGroundTruth()->control_step < StepBudget(EpisodeKind::kPutOn)) {
-      ControlCommand cmd;
-      cmd.position_goal_rad = q;
-      cmd.position_goal_rad[robot::kWaist] += ((k++ / 8) % 2 == 0) ? 0.5 : -0.5;
+      ArmGoal cmd;
+      cmd.position_rad = q;
+      cmd.position_rad[robot::kWaist] += ((k++ / 8) % 2 == 0) ? 0.5 : -0.5;
       cmd.gripper = {GripperCommand::Mode::kClose, 1.0};
       if (!world.StepControl(cmd).ok()) return 1;
     }

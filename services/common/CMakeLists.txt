@@ -4,4 +4,7 @@ clasp_library(clasp_common
   LIBS absl::status absl::statusor absl::strings Eigen3::Eigen ${OpenCV_LIBS})
 
 add_subdirectory(robot)
+add_subdirectory(vlm)
+add_subdirectory(language)
+add_subdirectory(cell)
 add_subdirectory(grpc)

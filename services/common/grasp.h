@@ -7,6 +7,8 @@
 #include <vector>
 
 #include "Eigen/Core"
+#include "opencv2/core/mat.hpp"
+#include "services/common/camera.h"
 #include "services/common/scene.h"
 
 namespace clasp {
@@ -21,6 +23,34 @@ struct ImageGrasp {
   // Jaw-closing direction folded into (-pi/2, pi/2].
   double angle_rad() const;
 };
+
+// How the top surface under a grasp is read from depth. The controller sends the fingertips
+// to that top minus the cell's finger insertion (Pix2Base), and the reasoner predicts where
+// the pads will close from the same estimate, so that what it checks is what runs.
+struct TopSurfaceSampling {
+  // Half-size of the square window around the grasp centre (px), in [0, 64].
+  int window_radius_px = 2;
+  // Fraction of the jaw line p1 -> p2 (centred) also sampled, in [0, 1].
+  double jaw_line_fraction = 0.8;
+  // Percentile of the sampled heights taken as the top surface, in [0, 1].
+  double height_percentile = 0.9;
+};
+
+struct TopSurfaceEstimate {
+  double height_m = 0.0;  // above the table plane, >= 0
+  int samples = 0;        // valid depth pixels it came from
+};
+
+// The top surface under a grasp: the sampling's percentile of the heights above the plane
+// z = table_z_m (B) of the valid depth pixels (CV_32FC1 metres along the optical axis, NaN
+// or <= 0 invalid) in the window around the grasp centre and along the central
+// jaw_line_fraction of p1 -> p2 (pixels outside the image skipped). nullopt when no pixel is
+// valid or the depth is empty.
+std::optional<TopSurfaceEstimate> EstimateTopSurface(const CameraModel& camera,
+                                                     const cv::Mat& depth_m,
+                                                     const ImageGrasp& grasp,
+                                                     const TopSurfaceSampling& sampling,
+                                                     double table_z_m);
 
 // Which backend produced a decision, and whether a fallback replaced it.
 enum class DecisionSource { kUnspecified = 0, kAnalytic = 1, kVlm = 2, kVlmFallbackAnalytic = 3 };

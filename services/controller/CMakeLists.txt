@@ -2,10 +2,12 @@
 # adapter and main in grpc/.
 add_subdirectory(dynamixel)
 
-# Pure controller library: Pix2Base, safety envelope, trajectories, motion plans, executor.
+# Pure controller library: Pix2Base, safety envelope, trajectories, motion plans, executor,
+# the per-session arm registry.
 clasp_library(clasp_controller_core
   SOURCES pix2base.cc trajectory.cc safety_envelope.cc motion_plan.cc executor.cc motion_controller.cc
-  LIBS clasp_robot clasp_common Eigen3::Eigen ${OpenCV_LIBS} absl::status absl::statusor
+          arm_registry.cc
+  LIBS clasp_robot clasp_cell clasp_common Eigen3::Eigen ${OpenCV_LIBS} absl::status absl::statusor
        absl::strings absl::time absl::synchronization)
 
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/grpc/CMakeLists.txt)

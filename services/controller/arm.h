@@ -12,6 +12,7 @@
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "absl/time/time.h"
+#include "services/common/robot/arm_command.h"
 #include "services/common/robot/wx250s.h"
 
 namespace clasp::controller {
@@ -58,25 +59,10 @@ struct ArmState {
   absl::Time stamp = absl::InfinitePast();
 };
 
-// Gripper command for one control cycle: either a finger position goal or an effort.
-struct GripperCommand {
-  enum class Mode { kHold = 0, kOpen, kClose };
-  Mode mode = Mode::kHold;
-  // Squeeze effort as a fraction of the gripper's maximum, in [0, 1] (kClose only).
-  double effort_fraction = 0.5;
-};
-
-// One control-cycle goal: joint position goals (the servos track them within their
-// velocity and acceleration profiles) and the gripper command.
-struct ArmGoal {
-  robot::JointVector position_rad = robot::JointVector::Zero();
-  GripperCommand gripper;
-  // A guarded goal: the backend holds the servos from the first instant an arm link other
-  // than the finger pads touches something it was not touching when the cycle began, and
-  // reports ArmState::contact_stop (stalls are reported in ArmState::stalled, not stopped on). Backends without contact sensing (the
-  // real arm) ignore it; the executor then stops on ArmState::stalled.
-  bool stop_on_contact = false;
-};
+// One control cycle's goal and gripper command: defined once for the simulator and the arm
+// backends (services/common/robot/arm_command.h).
+using robot::ArmGoal;
+using robot::GripperCommand;
 
 class Arm {
  public:

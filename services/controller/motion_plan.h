@@ -16,6 +16,7 @@
 #include "Eigen/Geometry"
 #include "absl/status/statusor.h"
 #include "absl/time/time.h"
+#include "services/common/cell/cell.h"
 #include "services/common/robot/wx250s.h"
 #include "services/common/scene.h"
 #include "services/controller/arm.h"
@@ -124,11 +125,11 @@ struct PlannerConfig {
   // the sleep pose sweeps nothing.
   double sleep_clearance_m = 0.10;
   // The jaws must open at least this much wider than the object on each side, metres.
-  double width_clearance_m = 0.002;
+  double width_clearance_m = cell::DefaultCell().gripper.jaw_clearance_m;
   // Thickness of each finger pad inward of its finger frame, metres: the free gap between
-  // the pads is 2 * (finger position - pad). 0 compares widths with the finger frames'
-  // travel directly (widowx250s.md: 0.015-0.037 m each).
-  double finger_pad_thickness_m = 0.0;
+  // the pads is 2 * (finger position - pad), each finger 0.015-0.037 m from the centre
+  // (widowx250s.md). 0 compares widths with the finger frames' travel directly.
+  double finger_pad_thickness_m = cell::DefaultCell().gripper.pad.inward_m();
   // Squeeze effort during CLOSE .. RELEASE, fraction of the gripper's maximum, (0, 1].
   double squeeze_effort_fraction = 0.5;
   // Upper bound on each gripper phase.

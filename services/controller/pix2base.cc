@@ -57,17 +57,18 @@ absl::Status CheckOptions(const Pix2BaseOptions& o) {
     return absl::InvalidArgumentError(
         absl::StrCat("options.min_fingertip_height_m must be > 0, got ", o.min_fingertip_height_m));
   }
-  if (o.window_radius_px < 0 || o.window_radius_px > 64) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("options.window_radius_px must be in [0, 64], got ", o.window_radius_px));
+  const TopSurfaceSampling& t = o.top_surface;
+  if (t.window_radius_px < 0 || t.window_radius_px > 64) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "options.top_surface.window_radius_px must be in [0, 64], got ", t.window_radius_px));
   }
-  if (!(o.jaw_line_fraction >= 0.0 && o.jaw_line_fraction <= 1.0)) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("options.jaw_line_fraction must be in [0, 1], got ", o.jaw_line_fraction));
+  if (!(t.jaw_line_fraction >= 0.0 && t.jaw_line_fraction <= 1.0)) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "options.top_surface.jaw_line_fraction must be in [0, 1], got ", t.jaw_line_fraction));
   }
-  if (!(o.height_percentile >= 0.0 && o.height_percentile <= 1.0)) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("options.height_percentile must be in [0, 1], got ", o.height_percentile));
+  if (!(t.height_percentile >= 0.0 && t.height_percentile <= 1.0)) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "options.top_surface.height_percentile must be in [0, 1], got ", t.height_percentile));
   }
   if (!std::isfinite(o.fallback_object_height_m) || o.fallback_object_height_m < 0.0) {
     return absl::InvalidArgumentError(absl::StrCat(
@@ -86,48 +87,6 @@ absl::StatusOr<Eigen::Vector3d> RayToPlane(const CameraModel& camera, const Eige
         field, uv.x(), uv.y(), plane_z_m));
   }
   return *p;
-}
-
-// Heights above the table of valid depth pixels near the grasp: a square window around the
-// centre plus the central part of the jaw line.
-std::vector<double> SampleHeights(const CameraModel& camera, const cv::Mat& depth,
-                                  const ImageGrasp& grasp, const Pix2BaseOptions& o) {
-  std::vector<cv::Point> pixels;
-  const Eigen::Vector2d c = grasp.center_px();
-  const int cu = static_cast<int>(std::floor(c.x()));
-  const int cv_ = static_cast<int>(std::floor(c.y()));
-  for (int dv = -o.window_radius_px; dv <= o.window_radius_px; ++dv) {
-    for (int du = -o.window_radius_px; du <= o.window_radius_px; ++du) {
-      pixels.emplace_back(cu + du, cv_ + dv);
-    }
-  }
-  // One sample per pixel of length along the central fraction of p1 -> p2.
-  const Eigen::Vector2d half = 0.5 * o.jaw_line_fraction * (grasp.p2_px - grasp.p1_px);
-  const int n = static_cast<int>(std::ceil(2.0 * half.norm()));
-  for (int i = 0; i <= n && n > 0; ++i) {
-    const Eigen::Vector2d p = c - half + (2.0 * i / n) * half;
-    pixels.emplace_back(static_cast<int>(std::floor(p.x())), static_cast<int>(std::floor(p.y())));
-  }
-  std::vector<double> heights;
-  heights.reserve(pixels.size());
-  for (const cv::Point& px : pixels) {
-    if (px.x < 0 || px.y < 0 || px.x >= depth.cols || px.y >= depth.rows) continue;
-    const float z = depth.at<float>(px.y, px.x);
-    if (!std::isfinite(z) || z <= 0.0f) continue;
-    // The pixel centre is at (u + 0.5, v + 0.5).
-    const Eigen::Vector3d p_CP =
-        PixelToCamera(camera.intrinsics, Eigen::Vector2d(px.x + 0.5, px.y + 0.5), z);
-    heights.push_back((camera.X_BC * p_CP).z() - o.table_z_m);
-  }
-  return heights;
-}
-
-double Percentile(std::vector<double> v, double q) {
-  std::sort(v.begin(), v.end());
-  const double pos = q * (v.size() - 1);
-  const size_t lo = static_cast<size_t>(std::floor(pos));
-  const size_t hi = std::min(lo + 1, v.size() - 1);
-  return v[lo] + (pos - lo) * (v[hi] - v[lo]);
 }
 
 // The depth image as CV_32FC1 metres with NaN for invalid pixels (empty stays empty).
@@ -149,25 +108,6 @@ absl::StatusOr<cv::Mat> DepthInMetres(const CameraModel& camera, const cv::Mat& 
                         camera.intrinsics.width_px, camera.intrinsics.height_px));
   }
   return depth_m;
-}
-
-// Heights above the table of valid depth pixels in the (2r+1)^2 window around uv.
-std::vector<double> WindowHeights(const CameraModel& camera, const cv::Mat& depth_m,
-                                  const Eigen::Vector2d& uv, int radius_px, double table_z_m) {
-  std::vector<double> heights;
-  const int cu = static_cast<int>(std::floor(uv.x()));
-  const int cv_ = static_cast<int>(std::floor(uv.y()));
-  for (int v = cv_ - radius_px; v <= cv_ + radius_px; ++v) {
-    for (int u = cu - radius_px; u <= cu + radius_px; ++u) {
-      if (u < 0 || v < 0 || u >= depth_m.cols || v >= depth_m.rows) continue;
-      const float z = depth_m.at<float>(v, u);
-      if (!std::isfinite(z) || z <= 0.0f) continue;
-      const Eigen::Vector3d p_CP =
-          PixelToCamera(camera.intrinsics, Eigen::Vector2d(u + 0.5, v + 0.5), z);
-      heights.push_back((camera.X_BC * p_CP).z() - table_z_m);
-    }
-  }
-  return heights;
 }
 
 }  // namespace
@@ -221,12 +161,12 @@ absl::StatusOr<BaseGrasp> Pix2Base(const CameraModel& camera, const cv::Mat& dep
 
   BaseGrasp out;
   // Top surface: a high percentile of the sampled heights, or the assumed object height.
-  std::vector<double> heights;
-  if (!depth_m.empty()) heights = SampleHeights(camera, depth_m, grasp, options);
-  if (!heights.empty()) {
-    out.top_height_m = std::max(0.0, Percentile(heights, options.height_percentile));
+  const std::optional<TopSurfaceEstimate> top =
+      EstimateTopSurface(camera, depth_m, grasp, options.top_surface, options.table_z_m);
+  if (top.has_value()) {
+    out.top_height_m = top->height_m;
     out.height_source = HeightSource::kDepth;
-    out.depth_samples = static_cast<int>(heights.size());
+    out.depth_samples = top->samples;
   } else {
     out.top_height_m = object_height_m.value_or(options.fallback_object_height_m);
     out.height_source = HeightSource::kAssumedObjectHeight;
@@ -283,12 +223,14 @@ absl::StatusOr<BaseFootprint> FootprintToBase(const CameraModel& camera, const c
   // Height of the surface seen at the centroid: the depth there unless it sees the table.
   double height_m = top_height_m;
   if (!depth_m.empty()) {
-    const std::vector<double> heights = WindowHeights(camera, depth_m, footprint.centroid_px,
-                                                      options.window_radius_px, options.table_z_m);
-    if (!heights.empty()) {
-      const double median = Percentile(heights, 0.5);
-      if (median > 0.002) height_m = median;
-    }
+    // The median of the window around the centroid alone (no jaw line).
+    TopSurfaceSampling centroid_window = options.top_surface;
+    centroid_window.jaw_line_fraction = 0.0;
+    centroid_window.height_percentile = 0.5;
+    const ImageGrasp at_centroid{footprint.centroid_px, footprint.centroid_px};
+    const std::optional<TopSurfaceEstimate> median =
+        EstimateTopSurface(camera, depth_m, at_centroid, centroid_window, options.table_z_m);
+    if (median.has_value() && median->height_m > 0.002) height_m = median->height_m;
   }
   BaseFootprint out;
   ASSIGN_OR_RETURN(const Eigen::Vector3d p_BCentroid,

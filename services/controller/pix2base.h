@@ -12,6 +12,7 @@
 #include "absl/status/statusor.h"
 #include "opencv2/core.hpp"
 #include "services/common/camera.h"
+#include "services/common/cell/cell.h"
 #include "services/common/grasp.h"
 #include "services/controller/object_footprint.h"
 
@@ -19,17 +20,13 @@ namespace clasp::controller {
 
 struct Pix2BaseOptions {
   // Height of the table plane in B (metres).
-  double table_z_m = 0.0;
+  double table_z_m = cell::DefaultCell().table.surface_z_m;
   // How far below the estimated top surface the fingertips go (metres, >= 0).
-  double finger_insertion_m = 0.02;
+  double finger_insertion_m = cell::DefaultCell().gripper.finger_insertion_m;
   // The fingertip never goes below table_z_m + this (metres, > 0).
-  double min_fingertip_height_m = 0.01;
-  // Half-size of the square window around the grasp centre sampled for the top surface (px).
-  int window_radius_px = 2;
-  // Fraction of the jaw line p1 -> p2 (centred) also sampled for the top surface, in [0, 1].
-  double jaw_line_fraction = 0.8;
-  // Percentile of the sampled heights taken as the top surface, in [0, 1].
-  double height_percentile = 0.9;
+  double min_fingertip_height_m = cell::DefaultCell().floors.min_fingertip_height_m;
+  // Where the top surface is read from depth (shared with the reasoner's pad height).
+  TopSurfaceSampling top_surface;
   // Object height above the table assumed when there is no depth (or no valid depth near the
   // grasp), metres, >= 0.
   double fallback_object_height_m = 0.03;

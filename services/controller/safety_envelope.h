@@ -9,6 +9,7 @@
 #include "Eigen/Geometry"
 #include "absl/status/status.h"
 #include "absl/time/time.h"
+#include "services/common/cell/cell.h"
 #include "services/common/robot/wx250s.h"
 #include "services/controller/trajectory.h"
 
@@ -19,11 +20,11 @@ struct SafetyEnvelope {
   Eigen::AlignedBox3d workspace_B{Eigen::Vector3d(-0.45, -0.65, 0.0),
                                   Eigen::Vector3d(0.70, 0.65, 0.75)};
   // Height of the table plane in B, metres.
-  double table_z_m = 0.0;
+  double table_z_m = cell::DefaultCell().table.surface_z_m;
   // The fingertip stays at least this far above the table, metres (> 0).
-  double min_fingertip_height_m = 0.01;
+  double min_fingertip_height_m = cell::DefaultCell().floors.min_fingertip_height_m;
   // The forearm, wrist and wrist-rotate link frames stay at least this far above the table.
-  double min_link_height_m = 0.03;
+  double min_link_height_m = cell::DefaultCell().floors.min_link_height_m;
   // Joint positions stay this far inside the wx250s joint limits, radians (>= 0).
   double joint_limit_margin_rad = 0.0;
   // Fraction of the joints' maximum velocity (pi rad/s) and acceleration (5 rad/s^2) that

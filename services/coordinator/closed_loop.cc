@@ -97,7 +97,7 @@ class Runner {
          EventSink* sink, WorkerPool* pool, const CancelToken& cancel)
       : stages_(stages),
         instruction_(instruction),
-        parsed_(ParseInstruction(instruction)),
+        intent_(language::ReadTaskIntent(instruction)),
         options_(options),
         sink_(sink),
         pool_(pool),
@@ -113,7 +113,7 @@ class Runner {
     ObjectOutcome outcome = ObjectOutcome::kAttemptsExhausted;
   };
 
-  bool sorting() const { return parsed_.kind == TaskKind::kSortTable; }
+  bool sorting() const { return intent_.kind == language::TaskKind::kSortTable; }
 
   void Emit(TaskEvent e) {
     if (sink_ == nullptr) return;
@@ -191,7 +191,7 @@ class Runner {
 
   const RobotStages& stages_;
   const std::string instruction_;
-  const ParsedInstruction parsed_;
+  const language::TaskIntent intent_;
   const LoopOptions options_;
   EventSink* const sink_;
   WorkerPool* pool_;
@@ -304,11 +304,11 @@ std::optional<Detection> Runner::Select(const Frame& frame, const PerceptionResu
   if (!sorting()) {
     // Only the instruction's own candidates count: an empty list is "target not found".
     if (perception.candidate_ids.empty()) return std::nullopt;
-    const int id = TrackTarget(perception, parsed_.target_class, 0);
+    const int id = TrackTarget(perception, intent_.target_class, 0);
     const ObjectInstance* o = FindObject(perception.scene, id);
     if (o == nullptr) return std::nullopt;
     d.target_id = id;
-    d.label = parsed_.target_class != ObjectClass::kUnknown ? parsed_.target_class : o->best_class;
+    d.label = intent_.target_class != ObjectClass::kUnknown ? intent_.target_class : o->best_class;
     d.reason_instruction = instruction_;
     return d;
   }
@@ -539,12 +539,12 @@ absl::StatusOr<Step> Runner::RunAttempt(int obj, int attempt, AttemptState& s,
 
   // g = ExtractGrasp(P, G); t = PlaceTarget(g.label).
   const ObjectClass label = g.target_class != ObjectClass::kUnknown ? g.target_class : s.p->label;
-  const Zone* t = PlaceTarget(label, parsed_.destination_zone, s.p->frame.zones);
+  const Zone* t = PlaceTarget(label, intent_.destination_zone, s.p->frame.zones);
   {
     TaskEvent e = MakeEvent(EventStage::kPlaceTarget, obj, attempt, absl::Now(), false);
     e.inputs =
         absl::StrCat("label ", ObjectClassName(label),
-                     parsed_.destination_zone ? ", destination " + *parsed_.destination_zone : "");
+                     intent_.destination_zone ? ", destination " + *intent_.destination_zone : "");
     e.decision = t ? t->name : "none";
     if (!t) e.code = absl::StatusCode::kNotFound;
     Emit(std::move(e));
@@ -783,12 +783,12 @@ absl::StatusOr<LoopResult> Runner::Run() {
     TaskEvent e = MakeEvent(EventStage::kTaskStarted, 0, 0, start, false);
     e.inputs = absl::StrCat("\"", instruction_, "\" policy ", PolicyName(options_.policy),
                             ", max attempts ", options_.max_attempts);
-    e.decision = TaskKindName(parsed_.kind);
+    e.decision = language::TaskKindName(intent_.kind);
     Emit(std::move(e));
   }
 
   LoopResult result;
-  result.kind = parsed_.kind;
+  result.kind = intent_.kind;
   absl::Status status;
   bool nothing_left = false;
   if (!sorting()) {

@@ -43,9 +43,10 @@
 #include "absl/status/statusor.h"
 #include "absl/time/time.h"
 #include "services/common/grasp.h"
+#include "services/common/language/instruction.h"
 #include "services/coordinator/artifacts.h"
 #include "services/coordinator/cancel.h"
-#include "services/coordinator/instruction.h"
+#include "services/coordinator/placement.h"
 #include "services/coordinator/stage_call.h"
 #include "services/coordinator/stages.h"
 #include "services/coordinator/task_event.h"
@@ -118,7 +119,7 @@ struct ObjectResult {
 };
 
 struct LoopResult {
-  TaskKind kind = TaskKind::kPickAndPlace;
+  language::TaskKind kind = language::TaskKind::kPickAndPlace;
   bool succeeded = false;  // pick-and-place: placed; sort: nothing left outside and all placed
   std::string summary;     // one human-readable sentence, e.g. "placed hammer in tools"
   std::vector<ObjectResult> objects;

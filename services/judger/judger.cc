@@ -243,8 +243,7 @@ absl::StatusOr<Judgement> Judge(const JudgeInput& in, const JudgerConfig& cfg,
   const Eigen::Vector2d now_B = FootprintCentre(after, now.mask, now.height_m);
   ev.displacement_m = now_B - com_B;
   ev.rotation_rad = Fold(pa.axis_rad - pb.axis_rad);
-  if (!(now_B.x() >= cfg.table_min_x_m && now_B.x() <= cfg.table_max_x_m &&
-        now_B.y() >= cfg.table_min_y_m && now_B.y() <= cfg.table_max_y_m)) {
+  if (!cfg.table.Contains(now_B)) {  // a NaN centre is off the table too
     j.verdict = Verdict::kObjectRemoved;
     j.rationale = absl::StrFormat("the %s is off the table, at base (%.2f, %.2f) m", name,
                                   now_B.x(), now_B.y());

@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
+#include "services/common/cell/cell.h"
 #include "services/common/grasp.h"
 #include "services/common/scene.h"
 
@@ -19,11 +20,7 @@ namespace clasp::judger {
 
 struct JudgerConfig {
   // The table top in the base frame; a target whose centre is outside it is off the table.
-  // Defaults: the simulator's table (services/simulator/world.h, TableLayout).
-  double table_min_x_m = -0.30;
-  double table_max_x_m = 0.90;
-  double table_min_y_m = -0.60;
-  double table_max_y_m = 0.60;
+  cell::TableLayout table = cell::DefaultCell().table;
   // Below these the target counts as not moved.
   double still_distance_m = 0.005;
   double still_angle_rad = 5.0 * std::numbers::pi / 180.0;

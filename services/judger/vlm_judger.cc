@@ -3,14 +3,12 @@
 #include <algorithm>
 #include <vector>
 
-#include "absl/strings/escaping.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "nlohmann/json.hpp"
-#include "opencv2/imgcodecs.hpp"
-#include "opencv2/imgproc.hpp"
-#include "services/reasoner/chat_client.h"
-#include "services/reasoner/decision_json.h"
+#include "services/common/vlm/chat_client.h"
+#include "services/common/vlm/image_data_url.h"
+#include "services/common/vlm/markdown_fence.h"
 
 namespace clasp::judger {
 namespace {
@@ -35,7 +33,7 @@ constexpr char kSystemPrompt[] =
 }  // namespace
 
 absl::StatusOr<Judgement> VerdictFromJson(const std::string& reply) {
-  const std::string text(reasoner::StripMarkdownFence(reply));
+  const std::string text(vlm::StripMarkdownFence(reply));
   if (text.empty()) return absl::InvalidArgumentError("reply is empty: expected a JSON object");
   const nlohmann::json j = nlohmann::json::parse(text, nullptr, false);
   if (j.is_discarded() || !j.is_object()) {
@@ -79,8 +77,8 @@ absl::StatusOr<Judgement> VerdictFromJson(const std::string& reply) {
 }
 
 absl::StatusOr<Judgement> JudgeWithVlm(const JudgeInput& input, const JudgerConfig& config,
-                                       const reasoner::ChatClient& client,
-                                       const reasoner::ChatCallOptions& options) {
+                                       const vlm::ChatClient& client,
+                                       const vlm::ChatCallOptions& options) {
   JudgeEvidence ev;
   absl::StatusOr<Judgement> analytic = Judge(input, config, &ev);
   if (!analytic.ok()) return analytic;
@@ -104,9 +102,9 @@ absl::StatusOr<Judgement> JudgeWithVlm(const JudgeInput& input, const JudgerConf
   nlohmann::json content = nlohmann::json::array();
   content.push_back({{"type", "text"}, {"text", text}});
   content.push_back(
-      {{"type", "image_url"}, {"image_url", {{"url", reasoner::PngDataUrl(input.before->rgb)}}}});
+      {{"type", "image_url"}, {"image_url", {{"url", vlm::PngDataUrl(input.before->rgb)}}}});
   content.push_back(
-      {{"type", "image_url"}, {"image_url", {{"url", reasoner::PngDataUrl(input.after->rgb)}}}});
+      {{"type", "image_url"}, {"image_url", {{"url", vlm::PngDataUrl(input.after->rgb)}}}});
   nlohmann::json messages = nlohmann::json::array();
   messages.push_back({{"role", "system"}, {"content", kSystemPrompt}});
   messages.push_back({{"role", "user"}, {"content", content}});
@@ -119,12 +117,12 @@ absl::StatusOr<Judgement> JudgeWithVlm(const JudgeInput& input, const JudgerConf
     }
     return fallback(std::string(reply.status().message()));
   }
-  absl::StatusOr<Judgement> vlm = VerdictFromJson(*reply);
-  if (!vlm.ok()) return fallback(std::string(vlm.status().message()));
+  absl::StatusOr<Judgement> verdict = VerdictFromJson(*reply);
+  if (!verdict.ok()) return fallback(std::string(verdict.status().message()));
   // Geometry stays measured; the correction is bounded like the analytic one.
-  vlm->placed_in_correct_zone = analytic->placed_in_correct_zone;
-  vlm->placement_iou = analytic->placement_iou;
-  GraspCorrection& c = vlm->correction;
+  verdict->placed_in_correct_zone = analytic->placed_in_correct_zone;
+  verdict->placement_iou = analytic->placement_iou;
+  GraspCorrection& c = verdict->correction;
   // Shift bounded in metres on the plane of the target's top, measured in the before image.
   double height_m = 0.0;
   for (const ObjectInstance& o : input.before->objects) {
@@ -144,7 +142,7 @@ absl::StatusOr<Judgement> JudgeWithVlm(const JudgeInput& input, const JudgerConf
   }
   c.rotate_rad = std::clamp(c.rotate_rad, -config.max_rotate_rad, config.max_rotate_rad);
   c.width_change_m = std::clamp(c.width_change_m, -config.widen_step_m, config.widen_step_m);
-  return vlm;
+  return verdict;
 }
 
 }  // namespace clasp::judger

@@ -1,16 +1,15 @@
 #pragma once
-// Optional VLM judging backend over the reasoner's OpenAI-compatible chat client: the analytic
-// Judge() runs first (validation, geometry, placement IoU); the VLM gets both images, the
-// executed grasp and the analytic evidence, and answers a small JSON verdict contract. An
-// invalid reply or an unavailable endpoint falls back to the analytic judgement (rationale
-// prefixed "VLM judge fallback").
+// Optional VLM judging backend over the OpenAI-compatible chat client it shares with the
+// reasoner (services/common/vlm): the analytic Judge() runs first (validation, geometry,
+// placement IoU); the VLM gets both images, the executed grasp and the analytic evidence, and
+// answers a small JSON verdict contract. An invalid reply or an unavailable endpoint falls back
+// to the analytic judgement (rationale prefixed "VLM judge fallback").
 
 #include <string>
 
 #include "absl/status/statusor.h"
+#include "services/common/vlm/chat_client.h"
 #include "services/judger/judger.h"
-#include "services/reasoner/chat_client.h"
-#include "services/reasoner/reasoner_config.h"
 
 namespace clasp::judger {
 
@@ -23,7 +22,7 @@ absl::StatusOr<Judgement> VerdictFromJson(const std::string& reply);
 // every other failure falls back to the analytic judgement. The correction is bounded by
 // config.max_shift_m / max_rotate_rad; placement IoU and zone flag come from the geometry.
 absl::StatusOr<Judgement> JudgeWithVlm(const JudgeInput& input, const JudgerConfig& config,
-                                       const reasoner::ChatClient& client,
-                                       const reasoner::ChatCallOptions& options);
+                                       const vlm::ChatClient& client,
+                                       const vlm::ChatCallOptions& options);
 
 }  // namespace clasp::judger

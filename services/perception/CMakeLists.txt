@@ -1,9 +1,9 @@
 # perception service: the pure library lives here; the gRPC adapter and main in grpc/.
 clasp_library(clasp_perception
-  SOURCES instruction.cc target_resolver.cc geometric_pathway.cc object_classifier.cc
-          semantic_pathway.cc perceiver.cc synthetic_scene.cc training_data.cc
-  LIBS clasp_common absl::status absl::statusor absl::strings absl::str_format Eigen3::Eigen
-       nlohmann_json::nlohmann_json ${OpenCV_LIBS})
+  SOURCES target_resolver.cc geometric_pathway.cc object_classifier.cc semantic_pathway.cc
+          perceiver.cc synthetic_scene.cc training_data.cc
+  LIBS clasp_common clasp_language absl::status absl::statusor absl::strings absl::str_format
+       Eigen3::Eigen nlohmann_json::nlohmann_json ${OpenCV_LIBS})
 
 # Trains the object classifier from dataset directories and/or synthetic scenes.
 clasp_binary(clasp-perception-train SOURCES train_main.cc LIBS clasp_perception)

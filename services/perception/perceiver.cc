@@ -258,7 +258,7 @@ absl::StatusOr<PerceptionResult> Perceiver::PerceiveWithState(
 
     // Target grounding.
     if (!instruction.empty()) {
-      auto parsed = ParseInstruction(instruction);
+      auto parsed = language::ParseInstruction(instruction);
       if (!parsed.ok()) {
         result.target_status = parsed.status();
       } else {

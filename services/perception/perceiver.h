@@ -18,7 +18,6 @@
 #include "services/common/camera.h"
 #include "services/common/scene.h"
 #include "services/perception/geometric_pathway.h"
-#include "services/perception/instruction.h"
 #include "services/perception/object_classifier.h"
 #include "services/perception/target_resolver.h"
 

@@ -5,7 +5,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "opencv2/imgproc.hpp"
-#include "services/perception/instruction.h"
+#include "services/perception/target_resolver.h"
 
 namespace clasp::perception {
 

@@ -7,6 +7,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "opencv2/imgproc.hpp"
 
 namespace clasp::perception {
 namespace {
@@ -157,6 +158,27 @@ absl::StatusOr<std::vector<Match>> MatchReference(const ObjectReference& r, cons
 }
 
 }  // namespace
+
+ColourName ColourOf(const cv::Vec3b& rgb) {
+  cv::Mat3b px(1, 1, rgb);
+  cv::Mat3b hsv;
+  cv::cvtColor(px, hsv, cv::COLOR_RGB2HSV_FULL);
+  const double h = hsv(0, 0)[0] * 360.0 / 256.0;
+  const double s = hsv(0, 0)[1] / 255.0;
+  const double v = hsv(0, 0)[2] / 255.0;
+  if (v < 0.2) return ColourName::kBlack;
+  if (s < 0.18) return v > 0.75 ? ColourName::kWhite : ColourName::kGrey;
+  if (h < 15 || h >= 340) {
+    if (s < 0.5 && v > 0.7) return ColourName::kPink;
+    return v < 0.5 ? ColourName::kBrown : ColourName::kRed;
+  }
+  if (h < 40) return v < 0.6 ? ColourName::kBrown : ColourName::kOrange;
+  if (h < 70) return v < 0.5 ? ColourName::kBrown : ColourName::kYellow;
+  if (h < 165) return ColourName::kGreen;
+  if (h < 255) return ColourName::kBlue;
+  if (h < 300) return ColourName::kPurple;
+  return ColourName::kPink;
+}
 
 std::string DescribeSeen(const Scene& scene) {
   if (scene.objects.empty()) return "nothing";

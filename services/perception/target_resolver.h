@@ -1,15 +1,40 @@
 #pragma once
-// Target grounding: maps a parsed target spec (instruction.h) onto a perceived scene and a
-// destination onto the scene's zones.
+// Target grounding: maps the language front end's target spec
+// (services/common/language/instruction.h) onto a perceived scene and its destination onto
+// the scene's zones.
 
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "absl/status/statusor.h"
+#include "opencv2/core.hpp"
+#include "services/common/language/instruction.h"
 #include "services/common/scene.h"
-#include "services/perception/instruction.h"
 
 namespace clasp::perception {
+
+// Perception grounds the shared parse, so its vocabulary is perception's too.
+using language::ColourName;
+using language::ColourNameString;
+using language::Destination;
+using language::ObjectReference;
+using language::ParsedInstruction;
+using language::ParseInstruction;
+using language::SizeAttribute;
+using language::SizeAttributeString;
+using language::SpatialRelation;
+using language::SpatialRelationString;
+using language::Superlative;
+using language::SuperlativeString;
+using language::TargetKind;
+using language::TargetSpec;
+using language::ZoneSide;
+using language::ZoneSideString;
+
+// The basic colour name of an RGB colour (hue/saturation/value thresholds), what colour
+// words in an instruction are matched against.
+ColourName ColourOf(const cv::Vec3b& rgb);
 
 // One object that may be the target, best first in a ranked list.
 struct TargetCandidate {

@@ -8,10 +8,9 @@ clasp_library(clasp_reasoner
     constraint_predicates.cc
     feedback_memory.cc
     analytic_planner.cc
-    chat_client.cc
     reasoner.cc
-  LIBS clasp_common absl::status absl::statusor absl::strings absl::str_format absl::time
-       Eigen3::Eigen ${OpenCV_LIBS} nlohmann_json::nlohmann_json CURL::libcurl Threads::Threads)
+  LIBS clasp_cell clasp_common clasp_vlm absl::status absl::statusor absl::strings absl::str_format
+       absl::time Eigen3::Eigen ${OpenCV_LIBS} nlohmann_json::nlohmann_json Threads::Threads)
 
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/grpc/CMakeLists.txt)
   add_subdirectory(grpc)

@@ -106,19 +106,14 @@ double SurfaceHeightM(const TargetView& view, const Eigen::Vector2d& p) {
   return (view.scene->camera.X_BC * p_C).z();
 }
 
-// Height of the pads when they close: the controller descends to the top seen at the grasp
-// centre minus the insertion depth, never below 3 mm above the table. NaN without depth.
-double PadHeightM(const TargetView& view, const Eigen::Vector2d& center, const GripperConfig& g) {
-  std::vector<double> h;
-  for (int dv = -2; dv <= 2; ++dv) {
-    for (int du = -2; du <= 2; ++du) {
-      const double z = SurfaceHeightM(view, center + Eigen::Vector2d(du, dv));
-      if (std::isfinite(z)) h.push_back(z);
-    }
-  }
-  if (h.empty()) return std::nan("");
-  std::nth_element(h.begin(), h.begin() + h.size() / 2, h.end());
-  return std::max(h[h.size() / 2] - g.finger_insert_depth_m, 0.003);
+// Height of the pads when they close, as the controller will place them: the top surface
+// read from depth the way Pix2Base reads it, minus the cell's insertion, never below the
+// fingertip floor. NaN without depth.
+double PadHeightM(const TargetView& view, const ImageGrasp& grasp, const GripperConfig& g) {
+  const std::optional<TopSurfaceEstimate> top = EstimateTopSurface(
+      view.scene->camera, view.scene->depth, grasp, TopSurfaceSampling{}, /*table_z_m=*/0.0);
+  if (!top.has_value()) return std::nan("");
+  return std::max(top->height_m - g.finger_insert_depth_m, g.min_fingertip_height_m);
 }
 
 // Inclination from the vertical of the face a pad meets at height `pad_z_m` when it closes from
@@ -343,7 +338,7 @@ absl::StatusOr<std::vector<ScoredCandidate>> ScoreCandidates(const TargetView& v
       if (b1 > alpha || b2 > alpha) continue;
       // The faces' tilt from the depth: the 3D angle between the closing line and each face
       // normal must stay inside the friction cone (with 2 degrees for depth quantisation).
-      const double pad_z = PadHeightM(view, grasp.center_px(), g);
+      const double pad_z = PadHeightM(view, grasp, g);
       const double top = SurfaceHeightM(view, grasp.center_px());
       const double half_px = 0.5 * grasp.width_px();
       const double t1 = FaceTiltRad(view, grasp.p1_px, dir, half_px, pad_z, top);
@@ -360,8 +355,8 @@ absl::StatusOr<std::vector<ScoredCandidate>> ScoreCandidates(const TargetView& v
       e.antipodal = Clamp01(0.5 * (a1 + a2) / alpha);
       e.contact = 1.0 - 0.5 * (PadContactFraction(view, grasp.p1_px, dir, g) +
                                PadContactFraction(view, grasp.p2_px, -dir, g));
-      const FootprintCheck f1 = CheckFootprint(view, grasp.p1_px, -dir, g, 1.0);
-      const FootprintCheck f2 = CheckFootprint(view, grasp.p2_px, dir, g, 1.0);
+      const FootprintCheck f1 = CheckFootprint(view, grasp.p1_px, -dir, half_px, g, 1.0);
+      const FootprintCheck f2 = CheckFootprint(view, grasp.p2_px, dir, half_px, g, 1.0);
       const double blocked = std::max(f1.blocked_fraction, f2.blocked_fraction) +
                              (f1.neighbour_hits + f2.neighbour_hits > 0 ? 1.0 : 0.0);
       const double near_m =

@@ -30,12 +30,13 @@ const char* PredicateName(Predicate p) {
 }
 
 FootprintCheck CheckFootprint(const TargetView& view, const Eigen::Vector2d& contact_px,
-                              const Eigen::Vector2d& outward, const GripperConfig& gripper,
-                              double step_px) {
+                              const Eigen::Vector2d& outward, double half_width_px,
+                              const GripperConfig& gripper, double step_px) {
   FootprintCheck out;
   const double mpp = view.metres_per_px;
   const Eigen::Vector2d across(-outward.y(), outward.x());
-  const double reach_px = (0.5 * gripper.opening_margin_m + gripper.finger_thickness_m) / mpp;
+  const double reach_px = std::max(
+      0.0, (0.5 * gripper.max_opening_m + gripper.finger_thickness_m) / mpp - half_width_px);
   const double half_w_px = 0.5 * gripper.finger_width_m / mpp;
   // Pixels this close to the contact belong to the contact itself (staircase of the mask).
   constexpr double kOwnBoundaryPx = 2.5;
@@ -135,8 +136,9 @@ std::vector<Violation> CheckDecision(const TargetView& view, const GraspDecision
   // Finger clearance on both sides.
   if (g.width_px() > 1e-9) {
     const Eigen::Vector2d dir = (g.p2_px - g.p1_px).normalized();
-    const FootprintCheck f1 = CheckFootprint(view, g.p1_px, -dir, gr);
-    const FootprintCheck f2 = CheckFootprint(view, g.p2_px, dir, gr);
+    const double half_px = 0.5 * (g.p2_px - g.p1_px).norm();
+    const FootprintCheck f1 = CheckFootprint(view, g.p1_px, -dir, half_px, gr);
+    const FootprintCheck f2 = CheckFootprint(view, g.p2_px, dir, half_px, gr);
     const double worst = std::max(f1.blocked_fraction, f2.blocked_fraction);
     if (f1.neighbour_hits + f2.neighbour_hits > 0) {
       add(Predicate::kClearance,

@@ -39,10 +39,12 @@ struct FootprintCheck {
   int neighbour_hits = 0;         // samples on another instance's mask (never allowed)
   double min_neighbour_distance_px = 1e9;  // closest other-instance pixel to the footprint
 };
+// The footprint reaches from the contact to the outer face of the fully open pad (the
+// contact is `half_width_px` from the grasp centre): the pad comes down there and sweeps in.
 // `step_px` is the sampling pitch (the predicate uses 0.5 px, the energy a coarser 1 px).
 FootprintCheck CheckFootprint(const TargetView& view, const Eigen::Vector2d& contact_px,
-                              const Eigen::Vector2d& outward, const GripperConfig& gripper,
-                              double step_px = 0.5);
+                              const Eigen::Vector2d& outward, double half_width_px,
+                              const GripperConfig& gripper, double step_px = 0.5);
 
 // Object width between the two contacts in metres: the chord between the boundary pixel centres
 // plus one pixel (half a pixel beyond each), scaled by metres per pixel at the object's depth.

@@ -4,10 +4,10 @@
 #include <numbers>
 #include <regex>
 
-#include "absl/strings/ascii.h"
 #include "absl/strings/str_cat.h"
 #include "nlohmann/json.hpp"
 #include "services/common/status_macros.h"
+#include "services/common/vlm/markdown_fence.h"
 
 namespace clasp::reasoner {
 namespace {
@@ -131,22 +131,8 @@ std::string DecisionToJson(const GraspDecision& d) {
   return j.dump();
 }
 
-absl::string_view StripMarkdownFence(absl::string_view reply) {
-  absl::string_view text = absl::StripAsciiWhitespace(reply);
-  const size_t open = text.find("```");
-  if (open == absl::string_view::npos) return text;
-  // Skip the fence and its info string ("json") up to the end of that line.
-  size_t body = text.find('\n', open + 3);
-  if (body == absl::string_view::npos) return absl::string_view();
-  ++body;
-  const size_t close = text.find("```", body);
-  absl::string_view inner =
-      text.substr(body, close == absl::string_view::npos ? absl::string_view::npos : close - body);
-  return absl::StripAsciiWhitespace(inner);
-}
-
 absl::StatusOr<GraspDecision> DecisionFromJson(absl::string_view reply) {
-  const std::string text(StripMarkdownFence(reply));
+  const std::string text(vlm::StripMarkdownFence(reply));
   if (text.empty()) return absl::InvalidArgumentError("reply is empty: expected a JSON object");
   Json j = Json::parse(text, nullptr, /*allow_exceptions=*/false);
   if (j.is_discarded()) {

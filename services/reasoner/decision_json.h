@@ -23,9 +23,6 @@ std::string DecisionToJson(const GraspDecision& decision);
 // source unspecified).
 absl::StatusOr<GraspDecision> DecisionFromJson(absl::string_view reply);
 
-// Returns the JSON text inside the first markdown fence, or the trimmed text when unfenced.
-absl::string_view StripMarkdownFence(absl::string_view reply);
-
 const char* DecisionSourceName(DecisionSource source);
 DecisionSource DecisionSourceFromName(absl::string_view name);
 

@@ -3,12 +3,10 @@
 #include <numbers>
 #include <vector>
 
-#include "absl/strings/escaping.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
-#include "opencv2/imgcodecs.hpp"
-#include "opencv2/imgproc.hpp"
 #include "services/common/status_macros.h"
+#include "services/common/vlm/image_data_url.h"
 #include "services/reasoner/constraint_predicates.h"
 #include "services/reasoner/decision_json.h"
 
@@ -114,7 +112,7 @@ std::string PerceptionPriorText(const Scene& scene) {
 }
 
 Reasoner::Reasoner(const ReasonerConfig& config) : config_(config) {
-  if (config_.backend == Backend::kVlm) client_ = std::make_unique<ChatClient>(config_.vlm);
+  if (config_.backend == Backend::kVlm) client_ = std::make_unique<vlm::ChatClient>(config_.vlm);
 }
 
 absl::StatusOr<std::unique_ptr<Reasoner>> Reasoner::Create(const ReasonerConfig& config) {
@@ -161,7 +159,8 @@ absl::StatusOr<nlohmann::json> Reasoner::BuildVlmMessages(const Scene& scene, in
   }
   nlohmann::json user_content = nlohmann::json::array();
   user_content.push_back({{"type", "text"}, {"text", text}});
-  user_content.push_back({{"type", "image_url"}, {"image_url", {{"url", PngDataUrl(scene.rgb)}}}});
+  user_content.push_back(
+      {{"type", "image_url"}, {"image_url", {{"url", vlm::PngDataUrl(scene.rgb)}}}});
   nlohmann::json messages = nlohmann::json::array();
   messages.push_back({{"role", "system"}, {"content", VlmSystemPrompt(config_)}});
   messages.push_back({{"role", "user"}, {"content", user_content}});
@@ -173,7 +172,7 @@ absl::StatusOr<GraspDecision> Reasoner::ReasonVlm(
     const PlanRequest& req, const ReasonOptions& options, const ReasonCallback& on_event) const {
   ASSIGN_OR_RETURN(nlohmann::json messages,
                    BuildVlmMessages(*view.scene, view.target->id, instruction, memory));
-  ChatCallOptions call;
+  vlm::ChatCallOptions call;
   call.deadline = options.deadline;
   call.cancelled = options.cancelled;
   std::optional<ImageGrasp> last_grasp;

@@ -16,8 +16,8 @@
 #include "absl/time/time.h"
 #include "nlohmann/json.hpp"
 #include "services/common/grasp.h"
+#include "services/common/vlm/chat_client.h"
 #include "services/reasoner/analytic_planner.h"
-#include "services/reasoner/chat_client.h"
 #include "services/reasoner/feedback_memory.h"
 #include "services/reasoner/reasoner_config.h"
 
@@ -80,7 +80,7 @@ class Reasoner {
                                           const ReasonCallback& on_event) const;
 
   ReasonerConfig config_;
-  std::unique_ptr<ChatClient> client_;
+  std::unique_ptr<vlm::ChatClient> client_;
 };
 
 // The system prompt of the VLM backend: the JSON contract and the gripper limits.

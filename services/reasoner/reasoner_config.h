@@ -8,22 +8,30 @@
 
 #include "absl/status/status.h"
 #include "absl/time/time.h"
+#include "services/common/cell/cell.h"
+#include "services/common/vlm/chat_client.h"
 
 namespace clasp::reasoner {
 
-// Parallel-jaw gripper limits. The WidowX 250S fingers each travel 0.015-0.037 m from the centre,
-// i.e. 0.030-0.074 m between the finger frames; the pads take ~0.018 m of that, so the object
-// width that fits between the pads is about 0.010-0.055 m.
+// Parallel-jaw gripper limits, derived from the cell (services/common/cell/cell.h): the WidowX
+// 250S fingers each travel 0.015-0.037 m from the centre and the pads stand 8 mm in from
+// them, so the free gap is 14-58 mm; the controller's planner accepts up to 54 mm with its
+// clearance.
 struct GripperConfig {
-  // The simulated pads' free gap is 14-58 mm (services/simulator/PHYSICS.md); the
-  // controller's planner accepts up to 54 mm with its clearance.
-  double min_object_width_m = 0.016;     // narrowest object the closed pads still squeeze
-  double max_object_width_m = 0.054;     // widest object the open pads clear
-  double finger_thickness_m = 0.012;     // pad + finger extent along the closing axis
-  double finger_width_m = 0.018;         // pad extent across the closing axis
-  double opening_margin_m = 0.008;       // extra opening beyond the object width before closing
-  double finger_insert_depth_m = 0.015;  // how far below the object's top the pads go
-  double friction_coefficient = 0.5;     // mu; the friction cone half-angle is atan(mu)
+  // Narrowest object the closed pads still squeeze, widest the open pads clear.
+  double min_object_width_m = cell::MinGraspWidth_m(cell::DefaultCell());
+  double max_object_width_m = cell::MaxGraspWidth_m(cell::DefaultCell());
+  // Pad extent along the closing axis (outward from the object's side) and across it.
+  double finger_thickness_m = cell::DefaultCell().gripper.pad.thickness_m;
+  double finger_width_m = cell::DefaultCell().gripper.pad.width_m;
+  // The free gap between the pads when the gripper opens: the controller's OPEN drives the
+  // fingers to their stop, so each pad comes down this far out and sweeps in to its contact.
+  double max_opening_m = cell::MaxPadGap_m(cell::DefaultCell());
+  // How far below the object's top the pads go, and the fingertip's floor above the table.
+  double finger_insert_depth_m = cell::DefaultCell().gripper.finger_insertion_m;
+  double min_fingertip_height_m = cell::DefaultCell().floors.min_fingertip_height_m;
+  // mu; the friction cone half-angle is atan(mu).
+  double friction_coefficient = cell::DefaultCell().contact.friction_coefficient;
 };
 
 // Weights of the grasp energy E = lambda_g E_geo + lambda_s E_sem (paper, Definition 1) and of
@@ -75,21 +83,12 @@ struct HeuristicConfig {
   double memory_angle_rad = 0.26;  // ... and this close in angle
 };
 
-// OpenAI-compatible chat-completions endpoint of the VLM backend.
-struct VlmConfig {
-  std::string base_url = "http://127.0.0.1:8000/v1";  // POST {base_url}/chat/completions
-  std::string model = "qwen2-vl-7b-instruct";
-  std::string api_key_env = "CLASP_VLM_API_KEY";  // name of the env var holding the key
-  absl::Duration connect_timeout = absl::Seconds(5);
-  absl::Duration request_timeout = absl::Seconds(60);  // per HTTP attempt
-  int max_retries = 3;                                 // for 429, 5xx and timeouts
-  absl::Duration initial_backoff = absl::Milliseconds(200);
-  absl::Duration max_backoff = absl::Seconds(5);
+// The VLM backend: its OpenAI-compatible chat-completions endpoint (vlm::ChatConfig) and the
+// reasoner's own re-ask and fallback policy.
+struct VlmConfig : vlm::ChatConfig {
   int max_reasks = 2;  // re-asks after an invalid reply before the analytic fallback
   bool include_perception_prior = true;
   bool fallback_on_unavailable = true;  // analytic fallback when the endpoint stays down
-  double temperature = 0.0;
-  int max_tokens = 1024;
 };
 
 enum class Backend { kAnalytic = 0, kVlm = 1 };

@@ -7,7 +7,7 @@ add_subdirectory(render)
 # users rendering RenderShapes() (the gRPC adapter) get it too.
 clasp_library(clasp_simulator_core
   SOURCES object_catalog.cc servo_model.cc world.cc session_manager.cc
-  LIBS clasp_robot clasp_common clasp_render PkgConfig::ODE Eigen3::Eigen spdlog::spdlog absl::status
+  LIBS clasp_robot clasp_cell clasp_common clasp_render PkgConfig::ODE Eigen3::Eigen spdlog::spdlog absl::status
        absl::statusor absl::strings absl::time absl::synchronization ${OpenCV_LIBS}
        Threads::Threads)
 

@@ -28,18 +28,26 @@ namespace {
 
 constexpr double kPi = std::numbers::pi;
 constexpr double kGravity = 9.81;
-constexpr double kFriction = 0.5;
+// The cell's facts the world is built from (services/common/cell/cell.h).
+const cell::Cell& kCell = cell::DefaultCell();
+const double kFriction = kCell.contact.friction_coefficient;
+const double kPadThickness_m = kCell.gripper.pad.thickness_m;
+const double kPadLength_m = kCell.gripper.pad.length_m;
+const double kPadWidth_m = kCell.gripper.pad.width_m;
+const double kMaxSqueezeForce_n = kCell.gripper.max_squeeze_force_n;
 // Paper: damping 0.1 per second; ODE's damping scales velocity every step (PHYSICS.md).
 const double kDampingPerStep = 1.0 - std::exp(-0.1 * kPhysicsDt_s);
 constexpr int kMaxContactsPerPair = 8;
 constexpr double kPadPatchRadius_m = 0.004;
-// Pad compliance: k = 2e4 N/m, c = 20 N s/m per contact point -> ERP = hk / (hk + c),
+// A contact of stiffness k and damping c per point in ODE's terms: ERP = hk / (hk + c),
 // CFM = 1 / (hk + c).
-constexpr double kPadStiffness_n_m = 2e4;
-constexpr double kPadDamping_n_s_m = 20.0;
-constexpr double kPadErp =
-    kPhysicsDt_s * kPadStiffness_n_m / (kPhysicsDt_s * kPadStiffness_n_m + kPadDamping_n_s_m);
-constexpr double kPadCfm = 1.0 / (kPhysicsDt_s * kPadStiffness_n_m + kPadDamping_n_s_m);
+double SpringErp(double k_n_m, double c_n_s_m) {
+  return kPhysicsDt_s * k_n_m / (kPhysicsDt_s * k_n_m + c_n_s_m);
+}
+double SpringCfm(double k_n_m, double c_n_s_m) { return 1.0 / (kPhysicsDt_s * k_n_m + c_n_s_m); }
+// Pad compliance (rubber pads; PHYSICS.md): k = 2e4 N/m, c = 20 N s/m per contact point.
+const double kPadErp = SpringErp(kCell.contact.pad_stiffness_n_m, kCell.contact.pad_damping_n_s_m);
+const double kPadCfm = SpringCfm(kCell.contact.pad_stiffness_n_m, kCell.contact.pad_damping_n_s_m);
 constexpr double kFingerMass_kg = 0.03;
 constexpr double kFingerCloseSpeed_m_s = 0.15;
 constexpr double kFingerOpenSpeed_m_s = 0.3;
@@ -51,21 +59,21 @@ constexpr int kMaxSettleSteps = 1500;
 constexpr double kSleepLinear_m_s = 0.002;
 constexpr double kSleepAngular_rad_s = 0.02;
 constexpr int kSleepSteps = 50;
-constexpr double kTableThickness_m = 0.04;
+const double kTableThickness_m = kCell.table.thickness_m;
 constexpr double kFloorZ_m = -0.75;
 // The arm's links are stiff but not rigid (plastic covers, gear backlash): their contacts are
-// springs of this rate per contact point, 1 mm deep is 100 N. A kinematic link pressed into
-// the table (ODE makes no contact between the kinematic arm and the static table) meets this
-// spring, so that the joints feel the table. A link pressing an object against the table is
-// a soft contact of the same rate with kLinkDamping_n_s_m: a rigid one would ask the solver
-// for an infinite force (the kinematic link does not yield inside the step) and fling the
-// object (seed 7300141: a cylinder pressed by the gripper spun to 3130 rad/s in one step).
-constexpr double kLinkStiffness_n_m = 1e5;
-// Under critical damping for a 60 g object on kLinkStiffness_n_m (2 sqrt(k m) = 155 N s/m).
-constexpr double kLinkDamping_n_s_m = 100.0;
-constexpr double kLinkErp =
-    kPhysicsDt_s * kLinkStiffness_n_m / (kPhysicsDt_s * kLinkStiffness_n_m + kLinkDamping_n_s_m);
-constexpr double kLinkCfm = 1.0 / (kPhysicsDt_s * kLinkStiffness_n_m + kLinkDamping_n_s_m);
+// springs of kCell.contact.link_stiffness_n_m per contact point (1e5: 1 mm deep is 100 N). A
+// kinematic link pressed into the table (ODE makes no contact between the kinematic arm and
+// the static table) meets this spring, so that the joints feel the table. A link pressing an
+// object against the table is a soft contact of the same rate with the link damping (100
+// N s/m, under critical damping for a 60 g object: 2 sqrt(k m) = 155 N s/m): a rigid one would
+// ask the solver for an infinite force (the kinematic link does not yield inside the step)
+// and fling the object (seed 7300141: a cylinder pressed by the gripper spun to 3130 rad/s).
+const double kLinkStiffness_n_m = kCell.contact.link_stiffness_n_m;
+const double kLinkErp =
+    SpringErp(kCell.contact.link_stiffness_n_m, kCell.contact.link_damping_n_s_m);
+const double kLinkCfm =
+    SpringCfm(kCell.contact.link_stiffness_n_m, kCell.contact.link_damping_n_s_m);
 // An overloaded servo yields by (load - stall torque) / this per physics step (then its load
 // falls back to the stall torque). Stiffer than the contacts it yields to, seen from the
 // joints (a 1e5 N/m contact 0.4 m out is 1.6e4 N·m/rad), so that yielding converges
@@ -1260,18 +1268,9 @@ int StepBudget(EpisodeKind kind) {
   }
 }
 
-const TableLayout& DefaultTableLayout() {
-  static const TableLayout kLayout;
-  return kLayout;
-}
+const TableLayout& DefaultTableLayout() { return kCell.table; }
 
-std::vector<Zone> DefaultZones() {
-  return {
-      {Category::kToys, "toys", Eigen::Vector2d(0.14, 0.29), Eigen::Vector2d(0.14, 0.14), 0.0},
-      {Category::kBlocks, "blocks", Eigen::Vector2d(0.32, 0.29), Eigen::Vector2d(0.14, 0.14), 0.0},
-      {Category::kTools, "tools", Eigen::Vector2d(0.22, -0.30), Eigen::Vector2d(0.26, 0.14), 0.0},
-  };
-}
+std::vector<Zone> DefaultZones() { return kCell.zones; }
 
 absl::StatusOr<CameraModel> DefaultCamera(int width_px, int height_px, double tilt_rad) {
   if (!std::isfinite(tilt_rad) || tilt_rad < 0.0 || tilt_rad > 10.0 * kPi / 180 + 1e-12) {
@@ -1279,13 +1278,13 @@ absl::StatusOr<CameraModel> DefaultCamera(int width_px, int height_px, double ti
         absl::StrCat("tilt_rad: ", tilt_rad, " outside [0, 10 degrees]"));
   }
   CameraModel camera;
-  camera.intrinsics = IntrinsicsFromFov(width_px, height_px, 50.0 * kPi / 180);
+  const cell::CameraMount& mount = kCell.camera;
+  camera.intrinsics = IntrinsicsFromFov(width_px, height_px, mount.horizontal_fov_rad);
   RETURN_IF_ERROR(ValidateIntrinsics(camera.intrinsics));
-  const Eigen::Vector3d target(0.28, 0.0, 0.0);
-  constexpr double kDistance = 0.9;
-  const Eigen::Vector3d eye =
-      target + kDistance * Eigen::Vector3d(-std::sin(tilt_rad), 0.0, std::cos(tilt_rad));
-  camera.X_BC = LookAt(eye, target, Eigen::Vector3d(0, -1, 0));
+  const Eigen::Vector3d p_BEye =
+      mount.look_at_B +
+      mount.distance_m * Eigen::Vector3d(-std::sin(tilt_rad), 0.0, std::cos(tilt_rad));
+  camera.X_BC = LookAt(p_BEye, mount.look_at_B, mount.up_B);
   return camera;
 }
 
@@ -1612,7 +1611,7 @@ absl::StatusOr<std::vector<ObjectState>> World::Reset(const ResetRequest& reques
   return states;
 }
 
-absl::StatusOr<StepResult> World::StepControl(const ControlCommand& command) {
+absl::StatusOr<StepResult> World::StepControl(const ArmGoal& command) {
   EnsureOdeThreadData();
   if (!impl_->has_scene) {
     return absl::FailedPreconditionError("no scene: call Reset before StepControl");
@@ -1624,12 +1623,12 @@ absl::StatusOr<StepResult> World::StepControl(const ControlCommand& command) {
   }
   const robot::ArmDescription& arm = robot::Wx250s();
   for (int i = 0; i < robot::kNumArmJoints; ++i) {
-    const double q = command.position_goal_rad[i];
+    const double q = command.position_rad[i];
     const robot::JointDescription& j = arm.joints[i];
     if (!std::isfinite(q) || q < j.lower_rad || q > j.upper_rad) {
       return absl::InvalidArgumentError(
-          absl::StrFormat("position_goal_rad[%d] (%s): %g outside [%.4f, %.4f]", i,
-                          std::string(j.name), q, j.lower_rad, j.upper_rad));
+          absl::StrFormat("position_rad[%d] (%s): %g outside [%.4f, %.4f]", i, std::string(j.name),
+                          q, j.lower_rad, j.upper_rad));
     }
   }
   const double effort = command.gripper.effort_fraction;
@@ -1639,7 +1638,7 @@ absl::StatusOr<StepResult> World::StepControl(const ControlCommand& command) {
         absl::StrCat("gripper.effort_fraction: ", effort, " outside [0, 1]"));
   }
   Sim& sim = *impl_->sim;
-  sim.SetGoal(command.position_goal_rad, command.gripper, command.stop_on_contact);
+  sim.SetGoal(command.position_rad, command.gripper, command.stop_on_contact);
   for (int k = 0; k < kPhysicsStepsPerControl; ++k) {
     sim.PhysicsStep();
     if (!sim.diverged().empty()) {

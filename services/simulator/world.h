@@ -23,6 +23,8 @@
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "services/common/camera.h"
+#include "services/common/cell/cell.h"
+#include "services/common/robot/arm_command.h"
 #include "services/common/robot/wx250s.h"
 #include "services/common/scene.h"
 #include "services/simulator/object_catalog.h"
@@ -69,25 +71,11 @@ struct ResetRequest {
   EpisodeKind episode = EpisodeKind::kGrasp;
 };
 
-// Gripper command for one control step. kOpen drives both fingers outward to their stop,
-// kClose squeezes inward with effort_fraction (in [0, 1]) of the maximum squeeze force,
-// kHold keeps the previous command.
-struct GripperCommand {
-  enum class Mode { kHold = 0, kOpen = 1, kClose = 2 };
-  Mode mode = Mode::kHold;
-  double effort_fraction = 1.0;
-};
-
-// One control step's goal: joint position goals (within the wx250s limits) and the gripper.
-struct ControlCommand {
-  robot::JointVector position_goal_rad = robot::JointVector::Zero();
-  GripperCommand gripper;
-  // Guarded motion: from the first physics step in which an arm link other than the finger
-  // pads touches something it was not touching when the control step began, every joint
-  // holds where it is for the rest of the step (JointState.contact_stop). Stalls are
-  // reported (JointState.stalled), not stopped on.
-  bool stop_on_contact = false;
-};
+// One control step's goal (joint position goals within the wx250s limits, the gripper, and
+// guarded motion): defined once for the simulator and the controller's arm backends
+// (services/common/robot/arm_command.h).
+using robot::ArmGoal;
+using robot::GripperCommand;
 
 // What an arm link touched during a control step.
 enum class ArmLink {
@@ -121,7 +109,7 @@ struct JointState {
   robot::JointVector velocity_rad_s = robot::JointVector::Zero();
   robot::JointVector goal_rad = robot::JointVector::Zero();
   // Each finger's distance from the gripper centre line (finger frames), metres; and the
-  // mean of the two. The free gap between the pads is (left + right) - kPadThickness_m.
+  // mean of the two. The free gap between the pads is (left + right) - the pad thickness.
   double finger_left_m = 0.0;
   double finger_right_m = 0.0;
   double finger_position_m = 0.0;
@@ -135,7 +123,7 @@ struct JointState {
   std::array<bool, robot::kNumArmJoints> stalled{};
   // Every (link, other body) pair in contact during the step.
   std::vector<ArmContact> contacts;
-  // The command's guard stopped the arm (ControlCommand.stop_on_contact).
+  // The command's guard stopped the arm (ArmGoal.stop_on_contact).
   bool contact_stop = false;
   // An arm link (not a finger pad) touched the table during the last control step.
   bool arm_touching_table = false;
@@ -233,22 +221,12 @@ struct WorldOptions {
 // of the 15 classes, tests/simulator).
 absl::StatusOr<std::vector<ObjectSpec>> GenerateLayout(const ResetRequest& request);
 
-// Table and spawn-area geometry in B (metres).
-struct TableLayout {
-  Eigen::Vector2d table_min{-0.30, -0.60};
-  Eigen::Vector2d table_max{0.90, 0.60};
-  Eigen::Vector2d spawn_min{0.12, -0.21};
-  Eigen::Vector2d spawn_max{0.46, 0.21};
-};
+// The cell the world is built from (services/common/cell): table, spawn area, zones, pads,
+// squeeze, camera mount and contact parameters.
+using cell::TableLayout;
 const TableLayout& DefaultTableLayout();
 // The three zones (toys, blocks, tools), within reach, clear of the spawn area.
 std::vector<Zone> DefaultZones();
-
-// Gripper geometry (pads are boxes between the finger frames' centres).
-inline constexpr double kPadThickness_m = 0.016;  // along the jaw axis
-inline constexpr double kPadLength_m = 0.050;     // along the approach axis, up from the tip
-inline constexpr double kPadWidth_m = 0.02;
-inline constexpr double kMaxSqueezeForce_n = 20.0;
 
 // The default calibrated overhead camera: a pinhole above the workspace looking down at
 // (0.28, 0, 0), image right = base -y, tilted by tilt_rad about the camera's x axis toward
@@ -279,7 +257,7 @@ class World {
   // FAILED_PRECONDITION before the first Reset or once the episode's step budget is spent
   // (nothing changes then), and when a body's state becomes non-finite or implausible
   // (diverged(): the step stops there and every later call but Reset fails with it).
-  absl::StatusOr<StepResult> StepControl(const ControlCommand& command);
+  absl::StatusOr<StepResult> StepControl(const ArmGoal& command);
 
   absl::StatusOr<GroundTruth> GetGroundTruth() const;
 

@@ -11,6 +11,8 @@ clasp_test(clasp_controller_motion_plan_test SOURCES motion_plan_test.cc
   LIBS clasp_controller_core TIMEOUT 60)
 clasp_test(clasp_controller_executor_test SOURCES executor_test.cc
   LIBS clasp_controller_core clasp_controller_fake_arm TIMEOUT 60)
+clasp_test(clasp_controller_arm_registry_test SOURCES arm_registry_test.cc
+  LIBS clasp_controller_core clasp_controller_fake_arm TIMEOUT 60)
 
 # Simulated arm end to end: ground-truth grasps through ControllerService over SimArm on an
 # in-process simulator (shared with bench/controller/sim_pick_place_eval).
@@ -18,8 +20,9 @@ clasp_library(clasp_controller_sim_pick_place
   SOURCES sim_pick_place_trial.cc
   LIBS clasp_controller_grpc clasp_simulator_grpc clasp_perception)
 clasp_test(clasp_controller_sim_pick_place_test SOURCES sim_pick_place_test.cc
-  LIBS clasp_controller_sim_pick_place TIMEOUT 180)
+  LIBS clasp_controller_sim_pick_place LABELS eval TIMEOUT 180)
 
-# Issue 19: idle arms are released; many short sessions leave the thread count flat.
+# Issue 19: idle arms are released; many short sessions leave the thread count flat (eval:
+# 500 simulator sessions, ~8 s).
 clasp_test(clasp_controller_session_lifetime_test SOURCES session_lifetime_test.cc
-  LIBS clasp_controller_grpc clasp_simulator_grpc TIMEOUT 180)
+  LIBS clasp_controller_grpc clasp_simulator_grpc LABELS eval TIMEOUT 180)

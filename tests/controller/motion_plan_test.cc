@@ -366,22 +366,23 @@ TEST(MotionPlanTest, RefusesBadCommandsByCodeAndReason) {
               StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("yaw_rad")));
   EXPECT_THAT(plan_with([&](GraspPlaceCommand& c) { c.width_m = nan; }),
               StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("width_m")));
-  // Jaw travel: each finger 0.015-0.037 m from the centre, 2 mm clearance.
-  EXPECT_THAT(plan_with([&](GraspPlaceCommand& c) { c.width_m = 0.071; }),
-              StatusIs(absl::StatusCode::kOutOfRange, HasSubstr("width_m 0.0710")));
-  EXPECT_THAT(plan_with([&](GraspPlaceCommand& c) { c.width_m = 0.029; }),
-              StatusIs(absl::StatusCode::kOutOfRange, HasSubstr("jaws' travel [0.0300, 0.0700]")));
-  EXPECT_THAT(plan_with([&](GraspPlaceCommand& c) { c.width_m = 0.070; }), IsOk());
+  // Jaw travel: each finger 0.015-0.037 m from the centre, the cell's pads 8 mm in from the
+  // finger frames, 2 mm clearance.
+  EXPECT_THAT(plan_with([&](GraspPlaceCommand& c) { c.width_m = 0.055; }),
+              StatusIs(absl::StatusCode::kOutOfRange, HasSubstr("width_m 0.0550")));
+  EXPECT_THAT(plan_with([&](GraspPlaceCommand& c) { c.width_m = 0.013; }),
+              StatusIs(absl::StatusCode::kOutOfRange, HasSubstr("jaws' travel [0.0140, 0.0540]")));
+  EXPECT_THAT(plan_with([&](GraspPlaceCommand& c) { c.width_m = 0.054; }), IsOk());
   EXPECT_THAT(plan_with([&](GraspPlaceCommand& c) { c.zone = "kitchen"; }),
               StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("unknown zone \"kitchen\"")));
   EXPECT_THAT(plan_with([&](GraspPlaceCommand& c) { c.p_BPlace_xy = Eigen::Vector2d(0.3, 0.3); }),
               StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("outside zone \"toys\"")));
   EXPECT_THAT(plan_with([&](GraspPlaceCommand& c) { c.velocity_scale = 1.5; }),
               StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("velocity_scale")));
-  // The envelope: too low, outside the box.
+  // The envelope: too low (the cell's 3 mm fingertip floor), outside the box.
   EXPECT_THAT(
-      plan_with([&](GraspPlaceCommand& c) { c.p_BG.z() = 0.005; }),
-      StatusIs(absl::StatusCode::kFailedPrecondition, HasSubstr("below the minimum 0.0100 m")));
+      plan_with([&](GraspPlaceCommand& c) { c.p_BG.z() = 0.002; }),
+      StatusIs(absl::StatusCode::kFailedPrecondition, HasSubstr("below the minimum 0.0030 m")));
   EXPECT_THAT(plan_with([&](GraspPlaceCommand& c) { c.p_BG.x() = 0.75; }),
               StatusIs(absl::StatusCode::kFailedPrecondition, HasSubstr("workspace box")));
   // Inside the box but out of reach for a top-down grasp.

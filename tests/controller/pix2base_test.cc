@@ -152,7 +152,8 @@ TEST(Pix2BaseTest, LowObjectKeepsTheFingertipClearOfTheTable) {
   absl::StatusOr<BaseGrasp> out = Pix2Base(camera, depth, g);
   ASSERT_THAT(out, IsOk());
   EXPECT_NEAR(out->top_height_m, 0.015, 1e-3);
-  EXPECT_NEAR(out->p_BG.z(), 0.01, 1e-9);  // 0.015 - 0.02 would be below the clearance
+  // 0.015 - 0.02 would be below the fingertip floor.
+  EXPECT_NEAR(out->p_BG.z(), Pix2BaseOptions{}.min_fingertip_height_m, 1e-9);
 }
 
 TEST(Pix2BaseTest, HeightIsRobustToMissingAndNoisyDepth) {
@@ -283,7 +284,7 @@ TEST(Pix2BaseTest, RejectsBadInputsNamingTheField) {
               StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("never meets")));
 
   Pix2BaseOptions options;
-  options.height_percentile = 1.5;
+  options.top_surface.height_percentile = 1.5;
   EXPECT_THAT(Pix2Base(camera, depth, g, options),
               StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("height_percentile")));
   EXPECT_THAT(Pix2Base(camera, cv::Mat(), g, {}, -0.01),

@@ -33,10 +33,12 @@ TEST(SimPickPlaceTest, EveryClassIsPlacedInItsZoneAtLeastNineTimesInTen) {
   std::printf("%s", FormatClassResults(*results).c_str());
   std::printf("wall time %.1f s\n", absl::ToDoubleSeconds(absl::Now() - start));
   ASSERT_EQ(results->size(), static_cast<size_t>(kNumObjectClasses));
+  int placed = 0;
   for (const ClassResult& r : *results) {
     SCOPED_TRACE(ObjectClassName(r.object_class));
     ASSERT_EQ(r.trials.size(), static_cast<size_t>(kPlacementsPerClass));
     EXPECT_GE(r.placed, kMinPlacedPerClass);
+    placed += r.placed;
     for (const TrialResult& t : r.trials) {
       SCOPED_TRACE(t.placement);
       // Every command was accepted; its release point lies in the zone and the controller
@@ -50,6 +52,8 @@ TEST(SimPickPlaceTest, EveryClassIsPlacedInItsZoneAtLeastNineTimesInTen) {
       }
     }
   }
+  // Overall just below the measured 150 / 150 (2026-12-18): one miss is tolerated, two fail.
+  EXPECT_GE(placed, kNumObjectClasses * kPlacementsPerClass - 1);
 }
 
 // Copies of a valid request with one footprint field broken: INVALID_ARGUMENT naming it, and

@@ -81,12 +81,7 @@ SimPickPlaceRig::~SimPickPlaceRig() {
 absl::StatusOr<std::unique_ptr<SimPickPlaceRig>> SimPickPlaceRig::Start() {
   auto impl = std::make_unique<Impl>();
   // The controller as clasp-controller runs against the simulator (--arm=sim).
-  ControllerServiceOptions options;
-  options.executor.pacing = ExecutorOptions::Pacing::kBackend;
-  options.executor.empty_grasp_margin_m = kSimEmptyGraspMargin_m;
-  options.planner.finger_pad_thickness_m = 0.008;
-  options.planner.envelope.min_fingertip_height_m = kSimMinFingertipHeight_m;
-  options.pix2base.min_fingertip_height_m = kSimMinFingertipHeight_m;
+  const ControllerServiceOptions options = SimControllerOptions();
   Impl* raw = impl.get();
   impl->controller = std::make_unique<ControllerServiceImpl>(
       [raw](const std::string& session) -> absl::StatusOr<std::unique_ptr<Arm>> {

@@ -205,7 +205,7 @@ TEST_P(ClosedLoopTest, SortTablePlacesFiveObjects) {
   absl::StatusOr<LoopResult> r = RunClosedLoop(
       stages, "put every object in its zone", Options(GetParam()), nullptr, nullptr, CancelToken());
   ASSERT_TRUE(r.ok()) << r.status();
-  EXPECT_EQ(r->kind, TaskKind::kSortTable);
+  EXPECT_EQ(r->kind, language::TaskKind::kSortTable);
   EXPECT_TRUE(r->succeeded);
   EXPECT_EQ(r->summary, "placed 5 of 5 object(s)");
   ASSERT_EQ(r->objects.size(), 5u);
@@ -244,6 +244,26 @@ TEST_P(ClosedLoopTest, SortTableStopsAtObjectBound) {
   EXPECT_FALSE(r->succeeded);
   EXPECT_THAT(r->summary, HasSubstr("bound of 2"));
   EXPECT_EQ(world->stats().executes, 2);
+}
+
+// Perception reads "tidy up" as every object; the coordinator reads the same parse, so the
+// loop sorts the table instead of placing one object.
+TEST_P(ClosedLoopTest, TidyUpTheTableRunsAsASort) {
+  auto world = MakeWorld(fakes::RowOfObjects(4, /*first_class=*/9));  // ball..scissors
+  RobotStages stages = world->MakeStages("r1");
+  absl::StatusOr<LoopResult> r = RunClosedLoop(stages, "tidy up the table", Options(GetParam()),
+                                               nullptr, nullptr, CancelToken());
+  ASSERT_TRUE(r.ok()) << r.status();
+  EXPECT_EQ(r->kind, language::TaskKind::kSortTable);
+  EXPECT_TRUE(r->succeeded);
+  EXPECT_EQ(r->summary, "placed 4 of 4 object(s)");
+  ASSERT_EQ(r->objects.size(), 4u);
+  for (const FakeObject& o : world->objects()) {
+    const Zone* z = PlaceTarget(o.object_class, std::nullopt, world->zones());
+    ASSERT_NE(z, nullptr);
+    EXPECT_NEAR((o.p_B - z->center_B).norm(), 0.0, 1e-12) << ObjectClassName(o.object_class);
+  }
+  EXPECT_EQ(world->stats().sleeps, 1);
 }
 
 INSTANTIATE_TEST_SUITE_P(Policies, ClosedLoopTest,
@@ -462,21 +482,7 @@ TEST(ClosedLoopValidation, RejectsBadOptionsAndStages) {
       StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("judger")));
 }
 
-TEST(Instruction, ParsesKindClassAndDestination) {
-  ParsedInstruction p = ParseInstruction("Put the Semi-Cylinder into the blocks zone");
-  EXPECT_EQ(p.kind, TaskKind::kPickAndPlace);
-  EXPECT_EQ(p.target_class, ObjectClass::kSemiCylinder);
-  ASSERT_TRUE(p.destination_zone.has_value());
-  EXPECT_EQ(*p.destination_zone, "blocks");
-  p = ParseInstruction("put every object in its zone");
-  EXPECT_EQ(p.kind, TaskKind::kSortTable);
-  EXPECT_FALSE(p.destination_zone.has_value());
-  p = ParseInstruction("pick up the pliers");
-  EXPECT_EQ(p.target_class, ObjectClass::kPliers);
-  EXPECT_FALSE(p.destination_zone.has_value());
-}
-
-TEST(Instruction, InsideZoneHonoursYaw) {
+TEST(Placement, InsideZoneHonoursYaw) {
   Zone z;
   z.center_B = Eigen::Vector2d(0.3, 0.3);
   z.size_m = Eigen::Vector2d(0.2, 0.02);

@@ -5,7 +5,8 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/time/clock.h"
-#include "services/coordinator/instruction.h"
+#include "services/common/language/instruction.h"
+#include "services/coordinator/placement.h"
 
 namespace clasp::coordinator::fakes {
 namespace {
@@ -207,7 +208,7 @@ absl::StatusOr<PerceptionResult> FakeWorld::Perceive(const Frame& frame,
                                                      const CancelToken& cancel) {
   if (absl::Status s = TakeInjected(FakeStage::kPerceive); !s.ok()) return s;
   if (absl::Status s = Wait(latencies_.perceive, deadline, cancel); !s.ok()) return s;
-  const ParsedInstruction parsed = ParseInstruction(instruction);
+  const language::TaskIntent intent = language::ReadTaskIntent(instruction);
   std::lock_guard<std::mutex> lock(mu_);
   ++stats_.perceives;
   auto it = snapshots_.find(frame.image_id);
@@ -230,8 +231,8 @@ absl::StatusOr<PerceptionResult> FakeWorld::Perceive(const Frame& frame,
     o.principal_angle_rad = 0.1 * fo.id;
     o.width_m = fo.width_m;
     r.scene.objects.push_back(o);
-    if (parsed.kind == TaskKind::kSortTable || parsed.target_class == ObjectClass::kUnknown ||
-        parsed.target_class == fo.object_class) {
+    if (intent.kind == language::TaskKind::kSortTable ||
+        intent.target_class == ObjectClass::kUnknown || intent.target_class == fo.object_class) {
       r.candidate_ids.push_back(fo.id);
     }
   }

@@ -329,14 +329,14 @@ class VlmJudgerTest : public ::testing::Test {
   FakeOpenAiServer server_;
   Scene before_, after_;
   JudgeInput input_;
-  reasoner::VlmConfig cfg_;
+  vlm::ChatConfig cfg_;
 };
 
 TEST_F(VlmJudgerTest, AcceptsAValidVerdictAndBoundsItsCorrection) {
   server_.Push({200, ChatEnvelope("```json\n{\"verdict\": \"ADJUSTMENT_NEEDED\", \"rationale\": "
                                   "\"slid along the jaws\", \"shift_px\": [-80, 0], "
                                   "\"rotate_rad\": 2.0}\n```")});
-  reasoner::ChatClient client(cfg_);
+  vlm::ChatClient client(cfg_);
   auto j = JudgeWithVlm(input_, {}, client, {});
   ASSERT_TRUE(j.ok()) << j.status();
   EXPECT_EQ(j->verdict, Verdict::kAdjustmentNeeded);
@@ -352,7 +352,7 @@ TEST_F(VlmJudgerTest, AcceptsAValidVerdictAndBoundsItsCorrection) {
 TEST_F(VlmJudgerTest, InvalidReplyOrDeadEndpointFallsBackToTheGeometry) {
   server_.Push({200, ChatEnvelope("{\"verdict\": \"MAYBE\", \"rationale\": \"?\"}")});
   server_.Push({500, "{}"});
-  reasoner::ChatClient client(cfg_);
+  vlm::ChatClient client(cfg_);
   for (const char* why : {"\"verdict\" must be", "HTTP 500"}) {
     auto j = JudgeWithVlm(input_, {}, client, {});
     ASSERT_TRUE(j.ok()) << j.status();

@@ -266,32 +266,35 @@ TEST(SimEvalTest, RgbdAt512MeetsMaskRecallAndClassBars) {
   const Evaluation& e = RunEvaluation();
   ASSERT_EQ(e.scenes, kScenes);
   const Tally& t = e.rgbd_512;
-  EXPECT_GE(t.objects, 6 * kScenes * 9 / 10);  // nearly all objects visible
-  EXPECT_GE(t.mean_iou(), 0.85);
-  EXPECT_GE(t.recall(), 0.95);
-  EXPECT_GE(t.accuracy(), 0.95);
+  // Bars just below the figures measured on these seeded scenes (2026-12-18: 1600 objects,
+  // mean IoU 0.991, recall 1.000, accuracy 1.000), so that a regression fails.
+  EXPECT_GE(t.objects, 1590);
+  EXPECT_GE(t.mean_iou(), 0.985);
+  EXPECT_GE(t.recall(), 0.995);
+  EXPECT_GE(t.accuracy(), 0.995);
 }
 
 TEST(SimEvalTest, RgbdAt128MeetsClassBar) {
   const Evaluation& e = RunEvaluation();
   ASSERT_EQ(e.scenes, kScenes);
-  EXPECT_GE(e.rgbd_128.accuracy(), 0.85);
-  EXPECT_GE(e.rgbd_128.recall(), 0.90);
+  // Measured: accuracy 0.999, recall 0.999, mean IoU 0.955.
+  EXPECT_GE(e.rgbd_128.accuracy(), 0.995);
+  EXPECT_GE(e.rgbd_128.recall(), 0.995);
+  EXPECT_GE(e.rgbd_128.mean_iou(), 0.95);
 }
 
 // RGB only (no depth: the table is removed by its appearance, tops are projected onto the
-// table plane). The floors are the ones stated in services/perception/README.md, below the
-// measured figures (512: recall 1.000, mean IoU 0.957, accuracy 1.000; 128: 1.000, 0.914,
-// 1.000 when they were set).
+// table plane). The floors sit just below the figures measured on these seeded scenes
+// (2026-12-18; 512: recall 0.999, mean IoU 0.957, accuracy 1.000; 128: 0.999, 0.914, 0.999).
 TEST(SimEvalTest, RgbOnlyReachesItsStatedFloor) {
   const Evaluation& e = RunEvaluation();
   ASSERT_EQ(e.scenes, kScenes);
-  EXPECT_GE(e.rgb_512.recall(), 0.95);
-  EXPECT_GE(e.rgb_512.mean_iou(), 0.90);
-  EXPECT_GE(e.rgb_512.accuracy(), 0.95);
-  EXPECT_GE(e.rgb_128.recall(), 0.95);
-  EXPECT_GE(e.rgb_128.mean_iou(), 0.85);
-  EXPECT_GE(e.rgb_128.accuracy(), 0.90);
+  EXPECT_GE(e.rgb_512.recall(), 0.995);
+  EXPECT_GE(e.rgb_512.mean_iou(), 0.95);
+  EXPECT_GE(e.rgb_512.accuracy(), 0.995);
+  EXPECT_GE(e.rgb_128.recall(), 0.995);
+  EXPECT_GE(e.rgb_128.mean_iou(), 0.905);
+  EXPECT_GE(e.rgb_128.accuracy(), 0.995);
 }
 
 // No perceived instance may be the arm or the table / a zone marking (object fragments are

@@ -10,4 +10,4 @@ clasp_library(clasp_sim_trial
   SOURCES sim_trial.cc
   LIBS clasp_controller_grpc clasp_simulator_grpc clasp_perception clasp_common)
 clasp_test(reasoner_sim_grasp_test SOURCES sim_grasp_test.cc
-  LIBS clasp_sim_trial clasp_reasoner Threads::Threads TIMEOUT 120)
+  LIBS clasp_sim_trial clasp_reasoner Threads::Threads LABELS eval TIMEOUT 120)

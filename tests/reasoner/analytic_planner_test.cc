@@ -124,7 +124,10 @@ std::string IndependentCheck(const Scene& s, const GraspDecision& d, const Reaso
   for (const ObjectInstance& o : s.objects) {
     if (o.id != t.id) others |= o.mask;
   }
-  const double reach = (0.5 * cfg.gripper.opening_margin_m + cfg.gripper.finger_thickness_m) / px_m;
+  // The pads come down fully open and close onto the contacts: free from each contact out to
+  // the open pad's outer face.
+  const double reach =
+      (0.5 * cfg.gripper.max_opening_m + cfg.gripper.finger_thickness_m - 0.5 * w) / px_m;
   const double half = 0.5 * cfg.gripper.finger_width_m / px_m;
   const Eigen::Vector2d across(-dir.y(), dir.x());
   for (const auto& [p, out] : {std::pair{d.grasp.p1_px, Eigen::Vector2d(-dir)},

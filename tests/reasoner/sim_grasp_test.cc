@@ -123,7 +123,9 @@ TEST(SimGrasp, TopOneAnalyticGraspLiftsTheTargetOverTheFifteenClasses) {
   }
   const int total = static_cast<int>(jobs.size());
   std::printf("all             %d / %d (%.1f%%)\n", lifted, total, 100.0 * lifted / total);
-  EXPECT_GE(lifted, 0.9 * total) << lifted << " / " << total << " lifted";
+  // Just below the measured 148 / 150 (2026-12-18, with the cell's pads sweeping in from fully
+  // open and the controller's top-surface estimate): one more failure fails the test.
+  EXPECT_GE(lifted, total - 3) << lifted << " / " << total << " lifted";
 }
 
 }  // namespace

@@ -43,12 +43,7 @@ struct TrialController {
       std::shared_ptr<grpc::Channel> simulator) {
     auto c = std::make_unique<TrialController>();
     // The controller as the stack runs it on simulated arms (see services/controller/grpc).
-    controller::ControllerServiceOptions options;
-    options.executor.pacing = controller::ExecutorOptions::Pacing::kBackend;
-    options.executor.empty_grasp_margin_m = controller::kSimEmptyGraspMargin_m;
-    options.planner.finger_pad_thickness_m = 0.008;
-    options.planner.envelope.min_fingertip_height_m = controller::kSimMinFingertipHeight_m;
-    options.pix2base.min_fingertip_height_m = controller::kSimMinFingertipHeight_m;
+    const controller::ControllerServiceOptions options = controller::SimControllerOptions();
     c->service = std::make_unique<controller::ControllerServiceImpl>(
         [simulator](const std::string& session)
             -> absl::StatusOr<std::unique_ptr<controller::Arm>> {

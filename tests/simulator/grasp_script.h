@@ -38,8 +38,8 @@ class Scripter {
       absl::StatusOr<robot::JointVector> q = robot::SolveTopDownIk(p, yaw, q_);
       if (!q.ok()) return q.status();
       q_ = *q;
-      ControlCommand cmd;
-      cmd.position_goal_rad = q_;
+      ArmGoal cmd;
+      cmd.position_rad = q_;
       cmd.gripper = gripper;
       absl::StatusOr<StepResult> r = world_.StepControl(cmd);
       if (!r.ok()) return r.status();
@@ -62,8 +62,8 @@ class Scripter {
     const int steps = std::max(1, static_cast<int>(std::ceil(span / 0.12)));
     for (int k = 1; k <= steps + 3; ++k) {
       const double t = std::min(1.0, static_cast<double>(k) / steps);
-      ControlCommand cmd;
-      cmd.position_goal_rad = from + t * (*q - from);
+      ArmGoal cmd;
+      cmd.position_rad = from + t * (*q - from);
       cmd.gripper = {GripperCommand::Mode::kOpen, 1.0};
       absl::StatusOr<StepResult> r = world_.StepControl(cmd);
       if (!r.ok()) return r.status();

@@ -48,8 +48,8 @@ TEST(WorldRenderTest, ArmOccludesWhenReachingOverAnObject) {
   ASSERT_THAT(world.Reset(req), IsOk());
   auto q = robot::SolveTopDownIk(Eigen::Vector3d(0.28, 0.0, 0.12), 0.0, robot::JointVector::Zero());
   ASSERT_THAT(q, IsOk());
-  ControlCommand cmd;
-  cmd.position_goal_rad = *q;
+  ArmGoal cmd;
+  cmd.position_rad = *q;
   cmd.gripper.mode = GripperCommand::Mode::kOpen;
   for (int k = 0; k < 12; ++k) ASSERT_THAT(world.StepControl(cmd), IsOk());
   auto frame = RenderWorld(world, *DefaultCamera(128, 128));

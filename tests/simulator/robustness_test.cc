@@ -22,9 +22,9 @@ using ::clasp::testing::StatusIs;
 using ::testing::AllOf;
 using ::testing::HasSubstr;
 
-ControlCommand Goal(const robot::JointVector& q, bool guarded = false) {
-  ControlCommand cmd;
-  cmd.position_goal_rad = q;
+ArmGoal Goal(const robot::JointVector& q, bool guarded = false) {
+  ArmGoal cmd;
+  cmd.position_rad = q;
   cmd.gripper = {GripperCommand::Mode::kOpen, 1.0};
   cmd.stop_on_contact = guarded;
   return cmd;
@@ -88,7 +88,7 @@ TEST(DivergenceTest, ADivergedWorldFailsEveryCallUntilReset) {
   // Teleport the ball far beyond the table: the next physics step finds it.
   ASSERT_THAT(world.SetObjectPose(2, Eigen::Isometry3d(Eigen::Translation3d(50.0, 112.0, 0.1))),
               IsOk());
-  const ControlCommand hold = Goal(robot::Wx250s().sleep_pose_rad);
+  const ArmGoal hold = Goal(robot::Wx250s().sleep_pose_rad);
   const auto step = world.StepControl(hold);
   ASSERT_THAT(step, StatusIs(absl::StatusCode::kFailedPrecondition,
                              AllOf(HasSubstr("control step 1"), HasSubstr("ball (object 2)"))));
@@ -191,7 +191,7 @@ TEST(GroundTruthTest, PlacedObjectsAreReleasedAndLostOnesDropped) {
   ASSERT_TRUE(held.held);
   ASSERT_THAT(world.SetObjectPose(1, Eigen::Isometry3d(Eigen::Translation3d(0.45, 0.2, 0.0))),
               IsOk());
-  ControlCommand keep = Goal(world.GetGroundTruth()->joints.position_rad);
+  ArmGoal keep = Goal(world.GetGroundTruth()->joints.position_rad);
   keep.gripper = {GripperCommand::Mode::kClose, 1.0};
   for (int k = 0; k < 3; ++k) ASSERT_THAT(world.StepControl(keep), IsOk());
   o = world.GetGroundTruth()->objects[0];

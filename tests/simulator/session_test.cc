@@ -23,10 +23,10 @@ ResetRequest Scene(std::uint64_t seed) {
   return r;
 }
 
-ControlCommand Reach(double waist) {
-  ControlCommand c;
-  c.position_goal_rad = robot::Wx250s().home_pose_rad;
-  c.position_goal_rad[robot::kWaist] = waist;
+ArmGoal Reach(double waist) {
+  ArmGoal c;
+  c.position_rad = robot::Wx250s().home_pose_rad;
+  c.position_rad[robot::kWaist] = waist;
   c.gripper.mode = GripperCommand::Mode::kOpen;
   return c;
 }

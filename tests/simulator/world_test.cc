@@ -26,9 +26,9 @@ using ::testing::HasSubstr;
 
 constexpr double kPi = std::numbers::pi;
 
-ControlCommand SleepCommand() {
-  ControlCommand cmd;
-  cmd.position_goal_rad = robot::Wx250s().sleep_pose_rad;
+ArmGoal SleepCommand() {
+  ArmGoal cmd;
+  cmd.position_rad = robot::Wx250s().sleep_pose_rad;
   cmd.gripper.mode = GripperCommand::Mode::kOpen;
   return cmd;
 }
@@ -68,7 +68,7 @@ TEST(CatalogTest, EveryClassHasPartsMassAndFitsTheJaws) {
     EXPECT_FALSE(m.parts.empty()) << c;
     EXPECT_GT(m.mass_kg, 0.01) << c;
     EXPECT_LT(m.mass_kg, 0.5) << c;
-    const double max_gap = 2 * robot::Wx250s().gripper.finger_max_m - kPadThickness_m;
+    const double max_gap = cell::MaxPadGap_m(cell::DefaultCell());
     EXPECT_LT(m.grasp.width_m, max_gap) << ObjectClassName(static_cast<ObjectClass>(c));
     EXPECT_GT(m.height_m, 0.005);
   }
@@ -359,14 +359,14 @@ TEST(BadInputTest, StepRejectsBadGoalsAndEnforcesTheBudget) {
   ResetRequest req;
   req.objects = {{"ball", 0.30, 0.0, 0.0}};
   ASSERT_THAT(world.Reset(req), IsOk());
-  ControlCommand cmd = SleepCommand();
-  cmd.position_goal_rad[robot::kElbow] = std::numeric_limits<double>::quiet_NaN();
-  EXPECT_THAT(world.StepControl(cmd), StatusIs(absl::StatusCode::kInvalidArgument,
-                                               HasSubstr("position_goal_rad[2] (elbow)")));
+  ArmGoal cmd = SleepCommand();
+  cmd.position_rad[robot::kElbow] = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_THAT(world.StepControl(cmd),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("position_rad[2] (elbow)")));
   cmd = SleepCommand();
-  cmd.position_goal_rad[robot::kShoulder] = 2.5;
+  cmd.position_rad[robot::kShoulder] = 2.5;
   EXPECT_THAT(world.StepControl(cmd), StatusIs(absl::StatusCode::kInvalidArgument,
-                                               HasSubstr("position_goal_rad[1] (shoulder)")));
+                                               HasSubstr("position_rad[1] (shoulder)")));
   cmd = SleepCommand();
   cmd.gripper = {GripperCommand::Mode::kClose, 1.5};
   EXPECT_THAT(world.StepControl(cmd),
@@ -400,13 +400,13 @@ TEST(ArmContactTest, ArmDrivenIntoTheTableIsReported) {
   ResetRequest req;
   req.objects = {{"ball", 0.30, 0.15, 0.0}};
   ASSERT_THAT(world.Reset(req), IsOk());
-  ControlCommand cmd = SleepCommand();
+  ArmGoal cmd = SleepCommand();
   auto r = world.StepControl(cmd);
   ASSERT_THAT(r, IsOk());
   EXPECT_FALSE(r->joints.arm_touching_table);
   // Shoulder pitched fully forward with the elbow straight: the forearm is under the table.
-  cmd.position_goal_rad = robot::JointVector::Zero();
-  cmd.position_goal_rad[robot::kShoulder] = 1.9;
+  cmd.position_rad = robot::JointVector::Zero();
+  cmd.position_rad[robot::kShoulder] = 1.9;
   bool touched = false;
   for (int k = 0; k < 10; ++k) {
     r = world.StepControl(cmd);

@@ -149,6 +149,18 @@ int ServeUntilSignal(GrpcServer& server, const std::string& service_name) {
   return 0;
 }
 
+int RunServer(int port, grpc::Service* service, const std::string& full_name,
+              const std::string& binary_name, const std::function<void()>& on_serving) {
+  GrpcServer server(ServerOptionsFromFlags(port));
+  server.AddService(service, full_name);
+  if (absl::Status s = server.Start(); !s.ok()) {
+    std::fprintf(stderr, "error: %s\n", std::string(s.message()).c_str());
+    return 1;
+  }
+  if (on_serving) on_serving();
+  return ServeUntilSignal(server, binary_name);
+}
+
 std::shared_ptr<grpc::Channel> MakeChannel(const std::string& address) {
   grpc::ChannelArguments args;
   args.SetMaxReceiveMessageSize(kMaxGrpcMessageBytes);

@@ -3,6 +3,7 @@
 // health service (per-service status) and reflection, and graceful shutdown on SIGINT /
 // SIGTERM with a drain deadline.
 
+#include <functional>
 #include <memory>
 #include <string>
 
@@ -78,6 +79,14 @@ class GrpcServer {
 // Serves until SIGINT/SIGTERM, then shuts down with the drain deadline. Returns the exit
 // code for main(): 0 after a clean shutdown.
 int ServeUntilSignal(GrpcServer& server, const std::string& service_name);
+
+// The epilogue of a one-service main: serves `service` (health-reported as `full_name`, e.g.
+// "clasp.v1.JudgerService") on ServerOptionsFromFlags(port); once it listens, calls
+// `on_serving` (if set; e.g. to start background setup), then ServeUntilSignal. Returns the
+// exit code for main(): 1 after printing "error: <why>" to stderr when the server cannot
+// start (on_serving is not called then), else ServeUntilSignal's.
+int RunServer(int port, grpc::Service* service, const std::string& full_name,
+              const std::string& binary_name, const std::function<void()>& on_serving = {});
 
 // A client channel with CLASP's message-size limits.
 std::shared_ptr<grpc::Channel> MakeChannel(const std::string& address);

@@ -1,5 +1,8 @@
 #include "services/controller/grpc/controller_service.h"
 
+#include <algorithm>
+#include <atomic>
+#include <optional>
 #include <thread>
 
 #include "absl/strings/str_cat.h"
@@ -11,15 +14,6 @@
 #include "services/common/status_macros.h"
 
 namespace clasp::controller {
-
-// One arm: its backend, serialised calls, and the motion controller of the running motion.
-struct ControllerServiceImpl::ArmSlot {
-  std::unique_ptr<Arm> arm;
-  absl::Time last_used;  // guarded by slots_mu_
-  std::mutex run_mu;     // held for the length of one motion
-  std::mutex active_mu;  // guards `active`
-  MotionController* active = nullptr;
-};
 
 namespace {
 
@@ -115,83 +109,127 @@ class CancelWatcher {
   std::thread thread_;
 };
 
+// An ExecuteGrasp request translated and checked: what its motion needs.
+struct GraspRequest {
+  GraspPlaceCommand command;
+  PlannerConfig planner;  // the service's, with the request's zone
+  BaseGrasp base;         // Pix2Base's grasp, reported in the first phase event
+};
+
+// A request's speed_scale: 0 (unset) is full speed; INVALID_ARGUMENT outside (0, 1].
+absl::StatusOr<double> SpeedScale(double requested) {
+  const double speed = requested == 0.0 ? 1.0 : requested;
+  if (!(speed > 0.0 && speed <= 1.0)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("speed_scale must be in (0, 1], got ", requested));
+  }
+  return speed;
+}
+
+// Translates and validates an ExecuteGrasp request: INVALID_ARGUMENT naming the field for a
+// malformed one, and the planner's refusals (ValidateGraspPlaceCommand).
+absl::StatusOr<GraspRequest> FromProtoGraspRequest(const v1::ExecuteGraspRequest& request,
+                                                   const ControllerServiceOptions& options) {
+  ASSIGN_OR_RETURN(const GraspDecision decision, FromProtoDecision(request.decision(), "decision"));
+  if (!request.has_camera()) return absl::InvalidArgumentError("camera is required");
+  ASSIGN_OR_RETURN(const CameraModel camera, FromProtoCamera(request.camera(), "camera"));
+  cv::Mat depth;
+  if (request.has_depth() && !request.depth().data().empty()) {
+    ASSIGN_OR_RETURN(depth, FromProtoDepth(request.depth(), "depth"));
+  }
+  if (!request.has_place_zone()) return absl::InvalidArgumentError("place_zone is required");
+  ASSIGN_OR_RETURN(const Zone zone, FromProtoZone(request.place_zone(), "place_zone"));
+  ASSIGN_OR_RETURN(const double speed, SpeedScale(request.speed_scale()));
+  // Optional: the target's footprint, so that its centre (not the grasp point) is placed.
+  std::optional<ImageFootprint> footprint;
+  if (request.has_target_footprint()) {
+    const v1::TargetFootprint& f = request.target_footprint();
+    if (!f.has_centroid_px()) {
+      return absl::InvalidArgumentError("target_footprint.centroid_px is required");
+    }
+    footprint = ImageFootprint{Eigen::Vector2d(f.centroid_px().u_px(), f.centroid_px().v_px()),
+                               f.principal_angle_rad(), f.length_m(), f.width_m()};
+  }
+  GraspRequest out;
+  ASSIGN_OR_RETURN(out.command,
+                   GraspPlaceCommandFromDecision(decision, camera, depth, options.pix2base,
+                                                 std::nullopt, &out.base, footprint));
+  out.command.zone = zone.name;
+  out.command.velocity_scale = speed;
+  if (request.has_place_point_base_m()) {
+    const Eigen::Vector2d p(request.place_point_base_m().x(), request.place_point_base_m().y());
+    if (!p.allFinite()) {
+      return absl::InvalidArgumentError("place_point_base_m must be finite");
+    }
+    out.command.p_BPlace_xy = p;  // ValidateGraspPlaceCommand checks that it lies in the zone
+  }
+  out.planner = options.planner;
+  out.planner.zones = {zone};
+  RETURN_IF_ERROR(ValidateGraspPlaceCommand(out.command, out.planner));
+  return out;
+}
+
+// The ExecuteGrasp event of one phase report; `pad_thickness_m` turns the finger position
+// into the jaw opening.
+v1::ExecuteGraspEvent ToProtoGraspEvent(const PhaseReport& report, double pad_thickness_m) {
+  v1::ExecuteGraspEvent event;
+  event.set_phase(ToProtoPhase(report.kind));
+  event.set_status(report.event == PhaseReport::Event::kStarted ? v1::PHASE_STATUS_STARTED
+                   : report.success                             ? v1::PHASE_STATUS_SUCCEEDED
+                                                                : v1::PHASE_STATUS_FAILED);
+  *event.mutable_time() =
+      google::protobuf::util::TimeUtil::NanosecondsToTimestamp(absl::ToUnixNanos(absl::Now()));
+  ToProtoArmState(report.state, event.mutable_joint_state());
+  event.set_message(report.detail);
+  event.set_object_grasped(report.object_grasped);
+  event.set_finger_position_m(report.state.finger_position_m);
+  event.set_jaw_opening_m(std::max(0.0, 2.0 * (report.state.finger_position_m - pad_thickness_m)));
+  if (report.stop) *event.mutable_stop() = ToProtoStop(*report.stop);
+  return event;
+}
+
+// The plan's grasp point and placement, carried by the first event of an ExecuteGrasp; the
+// object's placed centre lies on the table (z = table_z_m).
+void AddPlanToEvent(const BaseGrasp& base, const Placement& place, double table_z_m,
+                    v1::ExecuteGraspEvent* event) {
+  event->mutable_grasp_point_base_m()->set_x(base.p_BG.x());
+  event->mutable_grasp_point_base_m()->set_y(base.p_BG.y());
+  event->mutable_grasp_point_base_m()->set_z(base.p_BG.z());
+  event->set_grasp_yaw_rad(base.yaw_rad);
+  event->mutable_place_point_base_m()->set_x(place.p_BRelease.x());
+  event->mutable_place_point_base_m()->set_y(place.p_BRelease.y());
+  event->mutable_place_point_base_m()->set_z(place.p_BRelease.z());
+  event->set_place_yaw_rad(place.yaw_rad);
+  if (place.p_BObject_xy) {
+    event->mutable_object_center_place_base_m()->set_x(place.p_BObject_xy->x());
+    event->mutable_object_center_place_base_m()->set_y(place.p_BObject_xy->y());
+    event->mutable_object_center_place_base_m()->set_z(table_z_m);
+  }
+}
+
+ArmRegistryOptions RegistryOptions(const ControllerServiceOptions& options) {
+  ArmRegistryOptions out;
+  out.default_session = options.default_session;
+  out.arm_idle_timeout = options.arm_idle_timeout;
+  out.executor = options.executor;
+  return out;
+}
+
 }  // namespace
 
 ControllerServiceImpl::ControllerServiceImpl(ArmFactory factory, ControllerServiceOptions options)
-    : factory_(std::move(factory)), options_(std::move(options)) {}
-
-ControllerServiceImpl::~ControllerServiceImpl() {
-  std::lock_guard<std::mutex> lock(slots_mu_);
-  for (auto& [id, slot] : slots_) slot->arm->Release().IgnoreError();
-}
-
-absl::StatusOr<std::shared_ptr<ControllerServiceImpl::ArmSlot>> ControllerServiceImpl::Slot(
-    const std::string& session_id) {
-  const std::string id = session_id.empty() ? options_.default_session : session_id;
-  // Simulator ids are short ("session-12"); a long one is refused before it is echoed.
-  constexpr size_t kMaxSessionIdBytes = 128;
-  if (id.size() > kMaxSessionIdBytes) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("sim_session_id: ", id.size(), " bytes, at most ", kMaxSessionIdBytes));
-  }
-  std::vector<std::shared_ptr<ArmSlot>> idle;  // released after the lock
-  absl::StatusOr<std::shared_ptr<ArmSlot>> found;
-  {
-    std::lock_guard<std::mutex> lock(slots_mu_);
-    const absl::Time now = absl::Now();
-    if (options_.arm_idle_timeout > absl::ZeroDuration()) {
-      // Only slots no call holds (a running motion holds its slot).
-      for (auto it = slots_.begin(); it != slots_.end();) {
-        if (it->first != id && it->second.use_count() == 1 &&
-            now - it->second->last_used > options_.arm_idle_timeout) {
-          idle.push_back(std::move(it->second));
-          it = slots_.erase(it);
-        } else {
-          ++it;
-        }
-      }
-    }
-    if (auto it = slots_.find(id); it != slots_.end()) {
-      found = it->second;
-    } else if (absl::StatusOr<std::unique_ptr<Arm>> arm = factory_(id); arm.ok()) {
-      auto slot = std::make_shared<ArmSlot>();
-      slot->arm = std::move(arm).value();
-      slots_[id] = slot;
-      found = std::move(slot);
-    } else {
-      found = arm.status();
-    }
-    if (found.ok()) (*found)->last_used = now;
-  }
-  for (const std::shared_ptr<ArmSlot>& slot : idle) slot->arm->Release().IgnoreError();
-  return found;
-}
+    : options_(std::move(options)), arms_(std::move(factory), RegistryOptions(options_)) {}
 
 absl::StatusOr<ExecutionResult> ControllerServiceImpl::RunMotion(
-    grpc::ServerContext* context, ArmSlot& slot, const PlannerConfig& planner,
-    const std::function<absl::StatusOr<ExecutionResult>(MotionController&, const RunControl&)>&
-        motion) {
-  std::unique_lock<std::mutex> run(slot.run_mu, std::try_to_lock);
-  if (!run.owns_lock()) {
-    return absl::FailedPreconditionError("the arm is busy with another motion");
-  }
-  MotionController controller(slot.arm.get(), planner, options_.executor);
-  {
-    std::lock_guard<std::mutex> lock(slot.active_mu);
-    slot.active = &controller;
-  }
+    grpc::ServerContext* context, const ArmRegistry::Lease& lease, const PlannerConfig& planner,
+    const ArmRegistry::Motion& motion) {
   CancelWatcher watcher(context);
   RunControl control;
   control.cancel = watcher.flag();
   if (context->deadline() != std::chrono::system_clock::time_point::max()) {
     control.deadline = absl::FromChrono(context->deadline());
   }
-  absl::StatusOr<ExecutionResult> result = motion(controller, control);
-  {
-    std::lock_guard<std::mutex> lock(slot.active_mu);
-    slot.active = nullptr;
-  }
-  return result;
+  return arms_.RunMotion(lease, planner, control, motion);
 }
 
 grpc::Status ControllerServiceImpl::ExecuteGrasp(
@@ -199,94 +237,27 @@ grpc::Status ControllerServiceImpl::ExecuteGrasp(
     grpc::ServerWriter<v1::ExecuteGraspEvent>* writer) {
   auto run = [&]() -> absl::Status {
     // Everything is translated and validated before the arm is touched.
-    ASSIGN_OR_RETURN(const GraspDecision decision,
-                     FromProtoDecision(request->decision(), "decision"));
-    if (!request->has_camera()) return absl::InvalidArgumentError("camera is required");
-    ASSIGN_OR_RETURN(const CameraModel camera, FromProtoCamera(request->camera(), "camera"));
-    cv::Mat depth;
-    if (request->has_depth() && !request->depth().data().empty()) {
-      ASSIGN_OR_RETURN(depth, FromProtoDepth(request->depth(), "depth"));
-    }
-    if (!request->has_place_zone()) return absl::InvalidArgumentError("place_zone is required");
-    ASSIGN_OR_RETURN(const Zone zone, FromProtoZone(request->place_zone(), "place_zone"));
-    const double speed = request->speed_scale() == 0.0 ? 1.0 : request->speed_scale();
-    if (!(speed > 0.0 && speed <= 1.0)) {
-      return absl::InvalidArgumentError(
-          absl::StrCat("speed_scale must be in (0, 1], got ", request->speed_scale()));
-    }
-    // Optional: the target's footprint, so that its centre (not the grasp point) is placed.
-    std::optional<ImageFootprint> footprint;
-    if (request->has_target_footprint()) {
-      const v1::TargetFootprint& f = request->target_footprint();
-      if (!f.has_centroid_px()) {
-        return absl::InvalidArgumentError("target_footprint.centroid_px is required");
-      }
-      footprint = ImageFootprint{Eigen::Vector2d(f.centroid_px().u_px(), f.centroid_px().v_px()),
-                                 f.principal_angle_rad(), f.length_m(), f.width_m()};
-    }
-    BaseGrasp base;
-    ASSIGN_OR_RETURN(GraspPlaceCommand command,
-                     GraspPlaceCommandFromDecision(decision, camera, depth, options_.pix2base,
-                                                   std::nullopt, &base, footprint));
-    command.zone = zone.name;
-    command.velocity_scale = speed;
-    if (request->has_place_point_base_m()) {
-      const Eigen::Vector2d p(request->place_point_base_m().x(), request->place_point_base_m().y());
-      if (!p.allFinite()) {
-        return absl::InvalidArgumentError("place_point_base_m must be finite");
-      }
-      command.p_BPlace_xy = p;  // ValidateGraspPlaceCommand checks that it lies in the zone
-    }
-    PlannerConfig planner = options_.planner;
-    planner.zones = {zone};
-    RETURN_IF_ERROR(ValidateGraspPlaceCommand(command, planner));
-
-    ASSIGN_OR_RETURN(std::shared_ptr<ArmSlot> slot, Slot(request->sim_session_id()));
+    ASSIGN_OR_RETURN(const GraspRequest grasp, FromProtoGraspRequest(*request, options_));
+    ASSIGN_OR_RETURN(const ArmRegistry::Lease lease, arms_.Acquire(request->sim_session_id()));
     bool first = true;
     Placement placement;
-    const double pad = planner.finger_pad_thickness_m;
     StopTrailer trailer(context);
     auto on_phase = [&](const PhaseReport& report) {
       trailer.Note(report);
-      v1::ExecuteGraspEvent event;
-      event.set_phase(ToProtoPhase(report.kind));
-      event.set_status(report.event == PhaseReport::Event::kStarted ? v1::PHASE_STATUS_STARTED
-                       : report.success                             ? v1::PHASE_STATUS_SUCCEEDED
-                                                                    : v1::PHASE_STATUS_FAILED);
-      *event.mutable_time() =
-          google::protobuf::util::TimeUtil::NanosecondsToTimestamp(absl::ToUnixNanos(absl::Now()));
-      ToProtoArmState(report.state, event.mutable_joint_state());
-      event.set_message(report.detail);
-      event.set_object_grasped(report.object_grasped);
-      event.set_finger_position_m(report.state.finger_position_m);
-      event.set_jaw_opening_m(std::max(0.0, 2.0 * (report.state.finger_position_m - pad)));
-      if (report.stop) *event.mutable_stop() = ToProtoStop(*report.stop);
+      v1::ExecuteGraspEvent event = ToProtoGraspEvent(report, grasp.planner.finger_pad_thickness_m);
       if (first) {
-        event.mutable_grasp_point_base_m()->set_x(base.p_BG.x());
-        event.mutable_grasp_point_base_m()->set_y(base.p_BG.y());
-        event.mutable_grasp_point_base_m()->set_z(base.p_BG.z());
-        event.set_grasp_yaw_rad(base.yaw_rad);
-        const Placement& place = placement;
-        event.mutable_place_point_base_m()->set_x(place.p_BRelease.x());
-        event.mutable_place_point_base_m()->set_y(place.p_BRelease.y());
-        event.mutable_place_point_base_m()->set_z(place.p_BRelease.z());
-        event.set_place_yaw_rad(place.yaw_rad);
-        if (place.p_BObject_xy) {
-          event.mutable_object_center_place_base_m()->set_x(place.p_BObject_xy->x());
-          event.mutable_object_center_place_base_m()->set_y(place.p_BObject_xy->y());
-          event.mutable_object_center_place_base_m()->set_z(options_.pix2base.table_z_m);
-        }
+        AddPlanToEvent(grasp.base, placement, options_.pix2base.table_z_m, &event);
         first = false;
       }
       writer->Write(event);
     };
-    ASSIGN_OR_RETURN(
-        const ExecutionResult result,
-        RunMotion(context, *slot, planner, [&](MotionController& mc, const RunControl& control) {
-          return mc.ExecuteGraspAndPlace(command, on_phase, control, [&](const MotionPlan& plan) {
-            placement = plan.placement;
-          });
-        }));
+    ASSIGN_OR_RETURN(const ExecutionResult result,
+                     RunMotion(context, lease, grasp.planner,
+                               [&](MotionController& mc, const RunControl& control) {
+                                 return mc.ExecuteGraspAndPlace(
+                                     grasp.command, on_phase, control,
+                                     [&](const MotionPlan& plan) { placement = plan.placement; });
+                               }));
     (void)result;
     return absl::OkStatus();
   };
@@ -297,12 +268,8 @@ grpc::Status ControllerServiceImpl::MoveTo(grpc::ServerContext* context,
                                            const v1::MoveToRequest* request,
                                            v1::MoveToResponse* response) {
   auto run = [&]() -> absl::Status {
-    const double speed = request->speed_scale() == 0.0 ? 1.0 : request->speed_scale();
-    if (!(speed > 0.0 && speed <= 1.0)) {
-      return absl::InvalidArgumentError(
-          absl::StrCat("speed_scale must be in (0, 1], got ", request->speed_scale()));
-    }
-    std::function<absl::StatusOr<ExecutionResult>(MotionController&, const RunControl&)> motion;
+    ASSIGN_OR_RETURN(const double speed, SpeedScale(request->speed_scale()));
+    ArmRegistry::Motion motion;
     StopTrailer trailer(context);
     if (request->has_joints()) {
       ASSIGN_OR_RETURN(const robot::JointVector q,
@@ -319,9 +286,9 @@ grpc::Status ControllerServiceImpl::MoveTo(grpc::ServerContext* context,
     } else {
       return absl::InvalidArgumentError("target: set joints or fingertip_pose");
     }
-    ASSIGN_OR_RETURN(std::shared_ptr<ArmSlot> slot, Slot(request->sim_session_id()));
+    ASSIGN_OR_RETURN(const ArmRegistry::Lease lease, arms_.Acquire(request->sim_session_id()));
     ASSIGN_OR_RETURN(const ExecutionResult result,
-                     RunMotion(context, *slot, options_.planner, motion));
+                     RunMotion(context, lease, options_.planner, motion));
     ToProtoArmState(result.final_state, response->mutable_joint_state());
     return absl::OkStatus();
   };
@@ -332,10 +299,10 @@ grpc::Status ControllerServiceImpl::Sleep(grpc::ServerContext* context,
                                           const v1::SleepRequest* request,
                                           v1::SleepResponse* response) {
   auto run = [&]() -> absl::Status {
-    ASSIGN_OR_RETURN(std::shared_ptr<ArmSlot> slot, Slot(request->sim_session_id()));
+    ASSIGN_OR_RETURN(const ArmRegistry::Lease lease, arms_.Acquire(request->sim_session_id()));
     StopTrailer trailer(context);
     ASSIGN_OR_RETURN(const ExecutionResult result,
-                     RunMotion(context, *slot, options_.planner,
+                     RunMotion(context, lease, options_.planner,
                                [&trailer](MotionController& mc, const RunControl& control) {
                                  return mc.Sleep(1.0, trailer.callback(), control);
                                }));
@@ -349,8 +316,8 @@ grpc::Status ControllerServiceImpl::GetJointState(grpc::ServerContext* /*context
                                                   const v1::GetJointStateRequest* request,
                                                   v1::GetJointStateResponse* response) {
   auto run = [&]() -> absl::Status {
-    ASSIGN_OR_RETURN(std::shared_ptr<ArmSlot> slot, Slot(request->sim_session_id()));
-    ASSIGN_OR_RETURN(const ArmState state, slot->arm->ReadState());
+    ASSIGN_OR_RETURN(const ArmRegistry::Lease lease, arms_.Acquire(request->sim_session_id()));
+    ASSIGN_OR_RETURN(const ArmState state, lease.arm().ReadState());
     ToProtoArmState(state, response->mutable_joint_state());
     *response->mutable_x_base_fingertip() = ToProtoPose(robot::FingertipPose(state.position_rad));
     return absl::OkStatus();
@@ -362,18 +329,11 @@ grpc::Status ControllerServiceImpl::Stop(grpc::ServerContext* /*context*/,
                                          const v1::StopRequest* request,
                                          v1::StopResponse* response) {
   auto run = [&]() -> absl::Status {
-    ASSIGN_OR_RETURN(std::shared_ptr<ArmSlot> slot, Slot(request->sim_session_id()));
-    {
-      // A running motion halts through its executor (it then ends ABORTED); an idle arm
-      // halts directly.
-      std::lock_guard<std::mutex> lock(slot->active_mu);
-      if (slot->active != nullptr) {
-        RETURN_IF_ERROR(slot->active->Stop());
-      } else {
-        RETURN_IF_ERROR(slot->arm->Halt());
-      }
-    }
-    ASSIGN_OR_RETURN(const ArmState state, slot->arm->ReadState());
+    ASSIGN_OR_RETURN(const ArmRegistry::Lease lease, arms_.Acquire(request->sim_session_id()));
+    // A running motion halts through its executor (it then ends ABORTED); an idle arm
+    // halts directly.
+    RETURN_IF_ERROR(arms_.Stop(lease));
+    ASSIGN_OR_RETURN(const ArmState state, lease.arm().ReadState());
     ToProtoArmState(state, response->mutable_joint_state());
     return absl::OkStatus();
   };

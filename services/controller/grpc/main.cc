@@ -4,6 +4,7 @@
 #include <cstdio>
 
 #include "absl/flags/flag.h"
+#include "absl/strings/str_cat.h"
 #include "services/common/grpc/server.h"
 #include "services/common/status_macros.h"
 #include "services/controller/dynamixel/dynamixel_arm.h"
@@ -41,13 +42,62 @@ ABSL_FLAG(double, pad_contact_min_force_n, 0.5,
           "Guarded motion: a finger pad touching another object with less normal force (N) "
           "while carrying does not stop the arm");
 
+using namespace clasp::controller;  // NOLINT
+
+namespace {
+
+// --arm=sim: one simulated arm per simulator session, over --sim; sets the executor and
+// planner for it. The error to print when a flag is out of range.
+absl::StatusOr<ArmFactory> SimArmFactory(ControllerServiceOptions& options) {
+  auto channel = clasp::MakeChannel(absl::GetFlag(FLAGS_sim));
+  options.executor.pacing = absl::GetFlag(FLAGS_sim_real_time) ? ExecutorOptions::Pacing::kRealTime
+                                                               : ExecutorOptions::Pacing::kBackend;
+  options.executor.empty_grasp_margin_m = kSimEmptyGraspMargin_m;
+  options.planner.control_period = absl::Milliseconds(200);
+  options.arm_idle_timeout = absl::GetFlag(FLAGS_sim_arm_idle_timeout);
+  if (options.arm_idle_timeout <= absl::ZeroDuration()) {
+    return absl::InvalidArgumentError("--sim_arm_idle_timeout must be > 0");
+  }
+  return ArmFactory([channel](const std::string& session) -> absl::StatusOr<std::unique_ptr<Arm>> {
+    if (session.empty()) {
+      return absl::InvalidArgumentError(
+          "sim_session_id: name the simulator session to drive (or start with "
+          "--sim_session)");
+    }
+    auto arm = std::make_unique<SimArm>(channel, session);
+    RETURN_IF_ERROR(arm->Connect());
+    return arm;
+  });
+}
+
+// --arm=dynamixel: the one real arm on --serial, opened and checked now: a missing port or a
+// silent servo is a startup error, not a surprise at the first motion. Sets the executor and
+// planner for it; the error to print when it cannot be opened.
+absl::StatusOr<ArmFactory> DynamixelArmFactory(ControllerServiceOptions& options) {
+  DynamixelArmOptions arm_options;
+  arm_options.device = absl::GetFlag(FLAGS_serial);
+  arm_options.baud = absl::GetFlag(FLAGS_baud);
+  arm_options.control_period = absl::GetFlag(FLAGS_control_period);
+  options.planner.control_period = arm_options.control_period;
+  options.executor.pacing = ExecutorOptions::Pacing::kRealTime;
+  ASSIGN_OR_RETURN(std::unique_ptr<DynamixelArm> opened, DynamixelArm::Open(arm_options));
+  auto arm =
+      std::make_shared<std::unique_ptr<Arm>>(std::make_unique<SerializedArm>(std::move(opened)));
+  RETURN_IF_ERROR((*arm)->Connect());
+  return ArmFactory([arm](const std::string&) -> absl::StatusOr<std::unique_ptr<Arm>> {
+    if (*arm == nullptr) return absl::FailedPreconditionError("the real arm is already in use");
+    return std::move(*arm);
+  });
+}
+
+}  // namespace
+
 int main(int argc, char** argv) {
   clasp::BlockTerminationSignals();
   clasp::InitBinary(argc, argv, "clasp-controller",
                     "clasp-controller: arm motion for the simulated or the real WidowX 250S\n"
                     "Usage: clasp-controller [--port=50052] (--arm=sim --sim=ADDR | "
                     "--arm=dynamixel --serial=/dev/ttyUSB0 --baud=1000000)");
-  using namespace clasp::controller;  // NOLINT
   const std::string backend = absl::GetFlag(FLAGS_arm);
   ControllerServiceOptions options;
   options.default_session = absl::GetFlag(FLAGS_sim_session);
@@ -76,63 +126,21 @@ int main(int argc, char** argv) {
   options.planner.envelope.min_fingertip_height_m = floor_m;
   options.pix2base.min_fingertip_height_m = floor_m;
 
-  ArmFactory factory;
+  absl::StatusOr<ArmFactory> factory;
   if (backend == "sim") {
-    auto channel = clasp::MakeChannel(absl::GetFlag(FLAGS_sim));
-    options.executor.pacing = absl::GetFlag(FLAGS_sim_real_time)
-                                  ? ExecutorOptions::Pacing::kRealTime
-                                  : ExecutorOptions::Pacing::kBackend;
-    options.executor.empty_grasp_margin_m = kSimEmptyGraspMargin_m;
-    options.planner.control_period = absl::Milliseconds(200);
-    options.arm_idle_timeout = absl::GetFlag(FLAGS_sim_arm_idle_timeout);
-    if (options.arm_idle_timeout <= absl::ZeroDuration()) {
-      std::fprintf(stderr, "error: --sim_arm_idle_timeout must be > 0\n");
-      return 1;
-    }
-    factory = [channel](const std::string& session) -> absl::StatusOr<std::unique_ptr<Arm>> {
-      if (session.empty()) {
-        return absl::InvalidArgumentError(
-            "sim_session_id: name the simulator session to drive (or start with --sim_session)");
-      }
-      auto arm = std::make_unique<SimArm>(channel, session);
-      RETURN_IF_ERROR(arm->Connect());
-      return arm;
-    };
+    factory = SimArmFactory(options);
   } else if (backend == "dynamixel") {
-    DynamixelArmOptions arm_options;
-    arm_options.device = absl::GetFlag(FLAGS_serial);
-    arm_options.baud = absl::GetFlag(FLAGS_baud);
-    arm_options.control_period = absl::GetFlag(FLAGS_control_period);
-    options.planner.control_period = arm_options.control_period;
-    options.executor.pacing = ExecutorOptions::Pacing::kRealTime;
-    // The real arm is opened and checked at startup: a missing port or a silent servo is a
-    // startup error, not a surprise at the first motion.
-    auto opened = DynamixelArm::Open(arm_options);
-    if (!opened.ok()) {
-      std::fprintf(stderr, "error: %s\n", std::string(opened.status().message()).c_str());
-      return 1;
-    }
-    auto arm = std::make_shared<std::unique_ptr<Arm>>(
-        std::make_unique<SerializedArm>(std::move(opened).value()));
-    if (absl::Status s = (*arm)->Connect(); !s.ok()) {
-      std::fprintf(stderr, "error: %s\n", std::string(s.message()).c_str());
-      return 1;
-    }
-    factory = [arm](const std::string&) -> absl::StatusOr<std::unique_ptr<Arm>> {
-      if (*arm == nullptr) return absl::FailedPreconditionError("the real arm is already in use");
-      return std::move(*arm);
-    };
+    factory = DynamixelArmFactory(options);
   } else {
-    std::fprintf(stderr, "error: --arm must be sim or dynamixel, got '%s'\n", backend.c_str());
+    factory = absl::InvalidArgumentError(
+        absl::StrCat("--arm must be sim or dynamixel, got '", backend, "'"));
+  }
+  if (!factory.ok()) {
+    std::fprintf(stderr, "error: %s\n", std::string(factory.status().message()).c_str());
     return 1;
   }
 
-  ControllerServiceImpl service(factory, options);
-  clasp::GrpcServer server(clasp::ServerOptionsFromFlags(absl::GetFlag(FLAGS_port)));
-  server.AddService(&service, "clasp.v1.ControllerService");
-  if (absl::Status s = server.Start(); !s.ok()) {
-    std::fprintf(stderr, "error: %s\n", std::string(s.message()).c_str());
-    return 1;
-  }
-  return clasp::ServeUntilSignal(server, "clasp-controller");
+  ControllerServiceImpl service(*std::move(factory), options);
+  return clasp::RunServer(absl::GetFlag(FLAGS_port), &service, "clasp.v1.ControllerService",
+                          "clasp-controller");
 }

@@ -14,9 +14,8 @@
 
 namespace clasp::controller {
 
-// Lowest fingertip height used with simulated arms: the simulated pads are soft and may
-// touch the table, and flat objects (the scissors' grasp is 2 mm up) need it.
-inline constexpr double kSimMinFingertipHeight_m = 0.003;
+// Lowest fingertip height used with simulated arms: the cell's (soft pads).
+inline const double kSimMinFingertipHeight_m = cell::DefaultCell().floors.min_fingertip_height_m;
 // A CLOSE ending this near fully closed grasped nothing. The simulated fingers stop exactly
 // at their travel limit, so 1 mm tells a 16 mm scissors grip from an empty close (the
 // executor's 3 mm default suits real servos' backlash).
@@ -26,16 +25,13 @@ inline constexpr double kSimEmptyGraspMargin_m = 0.001;
 inline constexpr absl::Duration kSimArmIdleTimeout = absl::Minutes(2);
 
 // The controller's settings for simulated arms (one per simulator session), as clasp-stack
-// and the in-process benches run them: stepped as fast as the simulator goes, the simulated
-// pads and fingertip floor, idle arms released.
+// and the in-process benches run them: stepped as fast as the simulator goes, idle arms
+// released (the pads and the fingertip floor are the cell's, the planner's defaults).
 inline ControllerServiceOptions SimControllerOptions() {
   ControllerServiceOptions options;
   options.executor.pacing = ExecutorOptions::Pacing::kBackend;
   options.executor.empty_grasp_margin_m = kSimEmptyGraspMargin_m;
   options.arm_idle_timeout = kSimArmIdleTimeout;
-  options.planner.finger_pad_thickness_m = 0.008;  // the simulated pads (PHYSICS.md)
-  options.planner.envelope.min_fingertip_height_m = kSimMinFingertipHeight_m;
-  options.pix2base.min_fingertip_height_m = kSimMinFingertipHeight_m;
   return options;
 }
 

@@ -75,31 +75,30 @@ int main(int argc, char** argv) {
   std::shared_ptr<ArtifactStore> artifacts = std::move(store).value();
   service.SetArtifacts(artifacts.get());
   setup.manager.artifacts = artifacts;
-  clasp::GrpcServer server(clasp::ServerOptionsFromFlags(absl::GetFlag(FLAGS_port)));
-  server.AddService(&service, "clasp.v1.CoordinatorService");
-  if (absl::Status s = server.Start(); !s.ok()) {
-    std::fprintf(stderr, "error: %s\n", std::string(s.message()).c_str());
-    return 1;
-  }
-  // The robots (simulator sessions) are set up in the background, so that health, SIGTERM
-  // and "starting" answers work while the simulator is still coming up.
+  // The robots (simulator sessions) are set up in the background once the server listens,
+  // so that health, SIGTERM and "starting" answers work while the simulator is still coming
+  // up.
   std::atomic<bool> stopping{false};
   std::atomic<bool> failed{false};
   std::unique_ptr<TaskManager> manager;
-  std::thread builder([&] {
-    absl::StatusOr<std::unique_ptr<TaskManager>> built =
-        BuildSimTaskManager(channels, setup, &stopping);
-    if (built.ok()) {
-      manager = std::move(built).value();
-      service.SetManager(manager.get());
-      spdlog::info("{} simulated robot(s) ready", setup.sim_robots);
-    } else if (!stopping.load()) {
-      spdlog::error("cannot set up the robots: {}", built.status().ToString());
-      failed.store(true);
-      kill(getpid(), SIGTERM);
-    }
-  });
-  const int code = clasp::ServeUntilSignal(server, "clasp-coordinator");
+  std::thread builder;
+  const int code = clasp::RunServer(
+      absl::GetFlag(FLAGS_port), &service, "clasp.v1.CoordinatorService", "clasp-coordinator", [&] {
+        builder = std::thread([&] {
+          absl::StatusOr<std::unique_ptr<TaskManager>> built =
+              BuildSimTaskManager(channels, setup, &stopping);
+          if (built.ok()) {
+            manager = std::move(built).value();
+            service.SetManager(manager.get());
+            spdlog::info("{} simulated robot(s) ready", setup.sim_robots);
+          } else if (!stopping.load()) {
+            spdlog::error("cannot set up the robots: {}", built.status().ToString());
+            failed.store(true);
+            kill(getpid(), SIGTERM);
+          }
+        });
+      });
+  if (!builder.joinable()) return code;  // the server did not start
   stopping.store(true);
   builder.join();
   if (manager != nullptr) manager->Shutdown();

@@ -1,7 +1,5 @@
 // clasp-judger: before/after judging of grasp attempts
 
-#include <cstdio>
-
 #include "absl/flags/flag.h"
 #include "services/judger/grpc/judger_service.h"
 #include "services/common/grpc/server.h"
@@ -13,11 +11,6 @@ int main(int argc, char** argv) {
   clasp::InitBinary(argc, argv, "clasp-judger",
                     "clasp-judger: before/after judging of grasp attempts\nUsage: clasp-judger [--host=127.0.0.1] [--port=50055]");
   clasp::judger::JudgerServiceImpl service;
-  clasp::GrpcServer server(clasp::ServerOptionsFromFlags(absl::GetFlag(FLAGS_port)));
-  server.AddService(&service, "clasp.v1.JudgerService");
-  if (absl::Status s = server.Start(); !s.ok()) {
-    std::fprintf(stderr, "error: %s\n", std::string(s.message()).c_str());
-    return 1;
-  }
-  return clasp::ServeUntilSignal(server, "clasp-judger");
+  return clasp::RunServer(absl::GetFlag(FLAGS_port), &service, "clasp.v1.JudgerService",
+                          "clasp-judger");
 }

@@ -45,11 +45,6 @@ int main(int argc, char** argv) {
       std::move(perceiver),
       backend_name == "oracle" ? PerceptionBackend::kOracle : PerceptionBackend::kGeometric,
       options);
-  clasp::GrpcServer server(clasp::ServerOptionsFromFlags(absl::GetFlag(FLAGS_port)));
-  server.AddService(&service, "clasp.v1.PerceptionService");
-  if (absl::Status s = server.Start(); !s.ok()) {
-    std::fprintf(stderr, "error: %s\n", std::string(s.message()).c_str());
-    return 1;
-  }
-  return clasp::ServeUntilSignal(server, "clasp-perception");
+  return clasp::RunServer(absl::GetFlag(FLAGS_port), &service, "clasp.v1.PerceptionService",
+                          "clasp-perception");
 }

@@ -68,11 +68,6 @@ int main(int argc, char** argv) {
 
   clasp::reasoner::ReasonerServiceImpl service(std::move(analytic).value(), std::move(vlm),
                                                default_backend);
-  clasp::GrpcServer server(clasp::ServerOptionsFromFlags(absl::GetFlag(FLAGS_port)));
-  server.AddService(&service, "clasp.v1.ReasonerService");
-  if (absl::Status s = server.Start(); !s.ok()) {
-    std::fprintf(stderr, "error: %s\n", std::string(s.message()).c_str());
-    return 1;
-  }
-  return clasp::ServeUntilSignal(server, "clasp-reasoner");
+  return clasp::RunServer(absl::GetFlag(FLAGS_port), &service, "clasp.v1.ReasonerService",
+                          "clasp-reasoner");
 }

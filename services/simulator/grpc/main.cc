@@ -27,11 +27,6 @@ int main(int argc, char** argv) {
     return 1;
   }
   clasp::sim::SimulatorServiceImpl service(sessions);
-  clasp::GrpcServer server(clasp::ServerOptionsFromFlags(absl::GetFlag(FLAGS_port)));
-  server.AddService(&service, "clasp.v1.SimulatorService");
-  if (absl::Status s = server.Start(); !s.ok()) {
-    std::fprintf(stderr, "error: %s\n", std::string(s.message()).c_str());
-    return 1;
-  }
-  return clasp::ServeUntilSignal(server, "clasp-simulator");
+  return clasp::RunServer(absl::GetFlag(FLAGS_port), &service, "clasp.v1.SimulatorService",
+                          "clasp-simulator");
 }

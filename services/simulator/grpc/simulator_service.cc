@@ -49,9 +49,9 @@ void ToProtoObjectState(const ObjectState& o, v1::ObjectState* out) {
   out->set_released(o.released);
 }
 
-absl::StatusOr<ControlCommand> FromProtoCommand(const v1::JointCommand& command) {
-  ControlCommand out;
-  ASSIGN_OR_RETURN(out.position_goal_rad,
+absl::StatusOr<ArmGoal> FromProtoCommand(const v1::JointCommand& command) {
+  ArmGoal out;
+  ASSIGN_OR_RETURN(out.position_rad,
                    FromProtoJoints(command.position_rad(), "command.position_rad"));
   switch (command.gripper()) {
     case v1::GRIPPER_MODE_OPEN: out.gripper.mode = GripperCommand::Mode::kOpen; break;
@@ -175,7 +175,7 @@ grpc::Status SimulatorServiceImpl::Reset(grpc::ServerContext* /*context*/,
 
 absl::Status SimulatorServiceImpl::StepOne(const v1::StepRequest& request,
                                            v1::StepResponse* response) {
-  ASSIGN_OR_RETURN(const ControlCommand command, FromProtoCommand(request.command()));
+  ASSIGN_OR_RETURN(const ArmGoal command, FromProtoCommand(request.command()));
   if (request.render_width_px() < 0 || request.render_height_px() < 0) {
     return absl::InvalidArgumentError("render_width_px and render_height_px must be >= 0");
   }

@@ -1,19 +1,18 @@
-#include "services/reasoner/chat_client.h"
+#include "services/common/vlm/chat_client.h"
 
 #include <curl/curl.h>
 
 #include <algorithm>
+#include <chrono>
 #include <cstdlib>
 #include <mutex>
 #include <thread>
-#include <vector>
+#include <utility>
 
-#include "absl/strings/escaping.h"
+#include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
-#include "opencv2/imgcodecs.hpp"
-#include "opencv2/imgproc.hpp"
 
-namespace clasp::reasoner {
+namespace clasp::vlm {
 namespace {
 
 void GlobalInitOnce() {
@@ -52,17 +51,7 @@ bool SleepFor(absl::Duration d, const ChatCallOptions& options) {
 
 }  // namespace
 
-std::string PngDataUrl(const cv::Mat& rgb) {
-  cv::Mat bgr;
-  cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
-  std::vector<uchar> png;
-  cv::imencode(".png", bgr, png);
-  return absl::StrCat(
-      "data:image/png;base64,",
-      absl::Base64Escape(absl::string_view(reinterpret_cast<const char*>(png.data()), png.size())));
-}
-
-ChatClient::ChatClient(VlmConfig config) : config_(std::move(config)) {
+ChatClient::ChatClient(ChatConfig config) : config_(std::move(config)) {
   GlobalInitOnce();
   if (!config_.api_key_env.empty()) {
     if (const char* key = std::getenv(config_.api_key_env.c_str())) api_key_ = key;
@@ -175,4 +164,4 @@ absl::StatusOr<std::string> ChatClient::Complete(const nlohmann::json& messages,
   return last;
 }
 
-}  // namespace clasp::reasoner
+}  // namespace clasp::vlm

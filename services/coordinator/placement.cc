@@ -1,62 +1,9 @@
-#include "services/coordinator/instruction.h"
+#include "services/coordinator/placement.h"
 
 #include <algorithm>
 #include <cmath>
 
-#include "absl/strings/ascii.h"
-#include "absl/strings/match.h"
-#include "absl/strings/str_replace.h"
-
 namespace clasp::coordinator {
-
-const char* TaskKindName(TaskKind kind) {
-  return kind == TaskKind::kSortTable ? "sort_table" : "pick_and_place";
-}
-
-ParsedInstruction ParseInstruction(const std::string& instruction) {
-  ParsedInstruction parsed;
-  // Normalise: lower case, hyphens and underscores as spaces.
-  std::string text = absl::AsciiStrToLower(instruction);
-  text = absl::StrReplaceAll(text, {{"-", " "}, {"_", " "}});
-  const std::string padded = " " + text + " ";
-
-  // Sort-the-table phrasings.
-  for (const char* phrase : {"every object", "all objects", "all the objects", "sort the table",
-                             "sort all", "each object", "everything"}) {
-    if (absl::StrContains(padded, phrase)) parsed.kind = TaskKind::kSortTable;
-  }
-
-  // First class name mentioned (earliest position wins).
-  size_t best_pos = std::string::npos;
-  for (int i = 1; i <= kNumObjectClasses; ++i) {
-    const auto c = static_cast<ObjectClass>(i);
-    const std::string name = absl::StrReplaceAll(ObjectClassName(c), {{"_", " "}});
-    for (const std::string& form : {name, name + "s", name + "es"}) {
-      const size_t pos = padded.find(" " + form + " ");
-      if (pos != std::string::npos && pos < best_pos) {
-        best_pos = pos;
-        parsed.target_class = c;
-      }
-    }
-  }
-
-  // Explicit destination: "<prep> the <zone> <noun>" or "<prep> <zone> <noun>".
-  for (const char* zone : {"toys", "blocks", "tools", "toy", "block", "tool"}) {
-    for (const char* prep : {"in", "into", "to", "onto", "inside"}) {
-      for (const char* noun : {"zone", "area", "bin", "box", "region"}) {
-        for (const char* article : {"the ", ""}) {
-          const std::string needle = std::string(" ") + prep + " " + article + zone + " " + noun;
-          if (!parsed.destination_zone && absl::StrContains(padded, needle)) {
-            std::string z = zone;
-            if (z.back() != 's') z += "s";
-            parsed.destination_zone = z;
-          }
-        }
-      }
-    }
-  }
-  return parsed;
-}
 
 const Zone* PlaceTarget(ObjectClass label, const std::optional<std::string>& destination,
                         const std::vector<Zone>& zones) {

@@ -1,18 +1,28 @@
 #pragma once
-// Instruction parsing: free English phrasing ("put the biggest red ball into the blocks zone",
-// "pick up the screw driver", "sort the table") → a structured target spec and an optional
-// destination zone. Pure string processing; no scene is needed. The resolver that maps a
-// spec onto a perceived scene is in target_resolver.h.
+// The language front end: free English phrasing ("put the biggest red ball into the blocks
+// zone", "pick up the screw driver", "tidy up the table") → the task kind (one pick-and-place
+// or sorting the table), a structured target spec and an optional destination zone. Pure
+// string processing; no scene is needed. The coordinator reads the task kind, the named class
+// and the zone (TaskIntent); perception grounds the whole spec on a perceived scene
+// (services/perception/target_resolver.h). Both read the one parse here, so they cannot
+// disagree about what an instruction asks for.
 
 #include <optional>
 #include <string>
 #include <string_view>
 
 #include "absl/status/statusor.h"
-#include "opencv2/core.hpp"
 #include "services/common/scene.h"
 
-namespace clasp::perception {
+namespace clasp::language {
+
+// The shape of the task: the closed loop runs once, or once per object outside its zone.
+enum class TaskKind {
+  kPickAndPlace = 0,  // "put the hammer in the tools zone"
+  kSortTable = 1,     // "sort the table", "tidy up", "put everything away"
+};
+// "pick_and_place", "sort_table".
+const char* TaskKindName(TaskKind kind);
 
 // What kind of thing a reference names.
 enum class TargetKind {
@@ -21,7 +31,8 @@ enum class TargetKind {
   kCategory = 2,  // a whole category ("a tool", "the blocks")
 };
 
-// Basic colour names an instance's dominant colour is mapped to (ColourOf).
+// Basic colour names (perception maps an instance's dominant colour onto them: ColourOf in
+// services/perception/target_resolver.h).
 enum class ColourName {
   kNone = 0,
   kRed,
@@ -38,8 +49,6 @@ enum class ColourName {
 };
 // Lower-case name ("red", ..., "grey"; "none").
 const char* ColourNameString(ColourName c);
-// The basic colour name of an RGB colour (hue/saturation/value thresholds).
-ColourName ColourOf(const cv::Vec3b& rgb);
 
 // Size adjectives ("big", "small", ...); they filter relative to the other matches.
 enum class SizeAttribute { kNone = 0, kLarge, kSmall, kLong, kShort, kTall, kFlat };
@@ -109,6 +118,10 @@ struct Destination {
 struct ParsedInstruction {
   std::string text;        // the instruction as given
   std::string normalized;  // lower-case tokens after synonym and spelling correction
+  // kSortTable iff the target is every object of any kind with no relation ("sort the table",
+  // "clean up", "put every object in its zone"); "all the balls", "every tool" and "every
+  // object left of the duck" stay kPickAndPlace (the loop's sort would visit every object).
+  TaskKind kind = TaskKind::kPickAndPlace;
   TargetSpec target;
   std::optional<Destination> destination;  // nullopt: place by the object's own category
   // One line describing the parse, e.g. "target=class:ball size=large dest=blocks".
@@ -118,7 +131,8 @@ struct ParsedInstruction {
 // Parses an instruction. Synonyms ("rubber duck", "wooden block" → cuboid, "wedge" →
 // triangular, "teddy bear", "sphere", "brick", "screw driver"), plurals, categories and
 // misspellings (Damerau edit distance ≤ 1 on words of 5–7 letters, ≤ 2 on longer ones) are
-// understood. "sort the table", "every object" give an all-objects target.
+// understood. "sort the table", "every object", "tidy up", "clean up", "put everything away"
+// give an all-objects target and TaskKind::kSortTable.
 // Errors: INVALID_ARGUMENT for an empty or over-long (> 512 chars) instruction; NOT_FOUND
 // naming the word when the instruction names an object that is none of the 15 classes
 // ("pick up the giraffe" → "unknown object 'giraffe'").
@@ -127,4 +141,24 @@ absl::StatusOr<ParsedInstruction> ParseInstruction(std::string_view text);
 // Damerau–Levenshtein (optimal string alignment) distance; exposed for tests.
 int EditDistance(std::string_view a, std::string_view b);
 
-}  // namespace clasp::perception
+// What the coordinator's closed loop reads from an instruction: the loop's shape, the class
+// to track between frames and Algorithm 1's GetPlaceTarget override.
+struct TaskIntent {
+  TaskKind kind = TaskKind::kPickAndPlace;
+  // The named class; kUnknown when the target is "any" or a category ("a tool").
+  ObjectClass target_class = ObjectClass::kUnknown;
+  // The zone name ("toys", "blocks", "tools") of a destination named by category; nullopt
+  // when none is named or it is named only by side ("the left zone"): then the object goes
+  // to its own category's zone.
+  std::optional<std::string> destination_zone;
+};
+
+// The intent of a parsed instruction.
+TaskIntent IntentOf(const ParsedInstruction& parsed);
+
+// The intent of an instruction; never fails. One that does not parse (empty, over-long, an
+// unknown object) reads as a pick-and-place of no named class to no named zone: perception,
+// which reads the same parse, then reports why there is no target.
+TaskIntent ReadTaskIntent(std::string_view instruction);
+
+}  // namespace clasp::language

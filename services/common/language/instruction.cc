@@ -1,16 +1,16 @@
-#include "services/perception/instruction.h"
+#include "services/common/language/instruction.h"
 
 #include <algorithm>
 #include <cctype>
+#include <cstdlib>
 #include <map>
 #include <set>
 #include <vector>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
-#include "opencv2/imgproc.hpp"
 
-namespace clasp::perception {
+namespace clasp::language {
 namespace {
 
 // A token after normalisation; `plural` remembers a stripped plural ending.
@@ -640,32 +640,15 @@ std::string DescribeReference(const ObjectReference& r) {
 
 }  // namespace
 
+const char* TaskKindName(TaskKind kind) {
+  return kind == TaskKind::kSortTable ? "sort_table" : "pick_and_place";
+}
+
 const char* ColourNameString(ColourName c) {
   static constexpr const char* kNames[] = {"none",   "red",  "orange", "yellow", "green", "blue",
                                            "purple", "pink", "brown",  "black",  "white", "grey"};
   const int i = static_cast<int>(c);
   return i >= 0 && i < 12 ? kNames[i] : "none";
-}
-
-ColourName ColourOf(const cv::Vec3b& rgb) {
-  cv::Mat3b px(1, 1, rgb);
-  cv::Mat3b hsv;
-  cv::cvtColor(px, hsv, cv::COLOR_RGB2HSV_FULL);
-  const double h = hsv(0, 0)[0] * 360.0 / 256.0;
-  const double s = hsv(0, 0)[1] / 255.0;
-  const double v = hsv(0, 0)[2] / 255.0;
-  if (v < 0.2) return ColourName::kBlack;
-  if (s < 0.18) return v > 0.75 ? ColourName::kWhite : ColourName::kGrey;
-  if (h < 15 || h >= 340) {
-    if (s < 0.5 && v > 0.7) return ColourName::kPink;
-    return v < 0.5 ? ColourName::kBrown : ColourName::kRed;
-  }
-  if (h < 40) return v < 0.6 ? ColourName::kBrown : ColourName::kOrange;
-  if (h < 70) return v < 0.5 ? ColourName::kBrown : ColourName::kYellow;
-  if (h < 165) return ColourName::kGreen;
-  if (h < 255) return ColourName::kBlue;
-  if (h < 300) return ColourName::kPurple;
-  return ColourName::kPink;
 }
 
 const char* SizeAttributeString(SizeAttribute s) {
@@ -786,7 +769,32 @@ absl::StatusOr<ParsedInstruction> ParseInstruction(std::string_view text) {
     out.target.anchor->all = false;
     // A relation picks one object unless "all ... left of" was said.
   }
+  // Only an unrestricted "every object" sorts: the loop's sort visits every object outside
+  // its zone, so "all the balls" or "every object left of the duck" would sort too much.
+  const ObjectReference& object = out.target.object;
+  if (object.all && object.kind == TargetKind::kAny &&
+      out.target.relation == SpatialRelation::kNone) {
+    out.kind = TaskKind::kSortTable;
+  }
   return out;
 }
 
-}  // namespace clasp::perception
+TaskIntent IntentOf(const ParsedInstruction& parsed) {
+  TaskIntent intent;
+  intent.kind = parsed.kind;
+  if (parsed.target.object.kind == TargetKind::kClass) {
+    intent.target_class = parsed.target.object.object_class;
+  }
+  if (parsed.destination && parsed.destination->category != Category::kUnknown) {
+    intent.destination_zone = CategoryName(parsed.destination->category);
+  }
+  return intent;
+}
+
+TaskIntent ReadTaskIntent(std::string_view instruction) {
+  absl::StatusOr<ParsedInstruction> parsed = ParseInstruction(instruction);
+  if (!parsed.ok()) return TaskIntent{};
+  return IntentOf(*parsed);
+}
+
+}  // namespace clasp::language

@@ -1,7 +1,8 @@
 #pragma once
-// What the coordinator itself reads out of a task instruction: the task kind, the named target
-// class and an explicit destination zone. Perception does the real language grounding; this
-// only decides the loop's shape and GetPlaceTarget's override.
+// Algorithm 1's placement helpers on perceived scenes: where an object goes (PlaceTarget,
+// FreePlacePoint), whether it got there (InsideZone, PlacementOk) and finding it again in a
+// newer perception (TrackTarget, FindObject). What the instruction asks for is read by the
+// language front end (services/common/language/instruction.h).
 
 #include <optional>
 #include <string>
@@ -11,24 +12,6 @@
 #include "services/coordinator/stages.h"
 
 namespace clasp::coordinator {
-
-enum class TaskKind {
-  kPickAndPlace = 0,  // "put the hammer in the tools zone"
-  kSortTable = 1,     // "put every object in its zone", "sort the table"
-};
-const char* TaskKindName(TaskKind kind);
-
-struct ParsedInstruction {
-  TaskKind kind = TaskKind::kPickAndPlace;
-  // The first of the 15 class names in the text ("semi cylinder" and "semi-cylinder" count);
-  // kUnknown if none is named.
-  ObjectClass target_class = ObjectClass::kUnknown;
-  // "in/into/to the <toys|blocks|tools> zone|area|bin"; absent when not stated.
-  std::optional<std::string> destination_zone;
-};
-
-// Case-insensitive keyword parse; never fails.
-ParsedInstruction ParseInstruction(const std::string& instruction);
 
 // Algorithm 1's GetPlaceTarget(label): the zone named by `destination` if given, otherwise the
 // zone of the label's category. nullptr when no such zone is among `zones`.
