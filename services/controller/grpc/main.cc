@@ -5,6 +5,7 @@
 
 #include "absl/flags/flag.h"
 #include "absl/strings/str_cat.h"
+#include "services/common/cell/cell.h"
 #include "services/common/grpc/server.h"
 #include "services/common/status_macros.h"
 #include "services/controller/dynamixel/dynamixel_arm.h"
@@ -28,12 +29,15 @@ ABSL_FLAG(bool, sim_real_time, false,
           "--arm=sim: pace the simulated arm in wall time (one 0.2 s step per 0.2 s, like the "
           "real arm) instead of as fast as the simulator steps; for watching and timing tests");
 ABSL_FLAG(double, velocity_scale, 0.5, "Scale of the arm's velocity limits (pi rad/s), (0, 1]");
+// The real arm's fingertip floor until robot files carry a real cell (issue 15): hard pads on
+// a table whose height is only as good as its calibration. The simulated arm uses the cell's.
+constexpr double kRealArmMinFingertipHeight_m = 0.01;
 ABSL_FLAG(double, min_fingertip_height_m, -1.0,
-          "Lowest fingertip height above the table, metres (default: 0.003 for --arm=sim, whose "
-          "soft pads can touch the table; 0.01 for the real arm)");
-ABSL_FLAG(double, finger_pad_thickness_m, 0.008,
-          "Each finger pad's thickness inward of its finger frame (the simulated gripper's: free "
-          "gap 14-58 mm)");
+          "Lowest fingertip height above the table, metres (default: the cell's floor for "
+          "--arm=sim, whose soft pads can touch the table; 0.01 for the real arm)");
+ABSL_FLAG(double, finger_pad_thickness_m, clasp::cell::DefaultCell().gripper.pad.inward_m(),
+          "Each finger pad's thickness inward of its finger frame, metres (default: the cell's, "
+          "half its pad thickness)");
 
 ABSL_FLAG(bool, guard_motion, false,
           "Guarded motion: stop the arm and end the call ABORTED on an unexpected contact or a "
@@ -118,7 +122,10 @@ int main(int argc, char** argv) {
 
   // The fingertip floor: flat objects (scissors, 2 mm grasp) need the sim's low floor.
   double floor_m = absl::GetFlag(FLAGS_min_fingertip_height_m);
-  if (floor_m < 0.0) floor_m = backend == "sim" ? kSimMinFingertipHeight_m : 0.01;
+  if (floor_m < 0.0) {
+    floor_m = backend == "sim" ? clasp::cell::DefaultCell().floors.min_fingertip_height_m
+                               : kRealArmMinFingertipHeight_m;
+  }
   if (!(floor_m > 0.0 && floor_m < 0.1)) {
     std::fprintf(stderr, "error: --min_fingertip_height_m must be in (0, 0.1), got %g\n", floor_m);
     return 1;

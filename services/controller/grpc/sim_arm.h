@@ -14,8 +14,6 @@
 
 namespace clasp::controller {
 
-// Lowest fingertip height used with simulated arms: the cell's (soft pads).
-inline const double kSimMinFingertipHeight_m = cell::DefaultCell().floors.min_fingertip_height_m;
 // A CLOSE ending this near fully closed grasped nothing. The simulated fingers stop exactly
 // at their travel limit, so 1 mm tells a 16 mm scissors grip from an empty close (the
 // executor's 3 mm default suits real servos' backlash).
