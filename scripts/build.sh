@@ -8,15 +8,7 @@ set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 build="${CLASP_BUILD_DIR:-$root/build}"
 jobs="${CLASP_JOBS:-2}"
-# A new tree uses Ninja when present (install-deps installs it): it schedules the whole graph,
-# so a target's objects compile while the libraries it links are still building. An existing
-# tree keeps its generator.
-generator=()
-if [ ! -f "$build/CMakeCache.txt" ] && command -v ninja >/dev/null 2>&1; then
-  generator=(-G Ninja)
-fi
-cmake -S "$root" -B "$build" "${generator[@]}" \
-  ${CMAKE_BUILD_TYPE:+-DCMAKE_BUILD_TYPE="$CMAKE_BUILD_TYPE"} >/dev/null
+cmake -S "$root" -B "$build" ${CMAKE_BUILD_TYPE:+-DCMAKE_BUILD_TYPE="$CMAKE_BUILD_TYPE"} >/dev/null
 if [ $# -gt 0 ]; then
   cmake --build "$build" -j"$jobs" --target "$@"
 else

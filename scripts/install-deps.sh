@@ -18,7 +18,7 @@ esac
 
 packages=(
   # toolchain
-  build-essential cmake ninja-build pkg-config ccache
+  build-essential cmake pkg-config ccache
   # gRPC 1.51 and Protobuf 3.21 (protobuf-compiler-grpc provides grpc_cpp_plugin, which
   # find_package(gRPC CONFIG) checks for); grpc-proto has health.proto / reflection.proto
   libgrpc++-dev protobuf-compiler-grpc protobuf-compiler libprotobuf-dev grpc-proto

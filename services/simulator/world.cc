@@ -1268,9 +1268,11 @@ int StepBudget(EpisodeKind kind) {
   }
 }
 
-const TableLayout& DefaultTableLayout() { return kCell.table; }
+// These three may be called from other files' static initialisers: through DefaultCell(),
+// not the file-scope kCell reference (which may not be bound yet then).
+const TableLayout& DefaultTableLayout() { return cell::DefaultCell().table; }
 
-std::vector<Zone> DefaultZones() { return kCell.zones; }
+std::vector<Zone> DefaultZones() { return cell::DefaultCell().zones; }
 
 absl::StatusOr<CameraModel> DefaultCamera(int width_px, int height_px, double tilt_rad) {
   if (!std::isfinite(tilt_rad) || tilt_rad < 0.0 || tilt_rad > 10.0 * kPi / 180 + 1e-12) {
@@ -1278,7 +1280,7 @@ absl::StatusOr<CameraModel> DefaultCamera(int width_px, int height_px, double ti
         absl::StrCat("tilt_rad: ", tilt_rad, " outside [0, 10 degrees]"));
   }
   CameraModel camera;
-  const cell::CameraMount& mount = kCell.camera;
+  const cell::CameraMount& mount = cell::DefaultCell().camera;
   camera.intrinsics = IntrinsicsFromFov(width_px, height_px, mount.horizontal_fov_rad);
   RETURN_IF_ERROR(ValidateIntrinsics(camera.intrinsics));
   const Eigen::Vector3d p_BEye =
