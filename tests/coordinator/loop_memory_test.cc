@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "absl/strings/str_cat.h"
+#include "absl/time/clock.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "services/coordinator/closed_loop.h"
@@ -72,7 +73,15 @@ TEST_P(LoopMemory, NoFrameOutlivesTheTask) {
     ASSERT_TRUE(result.ok()) << result.status();
     ASSERT_TRUE(result->succeeded) << result->summary;
     ASSERT_GE(camera->captured(), 2);
-    EXPECT_EQ(camera->HeldElsewhere(), 0) << "of " << camera->captured() << " frames";
+    // A pool worker drops its job (and a future's shared state, which can hold a discarded
+    // plan's frame) a moment after publishing the result the loop waited for: give the
+    // workers up to 1 s to let go. A frame kept by the task itself stays held.
+    int held = camera->HeldElsewhere();
+    for (const absl::Time give_up = absl::Now() + absl::Seconds(1);
+         held > 0 && absl::Now() < give_up; held = camera->HeldElsewhere()) {
+      absl::SleepFor(absl::Milliseconds(5));
+    }
+    EXPECT_EQ(held, 0) << "of " << camera->captured() << " frames";
   }
 }
 
