@@ -27,10 +27,10 @@ packages=(
   # imgcodecs still brings GDAL, core brings Mesa's libGL), maths, physics
   libopencv-core-dev libopencv-imgproc-dev libopencv-imgcodecs-dev libopencv-ml-dev
   libeigen3-dev libode-dev
-  # logging, JSON, HTTP, storage
-  libspdlog-dev nlohmann-json3-dev libcurl4-openssl-dev libsqlite3-dev
-  # tests (the configure step requires GoogleTest)
-  libgtest-dev libgmock-dev
+  # logging, JSON, HTTP, storage, metrics (Prometheus text on an HTTP port)
+  libspdlog-dev nlohmann-json3-dev libcurl4-openssl-dev libsqlite3-dev prometheus-cpp-dev
+  # tests (the configure step requires GoogleTest; openssl makes the TLS tests' local CA)
+  libgtest-dev libgmock-dev openssl
 )
 if [ "$demo_only" -eq 0 ]; then
   packages+=(
