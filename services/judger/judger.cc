@@ -78,8 +78,8 @@ Eigen::Vector2d FootprintCentre(const Scene& s, const cv::Mat& mask, double heig
       for (int c = 0; c < mask.cols; ++c) {
         if (m[c] == 0 || !std::isfinite(d[c]) || d[c] <= 0.0f) continue;
         const Eigen::Vector3d p_B =
-            s.camera.X_BC * PixelToCamera(s.camera.intrinsics, Eigen::Vector2d(c + 0.5, r + 0.5),
-                                          d[c]);
+            s.camera.X_BC *
+            PixelToCamera(s.camera.intrinsics, Eigen::Vector2d(c + 0.5, r + 0.5), d[c]);
         sum += p_B.head<2>();
         ++n;
       }
@@ -182,8 +182,10 @@ int MatchTarget(const Scene& before, const ObjectInstance& target, const Scene& 
   return -1;
 }
 
-absl::StatusOr<Judgement> Judge(const JudgeInput& in, const JudgerConfig& cfg,
-                                JudgeEvidence* evidence) {
+namespace {
+
+// Checks the input's invariants; returns the target (decision.target_id) in the before scene.
+absl::StatusOr<const ObjectInstance*> FindCheckedTarget(const JudgeInput& in) {
   if (in.before == nullptr) return absl::InvalidArgumentError("before scene is null");
   if (in.after == nullptr) return absl::InvalidArgumentError("after scene is null");
   const Scene& before = *in.before;
@@ -209,98 +211,31 @@ absl::StatusOr<Judgement> Judge(const JudgeInput& in, const JudgerConfig& cfg,
   if (cv::countNonZero(target->mask) == 0) {
     return absl::InvalidArgumentError("decision.target_id names an object with an empty mask");
   }
-  JudgeEvidence ev;
-  Judgement j;
-  const char* name = ObjectClassName(target->best_class);
-  const std::vector<Zone>& zones = !in.zones.empty()      ? in.zones
-                                   : !after.zones.empty() ? after.zones
-                                                          : before.zones;
-  const bool opening_known = std::isfinite(in.final_opening_m);
-  const bool holding = opening_known && in.final_opening_m > cfg.closed_opening_m;
+  return target;
+}
 
-  double cost = 0.0;
-  const int ai = MatchTarget(before, *target, after, cfg.max_match_cost, &cost);
-  ev.matched_after_id = ai >= 0 ? after.objects[ai].id : 0;
-  ev.match_cost = ai >= 0 ? cost : 0.0;
-  const Pose2 pb = MaskPose(target->mask);
-  const Eigen::Vector2d com_B = FootprintCentre(before, target->mask, target->height_m);
+// What the judger knows about the target once it has been found after the attempt.
+struct TargetMotion {
+  const ObjectInstance* before = nullptr;
+  Pose2 pose_before;             // mask pose in the before image
+  Eigen::Vector2d com_before_B;  // footprint centre before, base x, y
+  const char* class_name = "";
+  const std::vector<Zone>* zones =
+      nullptr;  // the request's, else the after, else the before scene's
+  const Zone* expected_zone = nullptr;
+};
 
-  // Not visible any more: removed (carried off, fallen, or still in the gripper).
-  if (ai < 0) {
-    j.verdict = Verdict::kObjectRemoved;
-    j.rationale = absl::StrFormat(
-        "the %s (id %d) is no longer visible: no instance after the attempt matches its class, "
-        "colour and size%s",
-        name, target->id,
-        holding ? absl::StrFormat("; the gripper is still open %.1f cm, so it may hold it",
-                                  100 * in.final_opening_m)
-                : "");
-    if (evidence) *evidence = ev;
-    return j;
-  }
-  const ObjectInstance& now = after.objects[ai];
-  const Pose2 pa = MaskPose(now.mask);
-  const Eigen::Vector2d now_B = FootprintCentre(after, now.mask, now.height_m);
-  ev.displacement_m = now_B - com_B;
-  ev.rotation_rad = Fold(pa.axis_rad - pb.axis_rad);
-  if (!cfg.table.Contains(now_B)) {  // a NaN centre is off the table too
-    j.verdict = Verdict::kObjectRemoved;
-    j.rationale = absl::StrFormat("the %s is off the table, at base (%.2f, %.2f) m", name,
-                                  now_B.x(), now_B.y());
-    if (evidence) *evidence = ev;
-    return j;
-  }
-
-  // Placement against the expected zone.
-  const Category expected_cat = in.decision.category != Category::kUnknown
-                                    ? in.decision.category
-                                    : CategoryOf(target->best_class);
-  const Zone* expected = FindZone(zones, in.decision.zone, expected_cat);
-  for (const Zone& z : zones) {
-    if (InZone(z, now_B)) ev.zone_found = z.name;
-  }
-  if (expected != nullptr) {
-    const cv::Mat zm = ZoneMask(after, *expected);
-    const double inter = cv::countNonZero(zm & now.mask);
-    const double uni = cv::countNonZero(zm | now.mask);
-    const double area = std::max(1, cv::countNonZero(now.mask));
-    ev.zone_coverage = inter / area;
-    j.placement_iou = uni > 0 ? inter / uni : 0.0;
-    if (ev.zone_coverage >= cfg.min_zone_coverage && InZone(*expected, now_B)) {
-      j.verdict = Verdict::kSuccess;
-      j.placed_in_correct_zone = true;
-      j.rationale = absl::StrFormat(
-          "the %s is in the %s zone: %.0f%% of its footprint inside (IoU %.2f with the zone), "
-          "centre at base (%.2f, %.2f) m, %.1f cm from where it was",
-          name, expected->name, 100 * ev.zone_coverage, j.placement_iou, now_B.x(), now_B.y(),
-          100 * ev.displacement_m.norm());
-      if (evidence) *evidence = ev;
-      return j;
-    }
-  }
-
-  // Still on the table: diagnose from the motion relative to the jaw axis and the contact offset.
-  j.verdict = Verdict::kAdjustmentNeeded;
-  const ImageGrasp& g = in.decision.grasp;
-  const Eigen::Vector2d p1_B = OnTable(before, g.p1_px, target->height_m);
-  const Eigen::Vector2d p2_B = OnTable(before, g.p2_px, target->height_m);
-  Eigen::Vector2d jaw = p2_B - p1_B;
-  jaw = jaw.norm() > 1e-9 ? jaw.normalized() : Eigen::Vector2d(1, 0);
-  ev.along_jaw_m = ev.displacement_m.dot(jaw);
-  ev.across_jaw_m = ev.displacement_m.x() * jaw.y() - ev.displacement_m.y() * jaw.x();
-  const Eigen::Vector2d grasp_B = 0.5 * (p1_B + p2_B);
-  ev.contact_offset_m = (grasp_B - com_B).norm();
-  const bool moved = ev.displacement_m.norm() > cfg.still_distance_m ||
-                     std::abs(ev.rotation_rad) > cfg.still_angle_rad;
-
-  // Correction: toward the centre of mass (bounded), against the rotation, wider if it missed.
-  GraspCorrection& c = j.correction;
+// The correction for a target left on the table outside its zone (toward the centre of
+// mass, bounded; against the rotation; wider if the jaws closed on nothing), and its text.
+std::string CorrectGrasp(const JudgeInput& in, const JudgerConfig& cfg, const TargetMotion& t,
+                         const Eigen::Vector2d& grasp_B, bool missed, JudgeEvidence& ev,
+                         GraspCorrection& c) {
   std::string fix;
-  const Eigen::Vector2d to_com_px = pb.centroid_px - g.center_px();
+  const Eigen::Vector2d to_com_px = t.pose_before.centroid_px - in.decision.grasp.center_px();
   if (ev.contact_offset_m > kCentredM) {
     const double step = std::min(ev.contact_offset_m, cfg.max_shift_m);
     c.shift_px = to_com_px * (step / ev.contact_offset_m);
-    c.shift_m = (com_B - grasp_B) * (step / ev.contact_offset_m);
+    c.shift_m = (t.com_before_B - grasp_B) * (step / ev.contact_offset_m);
     fix = absl::StrFormat("shift %.1f cm toward it", 100 * step);
   }
   if (std::abs(ev.rotation_rad) > cfg.still_angle_rad) {
@@ -308,7 +243,6 @@ absl::StatusOr<Judgement> Judge(const JudgeInput& in, const JudgerConfig& cfg,
     absl::StrAppend(&fix, fix.empty() ? "" : ", ",
                     absl::StrFormat("rotate the jaws %.0f deg", c.rotate_rad * kRadToDeg));
   }
-  const bool missed = opening_known && in.final_opening_m <= cfg.closed_opening_m;
   if (missed) {
     c.width_change_m = cfg.widen_step_m;
     absl::StrAppend(&fix, fix.empty() ? "" : ", ",
@@ -319,6 +253,33 @@ absl::StatusOr<Judgement> Judge(const JudgeInput& in, const JudgerConfig& cfg,
     c.rotate_rad = std::min(cfg.max_rotate_rad, 30.0 / kRadToDeg);
     fix = absl::StrFormat("rotate the jaws %.0f deg", c.rotate_rad * kRadToDeg);
   }
+  return fix;
+}
+
+// ADJUSTMENT_NEEDED for a target still on the table but not placed: diagnoses from its
+// motion relative to the jaw axis and the contact offset; says what happened, why, and the fix.
+Judgement DiagnoseAdjustment(const JudgeInput& in, const JudgerConfig& cfg, const TargetMotion& t,
+                             JudgeEvidence& ev) {
+  Judgement j;
+  j.verdict = Verdict::kAdjustmentNeeded;
+  const ImageGrasp& g = in.decision.grasp;
+  const double height_m = t.before->height_m;
+  const Eigen::Vector2d p1_B = OnTable(*in.before, g.p1_px, height_m);
+  const Eigen::Vector2d p2_B = OnTable(*in.before, g.p2_px, height_m);
+  Eigen::Vector2d jaw = p2_B - p1_B;
+  jaw = jaw.norm() > 1e-9 ? jaw.normalized() : Eigen::Vector2d(1, 0);
+  ev.along_jaw_m = ev.displacement_m.dot(jaw);
+  ev.across_jaw_m = ev.displacement_m.x() * jaw.y() - ev.displacement_m.y() * jaw.x();
+  const Eigen::Vector2d grasp_B = 0.5 * (p1_B + p2_B);
+  ev.contact_offset_m = (grasp_B - t.com_before_B).norm();
+  const bool moved = ev.displacement_m.norm() > cfg.still_distance_m ||
+                     std::abs(ev.rotation_rad) > cfg.still_angle_rad;
+  const bool missed =
+      std::isfinite(in.final_opening_m) && in.final_opening_m <= cfg.closed_opening_m;
+  const std::string fix = CorrectGrasp(in, cfg, t, grasp_B, missed, ev, j.correction);
+
+  const char* name = t.class_name;
+  const Zone* expected = t.expected_zone;
   std::string what;
   if (!ev.zone_found.empty() && (expected == nullptr || ev.zone_found != expected->name)) {
     what = absl::StrFormat("the %s landed in the %s zone, not the %s zone", name, ev.zone_found,
@@ -342,6 +303,93 @@ absl::StatusOr<Judgement> Judge(const JudgeInput& in, const JudgerConfig& cfg,
                                         100 * ev.contact_offset_m)
                       : std::string("the contact was on its centre of mass"));
   j.rationale = absl::StrCat(what, ": ", why, "; ", fix);
+  return j;
+}
+
+// The verdict once the target is matched after the attempt: OBJECT_REMOVED off the table,
+// SUCCESS inside its expected zone, else ADJUSTMENT_NEEDED with a correction.
+Judgement JudgeMatched(const JudgeInput& in, const JudgerConfig& cfg, const TargetMotion& t,
+                       const ObjectInstance& now, JudgeEvidence& ev) {
+  const Scene& after = *in.after;
+  const Pose2 pa = MaskPose(now.mask);
+  const Eigen::Vector2d now_B = FootprintCentre(after, now.mask, now.height_m);
+  ev.displacement_m = now_B - t.com_before_B;
+  ev.rotation_rad = Fold(pa.axis_rad - t.pose_before.axis_rad);
+  Judgement j;
+  if (!cfg.table.Contains(now_B)) {  // a NaN centre is off the table too
+    j.verdict = Verdict::kObjectRemoved;
+    j.rationale = absl::StrFormat("the %s is off the table, at base (%.2f, %.2f) m", t.class_name,
+                                  now_B.x(), now_B.y());
+    return j;
+  }
+  for (const Zone& z : *t.zones) {
+    if (InZone(z, now_B)) ev.zone_found = z.name;
+  }
+  const Zone* expected = t.expected_zone;
+  if (expected != nullptr) {
+    const cv::Mat zm = ZoneMask(after, *expected);
+    const double inter = cv::countNonZero(zm & now.mask);
+    const double uni = cv::countNonZero(zm | now.mask);
+    const double area = std::max(1, cv::countNonZero(now.mask));
+    ev.zone_coverage = inter / area;
+    j.placement_iou = uni > 0 ? inter / uni : 0.0;
+    if (ev.zone_coverage >= cfg.min_zone_coverage && InZone(*expected, now_B)) {
+      j.verdict = Verdict::kSuccess;
+      j.placed_in_correct_zone = true;
+      j.rationale = absl::StrFormat(
+          "the %s is in the %s zone: %.0f%% of its footprint inside (IoU %.2f with the zone), "
+          "centre at base (%.2f, %.2f) m, %.1f cm from where it was",
+          t.class_name, expected->name, 100 * ev.zone_coverage, j.placement_iou, now_B.x(),
+          now_B.y(), 100 * ev.displacement_m.norm());
+      return j;
+    }
+  }
+  const double placement_iou = j.placement_iou;
+  j = DiagnoseAdjustment(in, cfg, t, ev);
+  j.placement_iou = placement_iou;
+  return j;
+}
+
+}  // namespace
+
+absl::StatusOr<Judgement> Judge(const JudgeInput& in, const JudgerConfig& cfg,
+                                JudgeEvidence* evidence) {
+  absl::StatusOr<const ObjectInstance*> target = FindCheckedTarget(in);
+  if (!target.ok()) return target.status();
+  const Scene& before = *in.before;
+  const Scene& after = *in.after;
+  TargetMotion t;
+  t.zones = !in.zones.empty() ? &in.zones : !after.zones.empty() ? &after.zones : &before.zones;
+  t.before = *target;
+  t.class_name = ObjectClassName(t.before->best_class);
+  t.pose_before = MaskPose(t.before->mask);
+  t.com_before_B = FootprintCentre(before, t.before->mask, t.before->height_m);
+  const Category expected_cat = in.decision.category != Category::kUnknown
+                                    ? in.decision.category
+                                    : CategoryOf(t.before->best_class);
+  t.expected_zone = FindZone(*t.zones, in.decision.zone, expected_cat);
+
+  JudgeEvidence ev;
+  double cost = 0.0;
+  const int ai = MatchTarget(before, *t.before, after, cfg.max_match_cost, &cost);
+  Judgement j;
+  if (ai < 0) {
+    // Not visible any more: removed (carried off, fallen, or still in the gripper).
+    const bool holding =
+        std::isfinite(in.final_opening_m) && in.final_opening_m > cfg.closed_opening_m;
+    j.verdict = Verdict::kObjectRemoved;
+    j.rationale = absl::StrFormat(
+        "the %s (id %d) is no longer visible: no instance after the attempt matches its class, "
+        "colour and size%s",
+        t.class_name, t.before->id,
+        holding ? absl::StrFormat("; the gripper is still open %.1f cm, so it may hold it",
+                                  100 * in.final_opening_m)
+                : "");
+  } else {
+    ev.matched_after_id = after.objects[ai].id;
+    ev.match_cost = cost;
+    j = JudgeMatched(in, cfg, t, after.objects[ai], ev);
+  }
   if (evidence) *evidence = ev;
   return j;
 }
