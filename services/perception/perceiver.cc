@@ -127,6 +127,82 @@ std::vector<LabelMask> MasksFromLabels(const cv::Mat& labels, int min_label, int
   return out;
 }
 
+// The geometric pathway's instances: foreground, instance labels (the arm's base column
+// dropped when the extrinsics are known), a description of each, and class scores when the
+// classifier is trained.
+absl::Status AddGeometricInstances(const cv::Mat& rgb, const FrameGeometry& g,
+                                   const PerceiveOptions& options,
+                                   const ObjectClassifier& classifier,
+                                   SegmentationWorkspace* workspace, StreamState* state,
+                                   Scene* scene) {
+  const SegmentationOptions& seg = options.segmentation;
+  const cv::Mat fg = ForegroundMask(rgb, g, seg, options.exclusion_mask, &state->colour_model,
+                                    options.zones, workspace);
+  int n = 0;
+  cv::Mat labels = LabelInstances(rgb, fg, g, seg, &n, workspace);
+  // The arm's base column is at the origin of B only when the extrinsics are known.
+  if (options.extrinsics_known) DropLabelsInRegion(ArmBaseRegion(g.camera, seg), &labels, &n);
+  for (auto& [id, mask, box] : MasksFromLabels(labels, 1, n, 1)) {
+    ASSIGN_OR_RETURN(ObjectInstance o, DescribeInstance(mask, rgb, g, seg, id, box));
+    if (classifier.trained()) {
+      ASSIGN_OR_RETURN(const ClassScores scores,
+                       classifier.Score(ExtractFeatures(o, rgb, g.height_m)));
+      ApplyScores(scores, options.min_class_score, &o);
+    }
+    scene->objects.push_back(std::move(o));
+  }
+  return absl::OkStatus();
+}
+
+// The oracle backend's instances: the simulator's instance ids and classes, described by
+// the same geometric description.
+absl::Status AddOracleInstances(const cv::Mat& rgb, const FrameGeometry& g,
+                                const PerceiveOptions& options, Scene* scene) {
+  const OracleInput& oracle = *options.oracle;
+  const SegmentationOptions& seg = options.segmentation;
+  for (auto& [id, mask, box] : MasksFromLabels(oracle.instance_ids, 1, 99, seg.min_area_px)) {
+    if (id > static_cast<int>(oracle.classes.size())) {
+      return absl::InvalidArgumentError(absl::StrCat("oracle.classes has ", oracle.classes.size(),
+                                                     " entries but instance id ", id,
+                                                     " is in oracle.instance_ids"));
+    }
+    ASSIGN_OR_RETURN(ObjectInstance o, DescribeInstance(mask, rgb, g, seg, id, box));
+    ClassScores scores{};
+    const ObjectClass c = oracle.classes[id - 1];
+    if (c != ObjectClass::kUnknown) scores[static_cast<int>(c) - 1] = 1.0;
+    ApplyScores(scores, 0.0, &o);
+    scene->objects.push_back(std::move(o));
+  }
+  return absl::OkStatus();
+}
+
+// Target grounding: parses the instruction, ranks the scene's candidates and resolves the
+// destination zone; failures land in result's target/destination statuses, not the call's.
+void GroundTarget(std::string_view instruction, const PerceiveOptions& options,
+                  PerceptionResult* result) {
+  auto parsed = language::ParseInstruction(instruction);
+  if (!parsed.ok()) {
+    result->target_status = parsed.status();
+    return;
+  }
+  result->instruction = *parsed;
+  const Scene& scene = result->scene;
+  auto candidates = ResolveTarget(parsed->target, scene, options.resolver);
+  if (!candidates.ok()) {
+    result->target_status = candidates.status();
+    return;
+  }
+  result->target_status = absl::OkStatus();
+  result->candidates = *std::move(candidates);
+  ObjectClass cls = parsed->target.object.object_class;
+  for (const auto& o : scene.objects) {
+    if (o.id == result->candidates.front().object_id) cls = o.best_class;
+  }
+  auto zone = ResolveDestination(parsed->destination, cls, scene.zones);
+  result->destination_status = zone.status();
+  if (zone.ok()) result->destination = *zone;
+}
+
 }  // namespace
 
 absl::StatusOr<cv::Mat> DepthToMetres(const cv::Mat& depth, const cv::Size& rgb_size) {
@@ -217,68 +293,17 @@ absl::StatusOr<PerceptionResult> Perceiver::PerceiveWithState(
     scene.rgb = rgb;
     scene.depth = g.depth_m;
     scene.zones = options.zones;
-    const SegmentationOptions& seg = options.segmentation;
-
     if (options.backend == PerceptionBackend::kGeometric) {
-      const cv::Mat fg = ForegroundMask(rgb, g, seg, options.exclusion_mask, &state->colour_model,
-                                        options.zones, &workspace);
-      int n = 0;
-      cv::Mat labels = LabelInstances(rgb, fg, g, seg, &n, &workspace);
-      // The arm's base column is at the origin of B only when the extrinsics are known.
-      if (options.extrinsics_known) DropLabelsInRegion(ArmBaseRegion(g.camera, seg), &labels, &n);
-      for (auto& [id, mask, box] : MasksFromLabels(labels, 1, n, 1)) {
-        ASSIGN_OR_RETURN(ObjectInstance o, DescribeInstance(mask, rgb, g, seg, id, box));
-        if (classifier_.trained()) {
-          ASSIGN_OR_RETURN(const ClassScores scores,
-                           classifier_.Score(ExtractFeatures(o, rgb, g.height_m)));
-          ApplyScores(scores, options.min_class_score, &o);
-        }
-        scene.objects.push_back(std::move(o));
-      }
+      RETURN_IF_ERROR(
+          AddGeometricInstances(rgb, g, options, classifier_, &workspace, state, &scene));
     } else {
-      const OracleInput& oracle = *options.oracle;
-      for (auto& [id, mask, box] : MasksFromLabels(oracle.instance_ids, 1, 99, seg.min_area_px)) {
-        if (id > static_cast<int>(oracle.classes.size())) {
-          return absl::InvalidArgumentError(
-              absl::StrCat("oracle.classes has ", oracle.classes.size(),
-                           " entries but instance id ", id, " is in oracle.instance_ids"));
-        }
-        ASSIGN_OR_RETURN(ObjectInstance o, DescribeInstance(mask, rgb, g, seg, id, box));
-        ClassScores scores{};
-        const ObjectClass c = oracle.classes[id - 1];
-        if (c != ObjectClass::kUnknown) scores[static_cast<int>(c) - 1] = 1.0;
-        ApplyScores(scores, 0.0, &o);
-        scene.objects.push_back(std::move(o));
-      }
+      RETURN_IF_ERROR(AddOracleInstances(rgb, g, options, &scene));
     }
     if (options.semantic) {
       scene.global_descriptor = GlobalDescriptor(rgb);
       scene.summary = SceneSummary(scene);
     }
-
-    // Target grounding.
-    if (!instruction.empty()) {
-      auto parsed = language::ParseInstruction(instruction);
-      if (!parsed.ok()) {
-        result.target_status = parsed.status();
-      } else {
-        result.instruction = *parsed;
-        auto candidates = ResolveTarget(parsed->target, scene, options.resolver);
-        if (!candidates.ok()) {
-          result.target_status = candidates.status();
-        } else {
-          result.target_status = absl::OkStatus();
-          result.candidates = *std::move(candidates);
-          ObjectClass cls = parsed->target.object.object_class;
-          for (const auto& o : scene.objects) {
-            if (o.id == result.candidates.front().object_id) cls = o.best_class;
-          }
-          auto zone = ResolveDestination(parsed->destination, cls, scene.zones);
-          result.destination_status = zone.status();
-          if (zone.ok()) result.destination = *zone;
-        }
-      }
-    }
+    if (!instruction.empty()) GroundTarget(instruction, options, &result);
     ++state->frames;
     return result;
   } catch (const cv::Exception& e) {
