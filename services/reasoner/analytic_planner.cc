@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cmath>
 #include <numbers>
+#include <optional>
+#include <utility>
 
 #include "absl/strings/ascii.h"
 #include "absl/strings/str_cat.h"
@@ -123,8 +125,7 @@ double PadHeightM(const TargetView& view, const ImageGrasp& grasp, const Gripper
 // see that. 0 when the depth cannot tell (no depth, an object too low for the band, or the
 // band's top never reached along the ray).
 double FaceTiltRad(const TargetView& view, const Eigen::Vector2d& contact,
-                   const Eigen::Vector2d& inward, double max_run_px, double pad_z_m,
-                   double top_m) {
+                   const Eigen::Vector2d& inward, double max_run_px, double pad_z_m, double top_m) {
   if (!std::isfinite(pad_z_m) || !std::isfinite(top_m)) return 0.0;
   const double lo = std::max(0.002, pad_z_m - 0.005);
   const double hi = std::min(pad_z_m + 0.005, 0.85 * top_m);
@@ -280,25 +281,113 @@ void ChooseDestination(const TargetView& view, const std::string& instruction, C
                          CategoryName(*category));
 }
 
-absl::StatusOr<std::vector<ScoredCandidate>> ScoreCandidates(const TargetView& view,
-                                                             const ReasonerConfig& config,
-                                                             const PlanRequest& request) {
+namespace {
+
+// The far contact of a closing ray from `start` along `dir`: the centre of the last mask
+// pixel before the ray leaves the mask for three steps in a row (or the image).
+Eigen::Vector2d MarchToExit(const TargetView& view, const Eigen::Vector2d& start,
+                            const Eigen::Vector2d& dir) {
+  Eigen::Vector2d last_in = start;
+  int outside = 0;
+  for (double s = kRayStepPx; outside < 3; s += kRayStepPx) {
+    const Eigen::Vector2d p = start + s * dir;
+    if (!view.InImage(p)) break;
+    if (view.InMask(p)) {
+      last_in = Eigen::Vector2d(std::floor(p.x()) + 0.5, std::floor(p.y()) + 0.5);
+      outside = 0;
+    } else {
+      ++outside;
+    }
+  }
+  return last_in;
+}
+
+// The 3D angles between the closing line and each contact face (in the image plane from
+// the contour normals, tilted by the faces' slope in the depth); nullopt when either falls
+// outside the friction cone (with kTiltToleranceRad for depth quantisation).
+std::optional<std::pair<double, double>> ConeAngles(const TargetView& view, const cv::Mat& idx,
+                                                    const ContourPoint& c1, const ImageGrasp& grasp,
+                                                    const GripperConfig& g, double alpha) {
+  const int j = NearestContour(idx, view, grasp.p2_px);
+  if (j < 0) return std::nullopt;
+  const Eigen::Vector2d dir = (grasp.p2_px - grasp.p1_px).normalized();
+  const double b1 = AngleBetween(dir, -c1.normal);
+  const double b2 = AngleBetween(-dir, -view.contour[j].normal);
+  if (b1 > alpha || b2 > alpha) return std::nullopt;
+  const double pad_z = PadHeightM(view, grasp, g);
+  const double top = SurfaceHeightM(view, grasp.center_px());
+  const double half_px = 0.5 * grasp.width_px();
+  const double t1 = FaceTiltRad(view, grasp.p1_px, dir, half_px, pad_z, top);
+  const double t2 = FaceTiltRad(view, grasp.p2_px, -dir, half_px, pad_z, top);
+  const double a1 = std::acos(std::cos(b1) * std::cos(t1));
+  const double a2 = std::acos(std::cos(b2) * std::cos(t2));
+  if (std::max(a1, a2) > alpha + kTiltToleranceRad) return std::nullopt;
+  return std::pair{a1, a2};
+}
+
+// The energy terms of a feasible candidate with cone angles `a1`, `a2` (paper, Eq. 6-8).
+ScoredCandidate ScoreCandidate(const TargetView& view, const ReasonerConfig& config,
+                               const PlanRequest& request, const ImageGrasp& grasp, double width_m,
+                               double a1, double a2) {
   const GripperConfig& g = config.gripper;
   const EnergyWeights& wt = config.weights;
   const double alpha = std::atan(g.friction_coefficient);
   const double mpp = view.metres_per_px;
   const double half_len_px =
       std::max({std::abs(view.frame.min_along_px), std::abs(view.frame.max_along_px), 1.0});
-  const cv::Mat idx = ContourIndex(view);
-  const int n = static_cast<int>(view.contour.size());
   const double geo_sum =
       wt.antipodal + wt.contact + wt.clearance + wt.com + wt.torque + wt.width + 1e-12;
+  const Eigen::Vector2d dir = (grasp.p2_px - grasp.p1_px).normalized();
+  const double half_px = 0.5 * grasp.width_px();
+  ScoredCandidate sc;
+  sc.grasp = grasp;
+  sc.width_m = width_m;
+  EnergyTerms& e = sc.terms;
+  e.antipodal = Clamp01(0.5 * (a1 + a2) / alpha);
+  e.contact = 1.0 - 0.5 * (PadContactFraction(view, grasp.p1_px, dir, g) +
+                           PadContactFraction(view, grasp.p2_px, -dir, g));
+  const FootprintCheck f1 = CheckFootprint(view, grasp.p1_px, -dir, half_px, g, 1.0);
+  const FootprintCheck f2 = CheckFootprint(view, grasp.p2_px, dir, half_px, g, 1.0);
+  const double blocked = std::max(f1.blocked_fraction, f2.blocked_fraction) +
+                         (f1.neighbour_hits + f2.neighbour_hits > 0 ? 1.0 : 0.0);
+  const double near_m = std::min(f1.min_neighbour_distance_px, f2.min_neighbour_distance_px) * mpp;
+  e.clearance = Clamp01(std::max(10.0 * blocked, 1.0 - near_m / kClearanceScaleM));
+  const Eigen::Vector2d com = view.frame.centroid_px;
+  e.com = Clamp01((grasp.center_px() - com).norm() / half_len_px);
+  const Eigen::Vector2d rel = com - grasp.p1_px;
+  e.torque = Clamp01(std::abs(rel.x() * dir.y() - rel.y() * dir.x()) / half_len_px);
+  const double span = g.max_object_width_m - g.min_object_width_m;
+  const double margin = std::min(width_m - g.min_object_width_m, g.max_object_width_m - width_m);
+  e.width = Clamp01(1.0 - margin / (0.25 * span));
+  e.geo = (wt.antipodal * e.antipodal + wt.contact * e.contact + wt.clearance * e.clearance +
+           wt.com * e.com + wt.torque * e.torque + wt.width * e.width) /
+          geo_sum;
+  e.sem = SemanticEnergy(view, view.target->best_class, grasp, &sc.affordance);
+  if (request.bias) {
+    const double dc = (grasp.center_px() - request.bias->center_px).norm() * mpp;
+    const double da = UndirectedAngleDiff(grasp.angle_rad(), request.bias->angle_rad);
+    e.bias = Clamp01(0.5 * Clamp01(dc / 0.02) + 0.5 * da / (0.5 * kPi));
+  }
+  e.total = wt.lambda_geo * e.geo + wt.lambda_sem * e.sem +
+            (request.bias ? config.heuristic.bias_weight * e.bias : 0.0);
+  return sc;
+}
+
+}  // namespace
+
+absl::StatusOr<std::vector<ScoredCandidate>> ScoreCandidates(const TargetView& view,
+                                                             const ReasonerConfig& config,
+                                                             const PlanRequest& request) {
+  const GripperConfig& g = config.gripper;
+  const double alpha = std::atan(g.friction_coefficient);
+  const cv::Mat idx = ContourIndex(view);
+  const int n = static_cast<int>(view.contour.size());
   const int step = std::max(1, static_cast<int>(std::round(config.sampler.contour_step_px)));
   const int dirs = std::max(1, config.sampler.directions_per_contact);
 
   std::vector<ScoredCandidate> out;
   int evaluated = 0;
-  for (int i = 0; i < n; i += step) {
+  for (int i = 0; i < n && evaluated < config.sampler.max_candidates; i += step) {
     if ((i / step) % 16 == 0) {
       if (request.cancelled && request.cancelled())
         return absl::CancelledError("reasoning cancelled");
@@ -307,87 +396,26 @@ absl::StatusOr<std::vector<ScoredCandidate>> ScoreCandidates(const TargetView& v
       }
     }
     const ContourPoint& c1 = view.contour[i];
-    for (int k = 0; k < dirs; ++k) {
+    for (int k = 0; k < dirs && evaluated < config.sampler.max_candidates; ++k) {
       // Rays spread over 80% of the friction cone around the inward normal.
       const double phi = dirs == 1 ? 0.0 : (-0.8 + 1.6 * k / (dirs - 1)) * alpha;
       const Eigen::Vector2d in = -c1.normal;
       const Eigen::Vector2d d(in.x() * std::cos(phi) - in.y() * std::sin(phi),
                               in.x() * std::sin(phi) + in.y() * std::cos(phi));
-      // March through the mask to the first exit.
-      Eigen::Vector2d last_in = c1.p_px;
-      int outside = 0;
-      for (double s = kRayStepPx; outside < 3; s += kRayStepPx) {
-        const Eigen::Vector2d p = c1.p_px + s * d;
-        if (!view.InImage(p)) break;
-        if (view.InMask(p)) {
-          last_in = Eigen::Vector2d(std::floor(p.x()) + 0.5, std::floor(p.y()) + 0.5);
-          outside = 0;
-        } else {
-          ++outside;
-        }
-      }
-      ImageGrasp grasp{c1.p_px, last_in};
+      const ImageGrasp grasp{c1.p_px, MarchToExit(view, c1.p_px, d)};
       if (grasp.width_px() < 1.0) continue;
       const double width_m = MeasuredWidthM(view, grasp);
       if (width_m < g.min_object_width_m || width_m > g.max_object_width_m) continue;
-      const int j = NearestContour(idx, view, last_in);
-      if (j < 0) continue;
-      const Eigen::Vector2d dir = (grasp.p2_px - grasp.p1_px).normalized();
-      const double b1 = AngleBetween(dir, -c1.normal);
-      const double b2 = AngleBetween(-dir, -view.contour[j].normal);
-      if (b1 > alpha || b2 > alpha) continue;
-      // The faces' tilt from the depth: the 3D angle between the closing line and each face
-      // normal must stay inside the friction cone (with 2 degrees for depth quantisation).
-      const double pad_z = PadHeightM(view, grasp, g);
-      const double top = SurfaceHeightM(view, grasp.center_px());
-      const double half_px = 0.5 * grasp.width_px();
-      const double t1 = FaceTiltRad(view, grasp.p1_px, dir, half_px, pad_z, top);
-      const double t2 = FaceTiltRad(view, grasp.p2_px, -dir, half_px, pad_z, top);
-      const double a1 = std::acos(std::cos(b1) * std::cos(t1));
-      const double a2 = std::acos(std::cos(b2) * std::cos(t2));
-      if (std::max(a1, a2) > alpha + kTiltToleranceRad) continue;
-
-      // Geometric terms.
-      ScoredCandidate sc;
-      sc.grasp = grasp;
-      sc.width_m = width_m;
-      EnergyTerms& e = sc.terms;
-      e.antipodal = Clamp01(0.5 * (a1 + a2) / alpha);
-      e.contact = 1.0 - 0.5 * (PadContactFraction(view, grasp.p1_px, dir, g) +
-                               PadContactFraction(view, grasp.p2_px, -dir, g));
-      const FootprintCheck f1 = CheckFootprint(view, grasp.p1_px, -dir, half_px, g, 1.0);
-      const FootprintCheck f2 = CheckFootprint(view, grasp.p2_px, dir, half_px, g, 1.0);
-      const double blocked = std::max(f1.blocked_fraction, f2.blocked_fraction) +
-                             (f1.neighbour_hits + f2.neighbour_hits > 0 ? 1.0 : 0.0);
-      const double near_m =
-          std::min(f1.min_neighbour_distance_px, f2.min_neighbour_distance_px) * mpp;
-      e.clearance = Clamp01(std::max(10.0 * blocked, 1.0 - near_m / kClearanceScaleM));
-      const Eigen::Vector2d com = view.frame.centroid_px;
-      e.com = Clamp01((grasp.center_px() - com).norm() / half_len_px);
-      const Eigen::Vector2d rel = com - grasp.p1_px;
-      e.torque = Clamp01(std::abs(rel.x() * dir.y() - rel.y() * dir.x()) / half_len_px);
-      const double span = g.max_object_width_m - g.min_object_width_m;
-      const double margin =
-          std::min(width_m - g.min_object_width_m, g.max_object_width_m - width_m);
-      e.width = Clamp01(1.0 - margin / (0.25 * span));
-      e.geo = (wt.antipodal * e.antipodal + wt.contact * e.contact + wt.clearance * e.clearance +
-               wt.com * e.com + wt.torque * e.torque + wt.width * e.width) /
-              geo_sum;
-      e.sem = SemanticEnergy(view, view.target->best_class, grasp, &sc.affordance);
-      if (request.bias) {
-        const double dc = (grasp.center_px() - request.bias->center_px).norm() * mpp;
-        const double da = UndirectedAngleDiff(grasp.angle_rad(), request.bias->angle_rad);
-        e.bias = Clamp01(0.5 * Clamp01(dc / 0.02) + 0.5 * da / (0.5 * kPi));
-      }
-      e.total = wt.lambda_geo * e.geo + wt.lambda_sem * e.sem +
-                (request.bias ? config.heuristic.bias_weight * e.bias : 0.0);
+      const auto cone = ConeAngles(view, idx, c1, grasp, g, alpha);
+      if (!cone) continue;
+      ScoredCandidate sc =
+          ScoreCandidate(view, config, request, grasp, width_m, cone->first, cone->second);
       if (request.on_candidate && !request.on_candidate(sc)) {
         return absl::CancelledError("reasoning cancelled by the candidate callback");
       }
       out.push_back(std::move(sc));
-      if (++evaluated >= config.sampler.max_candidates) break;
+      ++evaluated;
     }
-    if (evaluated >= config.sampler.max_candidates) break;
   }
   // Lowest energy first; ties broken by position so the order is deterministic.
   std::stable_sort(out.begin(), out.end(), [](const ScoredCandidate& a, const ScoredCandidate& b) {

@@ -1,6 +1,8 @@
 #include "services/reasoner/constraint_predicates.h"
 
 #include <cmath>
+#include <string>
+#include <utility>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
@@ -78,112 +80,142 @@ double MeasuredWidthM(const TargetView& view, const ImageGrasp& grasp) {
   return (grasp.width_px() + 1.0) * view.metres_per_px;
 }
 
-std::vector<Violation> CheckDecision(const TargetView& view, const GraspDecision& d,
-                                     const ReasonerConfig& config) {
-  std::vector<Violation> v;
-  auto add = [&v](Predicate p, std::string msg) { v.push_back({p, std::move(msg)}); };
-  const ImageGrasp& g = d.grasp;
-  const Eigen::Vector2d c = g.center_px();
-  const bool finite = g.p1_px.allFinite() && g.p2_px.allFinite() && std::isfinite(d.width_m);
-  if (!finite) {
-    add(Predicate::kInImage, "contacts or width are not finite");
-    return v;
-  }
-  if (d.target_id != view.target->id) {
-    add(Predicate::kTarget,
-        absl::StrCat("target_id ", d.target_id, " is not the requested target ", view.target->id));
-  }
-  // In the image.
-  for (const auto& [name, p] :
-       {std::pair<const char*, Eigen::Vector2d>{"p1_px", g.p1_px}, {"p2_px", g.p2_px}}) {
+namespace {
+
+void Add(std::vector<Violation>& v, Predicate p, std::string message) {
+  v.push_back({p, std::move(message)});
+}
+
+// Both contacts in the image (else nothing further can be checked: returns false), the
+// centre in the target's mask and the contacts on its boundary.
+bool CheckContacts(const TargetView& view, const ImageGrasp& g, const ReasonerConfig& config,
+                   std::vector<Violation>& v) {
+  const std::pair<const char*, Eigen::Vector2d> contacts[] = {{"p1_px", g.p1_px},
+                                                              {"p2_px", g.p2_px}};
+  bool in_image = true;
+  for (const auto& [name, p] : contacts) {
     if (!view.InImage(p)) {
-      add(Predicate::kInImage, absl::StrFormat("%s (%.1f, %.1f) is outside the %dx%d image", name,
-                                               p.x(), p.y(), view.width_px, view.height_px));
+      Add(v, Predicate::kInImage,
+          absl::StrFormat("%s (%.1f, %.1f) is outside the %dx%d image", name, p.x(), p.y(),
+                          view.width_px, view.height_px));
+      in_image = false;
     }
   }
-  if (!v.empty() && v.back().predicate == Predicate::kInImage) return v;
-  // Centre in the mask, contacts on its boundary.
+  if (!in_image) return false;
+  const Eigen::Vector2d c = g.center_px();
   if (!view.InMask(c)) {
-    add(Predicate::kCenterInMask,
+    Add(v, Predicate::kCenterInMask,
         absl::StrFormat("centre (%.1f, %.1f) is outside the target's mask", c.x(), c.y()));
   }
   const double tol = config.predicates.contact_boundary_tol_px;
-  for (const auto& [name, p] :
-       {std::pair<const char*, Eigen::Vector2d>{"p1_px", g.p1_px}, {"p2_px", g.p2_px}}) {
+  for (const auto& [name, p] : contacts) {
     const double dist = view.BoundaryDistancePx(p);
     if (dist > tol) {
-      add(Predicate::kContactsOnBoundary,
+      Add(v, Predicate::kContactsOnBoundary,
           absl::StrFormat(
               "%s (%.1f, %.1f) is %.1f px from the mask boundary (tolerance %.1f px, %s)", name,
               p.x(), p.y(), dist, tol, view.InMask(p) ? "inside" : "outside"));
     }
   }
-  // Width.
+  return true;
+}
+
+// The width between the contacts, and the decision's width_m, inside the gripper's range
+// and consistent with each other.
+void CheckWidth(const TargetView& view, const GraspDecision& d, const ReasonerConfig& config,
+                std::vector<Violation>& v) {
   const GripperConfig& gr = config.gripper;
-  const double measured = MeasuredWidthM(view, g);
+  const double measured = MeasuredWidthM(view, d.grasp);
   if (measured < gr.min_object_width_m || measured > gr.max_object_width_m) {
-    add(Predicate::kWidthFeasible,
+    Add(v, Predicate::kWidthFeasible,
         absl::StrFormat("width between the contacts %.4f m is outside [%.3f, %.3f] m", measured,
                         gr.min_object_width_m, gr.max_object_width_m));
   } else if (d.width_m < gr.min_object_width_m || d.width_m > gr.max_object_width_m) {
-    add(Predicate::kWidthFeasible,
+    Add(v, Predicate::kWidthFeasible,
         absl::StrFormat("width_m %.4f m is outside [%.3f, %.3f] m", d.width_m,
                         gr.min_object_width_m, gr.max_object_width_m));
   } else if (std::abs(d.width_m - measured) > config.predicates.width_consistency * measured) {
-    add(Predicate::kWidthFeasible,
+    Add(v, Predicate::kWidthFeasible,
         absl::StrFormat("width_m %.4f m disagrees with the contacts' %.4f m", d.width_m, measured));
   }
-  // Finger clearance on both sides.
-  if (g.width_px() > 1e-9) {
-    const Eigen::Vector2d dir = (g.p2_px - g.p1_px).normalized();
-    const double half_px = 0.5 * (g.p2_px - g.p1_px).norm();
-    const FootprintCheck f1 = CheckFootprint(view, g.p1_px, -dir, half_px, gr);
-    const FootprintCheck f2 = CheckFootprint(view, g.p2_px, dir, half_px, gr);
-    const double worst = std::max(f1.blocked_fraction, f2.blocked_fraction);
-    if (f1.neighbour_hits + f2.neighbour_hits > 0) {
-      add(Predicate::kClearance,
-          absl::StrFormat("a finger footprint touches a neighbouring object (%d samples on the p1 "
-                          "side, %d on the p2 side)",
-                          f1.neighbour_hits, f2.neighbour_hits));
-    } else if (worst > config.predicates.max_blocked_fraction) {
-      add(Predicate::kClearance,
-          absl::StrFormat("finger footprint %.0f%% occupied (p1 side %.0f%%, p2 side %.0f%%, "
-                          "allowed %.0f%%)",
-                          100 * worst, 100 * f1.blocked_fraction, 100 * f2.blocked_fraction,
-                          100 * config.predicates.max_blocked_fraction));
-    }
+}
+
+// Room for the open fingers on both sides.
+void CheckClearance(const TargetView& view, const ImageGrasp& g, const ReasonerConfig& config,
+                    std::vector<Violation>& v) {
+  if (g.width_px() <= 1e-9) return;
+  const Eigen::Vector2d dir = (g.p2_px - g.p1_px).normalized();
+  const double half_px = 0.5 * (g.p2_px - g.p1_px).norm();
+  const FootprintCheck f1 = CheckFootprint(view, g.p1_px, -dir, half_px, config.gripper);
+  const FootprintCheck f2 = CheckFootprint(view, g.p2_px, dir, half_px, config.gripper);
+  const double worst = std::max(f1.blocked_fraction, f2.blocked_fraction);
+  if (f1.neighbour_hits + f2.neighbour_hits > 0) {
+    Add(v, Predicate::kClearance,
+        absl::StrFormat("a finger footprint touches a neighbouring object (%d samples on the p1 "
+                        "side, %d on the p2 side)",
+                        f1.neighbour_hits, f2.neighbour_hits));
+  } else if (worst > config.predicates.max_blocked_fraction) {
+    Add(v, Predicate::kClearance,
+        absl::StrFormat("finger footprint %.0f%% occupied (p1 side %.0f%%, p2 side %.0f%%, "
+                        "allowed %.0f%%)",
+                        100 * worst, 100 * f1.blocked_fraction, 100 * f2.blocked_fraction,
+                        100 * config.predicates.max_blocked_fraction));
   }
-  // Reachable workspace: the centre's viewing ray on the table plane.
-  if (config.predicates.check_workspace) {
-    const auto p_B = PixelRayToBasePlane(view.scene->camera, c, 0.0);
-    const WorkspaceConfig& ws = config.workspace;
-    if (!p_B) {
-      add(Predicate::kInWorkspace, "the centre's viewing ray does not meet the table plane");
-    } else {
-      const double r = std::hypot(p_B->x(), p_B->y());
-      if (r < ws.min_radius_m || r > ws.max_radius_m || p_B->x() < ws.min_x_m ||
-          p_B->x() > ws.max_x_m || p_B->y() < ws.min_y_m || p_B->y() > ws.max_y_m) {
-        add(Predicate::kInWorkspace,
-            absl::StrFormat("centre at base (%.3f, %.3f) m, radius %.3f m, is outside the "
-                            "workspace (radius [%.2f, %.2f] m)",
-                            p_B->x(), p_B->y(), r, ws.min_radius_m, ws.max_radius_m));
-      }
-    }
+}
+
+// The reachable workspace: where the centre's viewing ray meets the table plane.
+void CheckWorkspace(const TargetView& view, const ImageGrasp& g, const WorkspaceConfig& ws,
+                    std::vector<Violation>& v) {
+  const auto p_B = PixelRayToBasePlane(view.scene->camera, g.center_px(), 0.0);
+  if (!p_B) {
+    Add(v, Predicate::kInWorkspace, "the centre's viewing ray does not meet the table plane");
+    return;
   }
-  // Zone.
-  if (!view.scene->zones.empty()) {
-    const Zone* zone = nullptr;
-    for (const Zone& z : view.scene->zones) {
-      if (z.name == d.zone) zone = &z;
-    }
-    if (zone == nullptr) {
-      add(Predicate::kZone, absl::StrCat("zone \"", d.zone, "\" is not one of the scene's zones"));
-    } else if (zone->category != d.category) {
-      add(Predicate::kZone,
-          absl::StrCat("zone \"", d.zone, "\" holds ", CategoryName(zone->category), ", not ",
-                       CategoryName(d.category)));
-    }
+  const double r = std::hypot(p_B->x(), p_B->y());
+  if (r < ws.min_radius_m || r > ws.max_radius_m || p_B->x() < ws.min_x_m ||
+      p_B->x() > ws.max_x_m || p_B->y() < ws.min_y_m || p_B->y() > ws.max_y_m) {
+    Add(v, Predicate::kInWorkspace,
+        absl::StrFormat("centre at base (%.3f, %.3f) m, radius %.3f m, is outside the "
+                        "workspace (radius [%.2f, %.2f] m)",
+                        p_B->x(), p_B->y(), r, ws.min_radius_m, ws.max_radius_m));
   }
+}
+
+// The decision's zone is one of the scene's and holds its category.
+void CheckZone(const TargetView& view, const GraspDecision& d, std::vector<Violation>& v) {
+  if (view.scene->zones.empty()) return;
+  const Zone* zone = nullptr;
+  for (const Zone& z : view.scene->zones) {
+    if (z.name == d.zone) zone = &z;
+  }
+  if (zone == nullptr) {
+    Add(v, Predicate::kZone, absl::StrCat("zone \"", d.zone, "\" is not one of the scene's zones"));
+  } else if (zone->category != d.category) {
+    Add(v, Predicate::kZone,
+        absl::StrCat("zone \"", d.zone, "\" holds ", CategoryName(zone->category), ", not ",
+                     CategoryName(d.category)));
+  }
+}
+
+}  // namespace
+
+std::vector<Violation> CheckDecision(const TargetView& view, const GraspDecision& d,
+                                     const ReasonerConfig& config) {
+  std::vector<Violation> v;
+  const ImageGrasp& g = d.grasp;
+  if (!g.p1_px.allFinite() || !g.p2_px.allFinite() || !std::isfinite(d.width_m)) {
+    Add(v, Predicate::kInImage, "contacts or width are not finite");
+    return v;
+  }
+  if (d.target_id != view.target->id) {
+    Add(v, Predicate::kTarget,
+        absl::StrCat("target_id ", d.target_id, " is not the requested target ", view.target->id));
+  }
+  if (!CheckContacts(view, g, config, v)) return v;
+  CheckWidth(view, d, config, v);
+  CheckClearance(view, g, config, v);
+  if (config.predicates.check_workspace) CheckWorkspace(view, g, config.workspace, v);
+  CheckZone(view, d, v);
   return v;
 }
 
