@@ -12,6 +12,9 @@
 //
 // Zone markings (flat, < min_object_height_m) and the arm (taller than
 // max_object_height_m, and everything connected to it, or an exclusion mask) are ignored.
+//
+// One stage a file: table_plane.cc, foreground.cc, instance_segmentation.cc,
+// instance_description.cc.
 
 #include <cstdint>
 #include <optional>
