@@ -20,6 +20,8 @@
 #include "opencv2/imgproc.hpp"
 #include "services/common/robot/kinematics.h"
 #include "services/common/status_macros.h"
+#include "services/simulator/placement_scoring.h"
+#include "services/simulator/scene_layout.h"
 #include "services/simulator/servo_model.h"
 #include "spdlog/spdlog.h"
 
@@ -89,9 +91,6 @@ constexpr double kServoLoadTau_s = 0.02;
 constexpr double kDivergenceMargin_m = 1.0;
 constexpr double kDivergenceSpeed_m_s = 10.0;
 constexpr double kDivergenceSpin_rad_s = 300.0;
-// Generated layouts: the first pass keeps this gap between footprints; denser passes
-// (GenerateLayout) shrink it.
-constexpr double kSpawnMargin_m = 0.006;
 
 // ODE's own messages (e.g. "LCP internal error, s <= 0" from the Dantzig solver, which then
 // carries on) go to the service log, at most one line a second with a count of the others.
@@ -153,57 +152,6 @@ Eigen::Isometry3d PlanarPose(double x, double y, double z, double yaw) {
   Eigen::Isometry3d X = Translation(Eigen::Vector3d(x, y, z));
   X.linear() = Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitZ()).toRotationMatrix();
   return X;
-}
-
-// An oriented footprint rectangle in B for overlap tests.
-struct FootprintBox {
-  Eigen::Vector2d centre;
-  Eigen::Matrix2d R;  // columns: the box axes
-  Eigen::Vector2d half;
-  std::array<Eigen::Vector2d, 4> Corners() const {
-    std::array<Eigen::Vector2d, 4> c;
-    int k = 0;
-    for (double sx : {-1.0, 1.0})
-      for (double sy : {-1.0, 1.0})
-        c[k++] = centre + R * Eigen::Vector2d(sx * half.x(), sy * half.y());
-    return c;
-  }
-};
-
-FootprintBox FootprintOf(const ObjectModel& m, double x, double y, double yaw, double margin) {
-  FootprintBox b;
-  b.centre = Eigen::Vector2d(x, y);
-  b.R = Eigen::Rotation2Dd(yaw).toRotationMatrix();
-  b.half = m.footprint_half_extents_m + Eigen::Vector2d::Constant(margin);
-  return b;
-}
-
-bool Overlap(const FootprintBox& a, const FootprintBox& b) {
-  // Separating axis test over the four box axes.
-  const auto ca = a.Corners(), cb = b.Corners();
-  for (const FootprintBox* box : {&a, &b}) {
-    for (int k = 0; k < 2; ++k) {
-      const Eigen::Vector2d axis = box->R.col(k);
-      double amin = 1e9, amax = -1e9, bmin = 1e9, bmax = -1e9;
-      for (const auto& p : ca) {
-        amin = std::min(amin, axis.dot(p));
-        amax = std::max(amax, axis.dot(p));
-      }
-      for (const auto& p : cb) {
-        bmin = std::min(bmin, axis.dot(p));
-        bmax = std::max(bmax, axis.dot(p));
-      }
-      if (amax < bmin || bmax < amin) return false;
-    }
-  }
-  return true;
-}
-
-bool InsideRect(const FootprintBox& b, const Eigen::Vector2d& lo, const Eigen::Vector2d& hi) {
-  for (const auto& c : b.Corners()) {
-    if (c.x() < lo.x() || c.y() < lo.y() || c.x() > hi.x() || c.y() > hi.y()) return false;
-  }
-  return true;
 }
 
 // What a geom is, for the contact filter and the ground truth.
@@ -1182,70 +1130,6 @@ std::vector<render::Shape> Sim::Shapes() const {
   return shapes;
 }
 
-// Footprint rasterisation for scoring: 0.5 mm cells.
-constexpr double kScoreCell_m = 0.0005;
-
-std::vector<std::vector<Eigen::Vector2d>> FootprintPolygons(const ObjectModel& model,
-                                                            const Eigen::Isometry3d& X_BO) {
-  std::vector<std::vector<Eigen::Vector2d>> polys;
-  for (const PartSpec& part : model.parts) {
-    std::vector<cv::Point2f> pts;
-    for (const Eigen::Vector3d& p : PartOutlinePoints(part, X_BO * part.X_OP)) {
-      pts.emplace_back(static_cast<float>(p.x()), static_cast<float>(p.y()));
-    }
-    std::vector<cv::Point2f> hull;
-    cv::convexHull(pts, hull);
-    std::vector<Eigen::Vector2d> poly;
-    for (const auto& h : hull) poly.emplace_back(h.x, h.y);
-    polys.push_back(poly);
-  }
-  return polys;
-}
-
-// Marks the cells whose centres lie inside a convex polygon given in cell units (cell (c, r)
-// has its centre at (c + 0.5, r + 0.5)): an unbiased sampling of the area.
-void FillConvexCentres(cv::Mat& mask, const std::vector<Eigen::Vector2d>& poly) {
-  if (poly.size() < 3) return;
-  double ymin = 1e18, ymax = -1e18;
-  for (const auto& p : poly) {
-    ymin = std::min(ymin, p.y());
-    ymax = std::max(ymax, p.y());
-  }
-  const int r0 = std::max(0, static_cast<int>(std::ceil(ymin - 0.5)));
-  const int r1 = std::min(mask.rows - 1, static_cast<int>(std::floor(ymax - 0.5)));
-  for (int r = r0; r <= r1; ++r) {
-    const double y = r + 0.5;
-    double x0 = 1e18, x1 = -1e18;
-    for (size_t i = 0; i < poly.size(); ++i) {
-      const Eigen::Vector2d& a = poly[i];
-      const Eigen::Vector2d& b = poly[(i + 1) % poly.size()];
-      if ((a.y() <= y && b.y() >= y) || (b.y() <= y && a.y() >= y)) {
-        if (a.y() == b.y()) {
-          x0 = std::min({x0, a.x(), b.x()});
-          x1 = std::max({x1, a.x(), b.x()});
-        } else {
-          const double x = a.x() + (y - a.y()) / (b.y() - a.y()) * (b.x() - a.x());
-          x0 = std::min(x0, x);
-          x1 = std::max(x1, x);
-        }
-      }
-    }
-    const int c0 = std::max(0, static_cast<int>(std::ceil(x0 - 0.5)));
-    const int c1 = std::min(mask.cols - 1, static_cast<int>(std::floor(x1 - 0.5)));
-    if (c1 >= c0) mask.row(r).colRange(c0, c1 + 1).setTo(255);
-  }
-}
-
-std::vector<Eigen::Vector2d> ZoneCorners(const Zone& z) {
-  const Eigen::Matrix2d R = Eigen::Rotation2Dd(z.yaw_rad).toRotationMatrix();
-  std::vector<Eigen::Vector2d> c;
-  for (const auto& s : {Eigen::Vector2d(-1, -1), Eigen::Vector2d(1, -1), Eigen::Vector2d(1, 1),
-                        Eigen::Vector2d(-1, 1)}) {
-    c.push_back(z.center_B + R * s.cwiseProduct(z.size_m / 2));
-  }
-  return c;
-}
-
 }  // namespace
 
 void EnsureOdeThreadData() {
@@ -1290,9 +1174,6 @@ absl::StatusOr<CameraModel> DefaultCamera(int width_px, int height_px, double ti
   return camera;
 }
 
-namespace {
-
-// Boxes (in B) around the robot's geoms at the sleep pose, from a probe world (once).
 const std::vector<std::pair<Eigen::Vector3d, Eigen::Vector3d>>& RobotBoundsAtSleep() {
   static const auto* const bounds = [] {
     EnsureOdeThreadData();
@@ -1300,169 +1181,6 @@ const std::vector<std::pair<Eigen::Vector3d, Eigen::Vector3d>>& RobotBoundsAtSle
     return new std::vector<std::pair<Eigen::Vector3d, Eigen::Vector3d>>(probe.RobotBounds());
   }();
   return *bounds;
-}
-
-// The generator keeps footprints (with their margin) out of the robot's boxes that reach
-// down below the object's top: conservative, so generated scenes need no exact check.
-bool NearRobot(const ObjectModel& m, const FootprintBox& box) {
-  for (const auto& [lo, hi] : RobotBoundsAtSleep()) {
-    if (lo.z() > m.height_m + kSpawnMargin_m) continue;
-    FootprintBox robot;
-    robot.centre = 0.5 * (lo + hi).head<2>();
-    robot.R = Eigen::Matrix2d::Identity();
-    robot.half = 0.5 * (hi - lo).head<2>();
-    if (Overlap(box, robot)) return true;
-  }
-  return false;
-}
-
-absl::StatusOr<std::vector<ObjectClass>> SceneClasses(const ResetRequest& request,
-                                                      std::mt19937_64& rng) {
-  std::vector<ObjectClass> classes;
-  if (!request.class_names.empty()) {
-    if (request.class_names.size() > kMaxObjects) {
-      return absl::InvalidArgumentError(absl::StrCat("class_names: ", request.class_names.size(),
-                                                     " classes, at most ", kMaxObjects));
-    }
-    for (size_t i = 0; i < request.class_names.size(); ++i) {
-      const ObjectClass c = ObjectClassFromName(request.class_names[i]);
-      if (c == ObjectClass::kUnknown) {
-        return absl::InvalidArgumentError(
-            absl::StrCat("class_names[", i, "]: unknown class '", request.class_names[i], "'"));
-      }
-      classes.push_back(c);
-    }
-    return classes;
-  }
-  if (request.num_objects < 0 || request.num_objects > kMaxObjects) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("num_objects: ", request.num_objects, " outside [0, ", kMaxObjects, "]"));
-  }
-  int n = request.num_objects;
-  if (n == 0) n = std::uniform_int_distribution<int>(1, kMaxObjects)(rng);
-  std::vector<int> all(kNumObjectClasses);
-  for (int i = 0; i < kNumObjectClasses; ++i) all[i] = i + 1;
-  for (int i = 0; i < n; ++i) {
-    const int j = std::uniform_int_distribution<int>(i, kNumObjectClasses - 1)(rng);
-    std::swap(all[i], all[j]);
-    classes.push_back(static_cast<ObjectClass>(all[i]));
-  }
-  return classes;
-}
-
-}  // namespace
-
-absl::StatusOr<std::vector<ObjectSpec>> GenerateLayout(const ResetRequest& request) {
-  std::mt19937_64 rng(request.seed);
-  ASSIGN_OR_RETURN(const std::vector<ObjectClass> classes, SceneClasses(request, rng));
-  const TableLayout& t = DefaultTableLayout();
-  // Largest objects first so they find room.
-  std::vector<int> order(classes.size());
-  for (size_t i = 0; i < order.size(); ++i) order[i] = static_cast<int>(i);
-  std::stable_sort(order.begin(), order.end(), [&](int a, int b) {
-    return CatalogModel(classes[a]).footprint_half_extents_m.norm() >
-           CatalogModel(classes[b]).footprint_half_extents_m.norm();
-  });
-  std::vector<std::optional<ObjectSpec>> placed(classes.size());
-  std::vector<FootprintBox> boxes;
-  // Inside the area up to `area_hi`, clear of the robot and of every box placed so far.
-  auto fits = [&](const ObjectModel& m, const FootprintBox& box, const Eigen::Vector2d& area_hi) {
-    return InsideRect(box, t.spawn_min, area_hi) && !NearRobot(m, box) &&
-           std::none_of(boxes.begin(), boxes.end(),
-                        [&](const FootprintBox& o) { return Overlap(box, o); });
-  };
-  auto spec_of = [](ObjectClass c, double x, double y, double yaw) {
-    return ObjectSpec{std::string(ObjectClassName(c)), x, y, yaw};
-  };
-
-  // Pass 1: uniform rejection sampling with kSpawnMargin_m between footprints; a dead end
-  // restarts the whole layout. Most scenes come from here.
-  std::uniform_real_distribution<double> ux(t.spawn_min.x(), t.spawn_max.x());
-  std::uniform_real_distribution<double> uy(t.spawn_min.y(), t.spawn_max.y());
-  std::uniform_real_distribution<double> uyaw(-kPi, kPi);
-  bool complete = false;
-  for (int restart = 0; restart < 50 && !complete; ++restart) {
-    boxes.clear();
-    std::fill(placed.begin(), placed.end(), std::nullopt);
-    complete = true;
-    for (int idx : order) {
-      const ObjectModel& m = CatalogModel(classes[idx]);
-      for (int attempt = 0; attempt < 300 && !placed[idx]; ++attempt) {
-        const double x = ux(rng), y = uy(rng), yaw = uyaw(rng);
-        const FootprintBox box = FootprintOf(m, x, y, yaw, kSpawnMargin_m);
-        if (!fits(m, box, t.spawn_max)) continue;
-        boxes.push_back(box);
-        placed[idx] = spec_of(classes[idx], x, y, yaw);
-      }
-      if (!placed[idx]) {
-        complete = false;
-        break;
-      }
-    }
-  }
-  // Denser passes for crowded tables: every candidate of a 4 mm x 15 degree grid over the
-  // spawn area in a seeded random order, each object (largest first) at the first that fits,
-  // with the gap between footprints shrinking from kSpawnMargin_m to 3 mm and then 1 mm; the
-  // last pass also uses the reachable strip beyond the spawn area's far edge (to x 0.54 m,
-  // clear of the zones).
-  constexpr double kGridStep_m = 0.004;
-  constexpr int kGridYaws = 24;
-  constexpr double kExtendedSpawnMaxX_m = 0.54;
-  Eigen::Vector2d area_max = t.spawn_max;
-  area_max.x() = kExtendedSpawnMaxX_m;
-  const int nx = static_cast<int>((area_max.x() - t.spawn_min.x()) / kGridStep_m) + 1;
-  const int ny = static_cast<int>((t.spawn_max.y() - t.spawn_min.y()) / kGridStep_m) + 1;
-  std::vector<int> candidates;
-  // A final packed pass tries the candidates column by column from the robot outward (each
-  // column in the seeded order), which leaves the least unusable space between objects.
-  struct Pass {
-    double margin_m;
-    bool extended;
-    bool packed;
-  };
-  for (const Pass& pass :
-       {Pass{kSpawnMargin_m, false, false}, Pass{0.003, false, false}, Pass{0.001, false, false},
-        Pass{0.001, true, false}, Pass{0.001, true, true}}) {
-    if (complete) break;
-    if (candidates.empty()) {
-      candidates.resize(static_cast<size_t>(nx) * ny * kGridYaws);
-      for (size_t i = 0; i < candidates.size(); ++i) candidates[i] = static_cast<int>(i);
-      std::shuffle(candidates.begin(), candidates.end(), rng);
-    }
-    if (pass.packed) {
-      std::stable_sort(candidates.begin(), candidates.end(),
-                       [&](int a, int b) { return a / (ny * kGridYaws) < b / (ny * kGridYaws); });
-    }
-    const Eigen::Vector2d hi = pass.extended ? area_max : t.spawn_max;
-    boxes.clear();
-    std::fill(placed.begin(), placed.end(), std::nullopt);
-    complete = true;
-    for (int idx : order) {
-      const ObjectModel& m = CatalogModel(classes[idx]);
-      for (const int c : candidates) {
-        const double x = t.spawn_min.x() + kGridStep_m * (c / (ny * kGridYaws));
-        const double y = t.spawn_min.y() + kGridStep_m * ((c / kGridYaws) % ny);
-        const double yaw = -kPi + 2.0 * kPi * (c % kGridYaws) / kGridYaws;
-        const FootprintBox box = FootprintOf(m, x, y, yaw, pass.margin_m);
-        if (!fits(m, box, hi)) continue;
-        boxes.push_back(box);
-        placed[idx] = spec_of(classes[idx], x, y, yaw);
-        break;
-      }
-      if (!placed[idx]) {
-        complete = false;
-        break;
-      }
-    }
-  }
-  if (!complete) {
-    return absl::ResourceExhaustedError(absl::StrCat("seed ", request.seed,
-                                                     ": no collision-free layout found for ",
-                                                     classes.size(), " objects"));
-  }
-  std::vector<ObjectSpec> specs;
-  for (const auto& p : placed) specs.push_back(*p);
-  return specs;
 }
 
 double StallTorque_n_m(int joint) {
@@ -1694,75 +1412,7 @@ absl::StatusOr<PlacementScore> World::ScorePlacement(int object_id) const {
   score.footprint_center_B = state.X_BO.translation().head<2>();
   // Off the table (wherever it is): removed, in no zone; nothing to rasterise.
   if (score.removed) return score;
-  const auto polys = FootprintPolygons(model, state.X_BO);
-  const std::vector<Zone> zones = DefaultZones();
-  const TableLayout& table = DefaultTableLayout();
-
-  // Footprint area and centre on a grid over the footprint; IoU per zone on a grid over
-  // the footprint and that zone. Grids are clipped to the table (plus a rim for an object
-  // hanging over its edge), so their size is bounded whatever the pose.
-  auto box_of = [&](const std::vector<std::vector<Eigen::Vector2d>>& sets, Eigen::Vector2d& lo,
-                    Eigen::Vector2d& hi) {
-    lo = Eigen::Vector2d::Constant(1e9);
-    hi = Eigen::Vector2d::Constant(-1e9);
-    for (const auto& poly : sets)
-      for (const auto& p : poly) {
-        lo = lo.cwiseMin(p);
-        hi = hi.cwiseMax(p);
-      }
-    const Eigen::Vector2d rim = Eigen::Vector2d::Constant(0.3);
-    lo = (lo - Eigen::Vector2d::Constant(0.002)).cwiseMax(table.table_min - rim);
-    hi = (hi + Eigen::Vector2d::Constant(0.002)).cwiseMin(table.table_max + rim);
-    hi = hi.cwiseMax(lo + Eigen::Vector2d::Constant(kScoreCell_m));
-  };
-  auto raster = [](const std::vector<std::vector<Eigen::Vector2d>>& sets, const Eigen::Vector2d& lo,
-                   int rows, int cols) {
-    cv::Mat mask = cv::Mat::zeros(rows, cols, CV_8UC1);
-    for (const auto& poly : sets) {
-      std::vector<Eigen::Vector2d> cells;
-      for (const auto& p : poly) cells.push_back((p - lo) / kScoreCell_m);
-      FillConvexCentres(mask, cells);
-    }
-    return mask;
-  };
-  const double cell_area = kScoreCell_m * kScoreCell_m;
-  {
-    Eigen::Vector2d lo, hi;
-    box_of(polys, lo, hi);
-    const int cols = static_cast<int>(std::ceil((hi.x() - lo.x()) / kScoreCell_m));
-    const int rows = static_cast<int>(std::ceil((hi.y() - lo.y()) / kScoreCell_m));
-    const cv::Mat footprint = raster(polys, lo, rows, cols);
-    const cv::Moments mom = cv::moments(footprint, true);
-    score.footprint_area_m2 = mom.m00 * cell_area;
-    if (mom.m00 > 0) {
-      score.footprint_center_B =
-          lo + kScoreCell_m * Eigen::Vector2d(mom.m10 / mom.m00 + 0.5, mom.m01 / mom.m00 + 0.5);
-    }
-  }
-  for (size_t i = 0; i < zones.size(); ++i) {
-    std::vector<std::vector<Eigen::Vector2d>> both = polys;
-    both.push_back(ZoneCorners(zones[i]));
-    Eigen::Vector2d lo, hi;
-    box_of(both, lo, hi);
-    const int cols = static_cast<int>(std::ceil((hi.x() - lo.x()) / kScoreCell_m));
-    const int rows = static_cast<int>(std::ceil((hi.y() - lo.y()) / kScoreCell_m));
-    const cv::Mat footprint = raster(polys, lo, rows, cols);
-    const cv::Mat zone = raster({ZoneCorners(zones[i])}, lo, rows, cols);
-    cv::Mat inter, uni;
-    cv::bitwise_and(zone, footprint, inter);
-    cv::bitwise_or(zone, footprint, uni);
-    const int u = cv::countNonZero(uni);
-    score.zone_iou[i] =
-        (u > 0 && !score.removed) ? cv::countNonZero(inter) / static_cast<double>(u) : 0.0;
-    if (zones[i].category == score.category) {
-      score.correct_zone_iou = score.zone_iou[i];
-      const Eigen::Vector2d local =
-          Eigen::Rotation2Dd(-zones[i].yaw_rad) * (score.footprint_center_B - zones[i].center_B);
-      const bool inside = std::abs(local.x()) <= zones[i].size_m.x() / 2 &&
-                          std::abs(local.y()) <= zones[i].size_m.y() / 2;
-      score.placed_in_correct_zone = inside && !score.removed && !score.held;
-    }
-  }
+  ScoreFootprintInZones(model, state.X_BO, DefaultZones(), DefaultTableLayout(), &score);
   return score;
 }
 
