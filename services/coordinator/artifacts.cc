@@ -20,8 +20,12 @@
 
 namespace clasp::coordinator {
 namespace fs = std::filesystem;
-// Insertion order: the summary reads top-down (task, attempts, verdicts, timings, events).
+// Insertion order, as in the summary (episode_summary.cc).
 using json = nlohmann::ordered_json;
+
+std::string AttemptStem(int object_index, int attempt) {
+  return absl::StrCat("o", object_index, "-a", attempt);
+}
 
 absl::Status ValidateTaskId(const std::string& task_id) {
   if (task_id.empty()) return absl::InvalidArgumentError("task_id is required");
@@ -34,7 +38,8 @@ absl::Status ValidateTaskId(const std::string& task_id) {
                     c == '-' || c == '_';
     if (!ok) {
       return absl::InvalidArgumentError(
-          absl::StrCat("task_id '", task_id, "' has a character other than letters, digits, "
+          absl::StrCat("task_id '", task_id,
+                       "' has a character other than letters, digits, "
                        "'-' and '_'"));
     }
   }
@@ -42,10 +47,6 @@ absl::Status ValidateTaskId(const std::string& task_id) {
 }
 
 namespace {
-
-std::string AttemptStem(int object_index, int attempt) {
-  return absl::StrCat("o", object_index, "-a", attempt);
-}
 
 Verdict VerdictFromName(const std::string& name) {
   for (Verdict v : {Verdict::kSuccess, Verdict::kAdjustmentNeeded, Verdict::kObjectRemoved}) {
@@ -175,10 +176,10 @@ absl::StatusOr<std::unique_ptr<ArtifactStore>> ArtifactStore::Open(const std::st
                                                                    ArtifactStoreOptions options) {
   if (root.empty()) return absl::InvalidArgumentError("artifact root directory is empty");
   if (options.max_tasks < 1 || options.max_attempts_per_task < 1 || options.max_pending < 1) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "artifact limits must be >= 1, got max_tasks=", options.max_tasks,
-        " max_attempts_per_task=", options.max_attempts_per_task,
-        " max_pending=", options.max_pending));
+    return absl::InvalidArgumentError(
+        absl::StrCat("artifact limits must be >= 1, got max_tasks=", options.max_tasks,
+                     " max_attempts_per_task=", options.max_attempts_per_task,
+                     " max_pending=", options.max_pending));
   }
   std::error_code ec;
   fs::create_directories(root, ec);
@@ -197,8 +198,7 @@ absl::StatusOr<std::unique_ptr<ArtifactStore>> ArtifactStore::Open(const std::st
   std::sort(found.begin(), found.end());
   std::deque<std::string> existing;
   for (auto& [time, name] : found) existing.push_back(name);
-  return std::unique_ptr<ArtifactStore>(
-      new ArtifactStore(root, options, std::move(existing)));
+  return std::unique_ptr<ArtifactStore>(new ArtifactStore(root, options, std::move(existing)));
 }
 
 ArtifactStore::ArtifactStore(std::string root, ArtifactStoreOptions options,
@@ -405,8 +405,8 @@ absl::Status ArtifactStore::Remove(const std::string& task_id) {
   std::error_code ec;
   fs::remove_all(fs::path(root_) / task_id, ec);
   if (ec) {
-    return absl::InternalError(absl::StrCat("cannot delete artifacts of ", task_id, ": ",
-                                            ec.message()));
+    return absl::InternalError(
+        absl::StrCat("cannot delete artifacts of ", task_id, ": ", ec.message()));
   }
   tasks_.erase(std::remove(tasks_.begin(), tasks_.end(), task_id), tasks_.end());
   attempts_per_task_.erase(task_id);
@@ -423,397 +423,6 @@ int64_t ArtifactStore::dropped() const {
   return dropped_;
 }
 
-// ---------------------------------------------------------------------------------------------
-// Annotation
-
-namespace {
-
-// Colours, RGB order.
-const cv::Scalar kMaskBefore(40, 220, 60);
-const cv::Scalar kMaskAfter(40, 200, 230);
-const cv::Scalar kJaw(255, 220, 0);
-const cv::Scalar kPad(255, 255, 255);
-const cv::Scalar kP1(255, 40, 40);
-const cv::Scalar kP2(40, 90, 255);
-const cv::Scalar kText(255, 255, 255);
-const cv::Scalar kGood(60, 220, 60);
-const cv::Scalar kWarn(255, 170, 0);
-const cv::Scalar kBad(255, 60, 60);
-
-// Sizes grow with the image so that 128 px and 1024 px frames both stay legible.
-struct Scale {
-  explicit Scale(const cv::Mat& image)
-      : unit(std::max(1.0, std::min(image.cols, image.rows) / 256.0)),
-        font(std::clamp(0.23 * unit, 0.33, 0.9)),
-        thickness(std::max(1, static_cast<int>(std::lround(unit)))),
-        text_thickness(font >= 0.8 ? 2 : 1),
-        line_px(static_cast<int>(std::lround(44 * font))) {}
-  double unit;
-  double font;
-  int thickness;  // lines and contours
-  int text_thickness;
-  int line_px;
-};
-
-// Hershey fonts draw ASCII only.
-std::string Printable(const std::string& s) {
-  std::string out;
-  out.reserve(s.size());
-  for (unsigned char c : s) out.push_back(c >= 32 && c < 127 ? static_cast<char>(c) : '?');
-  return out;
-}
-
-void TintMask(cv::Mat& image, const cv::Mat& mask, const cv::Scalar& colour, int thickness) {
-  if (mask.empty() || mask.size() != image.size()) return;
-  cv::Mat binary = mask > 127;
-  cv::Mat tinted(image.size(), image.type(), colour);
-  cv::Mat blended;
-  cv::addWeighted(image, 0.55, tinted, 0.45, 0.0, blended);
-  blended.copyTo(image, binary);
-  std::vector<std::vector<cv::Point>> contours;
-  cv::findContours(binary, contours, cv::RETR_EXTERNAL, cv::CHAIN_APPROX_SIMPLE);
-  cv::drawContours(image, contours, -1, colour, thickness, cv::LINE_AA);
-}
-
-// A dark translucent band across the image from row y0 to y1.
-void Band(cv::Mat& image, int y0, int y1) {
-  y0 = std::clamp(y0, 0, image.rows);
-  y1 = std::clamp(y1, 0, image.rows);
-  if (y1 <= y0) return;
-  cv::Mat roi = image.rowRange(y0, y1);
-  cv::Mat dark(roi.size(), roi.type(), cv::Scalar(0, 0, 0));
-  cv::addWeighted(roi, 0.35, dark, 0.65, 0.0, roi);
-}
-
-// Greedy word wrap to `width_px`; at most `max_lines`, the last one ending in "..." if cut.
-std::vector<std::string> Wrap(const std::string& text, int width_px, double font, int thickness,
-                              int max_lines) {
-  std::vector<std::string> lines;
-  std::string line;
-  const auto fits = [&](const std::string& s) {
-    int base = 0;
-    return cv::getTextSize(s, cv::FONT_HERSHEY_SIMPLEX, font, thickness, &base).width <= width_px;
-  };
-  bool cut = false;
-  for (absl::string_view word : absl::StrSplit(text, ' ', absl::SkipEmpty())) {
-    std::string candidate = line.empty() ? std::string(word) : absl::StrCat(line, " ", word);
-    if (fits(candidate) || line.empty()) {
-      line = std::move(candidate);
-      continue;
-    }
-    lines.push_back(line);
-    line = std::string(word);
-    if (static_cast<int>(lines.size()) == max_lines) {
-      cut = true;
-      break;
-    }
-  }
-  if (!cut && !line.empty()) lines.push_back(line);
-  if (static_cast<int>(lines.size()) > max_lines) {
-    lines.resize(max_lines);
-    cut = true;
-  }
-  if (cut && !lines.empty()) {
-    std::string& last = lines.back();
-    while (!last.empty() && !fits(last + "...")) last.pop_back();
-    last += "...";
-  }
-  return lines;
-}
-
-void Text(cv::Mat& image, const std::string& s, cv::Point origin, const Scale& sc,
-          const cv::Scalar& colour) {
-  cv::putText(image, Printable(s), origin, cv::FONT_HERSHEY_SIMPLEX, sc.font, colour,
-              sc.text_thickness, cv::LINE_AA);
-}
-
-cv::Point Px(const Eigen::Vector2d& p) {
-  return {static_cast<int>(std::lround(p.x())), static_cast<int>(std::lround(p.y()))};
-}
-
-}  // namespace
-
-cv::Mat AnnotateBefore(const StoredAttempt& a) {
-  if (a.before_rgb.empty()) return {};
-  cv::Mat image = a.before_rgb.clone();
-  const Scale sc(image);
-  TintMask(image, a.before_mask, kMaskBefore, sc.thickness);
-
-  // The jaw line through both contacts, and each jaw pad across it.
-  const Eigen::Vector2d d = a.p2_px - a.p1_px;
-  const Eigen::Vector2d along = d.norm() > 1e-9 ? Eigen::Vector2d(d / d.norm())
-                                                : Eigen::Vector2d(std::cos(a.jaw_angle_rad),
-                                                                  std::sin(a.jaw_angle_rad));
-  const Eigen::Vector2d across(-along.y(), along.x());
-  const double pad_half_px = 6.0 * sc.unit;
-  const double overshoot_px = 8.0 * sc.unit;  // the open jaws reach past the contacts
-  cv::line(image, Px(a.p1_px - overshoot_px * along), Px(a.p2_px + overshoot_px * along), kJaw,
-           sc.thickness, cv::LINE_AA);
-  for (const Eigen::Vector2d& p : {a.p1_px, a.p2_px}) {
-    cv::line(image, Px(p - pad_half_px * across), Px(p + pad_half_px * across), kPad,
-             sc.thickness + 1, cv::LINE_AA);
-  }
-  const int r = static_cast<int>(std::lround(3.0 * sc.unit));
-  cv::circle(image, Px(a.p1_px), r, kP1, cv::FILLED, cv::LINE_AA);
-  cv::circle(image, Px(a.p2_px), r, kP2, cv::FILLED, cv::LINE_AA);
-  // Labels beside the pads, centred on the line across the jaw, clear of the pad and the dot.
-  int base = 0;
-  const cv::Size label = cv::getTextSize("p1", cv::FONT_HERSHEY_SIMPLEX, sc.font,
-                                         sc.text_thickness, &base);
-  const double reach = pad_half_px + 3.0 * sc.unit +
-                       0.5 * std::hypot(label.width * across.x(), label.height * across.y());
-  for (const auto& [p, name, colour] : {std::tuple{a.p1_px, "p1", kP1}, std::tuple{a.p2_px, "p2", kP2}}) {
-    const Eigen::Vector2d c = p + reach * across;
-    Text(image, name, {static_cast<int>(c.x() - label.width / 2.0),
-                       static_cast<int>(c.y() + label.height / 2.0)},
-         sc, colour);
-  }
-
-  // Caption: which attempt, and the decision.
-  const std::string line1 =
-      absl::StrFormat("object %d attempt %d: %s -> %s%s", a.object_index, a.attempt,
-                      ObjectClassName(a.target_class), a.zone.empty() ? "no zone" : a.zone,
-                      a.reason_only ? absl::StrFormat(" (re-reasoned, memory %d)", a.memory_size)
-                                    : "");
-  const std::string line2 = absl::StrFormat(
-      "jaw %.1f deg, width %.1f mm, p1 (%.0f,%.0f) p2 (%.0f,%.0f)", a.jaw_angle_rad * 180 / M_PI,
-      a.width_m * 1e3, a.p1_px.x(), a.p1_px.y(), a.p2_px.x(), a.p2_px.y());
-  std::vector<std::pair<std::string, cv::Scalar>> caption;
-  for (const std::string& l : Wrap(line1, image.cols - 8, sc.font, sc.text_thickness, 2)) {
-    caption.emplace_back(l, kText);
-  }
-  for (const std::string& l : Wrap(line2, image.cols - 8, sc.font, sc.text_thickness, 2)) {
-    caption.emplace_back(l, kJaw);
-  }
-  Band(image, 0, static_cast<int>(caption.size()) * sc.line_px + sc.line_px / 2);
-  for (size_t i = 0; i < caption.size(); ++i) {
-    Text(image, caption[i].first, {4, static_cast<int>(i + 1) * sc.line_px}, sc,
-         caption[i].second);
-  }
-  return image;
-}
-
-cv::Mat AnnotateAfter(const StoredAttempt& a) {
-  if (a.after_rgb.empty()) return {};
-  cv::Mat image = a.after_rgb.clone();
-  const Scale sc(image);
-  if (a.target_seen) TintMask(image, a.after_mask, kMaskAfter, sc.thickness);
-
-  // The outcome: PlacementOK first (then no judgement is needed), else the verdict.
-  std::string outcome;
-  cv::Scalar colour = kWarn;
-  if (a.placement_ok) {
-    outcome = absl::StrCat("PLACED in ", a.zone.empty() ? "the zone" : a.zone);
-    colour = kGood;
-  } else if (!a.target_seen) {
-    outcome = "TARGET NOT SEEN after the attempt";
-    colour = kBad;
-  } else if (a.judged) {
-    outcome = absl::StrCat("verdict ", VerdictName(a.verdict));
-    colour = a.verdict == Verdict::kSuccess          ? kGood
-             : a.verdict == Verdict::kObjectRemoved ? kBad
-                                                    : kWarn;
-  } else {
-    outcome = "not placed, not judged";
-  }
-  outcome = absl::StrFormat("object %d attempt %d: %s (finger opening %.1f mm)", a.object_index,
-                            a.attempt, outcome, a.final_finger_opening_m * 1e3);
-  const std::vector<std::string> heading =
-      Wrap(outcome, image.cols - 8, sc.font, sc.text_thickness, 2);
-  const std::vector<std::string> lines =
-      a.judged && !a.verdict_rationale.empty()
-          ? Wrap(Printable(a.verdict_rationale), image.cols - 8, sc.font, sc.text_thickness,
-                 std::clamp(image.rows / 3 / sc.line_px - 1, 2, 8))
-          : std::vector<std::string>{};
-  const int band_h =
-      static_cast<int>(heading.size() + lines.size()) * sc.line_px + sc.line_px / 2;
-  const int y0 = image.rows - band_h;
-  Band(image, y0, image.rows);
-  int row = 1;
-  for (const std::string& l : heading) Text(image, l, {4, y0 + row++ * sc.line_px}, sc, colour);
-  for (const std::string& l : lines) Text(image, l, {4, y0 + row++ * sc.line_px}, sc, kText);
-  return image;
-}
-
-// ---------------------------------------------------------------------------------------------
-// Summary
-
-namespace {
-
-double Seconds(const TaskEvent& e) {
-  if (e.start == absl::InfinitePast() || e.end == absl::InfinitePast()) return 0.0;
-  return absl::ToDoubleSeconds(e.end - e.start);
-}
-
-json SummaryJson(const EpisodeInfo& info, const std::vector<StoredAttempt>& attempts,
-                 const std::vector<TaskEvent>& events) {
-  json j;
-  j["task_id"] = info.task_id;
-  j["instruction"] = info.instruction;
-  j["state"] = info.state;
-  j["result"] = info.reason;
-  j["policy"] = info.policy;
-  j["robot"] = info.robot;
-  j["max_attempts"] = info.max_attempts;
-  json list = json::array();
-  json verdicts = json::array();
-  for (const StoredAttempt& a : attempts) {
-    json x;
-    const std::string stem = AttemptStem(a.object_index, a.attempt);
-    x["object_index"] = a.object_index;
-    x["attempt"] = a.attempt;
-    x["target_id"] = a.target_id;
-    x["target_class"] = ObjectClassName(a.target_class);
-    x["zone"] = a.zone;
-    x["reason_only"] = a.reason_only;
-    x["memory_size"] = a.memory_size;
-    x["decision"] = {{"p1_px", Point(a.p1_px)},
-                     {"p2_px", Point(a.p2_px)},
-                     {"center_px", Point(0.5 * (a.p1_px + a.p2_px))},
-                     {"jaw_angle_rad", a.jaw_angle_rad},
-                     {"width_m", a.width_m},
-                     {"score", a.decision_score},
-                     {"rationale", a.decision_rationale}};
-    x["before_image_id"] = a.before_image_id;
-    x["images"] = json::array({stem + "-before.png"});
-    if (a.has_after) {
-      x["after_image_id"] = a.after_image_id;
-      x["images"].push_back(stem + "-after.png");
-      x["target_seen_after"] = a.target_seen;
-      x["placement_ok"] = a.placement_ok;
-      x["judged"] = a.judged;
-      x["final_finger_opening_m"] = a.final_finger_opening_m;
-      if (a.judged) {
-        x["verdict"] = VerdictName(a.verdict);
-        x["verdict_rationale"] = a.verdict_rationale;
-        verdicts.push_back(VerdictName(a.verdict));
-      }
-    }
-    list.push_back(std::move(x));
-  }
-  j["attempts"] = std::move(list);
-  // Without kept frames the verdicts come from the events: each attempt's last judgement,
-  // unless the loop discarded it (ASYNC judged ahead and PlacementOK made it stale).
-  if (attempts.empty()) {
-    std::map<std::pair<int, int>, Verdict> judged;
-    std::set<std::pair<int, int>> discarded;
-    for (const TaskEvent& e : events) {
-      const std::pair<int, int> key{e.object_index, e.attempt};
-      if (e.stage == EventStage::kJudge && e.code == absl::StatusCode::kOk &&
-          e.verdict != Verdict::kUnspecified) {
-        judged[key] = e.verdict;
-      } else if (e.stage == EventStage::kSpeculationDiscarded &&
-                 e.decision.rfind("judgement discarded", 0) == 0) {
-        discarded.insert(key);
-      }
-    }
-    for (const auto& [key, verdict] : judged) {
-      if (!discarded.count(key)) verdicts.push_back(VerdictName(verdict));
-    }
-  }
-  j["verdicts"] = std::move(verdicts);
-  j["attempts_kept"] = attempts.size();
-
-  // Stage timings: totals per stage (motion phases per phase name), then every event.
-  json stages = json::object();
-  json ev = json::array();
-  absl::Time first = absl::InfiniteFuture(), last = absl::InfinitePast();
-  for (const TaskEvent& e : events) {
-    const double s = Seconds(e);
-    std::string key = EventStageName(e.stage);
-    if (e.stage == EventStage::kMotionPhase) key = absl::StrCat("motion_phase:", e.decision);
-    json& st = stages[key];
-    if (st.is_null()) st = {{"count", 0}, {"total_s", 0.0}, {"max_s", 0.0}};
-    st["count"] = st.value("count", 0) + 1;
-    st["total_s"] = st.value("total_s", 0.0) + s;
-    st["max_s"] = std::max(st.value("max_s", 0.0), s);
-    if (e.start != absl::InfinitePast()) first = std::min(first, e.start);
-    if (e.end != absl::InfinitePast()) last = std::max(last, e.end);
-    json x = {{"sequence", e.sequence},       {"stage", EventStageName(e.stage)},
-              {"object_index", e.object_index}, {"attempt", e.attempt},
-              {"seconds", s},                   {"decision", e.decision},
-              {"speculative", e.speculative},   {"status_code", static_cast<int>(e.code)}};
-    if (e.verdict != Verdict::kUnspecified) x["verdict"] = VerdictName(e.verdict);
-    if (!e.rationale.empty()) x["rationale"] = e.rationale;
-    if (!e.message.empty()) x["message"] = e.message;
-    ev.push_back(std::move(x));
-  }
-  j["stage_timings"] = std::move(stages);
-  j["task_seconds"] = last > first ? absl::ToDoubleSeconds(last - first) : 0.0;
-  j["events"] = std::move(ev);
-  return j;
-}
-
-// Markdown table cells hold no newlines or pipes.
-std::string Cell(const std::string& s) {
-  std::string out;
-  for (char c : s) out += c == '|' ? std::string("\\|") : c == '\n' ? std::string(" ") : std::string(1, c);
-  return out;
-}
-
-}  // namespace
-
-std::string EpisodeSummaryJson(const EpisodeInfo& info, const std::vector<StoredAttempt>& attempts,
-                               const std::vector<TaskEvent>& events) {
-  return SummaryJson(info, attempts, events).dump(2);
-}
-
-std::string EpisodeSummaryMarkdown(const EpisodeInfo& info,
-                                   const std::vector<StoredAttempt>& attempts,
-                                   const std::vector<TaskEvent>& events) {
-  const json j = SummaryJson(info, attempts, events);
-  std::ostringstream md;
-  md << "# Task " << info.task_id << "\n\n";
-  md << "- Instruction: \"" << info.instruction << "\"\n";
-  md << "- State: " << info.state << (info.reason.empty() ? "" : " — " + info.reason) << "\n";
-  md << "- Policy: " << info.policy << ", robot " << info.robot << ", max attempts "
-     << info.max_attempts << "\n";
-  md << absl::StrFormat("- Task time: %.2f s\n\n", j["task_seconds"].get<double>());
-  md << "## Attempts\n\n";
-  if (attempts.empty()) {
-    md << "No frames were kept for this task.\n\n";
-  } else {
-    md << "| object | attempt | target | zone | p1 (px) | p2 (px) | jaw (deg) | width (mm) | "
-          "outcome | rationale | images |\n";
-    md << "|---|---|---|---|---|---|---|---|---|---|---|\n";
-    for (const StoredAttempt& a : attempts) {
-      const std::string stem = AttemptStem(a.object_index, a.attempt);
-      std::string outcome = "no observation after";
-      if (a.has_after) {
-        outcome = a.placement_ok   ? "placed"
-                  : !a.target_seen ? "target not seen"
-                  : a.judged       ? VerdictName(a.verdict)
-                                   : "not judged";
-      }
-      md << absl::StrFormat(
-          "| %d | %d%s | %s #%d | %s | (%.1f, %.1f) | (%.1f, %.1f) | %.1f | %.1f | %s | %s | "
-          "%s |\n",
-          a.object_index, a.attempt, a.reason_only ? " (memory)" : "",
-          ObjectClassName(a.target_class), a.target_id, a.zone.empty() ? "-" : a.zone,
-          a.p1_px.x(), a.p1_px.y(), a.p2_px.x(), a.p2_px.y(), a.jaw_angle_rad * 180 / M_PI,
-          a.width_m * 1e3, outcome, Cell(a.judged ? a.verdict_rationale : ""),
-          absl::StrCat("![before](", stem, "-before.png)",
-                       a.has_after ? absl::StrCat(" ![after](", stem, "-after.png)") : ""));
-    }
-    md << "\n";
-  }
-  md << "## Stage timings\n\n| stage | count | total (s) | max (s) |\n|---|---|---|---|\n";
-  for (const auto& [stage, t] : j["stage_timings"].items()) {
-    md << absl::StrFormat("| %s | %d | %.3f | %.3f |\n", stage, t["count"].get<int>(),
-                          t["total_s"].get<double>(), t["max_s"].get<double>());
-  }
-  md << "\n## Events\n\n| # | stage | object | attempt | s | decision |\n|---|---|---|---|---|---|\n";
-  for (const TaskEvent& e : events) {
-    std::string decision = e.decision;
-    if (e.verdict != Verdict::kUnspecified) absl::StrAppend(&decision, " [", VerdictName(e.verdict), "]");
-    if (e.speculative) absl::StrAppend(&decision, " (speculative)");
-    md << absl::StrFormat("| %d | %s | %d | %d | %.3f | %s |\n", e.sequence,
-                          EventStageName(e.stage), e.object_index, e.attempt, Seconds(e),
-                          Cell(decision));
-  }
-  return md.str();
-}
-
 absl::StatusOr<std::vector<Artifact>> RenderTaskArtifacts(
     const EpisodeInfo& info, const std::vector<StoredAttempt>& attempts,
     const std::vector<TaskEvent>& events) {
@@ -823,8 +432,8 @@ absl::StatusOr<std::vector<Artifact>> RenderTaskArtifacts(
     if (image.empty()) return absl::OkStatus();
     const std::vector<uchar> png = EncodePng(image, 3);
     if (png.empty()) return absl::InternalError(absl::StrCat("cannot encode ", name, " as PNG"));
-    out.push_back({name, "image/png", std::string(png.begin(), png.end()), a.object_index,
-                   a.attempt});
+    out.push_back(
+        {name, "image/png", std::string(png.begin(), png.end()), a.object_index, a.attempt});
     return absl::OkStatus();
   };
   for (const StoredAttempt& a : attempts) {

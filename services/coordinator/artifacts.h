@@ -186,6 +186,9 @@ class ArtifactStore final : public AttemptRecorder {
 // '_' accepted, 1..64 characters). INVALID_ARGUMENT naming task_id otherwise.
 absl::Status ValidateTaskId(const std::string& task_id);
 
+// The file-name stem of attempt `attempt` on object `object_index`: "o<i>-a<j>".
+std::string AttemptStem(int object_index, int attempt);
+
 // What the summary says about the task itself (from the task manager's record).
 struct EpisodeInfo {
   std::string task_id;
