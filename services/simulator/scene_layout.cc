@@ -189,8 +189,11 @@ bool PackOnGrid(const TableLayout& t, std::mt19937_64& rng, LayoutPlan& plan) {
     for (int idx : plan.order) {
       const ObjectModel& m = CatalogModel(plan.classes[idx]);
       for (const int c : candidates) {
-        const double x = t.spawn_min.x() + kGridStep_m * (c / (ny * kGridYaws));
-        const double y = t.spawn_min.y() + kGridStep_m * ((c / kGridYaws) % ny);
+        // Candidate c is grid cell (column, row) at yaw step c % kGridYaws.
+        const int column = c / (ny * kGridYaws);
+        const int row = (c / kGridYaws) % ny;
+        const double x = t.spawn_min.x() + kGridStep_m * column;
+        const double y = t.spawn_min.y() + kGridStep_m * row;
         const double yaw = -kPi + 2.0 * kPi * (c % kGridYaws) / kGridYaws;
         const FootprintBox box = FootprintOf(m, x, y, yaw, pass.margin_m);
         if (!plan.Fits(m, box, t, hi)) continue;
