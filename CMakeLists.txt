@@ -62,6 +62,19 @@ pkg_check_modules(ODE REQUIRED IMPORTED_TARGET ode)
 
 enable_testing()
 
+# Run-time data (services/common/data_files.h): PREFIX/share/clasp after `cmake --install`,
+# and the same layout staged in the build tree so that BUILD/bin/* find it the same way.
+# Paths inside the data directory:
+set(CLASP_PERCEPTION_MODEL_NAME perception/classifier.yml.gz)
+set(CLASP_DATA_BUILD_DIR ${PROJECT_BINARY_DIR}/share/clasp)
+configure_file(services/perception/model/classifier.yml.gz
+  ${CLASP_DATA_BUILD_DIR}/${CLASP_PERCEPTION_MODEL_NAME} COPYONLY)
+# What `cmake --install` puts in PREFIX/bin (the rules are at the end of this file); the
+# deployment files may run only these (tests/deploy/manifest_test.cc).
+set(CLASP_INSTALLED_BINARIES clasp-simulator clasp-controller clasp-perception clasp-reasoner
+    clasp-judger clasp-coordinator clasp-stack clasp clasp-health-probe clasp-dxl-emulator
+    clasp-train-perception)
+
 add_subdirectory(proto)
 add_subdirectory(services/common)
 add_subdirectory(services/simulator)
@@ -78,3 +91,19 @@ endif()
 if(CLASP_FUZZ)
   add_subdirectory(fuzz)
 endif()
+
+# `cmake --install BUILD --prefix P`: P/bin/ (the services, clasp-stack, the clasp CLI, the
+# health probe, the servo emulator, the classifier trainer) and P/share/clasp/ (data). The
+# binaries find the data relative to themselves, so P can be moved or copied (docs/DEPLOY.md).
+include(GNUInstallDirs)
+# `cmake --build BUILD --target clasp_installed_binaries` builds exactly what is installed.
+add_custom_target(clasp_installed_binaries)
+foreach(binary ${CLASP_INSTALLED_BINARIES})
+  if(TARGET ${binary})  # absent only with CLASP_SKIP_INCOMPLETE_TARGETS
+    install(TARGETS ${binary} RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+    add_dependencies(clasp_installed_binaries ${binary})
+  endif()
+endforeach()
+get_filename_component(model_subdir ${CLASP_PERCEPTION_MODEL_NAME} DIRECTORY)
+install(FILES ${CLASP_DATA_BUILD_DIR}/${CLASP_PERCEPTION_MODEL_NAME}
+  DESTINATION ${CMAKE_INSTALL_DATADIR}/clasp/${model_subdir})

@@ -8,6 +8,9 @@
 // --json prints one JSON object per line (events, tasks) for scripts. `run` exits 0 only if
 // the task succeeded. `run ... --artifacts DIR` and `get ID --artifacts DIR` write the task's
 // annotated before/after images and its episode summary into DIR/ID/.
+//
+// With TLS on the coordinator (docs/SECURITY.md): --tls_ca_file=ca.crt (plus --tls_cert_file
+// and --tls_key_file under mutual TLS) and --token_file=FILE when it checks bearer tokens.
 
 #include <chrono>
 #include <cstdio>
@@ -28,8 +31,13 @@
 #include "google/protobuf/util/json_util.h"
 #include "google/protobuf/util/time_util.h"
 #include "grpcpp/grpcpp.h"
+#include "services/common/auth/bearer_tokens.h"
+#include "services/common/grpc/tls.h"
 
 ABSL_FLAG(std::string, addr, "127.0.0.1:50050", "Coordinator address (clasp-stack: port 50060)");
+ABSL_FLAG(std::string, token_file, "",
+          "File whose first token is sent as 'authorization: Bearer <token>' (the coordinator's "
+          "--auth_tokens_file; docs/SECURITY.md); needs TLS (--tls_ca_file)");
 ABSL_FLAG(bool, json, false, "Print JSON lines instead of a progress display");
 ABSL_FLAG(int64_t, seed, -1, "Simulated robots: reset the world to a random scene of this seed");
 ABSL_FLAG(int, objects, 0, "With --seed: number of objects (0 = random 1..10)");
@@ -199,6 +207,86 @@ int SaveArtifacts(CoordinatorService::Stub& stub, const std::string& task_id,
   return 0;
 }
 
+// `list`: the tasks (in --state, if set), one per line.
+int List(CoordinatorService::Stub& stub) {
+  grpc::ClientContext ctx;
+  clasp::v1::ListTasksRequest req;
+  if (const std::string st = absl::GetFlag(FLAGS_state); !st.empty()) {
+    clasp::v1::TaskState state;
+    if (!clasp::v1::TaskState_Parse("TASK_STATE_" + st, &state)) {
+      std::fprintf(stderr, "error: --state: unknown state '%s'\n", st.c_str());
+      return 2;
+    }
+    req.set_state(state);
+  }
+  clasp::v1::ListTasksResponse resp;
+  if (grpc::Status s = stub.ListTasks(&ctx, req, &resp); !s.ok()) return Fail(s);
+  for (const auto& t : resp.tasks()) PrintTask(t);
+  return 0;
+}
+
+// `sim-state`: the ground truth of a simulator session (the address is the simulator's or
+// the stack's), one object per line with its placement score.
+int SimState(const std::shared_ptr<grpc::Channel>& channel, const std::string& session) {
+  auto sim = clasp::v1::SimulatorService::NewStub(channel);
+  grpc::ClientContext ctx;
+  clasp::v1::GetGroundTruthRequest req;
+  req.set_session_id(session);
+  clasp::v1::GetGroundTruthResponse gt;
+  if (grpc::Status s = sim->GetGroundTruth(&ctx, req, &gt); !s.ok()) return Fail(s);
+  if (absl::GetFlag(FLAGS_json)) {
+    std::printf("%s\n", Json(gt).c_str());
+    return 0;
+  }
+  for (const auto& o : gt.objects()) {
+    grpc::ClientContext sctx;
+    clasp::v1::ScorePlacementRequest sreq;
+    sreq.set_session_id(req.session_id());
+    sreq.set_object_id(o.id());
+    clasp::v1::ScorePlacementResponse score;
+    const bool scored = sim->ScorePlacement(&sctx, sreq, &score).ok();
+    std::printf("%2d %-13s at (%.3f, %.3f, %.3f)%s%s%s  %s zone IoU %.2f%s\n", o.id(),
+                o.label().c_str(), o.x_base_object().position_m().x(),
+                o.x_base_object().position_m().y(), o.x_base_object().position_m().z(),
+                o.held() ? " held" : "", o.dropped() ? " dropped" : "",
+                o.off_table() ? " off-table" : "", score.zone().c_str(), scored ? score.iou() : 0.0,
+                score.in_correct_zone() ? " (placed)" : "");
+  }
+  return 0;
+}
+
+// A channel to --addr secured by the --tls_* flags, carrying --token_file's token when
+// `with_token`. Prints the error (naming the flag) and returns null when they are unusable.
+std::shared_ptr<grpc::Channel> ChannelFromFlags(bool with_token) {
+  absl::StatusOr<clasp::TlsConfig> tls =
+      clasp::LoadTls(clasp::TlsFilesFromFlags(), clasp::TlsRole::kClient);
+  if (!tls.ok()) {
+    std::fprintf(stderr, "error: %s\n", std::string(tls.status().message()).c_str());
+    return nullptr;
+  }
+  clasp::ChannelSecurity security{*std::move(tls), ""};
+  if (const std::string path = absl::GetFlag(FLAGS_token_file); with_token && !path.empty()) {
+    absl::StatusOr<std::vector<std::string>> tokens = clasp::auth::ReadTokenFile(path);
+    if (!tokens.ok()) {
+      std::fprintf(stderr, "error: --token_file: %s\n",
+                   std::string(tokens.status().message()).c_str());
+      return nullptr;
+    }
+    security.bearer_token = tokens->front();
+  }
+  // Artifacts of a long sort-the-table task exceed gRPC's default 4 MiB message limit.
+  grpc::ChannelArguments channel_args;
+  channel_args.SetMaxReceiveMessageSize(64 << 20);
+  absl::StatusOr<std::shared_ptr<grpc::Channel>> channel =
+      clasp::MakeSecuredChannel(absl::GetFlag(FLAGS_addr), security, channel_args);
+  if (!channel.ok()) {
+    std::fprintf(stderr, "error: --token_file: %s\n",
+                 std::string(channel.status().message()).c_str());
+    return nullptr;
+  }
+  return *std::move(channel);
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -212,11 +300,10 @@ int main(int argc, char** argv) {
   }
   const std::string command = args[1];
   const std::string arg = args.size() > 2 ? args[2] : "";
-  // Artifacts of a long sort-the-table task exceed gRPC's default 4 MiB message limit.
-  grpc::ChannelArguments channel_args;
-  channel_args.SetMaxReceiveMessageSize(64 << 20);
-  auto stub = CoordinatorService::NewStub(grpc::CreateCustomChannel(
-      absl::GetFlag(FLAGS_addr), grpc::InsecureChannelCredentials(), channel_args));
+  // The simulator (sim-state) takes no token; the coordinator may want one.
+  const std::shared_ptr<grpc::Channel> channel = ChannelFromFlags(command != "sim-state");
+  if (channel == nullptr) return 2;
+  auto stub = CoordinatorService::NewStub(channel);
   const std::string artifacts_dir = absl::GetFlag(FLAGS_artifacts);
 
   if (command == "run" || command == "submit") {
@@ -268,51 +355,8 @@ int main(int argc, char** argv) {
     }
     return 0;
   }
-  if (command == "list") {
-    grpc::ClientContext ctx;
-    clasp::v1::ListTasksRequest req;
-    if (const std::string st = absl::GetFlag(FLAGS_state); !st.empty()) {
-      clasp::v1::TaskState state;
-      if (!clasp::v1::TaskState_Parse("TASK_STATE_" + st, &state)) {
-        std::fprintf(stderr, "error: --state: unknown state '%s'\n", st.c_str());
-        return 2;
-      }
-      req.set_state(state);
-    }
-    clasp::v1::ListTasksResponse resp;
-    if (grpc::Status s = stub->ListTasks(&ctx, req, &resp); !s.ok()) return Fail(s);
-    for (const auto& t : resp.tasks()) PrintTask(t);
-    return 0;
-  }
-  if (command == "sim-state") {
-    // Ground truth of a simulator session (the address is the simulator's or the stack's).
-    auto sim = clasp::v1::SimulatorService::NewStub(
-        grpc::CreateChannel(absl::GetFlag(FLAGS_addr), grpc::InsecureChannelCredentials()));
-    grpc::ClientContext ctx;
-    clasp::v1::GetGroundTruthRequest req;
-    req.set_session_id(arg.empty() ? "session-1" : arg);
-    clasp::v1::GetGroundTruthResponse gt;
-    if (grpc::Status s = sim->GetGroundTruth(&ctx, req, &gt); !s.ok()) return Fail(s);
-    if (absl::GetFlag(FLAGS_json)) {
-      std::printf("%s\n", Json(gt).c_str());
-      return 0;
-    }
-    for (const auto& o : gt.objects()) {
-      grpc::ClientContext sctx;
-      clasp::v1::ScorePlacementRequest sreq;
-      sreq.set_session_id(req.session_id());
-      sreq.set_object_id(o.id());
-      clasp::v1::ScorePlacementResponse score;
-      const bool scored = sim->ScorePlacement(&sctx, sreq, &score).ok();
-      std::printf("%2d %-13s at (%.3f, %.3f, %.3f)%s%s%s  %s zone IoU %.2f%s\n", o.id(),
-                  o.label().c_str(), o.x_base_object().position_m().x(),
-                  o.x_base_object().position_m().y(), o.x_base_object().position_m().z(),
-                  o.held() ? " held" : "", o.dropped() ? " dropped" : "",
-                  o.off_table() ? " off-table" : "", score.zone().c_str(),
-                  scored ? score.iou() : 0.0, score.in_correct_zone() ? " (placed)" : "");
-    }
-    return 0;
-  }
+  if (command == "list") return List(*stub);
+  if (command == "sim-state") return SimState(channel, arg.empty() ? "session-1" : arg);
   std::fprintf(stderr, "error: unknown command '%s' (run, submit, watch, get, list, cancel)\n",
                command.c_str());
   return 2;

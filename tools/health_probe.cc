@@ -1,7 +1,9 @@
 // clasp-health-probe: asks a server for its gRPC health status and, optionally, lists its
 // services through server reflection. grpc_health_probe and grpcurl are not packaged for
 // Debian 12, so the project ships this small equivalent for scripts, tests and Kubernetes
-// probes. Exit status: 0 SERVING, 1 not serving, 2 unreachable or bad usage.
+// probes. Exit status: 0 SERVING, 1 not serving, 2 unreachable or bad usage. Against a TLS
+// server: --tls_ca_file=ca.crt (and --tls_cert_file/--tls_key_file under mutual TLS); health
+// needs no token (docs/SECURITY.md).
 
 #include <cstdio>
 #include <string>
@@ -13,6 +15,7 @@
 #include "grpc/health/v1/health.grpc.pb.h"
 #include "grpc/reflection/v1alpha/reflection.grpc.pb.h"
 #include "grpcpp/grpcpp.h"
+#include "services/common/grpc/tls.h"
 
 ABSL_FLAG(std::string, addr, "127.0.0.1:50050", "Server address host:port");
 ABSL_FLAG(std::string, service, "", "Service name to check (empty = the whole server)");
@@ -61,7 +64,15 @@ int main(int argc, char** argv) {
       "clasp-health-probe --addr=HOST:PORT [--service=NAME] [--list_services]");
   absl::ParseCommandLine(argc, argv);
   const std::string addr = absl::GetFlag(FLAGS_addr);
-  auto channel = grpc::CreateChannel(addr, grpc::InsecureChannelCredentials());
+  absl::StatusOr<clasp::TlsConfig> tls =
+      clasp::LoadTls(clasp::TlsFilesFromFlags(), clasp::TlsRole::kClient);
+  if (!tls.ok()) {
+    std::fprintf(stderr, "error: %s\n", std::string(tls.status().message()).c_str());
+    return 2;
+  }
+  // Without a token MakeSecuredChannel cannot fail.
+  const std::shared_ptr<grpc::Channel> channel =
+      *clasp::MakeSecuredChannel(addr, clasp::ChannelSecurity{*std::move(tls), ""}, {});
   auto stub = grpc::health::v1::Health::NewStub(channel);
   grpc::ClientContext ctx;
   ctx.set_deadline(Deadline());

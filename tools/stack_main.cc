@@ -10,24 +10,23 @@
 #include <thread>
 
 #include "absl/flags/flag.h"
+#include "services/common/data_files.h"
 #include "services/common/grpc/server.h"
-#include "services/common/status_macros.h"
-#include "services/controller/grpc/controller_service.h"
-#include "services/controller/grpc/sim_arm.h"
 #include "services/coordinator/grpc/coordinator_service.h"
 #include "services/coordinator/grpc/grpc_stages.h"
-#include "services/judger/grpc/judger_service.h"
-#include "services/perception/grpc/perception_service.h"
-#include "services/reasoner/grpc/reasoner_service.h"
-#include "services/simulator/grpc/simulator_service.h"
+#include "services/perception/perceiver.h"
 #include "spdlog/spdlog.h"
+#include "tools/in_process_stack.h"
 
 ABSL_FLAG(int, port, 50060, "Port to listen on (0 = any free port)");
 ABSL_FLAG(std::string, data_dir, "./clasp-data", "Directory of the coordinator's task store");
 ABSL_FLAG(int, sim_robots, 1, "Simulated robots sim-0 .. sim-N-1");
 ABSL_FLAG(int, camera_px, 512, "Observation size (square) the robots capture at");
-ABSL_FLAG(std::string, perception_model, CLASP_DEFAULT_PERCEPTION_MODEL,
-          "Object classifier model file for perception (empty = none)");
+ABSL_FLAG(std::string, perception_model, "",
+          "Object classifier model file for perception; empty = the installed one "
+          "(" CLASP_PERCEPTION_MODEL_NAME
+          " in $CLASP_DATA_DIR, else in "
+          "<binary>/../share/clasp); none = no model");
 ABSL_FLAG(std::string, modelled_vlm_latency_s, "",
           "Benchmarks only: LO,HI seconds every reasoner and judger call waits first, drawn "
           "uniformly (a VLM's latency for the Table IV comparison); empty = none");
@@ -42,51 +41,38 @@ int main(int argc, char** argv) {
                     "clasp-stack: every CLASP service in one process\n"
                     "Usage: clasp-stack [--host=127.0.0.1] [--port=50060] [--data_dir=DIR]");
   clasp::perception::Perceiver perceiver;
-  if (const std::string model = absl::GetFlag(FLAGS_perception_model); !model.empty()) {
-    auto loaded = clasp::perception::Perceiver::FromModelFile(model);
+  absl::StatusOr<std::string> model = clasp::ResolveDataFileFlag(
+      absl::GetFlag(FLAGS_perception_model), "--perception_model", CLASP_PERCEPTION_MODEL_NAME);
+  if (!model.ok()) {
+    std::fprintf(stderr, "error: %s\n", std::string(model.status().message()).c_str());
+    return 1;
+  }
+  if (!model->empty()) {
+    auto loaded = clasp::perception::Perceiver::FromModelFile(*model);
     if (!loaded.ok()) {
       std::fprintf(stderr, "error: --perception_model: %s\n",
                    std::string(loaded.status().message()).c_str());
       return 1;
     }
     perceiver = std::move(loaded).value();
+    spdlog::info("classifier model {}", *model);
   }
 
-  // The in-process channel exists once the server runs; the controller's arms are created
-  // lazily, on their first request, so they can use it.
-  std::shared_ptr<grpc::Channel> self;
-  clasp::controller::ControllerServiceOptions controller_options =
-      clasp::controller::SimControllerOptions();
+  clasp::InProcessStackOptions options;
+  options.server = clasp::ServerOptionsFromFlags(absl::GetFlag(FLAGS_port));
+  options.perceiver = std::move(perceiver);
   if (absl::GetFlag(FLAGS_sim_real_time)) {
-    controller_options.executor.pacing = clasp::controller::ExecutorOptions::Pacing::kRealTime;
+    options.controller.executor.pacing = clasp::controller::ExecutorOptions::Pacing::kRealTime;
   }
-  clasp::controller::ControllerServiceImpl controller(
-      [&self](const std::string& session)
-          -> absl::StatusOr<std::unique_ptr<clasp::controller::Arm>> {
-        auto arm = std::make_unique<clasp::controller::SimArm>(self, session);
-        RETURN_IF_ERROR(arm->Connect());
-        return arm;
-      },
-      controller_options);
-  clasp::sim::SimulatorServiceImpl simulator;
-  clasp::perception::PerceptionServiceImpl perception(
-      std::move(perceiver), clasp::perception::PerceptionBackend::kGeometric);
-  auto reasoner = clasp::reasoner::ReasonerServiceImpl::AnalyticOnly();
-  clasp::judger::JudgerServiceImpl judger;
-  clasp::coordinator::CoordinatorServiceImpl coordinator(absl::GetFlag(FLAGS_default_deadline));
-
-  clasp::GrpcServer server(clasp::ServerOptionsFromFlags(absl::GetFlag(FLAGS_port)));
-  server.AddService(&simulator, "clasp.v1.SimulatorService");
-  server.AddService(&controller, "clasp.v1.ControllerService");
-  server.AddService(&perception, "clasp.v1.PerceptionService");
-  server.AddService(reasoner.get(), "clasp.v1.ReasonerService");
-  server.AddService(&judger, "clasp.v1.JudgerService");
-  server.AddService(&coordinator, "clasp.v1.CoordinatorService");
-  if (absl::Status s = server.Start(); !s.ok()) {
-    std::fprintf(stderr, "error: %s\n", std::string(s.message()).c_str());
+  options.default_task_deadline = absl::GetFlag(FLAGS_default_deadline);
+  absl::StatusOr<std::unique_ptr<clasp::InProcessStack>> stack =
+      clasp::InProcessStack::Start(std::move(options));
+  if (!stack.ok()) {
+    std::fprintf(stderr, "error: %s\n", std::string(stack.status().message()).c_str());
     return 1;
   }
-  self = server.InProcessChannel();
+  const std::shared_ptr<grpc::Channel> self = (*stack)->channel();
+  clasp::coordinator::CoordinatorServiceImpl& coordinator = (*stack)->coordinator();
 
   clasp::coordinator::CoordinatorSetup setup;
   setup.sim_robots = absl::GetFlag(FLAGS_sim_robots);
@@ -114,8 +100,8 @@ int main(int argc, char** argv) {
   std::atomic<bool> failed{false};
   std::unique_ptr<clasp::coordinator::TaskManager> manager;
   std::thread builder([&] {
-    auto built = clasp::coordinator::BuildSimTaskManager({self, self, self, self, self}, setup,
-                                                         &stopping);
+    auto built =
+        clasp::coordinator::BuildSimTaskManager({self, self, self, self, self}, setup, &stopping);
     if (built.ok()) {
       manager = std::move(built).value();
       coordinator.SetManager(manager.get());
@@ -126,7 +112,7 @@ int main(int argc, char** argv) {
       kill(getpid(), SIGTERM);
     }
   });
-  const int code = clasp::ServeUntilSignal(server, "clasp-stack");
+  const int code = clasp::ServeUntilSignal((*stack)->server(), "clasp-stack");
   stopping.store(true);
   builder.join();
   if (manager != nullptr) manager->Shutdown();

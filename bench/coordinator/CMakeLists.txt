@@ -11,9 +11,8 @@ clasp_bench(coordinator_stack_latency
 # Soak: the whole stack in one process under continuous tasks (RSS, threads, files, outcomes).
 clasp_bench(coordinator_soak
   SOURCES soak.cc
-  LIBS clasp_simulator_grpc clasp_controller_grpc clasp_perception_grpc clasp_reasoner_grpc
-       clasp_judger_grpc clasp_coordinator_grpc)
+  LIBS clasp_in_process_stack clasp_data_files)
 if(TARGET coordinator_soak)
   target_compile_definitions(coordinator_soak PRIVATE
-    CLASP_DEFAULT_PERCEPTION_MODEL="${PROJECT_SOURCE_DIR}/services/perception/model/classifier.yml.gz")
+    CLASP_PERCEPTION_MODEL_NAME="${CLASP_PERCEPTION_MODEL_NAME}")
 endif()

@@ -31,23 +31,21 @@
 #include <vector>
 
 #include "absl/flags/flag.h"
+#include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/time/clock.h"
 #include "absl/time/time.h"
 #include "clasp/v1/coordinator.grpc.pb.h"
 #include "clasp/v1/simulator.grpc.pb.h"
+#include "services/common/data_files.h"
 #include "services/common/grpc/server.h"
 #include "services/common/scene.h"
 #include "services/common/status_macros.h"
-#include "services/controller/grpc/controller_service.h"
-#include "services/controller/grpc/sim_arm.h"
 #include "services/coordinator/grpc/coordinator_service.h"
 #include "services/coordinator/grpc/grpc_stages.h"
-#include "services/judger/grpc/judger_service.h"
-#include "services/perception/grpc/perception_service.h"
-#include "services/reasoner/grpc/reasoner_service.h"
-#include "services/simulator/grpc/simulator_service.h"
+#include "services/perception/perceiver.h"
+#include "tools/in_process_stack.h"
 
 ABSL_FLAG(absl::Duration, duration, absl::Minutes(30), "How long clients keep submitting");
 ABSL_FLAG(absl::Duration, report_every, absl::Minutes(1), "Interval between report lines");
@@ -92,7 +90,7 @@ ProcessFigures ReadProcess() {
   std::ifstream status("/proc/self/status");
   std::string line;
   while (std::getline(status, line)) {
-    if (line.rfind("VmRSS:", 0) == 0) f.rss_kb = std::atoll(line.c_str() + 6);
+    if (absl::StartsWith(line, "VmRSS:")) f.rss_kb = std::atoll(line.c_str() + 6);
   }
   const struct mallinfo2 heap = mallinfo2();
   f.heap_in_use_kb = static_cast<int64_t>((heap.uordblks + heap.hblkhd) / 1024);
@@ -270,6 +268,184 @@ std::string FormatOutcomes(const Outcomes& o) {
       o.success_placed, o.failed_not_placed, o.success_not_placed, o.failed_placed, o.errors);
 }
 
+struct Report {
+  double elapsed_s;
+  Outcomes outcomes;
+  ProcessFigures process;
+  bool manager_full;  // max_finished_tasks_in_memory reached: the task manager stops growing
+};
+
+// One report line: the outcomes so far, the process, the task manager's footprint, and
+// ListTasks and GetTask as a client calls them (the first task must stay readable once it has
+// left memory), and the store's size on disk.
+void PrintReportLine(const Report& r, const clasp::coordinator::TaskManagerFootprint& f,
+                     v1::CoordinatorService::Stub& stub, const std::string& data_dir,
+                     std::string* first_task) {
+  // ListTasks as a client would call it; the oldest task must stay readable once evicted.
+  grpc::ClientContext ctx;
+  v1::ListTasksResponse listed;
+  (void)stub.ListTasks(&ctx, v1::ListTasksRequest(), &listed);
+  if (first_task->empty() && listed.tasks_size() > 0) *first_task = listed.tasks(0).task_id();
+  bool first_readable = false;
+  if (!first_task->empty()) {
+    grpc::ClientContext get_ctx;
+    v1::GetTaskRequest get;
+    get.set_task_id(*first_task);
+    v1::Task t;
+    first_readable = stub.GetTask(&get_ctx, get, &t).ok();
+  }
+  const double db_mb =
+      (FileBytes(data_dir + "/coordinator.db") + FileBytes(data_dir + "/coordinator.db-wal")) /
+      1048576.0;
+  std::printf(
+      "%7.0f s  tasks %5lld (%5.1f/min)  %s  | RSS %7.1f MB  heap %7.1f MB  threads %3d  fds "
+      "%3d | in memory "
+      "%4d tasks (%4d finished, %6lld events)  ListTasks %4d  first task readable %s  db %.1f "
+      "MB\n",
+      r.elapsed_s, static_cast<long long>(r.outcomes.tasks),
+      r.outcomes.tasks * 60.0 / std::max(1.0, r.elapsed_s), FormatOutcomes(r.outcomes).c_str(),
+      r.process.rss_kb / 1024.0, r.process.heap_in_use_kb / 1024.0, r.process.threads,
+      r.process.open_files, f.tasks_in_memory, f.finished_tasks_in_memory,
+      static_cast<long long>(f.events_in_memory), listed.tasks_size(),
+      first_readable ? "yes" : "no", db_mb);
+}
+
+// The most frequent reasons of FAILED tasks and of errors, five of each.
+void PrintTopReasons(const Outcomes& o) {
+  for (const auto& [what, counts] :
+       {std::pair{"failed", &o.failure_reasons}, std::pair{"error", &o.error_reasons}}) {
+    std::vector<std::pair<int64_t, std::string>> reasons;
+    for (const auto& [reason, count] : *counts) reasons.push_back({count, reason});
+    std::sort(reasons.rbegin(), reasons.rend());
+    for (size_t i = 0; i < reasons.size() && i < 5; ++i) {
+      std::printf("  %s %lld x: %s\n", what, static_cast<long long>(reasons[i].first),
+                  reasons[i].second.c_str());
+    }
+  }
+}
+
+// Warm-up (the first report) against the end: outcomes by ground truth, RSS, heap, threads.
+void PrintSummary(const std::vector<Report>& reports, int max_finished_tasks_in_memory) {
+  const Report& warm = reports.front();
+  const Report& last = reports.back();
+  const Outcomes& o = last.outcomes;
+  const int64_t after_warm = o.tasks - warm.outcomes.tasks;
+  std::printf(
+      "\nsummary after %.0f s: %lld tasks (%lld sorts), %.2f s mean per task per robot, "
+      "%lld artifact fetches\n",
+      last.elapsed_s, static_cast<long long>(o.tasks), static_cast<long long>(o.sorts),
+      o.task_seconds / std::max<int64_t>(1, o.tasks), static_cast<long long>(o.artifacts_fetched));
+  std::printf("outcomes: %s\n", FormatOutcomes(o).c_str());
+  const int64_t judged =
+      o.success_placed + o.failed_not_placed + o.success_not_placed + o.failed_placed;
+  const int64_t placed = o.success_placed + o.failed_placed;      // by ground truth
+  const int64_t agreed = o.success_placed + o.failed_not_placed;  // verdict = ground truth
+  std::printf(
+      "ground truth placed %lld / %lld (%.1f %%); coordinator verdict agrees with it in "
+      "%lld / %lld (%.1f %%)\n",
+      static_cast<long long>(placed), static_cast<long long>(judged),
+      100.0 * placed / std::max<int64_t>(1, judged), static_cast<long long>(agreed),
+      static_cast<long long>(judged), 100.0 * agreed / std::max<int64_t>(1, judged));
+  std::printf(
+      "RSS %.1f MB at warm-up (%.0f s, %lld tasks) -> %.1f MB at the end: %+.1f MB, "
+      "%+.2f KB per task after warm-up\n",
+      warm.process.rss_kb / 1024.0, warm.elapsed_s, static_cast<long long>(warm.outcomes.tasks),
+      last.process.rss_kb / 1024.0, (last.process.rss_kb - warm.process.rss_kb) / 1024.0,
+      after_warm > 0 ? static_cast<double>(last.process.rss_kb - warm.process.rss_kb) / after_warm
+                     : 0.0);
+  // From the first report with the task manager full: what grows after that is not tasks.
+  const auto full =
+      std::find_if(reports.begin(), reports.end(), [](const Report& r) { return r.manager_full; });
+  if (full != reports.end() && full->outcomes.tasks < o.tasks) {
+    std::printf(
+        "RSS %.1f MB once %d finished tasks were in memory (%.0f s, %lld tasks) -> %.1f "
+        "MB: %+.2f KB per task since\n",
+        full->process.rss_kb / 1024.0, max_finished_tasks_in_memory, full->elapsed_s,
+        static_cast<long long>(full->outcomes.tasks), last.process.rss_kb / 1024.0,
+        static_cast<double>(last.process.rss_kb - full->process.rss_kb) /
+            static_cast<double>(o.tasks - full->outcomes.tasks));
+  }
+  std::printf("heap in use %.1f MB -> %.1f MB: %+.2f KB per task after warm-up\n",
+              warm.process.heap_in_use_kb / 1024.0, last.process.heap_in_use_kb / 1024.0,
+              after_warm > 0
+                  ? static_cast<double>(last.process.heap_in_use_kb - warm.process.heap_in_use_kb) /
+                        after_warm
+                  : 0.0);
+  std::printf("threads %d -> %d, open files %d -> %d\n", warm.process.threads, last.process.threads,
+              warm.process.open_files, last.process.open_files);
+  PrintTopReasons(o);
+}
+
+// A report every report_every from start until stop_at; the last one once the client
+// threads (joined here) are done.
+std::vector<Report> ReportUntil(absl::Time start, absl::Time stop_at, absl::Duration report_every,
+                                std::vector<std::thread>& threads, const Clients& clients,
+                                const clasp::coordinator::TaskManager& manager,
+                                int max_finished_tasks_in_memory,
+                                v1::CoordinatorService::Stub& stub, const std::string& data_dir) {
+  std::vector<Report> reports;
+  std::string first_task;
+  bool done = false;
+  while (!done) {
+    absl::Time next = start + report_every * static_cast<double>(reports.size() + 1);
+    if (next >= stop_at) {
+      next = stop_at;
+      done = true;
+    }
+    absl::SleepFor(next - absl::Now());
+    // The process figures while the clients still run (the last tasks in flight), then the
+    // outcomes once they are done.
+    const ProcessFigures process = ReadProcess();
+    const clasp::coordinator::TaskManagerFootprint f = manager.Footprint();
+    if (done) {
+      for (std::thread& t : threads) t.join();
+    }
+    Report r{absl::ToDoubleSeconds(absl::Now() - start), clients.outcomes(), process,
+             f.finished_tasks_in_memory >= max_finished_tasks_in_memory};
+    PrintReportLine(r, f, stub, data_dir, &first_task);
+    std::fflush(stdout);
+    reports.push_back(std::move(r));
+  }
+
+  return reports;
+}
+
+// The stack with the classifier model found as clasp-stack finds it (data_files.h).
+absl::StatusOr<std::unique_ptr<clasp::InProcessStack>> StartStack() {
+  ASSIGN_OR_RETURN(const std::string model, clasp::FindDataFile(CLASP_PERCEPTION_MODEL_NAME));
+  clasp::InProcessStackOptions options;
+  ASSIGN_OR_RETURN(options.perceiver, clasp::perception::Perceiver::FromModelFile(model));
+  return clasp::InProcessStack::Start(std::move(options));
+}
+
+// The robots (one simulator session each; the clients need the session ids for ground
+// truth, hence not BuildSimTaskManager) and the coordinator's task manager with an artifact
+// store under options.data_dir, set on the stack's coordinator.
+absl::StatusOr<std::unique_ptr<clasp::coordinator::TaskManager>> StartRobots(
+    clasp::InProcessStack& stack, int robots, clasp::coordinator::TaskManagerOptions options,
+    std::vector<std::string>* sessions) {
+  const std::shared_ptr<grpc::Channel>& self = stack.channel();
+  const clasp::coordinator::ServiceChannels channels{self, self, self, self, self};
+  const int camera_px = absl::GetFlag(FLAGS_camera_px);
+  std::vector<clasp::coordinator::RobotStages> stages;
+  for (int i = 0; i < robots; ++i) {
+    ASSIGN_OR_RETURN(const clasp::coordinator::SimSession session,
+                     clasp::coordinator::SimScenePreparer::CreateSession(self, camera_px));
+    sessions->push_back(session.id);
+    stages.push_back(
+        clasp::coordinator::SimRobotStages(absl::StrCat("sim-", i), session, channels, camera_px));
+  }
+  ASSIGN_OR_RETURN(std::unique_ptr<clasp::coordinator::ArtifactStore> store,
+                   clasp::coordinator::ArtifactStore::Open(options.data_dir + "/artifacts"));
+  std::shared_ptr<clasp::coordinator::ArtifactStore> artifacts = std::move(store);
+  stack.coordinator().SetArtifacts(artifacts.get());
+  options.artifacts = artifacts;
+  ASSIGN_OR_RETURN(std::unique_ptr<clasp::coordinator::TaskManager> manager,
+                   clasp::coordinator::TaskManager::Create(options, std::move(stages)));
+  stack.coordinator().SetManager(manager.get());
+  return manager;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -291,76 +467,25 @@ int main(int argc, char** argv) {
     std::filesystem::remove_all(data_dir);
   }
 
-  // The services, as clasp-stack has them.
-  auto perceiver = clasp::perception::Perceiver::FromModelFile(CLASP_DEFAULT_PERCEPTION_MODEL);
-  if (!perceiver.ok()) {
-    std::fprintf(stderr, "error: perception model: %s\n",
-                 std::string(perceiver.status().message()).c_str());
+  // The services, as clasp-stack has them (the installed or staged classifier model).
+  absl::StatusOr<std::unique_ptr<clasp::InProcessStack>> stack = StartStack();
+  if (!stack.ok()) {
+    std::fprintf(stderr, "error: %s\n", std::string(stack.status().message()).c_str());
     return 1;
   }
-  std::shared_ptr<grpc::Channel> self;
-  const clasp::controller::ControllerServiceOptions controller_options =
-      clasp::controller::SimControllerOptions();
-  clasp::controller::ControllerServiceImpl controller(
-      [&self](
-          const std::string& session) -> absl::StatusOr<std::unique_ptr<clasp::controller::Arm>> {
-        auto arm = std::make_unique<clasp::controller::SimArm>(self, session);
-        RETURN_IF_ERROR(arm->Connect());
-        return arm;
-      },
-      controller_options);
-  clasp::sim::SimulatorServiceImpl simulator;
-  clasp::perception::PerceptionServiceImpl perception(
-      std::move(perceiver).value(), clasp::perception::PerceptionBackend::kGeometric);
-  auto reasoner = clasp::reasoner::ReasonerServiceImpl::AnalyticOnly();
-  clasp::judger::JudgerServiceImpl judger;
-  clasp::coordinator::CoordinatorServiceImpl coordinator(absl::Minutes(10));
-  clasp::GrpcServer server(clasp::ServerOptions{"127.0.0.1", 0, absl::Seconds(5)});
-  server.AddService(&simulator, "clasp.v1.SimulatorService");
-  server.AddService(&controller, "clasp.v1.ControllerService");
-  server.AddService(&perception, "clasp.v1.PerceptionService");
-  server.AddService(reasoner.get(), "clasp.v1.ReasonerService");
-  server.AddService(&judger, "clasp.v1.JudgerService");
-  server.AddService(&coordinator, "clasp.v1.CoordinatorService");
-  if (absl::Status s = server.Start(); !s.ok()) {
-    std::fprintf(stderr, "error: %s\n", std::string(s.message()).c_str());
-    return 1;
-  }
-  self = server.InProcessChannel();
+  clasp::GrpcServer& server = (*stack)->server();
 
-  // The robots (one simulator session each; the clients need the session ids for ground
-  // truth, hence not BuildSimTaskManager) and the coordinator's task manager.
-  const clasp::coordinator::ServiceChannels channels{self, self, self, self, self};
-  const int camera_px = absl::GetFlag(FLAGS_camera_px);
-  std::vector<clasp::coordinator::RobotStages> stages;
   std::vector<std::string> sessions;
-  for (int i = 0; i < robots; ++i) {
-    auto session = clasp::coordinator::SimScenePreparer::CreateSession(self, camera_px);
-    if (!session.ok()) {
-      std::fprintf(stderr, "error: session: %s\n", session.status().ToString().c_str());
-      return 1;
-    }
-    sessions.push_back(session->id);
-    stages.push_back(
-        clasp::coordinator::SimRobotStages(absl::StrCat("sim-", i), *session, channels, camera_px));
-  }
   clasp::coordinator::TaskManagerOptions options;
   options.data_dir = data_dir;
   options.max_finished_tasks_in_memory = absl::GetFlag(FLAGS_max_finished_tasks_in_memory);
-  auto store = clasp::coordinator::ArtifactStore::Open(data_dir + "/artifacts");
-  if (!store.ok()) {
-    std::fprintf(stderr, "error: artifacts: %s\n", store.status().ToString().c_str());
-    return 1;
-  }
-  std::shared_ptr<clasp::coordinator::ArtifactStore> artifacts = std::move(store).value();
-  coordinator.SetArtifacts(artifacts.get());
-  options.artifacts = artifacts;
-  auto manager = clasp::coordinator::TaskManager::Create(options, std::move(stages));
+  absl::StatusOr<std::unique_ptr<clasp::coordinator::TaskManager>> manager =
+      StartRobots(**stack, robots, options, &sessions);
   if (!manager.ok()) {
-    std::fprintf(stderr, "error: task manager: %s\n", manager.status().ToString().c_str());
+    std::fprintf(stderr, "error: %s\n", manager.status().ToString().c_str());
     return 1;
   }
-  coordinator.SetManager(manager->get());
+  const int camera_px = absl::GetFlag(FLAGS_camera_px);
 
   // Clients over TCP, as remote clients would be.
   const std::shared_ptr<grpc::Channel> tcp = clasp::MakeChannel(server.address());
@@ -384,120 +509,10 @@ int main(int argc, char** argv) {
   for (int i = 0; i < robots; ++i) {
     threads.emplace_back([&, i] { clients.Run(i, sessions[i], stop_at); });
   }
-  struct Report {
-    double elapsed_s;
-    Outcomes outcomes;
-    ProcessFigures process;
-    bool manager_full;  // max_finished_tasks_in_memory reached: the task manager stops growing
-  };
-  std::vector<Report> reports;
-  std::string first_task;
-  bool done = false;
-  while (!done) {
-    absl::Time next = start + report_every * static_cast<double>(reports.size() + 1);
-    if (next >= stop_at) {
-      next = stop_at;
-      done = true;
-    }
-    absl::SleepFor(next - absl::Now());
-    // The process figures while the clients still run (the last tasks in flight), then the
-    // outcomes once they are done.
-    const ProcessFigures process = ReadProcess();
-    const clasp::coordinator::TaskManagerFootprint f = (*manager)->Footprint();
-    if (done) {
-      for (std::thread& t : threads) t.join();
-    }
-    Report r{absl::ToDoubleSeconds(absl::Now() - start), clients.outcomes(), process,
-             f.finished_tasks_in_memory >= options.max_finished_tasks_in_memory};
-    // ListTasks as a client would call it; the oldest task must stay readable once evicted.
-    grpc::ClientContext ctx;
-    v1::ListTasksResponse listed;
-    (void)list_stub->ListTasks(&ctx, v1::ListTasksRequest(), &listed);
-    if (first_task.empty() && listed.tasks_size() > 0) first_task = listed.tasks(0).task_id();
-    bool first_readable = false;
-    if (!first_task.empty()) {
-      grpc::ClientContext get_ctx;
-      v1::GetTaskRequest get;
-      get.set_task_id(first_task);
-      v1::Task t;
-      first_readable = list_stub->GetTask(&get_ctx, get, &t).ok();
-    }
-    const double db_mb =
-        (FileBytes(data_dir + "/coordinator.db") + FileBytes(data_dir + "/coordinator.db-wal")) /
-        1048576.0;
-    std::printf(
-        "%7.0f s  tasks %5lld (%5.1f/min)  %s  | RSS %7.1f MB  heap %7.1f MB  threads %3d  fds "
-        "%3d | in memory "
-        "%4d tasks (%4d finished, %6lld events)  ListTasks %4d  first task readable %s  db %.1f "
-        "MB\n",
-        r.elapsed_s, static_cast<long long>(r.outcomes.tasks),
-        r.outcomes.tasks * 60.0 / std::max(1.0, r.elapsed_s), FormatOutcomes(r.outcomes).c_str(),
-        r.process.rss_kb / 1024.0, r.process.heap_in_use_kb / 1024.0, r.process.threads,
-        r.process.open_files, f.tasks_in_memory, f.finished_tasks_in_memory,
-        static_cast<long long>(f.events_in_memory), listed.tasks_size(),
-        first_readable ? "yes" : "no", db_mb);
-    std::fflush(stdout);
-    reports.push_back(std::move(r));
-  }
-
-  // Warm-up (the first report) against the end.
-  const Report& warm = reports.front();
-  const Report& last = reports.back();
-  const Outcomes& o = last.outcomes;
-  const int64_t after_warm = o.tasks - warm.outcomes.tasks;
-  std::printf(
-      "\nsummary after %.0f s: %lld tasks (%lld sorts), %.2f s mean per task per robot, "
-      "%lld artifact fetches\n",
-      last.elapsed_s, static_cast<long long>(o.tasks), static_cast<long long>(o.sorts),
-      o.task_seconds / std::max<int64_t>(1, o.tasks), static_cast<long long>(o.artifacts_fetched));
-  std::printf("outcomes: %s\n", FormatOutcomes(o).c_str());
-  const int64_t judged =
-      o.success_placed + o.failed_not_placed + o.success_not_placed + o.failed_placed;
-  std::printf(
-      "ground truth placed %lld / %lld (%.1f %%); coordinator verdict agrees with it in "
-      "%lld / %lld (%.1f %%)\n",
-      static_cast<long long>(o.success_placed + o.failed_placed), static_cast<long long>(judged),
-      100.0 * (o.success_placed + o.failed_placed) / std::max<int64_t>(1, judged),
-      static_cast<long long>(o.success_placed + o.failed_not_placed),
-      static_cast<long long>(judged),
-      100.0 * (o.success_placed + o.failed_not_placed) / std::max<int64_t>(1, judged));
-  std::printf(
-      "RSS %.1f MB at warm-up (%.0f s, %lld tasks) -> %.1f MB at the end: %+.1f MB, "
-      "%+.2f KB per task after warm-up\n",
-      warm.process.rss_kb / 1024.0, warm.elapsed_s, static_cast<long long>(warm.outcomes.tasks),
-      last.process.rss_kb / 1024.0, (last.process.rss_kb - warm.process.rss_kb) / 1024.0,
-      after_warm > 0 ? static_cast<double>(last.process.rss_kb - warm.process.rss_kb) / after_warm
-                     : 0.0);
-  // From the first report with the task manager full: what grows after that is not tasks.
-  const auto full =
-      std::find_if(reports.begin(), reports.end(), [](const Report& r) { return r.manager_full; });
-  if (full != reports.end() && full->outcomes.tasks < o.tasks) {
-    std::printf(
-        "RSS %.1f MB once %d finished tasks were in memory (%.0f s, %lld tasks) -> %.1f "
-        "MB: %+.2f KB per task since\n",
-        full->process.rss_kb / 1024.0, options.max_finished_tasks_in_memory, full->elapsed_s,
-        static_cast<long long>(full->outcomes.tasks), last.process.rss_kb / 1024.0,
-        static_cast<double>(last.process.rss_kb - full->process.rss_kb) /
-            static_cast<double>(o.tasks - full->outcomes.tasks));
-  }
-  std::printf("heap in use %.1f MB -> %.1f MB: %+.2f KB per task after warm-up\n",
-              warm.process.heap_in_use_kb / 1024.0, last.process.heap_in_use_kb / 1024.0,
-              after_warm > 0
-                  ? static_cast<double>(last.process.heap_in_use_kb - warm.process.heap_in_use_kb) /
-                        after_warm
-                  : 0.0);
-  std::printf("threads %d -> %d, open files %d -> %d\n", warm.process.threads, last.process.threads,
-              warm.process.open_files, last.process.open_files);
-  for (const auto& [what, counts] :
-       {std::pair{"failed", &o.failure_reasons}, std::pair{"error", &o.error_reasons}}) {
-    std::vector<std::pair<int64_t, std::string>> reasons;
-    for (const auto& [reason, count] : *counts) reasons.push_back({count, reason});
-    std::sort(reasons.rbegin(), reasons.rend());
-    for (size_t i = 0; i < reasons.size() && i < 5; ++i) {
-      std::printf("  %s %lld x: %s\n", what, static_cast<long long>(reasons[i].first),
-                  reasons[i].second.c_str());
-    }
-  }
+  const std::vector<Report> reports =
+      ReportUntil(start, stop_at, report_every, threads, clients, **manager,
+                  options.max_finished_tasks_in_memory, *list_stub, data_dir);
+  PrintSummary(reports, options.max_finished_tasks_in_memory);
   std::fflush(stdout);
 
   (*manager)->Shutdown();

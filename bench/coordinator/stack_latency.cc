@@ -8,6 +8,7 @@
 //
 //   stack_latency --addr=HOST:PORT [--seed=5] [--objects=10]
 
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
@@ -38,6 +39,11 @@ struct PolicyFigures {
   double mean_s = 0.0;
   double variance_s2 = 0.0;
   double motion_s = 0.0;
+  // Issue 18: capture and perceive events (speculative ones included), wall time and the
+  // services' own compute time (TaskEvent.server_compute_s; 0 from an older stack).
+  int capture_perceive_calls = 0;
+  double capture_perceive_s = 0.0;
+  double capture_perceive_compute_s = 0.0;
   std::vector<std::string> decisions;  // what must not depend on the policy
 };
 
@@ -68,6 +74,11 @@ PolicyFigures RunPolicy(v1::CoordinatorService::Stub& stub, v1::Policy policy, i
       f.state = e.decision() + ": " + e.message();
     }
     if (e.stage() == "motion_phase") f.motion_s += absl::ToDoubleSeconds(t - s);
+    if (e.stage() == "capture" || e.stage() == "perceive") {
+      ++f.capture_perceive_calls;
+      f.capture_perceive_s += absl::ToDoubleSeconds(t - s);
+      f.capture_perceive_compute_s += e.server_compute_s();
+    }
     if (e.speculative()) continue;
     if (e.stage() == "object_finished") {
       per_object_s.push_back(absl::ToDoubleSeconds(t - s));
@@ -133,6 +144,14 @@ int main(int argc, char** argv) {
   std::printf("%-20s %9.1f%% %15.1f%% %14.1f%%\n", "async vs streaming",
               Change(async.total_s, streaming.total_s), Change(async.mean_s, streaming.mean_s),
               Change(async.variance_s2, streaming.variance_s2));
+  for (const auto& [name, f] : {std::pair{"streaming", &streaming}, std::pair{"async", &async}}) {
+    const int n = std::max(1, f->capture_perceive_calls);
+    std::printf(
+        "%-9s capture+perceive: %d calls, %.2f s (%.1f ms a call, of which the services "
+        "computed %.1f ms)\n",
+        name, f->capture_perceive_calls, f->capture_perceive_s, 1e3 * f->capture_perceive_s / n,
+        1e3 * f->capture_perceive_compute_s / n);
+  }
   std::printf("streaming: %s\nasync:     %s\n", streaming.state.c_str(), async.state.c_str());
   std::printf("same decisions under both policies: %s\n",
               streaming.decisions == async.decisions ? "yes" : "no");

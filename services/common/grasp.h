@@ -68,6 +68,8 @@ struct GraspDecision {
   std::string rationale;
   DecisionSource source = DecisionSource::kUnspecified;
   std::vector<ImageGrasp> alternatives;  // next best, best first
+  // Seconds a remote reasoner reported computing this decision (0 = not reported / local).
+  double server_compute_s = 0.0;
 };
 
 // The judger's discrete state S (paper, Eq. for the evaluator).
@@ -90,6 +92,8 @@ struct Judgement {
   GraspCorrection correction;
   bool placed_in_correct_zone = false;
   double placement_iou = 0.0;
+  // Seconds a remote judger reported computing this judgement (0 = not reported / local).
+  double server_compute_s = 0.0;
 };
 
 }  // namespace clasp

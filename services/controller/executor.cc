@@ -7,6 +7,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "services/common/status_macros.h"
+#include "services/controller/controller_metrics.h"
 
 namespace clasp::controller {
 namespace {
@@ -246,10 +247,13 @@ absl::Status Executor::InterruptStatus(Interrupt why, PhaseKind kind) {
   std::string halt_note = halt.ok() ? "" : absl::StrCat(" (halt failed: ", halt.message(), ")");
   switch (why) {
     case Interrupt::kStop:
+      CountMotionStop(MotionStopCause::kStopRequested);
       return absl::AbortedError(absl::StrCat("stopped", where, halt_note));
     case Interrupt::kCancel:
+      CountMotionStop(MotionStopCause::kCancelled);
       return absl::CancelledError(absl::StrCat("cancelled", where, halt_note));
     case Interrupt::kDeadline:
+      CountMotionStop(MotionStopCause::kDeadline);
       return absl::DeadlineExceededError(absl::StrCat("deadline passed", where, halt_note));
     case Interrupt::kGuard:
       // The caller words the message from the MotionStop.

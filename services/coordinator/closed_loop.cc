@@ -3,10 +3,12 @@
 #include <atomic>
 
 #include <future>
+#include <map>
 #include <memory>
 #include <mutex>
 #include <optional>
 #include <set>
+#include <string>
 #include <utility>
 
 #include "absl/strings/str_cat.h"
@@ -14,6 +16,7 @@
 #include "absl/strings/str_join.h"
 #include "absl/time/clock.h"
 #include "services/common/status_macros.h"
+#include "services/coordinator/coordinator_metrics.h"
 
 namespace clasp::coordinator {
 
@@ -36,6 +39,21 @@ const char* ObjectOutcomeName(ObjectOutcome outcome) {
 }
 
 namespace {
+
+// What a scene holds, for "target not found": "8 objects (banana, 2 lego, ...)", classes in
+// name order, unknown ones counted as "unrecognised".
+std::string SceneContents(const Scene& scene) {
+  if (scene.objects.empty()) return "nothing on the table";
+  std::map<std::string, int> counts;
+  for (const ObjectInstance& o : scene.objects) {
+    ++counts[o.best_class == ObjectClass::kUnknown ? "unrecognised"
+                                                   : ObjectClassName(o.best_class)];
+  }
+  std::vector<std::string> parts;
+  for (const auto& [name, n] : counts) parts.push_back(n == 1 ? name : absl::StrCat(n, " ", name));
+  return absl::StrCat(scene.objects.size(), scene.objects.size() == 1 ? " object (" : " objects (",
+                      absl::StrJoin(parts, ", "), ")");
+}
 
 std::string DecisionSummary(const GraspDecision& g) {
   return absl::StrFormat(
@@ -116,9 +134,10 @@ class Runner {
   bool sorting() const { return intent_.kind == language::TaskKind::kSortTable; }
 
   void Emit(TaskEvent e) {
+    if (e.end == absl::InfinitePast()) e.end = absl::Now();
+    ObserveStage(e);  // stage timings for /metrics, with or without a sink
     if (sink_ == nullptr) return;
     e.task_id = options_.task_id;
-    if (e.end == absl::InfinitePast()) e.end = absl::Now();
     sink_->Emit(std::move(e));
   }
   static TaskEvent MakeEvent(EventStage stage, int object_index, int attempt, absl::Time start,
@@ -160,12 +179,47 @@ class Runner {
   std::optional<Detection> Select(const Frame& frame, const PerceptionResult& perception,
                                   const std::set<int>& exclude) const;
 
+  // Sort-the-table: RunObject for each object still outside its zone, up to max_objects;
+  // *nothing_left once perception finds none.
+  absl::Status SortTable(absl::Time start, LoopResult& result, bool* nothing_left);
+  // result.succeeded and result.summary from its objects.
+  void Summarise(bool nothing_left, LoopResult& result) const;
   absl::StatusOr<ObjectResult> RunObject(int obj, std::optional<NextPlan> initial,
                                          const std::set<int>& exclude,
                                          std::optional<NextPlan>* next_out);
   absl::StatusOr<Step> RunAttempt(int obj, int attempt, AttemptState& s,
                                   const std::set<int>& exclude, AttemptRecord& rec,
                                   std::optional<NextPlan>* next_out, bool* recorded);
+
+  // One attempt's motion and what came with it (RunAttempt's steps below).
+  struct Execution {
+    absl::StatusOr<ExecutionResult> result;
+    bool motion_started = false;              // a phase was reported: the arm was driven
+    std::shared_ptr<Speculation> spec;        // ASYNC sort: the next object's plan
+    std::shared_ptr<EarlyObservation> early;  // ASYNC: Q, started once the view cleared
+  };
+  // Sorting gives up an object that cannot be handled; a single task ends with the error.
+  absl::StatusOr<Step> GiveUpOr(AttemptState& s, const absl::Status& status) const;
+  // (P, G) = DetectAndReason(Capture()) if P is none, else G = ReasonOnly(P, F), into *g.
+  // A Step when the attempt ends here (target not found, or an object given up).
+  absl::StatusOr<std::optional<Step>> DetectAndReason(int obj, int attempt, AttemptState& s,
+                                                      const std::set<int>& exclude,
+                                                      AttemptRecord& rec, GraspDecision* g,
+                                                      bool* recorded);
+  // ExecuteGrasp toward `zone`; under ASYNC (sorting) the next object is planned while this
+  // one is carried, and Q is captured once the arm no longer hides the zone.
+  Execution Execute(int obj, int attempt, const Detection& p, const GraspDecision& g,
+                    const Zone& zone, const std::set<int>& next_exclude);
+  // Q = DetectOnly(Capture()) (or the early observation), then done if Q is none or
+  // PlacementOK(t, label); else the judge's verdict and P = Q.
+  absl::StatusOr<Step> ObserveAndConclude(int obj, int attempt, AttemptState& s, AttemptRecord& rec,
+                                          const GraspDecision& g, ObjectClass label,
+                                          const Zone& zone, const std::set<int>& next_exclude,
+                                          Execution& x, std::optional<NextPlan>* next_out);
+  // GraspSuccess(P, Q) / JudgerFeedback(P, Q) for an object seen but not placed; P = Q.
+  absl::StatusOr<Step> JudgeAndObserve(int obj, int attempt, AttemptState& s, AttemptRecord& rec,
+                                       const GraspDecision& g, ObjectClass label, double opening_m,
+                                       Frame frame_q, PerceptionResult q, int q_id);
 
   // Hands the attempt's frames and decisions to options_.artifacts (when set).
   void RecordBefore(int obj, int attempt, const Detection& p, const GraspDecision& g,
@@ -197,6 +251,7 @@ class Runner {
   WorkerPool* pool_;
   const CancelToken cancel_;
   std::vector<AttemptRecord> attempts_;
+  std::string last_seen_;  // SceneContents of the last perceived scene, for the summary
 
   std::mutex spec_mu_;
   std::vector<std::shared_ptr<Speculation>> outstanding_;
@@ -209,6 +264,7 @@ absl::StatusOr<Frame> Runner::Capture(int obj, int attempt, const CancelToken& t
                 [&](absl::Time deadline) { return stages_.camera->Capture(deadline, token); });
   TaskEvent e = MakeEvent(EventStage::kCapture, obj, attempt, start, spec);
   if (frame.ok()) {
+    e.server_compute_s = frame->server_compute_s;
     e.image_ids = {frame->image_id};
     e.decision = absl::StrCat(frame->rgb.cols, "x", frame->rgb.rows, " rgb, ", frame->zones.size(),
                               " zones");
@@ -239,6 +295,7 @@ absl::StatusOr<PerceptionResult> Runner::Perceive(const Frame& frame, int obj, i
   e.image_ids = {frame.image_id};
   if (result.ok()) {
     if (result->image_id.empty()) result->image_id = frame.image_id;
+    e.server_compute_s = result->server_compute_s;
     e.decision = absl::StrCat(result->scene.objects.size(), " objects, candidates [",
                               absl::StrJoin(result->candidate_ids, ","), "]");
   }
@@ -262,6 +319,7 @@ absl::StatusOr<GraspDecision> Runner::Reason(const Detection& p, const FeedbackM
                           memory.size(), " feedback item(s), \"", p.reason_instruction, "\"");
   e.image_ids = {p.perception.image_id};
   if (g.ok()) {
+    e.server_compute_s = g->server_compute_s;
     e.decision = DecisionSummary(*g);
     e.rationale = g->rationale;
   }
@@ -285,6 +343,7 @@ absl::StatusOr<Judgement> Runner::Judge(const Detection& before, const Perceptio
                              before.perception.image_id, after.image_id, opening_m);
   e.image_ids = {before.perception.image_id, after.image_id};
   if (j.ok()) {
+    e.server_compute_s = j->server_compute_s;
     e.verdict = j->verdict;
     e.rationale = j->rationale;
     e.decision = absl::StrFormat("%s shift_px=(%.2f,%.2f) rotate_rad=%.4f", VerdictName(j->verdict),
@@ -495,38 +554,38 @@ bool CannotHandle(const absl::Status& status) {
 
 }  // namespace
 
-absl::StatusOr<Step> Runner::RunAttempt(int obj, int attempt, AttemptState& s,
-                                        const std::set<int>& exclude, AttemptRecord& rec,
-                                        std::optional<NextPlan>* next_out, bool* recorded) {
-  // Sorting gives up an object that cannot be handled; a single task ends with the error.
-  const auto give_up_or = [&](const absl::Status& status) -> absl::StatusOr<Step> {
-    if (!sorting() || !CannotHandle(status)) return status;
-    s.outcome = ObjectOutcome::kAttemptsExhausted;
-    return Step::kBreak;
-  };
-  // (P, G) = DetectAndReason(Capture()) if P is none, else G = ReasonOnly(P, F).
-  GraspDecision g;
+absl::StatusOr<Step> Runner::GiveUpOr(AttemptState& s, const absl::Status& status) const {
+  if (!sorting() || !CannotHandle(status)) return status;
+  s.outcome = ObjectOutcome::kAttemptsExhausted;
+  return Step::kBreak;
+}
+
+absl::StatusOr<std::optional<Step>> Runner::DetectAndReason(int obj, int attempt, AttemptState& s,
+                                                            const std::set<int>& exclude,
+                                                            AttemptRecord& rec, GraspDecision* g,
+                                                            bool* recorded) {
   if (!s.p) {
     RETURN_IF_ERROR(CheckProgress("capture"));
     ASSIGN_OR_RETURN(Frame frame, Capture(obj, attempt, cancel_, false));
     RETURN_IF_ERROR(CheckProgress("perception"));
     ASSIGN_OR_RETURN(PerceptionResult perception, Perceive(frame, obj, attempt, cancel_, false));
     s.p = Select(frame, perception, exclude);
+    last_seen_ = SceneContents(perception.scene);
     if (s.p) {
       RETURN_IF_ERROR(CheckProgress("reasoning"));
       absl::StatusOr<GraspDecision> reasoned = Reason(*s.p, s.memory, obj, attempt, cancel_, false);
-      if (!reasoned.ok()) return give_up_or(reasoned.status());
-      g = std::move(*reasoned);
+      if (!reasoned.ok()) return GiveUpOr(s, reasoned.status());
+      *g = std::move(*reasoned);
     }
   } else if (s.adopted) {
-    g = std::move(*s.adopted);
+    *g = std::move(*s.adopted);
     s.adopted.reset();
   } else {
     RETURN_IF_ERROR(CheckProgress("reasoning"));
     rec.reason_only = true;
     absl::StatusOr<GraspDecision> reasoned = Reason(*s.p, s.memory, obj, attempt, cancel_, false);
-    if (!reasoned.ok()) return give_up_or(reasoned.status());
-    g = std::move(*reasoned);
+    if (!reasoned.ok()) return GiveUpOr(s, reasoned.status());
+    *g = std::move(*reasoned);
   }
   if (!s.p) {
     *recorded = false;
@@ -535,7 +594,79 @@ absl::StatusOr<Step> Runner::RunAttempt(int obj, int attempt, AttemptState& s,
   }
   rec.target_id = s.p->target_id;
   rec.memory_size = static_cast<int>(s.memory.size());
-  rec.decision = g;
+  rec.decision = *g;
+  return std::nullopt;
+}
+
+Runner::Execution Runner::Execute(int obj, int attempt, const Detection& p, const GraspDecision& g,
+                                  const Zone& zone, const std::set<int>& next_exclude) {
+  Execution x;
+  ExecutionCallbacks callbacks;
+  const bool async = options_.policy == Policy::kAsync;
+  // The callbacks run only during the ExecuteGrasp calls below.
+  std::atomic<bool> motion_started{false};
+  callbacks.on_phase = [this, obj, attempt, async, &x, &motion_started](const PhaseReport& phase) {
+    motion_started.store(true);
+    TaskEvent e = MakeEvent(EventStage::kMotionPhase, obj, attempt, phase.start, false);
+    e.end = phase.end;
+    e.decision = MotionPhaseName(phase.phase);
+    if (!phase.ok) e.code = absl::StatusCode::kAborted;
+    Emit(std::move(e));
+    if (async && phase.ok && phase.phase == stages_.view_clear_after && !x.early) {
+      x.early = ObserveAfterRelease(obj, attempt);
+    }
+  };
+  if (async && sorting()) {
+    callbacks.on_transport_started = [&](double) {
+      if (!x.spec) x.spec = StartSpeculation(p, next_exclude, obj + 1);
+    };
+  }
+  // The object's centre goes to the zone centre, or to a free spot if the zone holds others.
+  PlaceHints place;
+  place.target = FindObject(p.perception.scene, p.target_id);
+  if (place.target != nullptr) {
+    place.p_BPlace_xy = FreePlacePoint(p.perception.scene, zone, *place.target);
+  }
+  const absl::Time exec_start = absl::Now();
+  const auto execute = [&] {
+    return CallStage("controller", options_.timeouts.execute, options_.deadline, options_.retry,
+                     cancel_, [&](absl::Time deadline) {
+                       return stages_.controller->ExecuteGrasp(g, p.frame.camera, p.frame.depth,
+                                                               zone, place, callbacks, deadline,
+                                                               cancel_);
+                     });
+  };
+  x.result = execute();
+  if (!x.result.ok() && x.result.status().code() == absl::StatusCode::kOutOfRange &&
+      place.p_BPlace_xy && !motion_started.load()) {
+    // The free spot is out of the arm's reach (the controller refused before moving): the
+    // zone centre instead.
+    place.p_BPlace_xy.reset();
+    x.result = execute();
+  }
+  x.motion_started = motion_started.load();
+  TaskEvent e = MakeEvent(EventStage::kExecute, obj, attempt, exec_start, false);
+  e.inputs = absl::StrCat(DecisionSummary(g), " -> ", zone.name);
+  e.image_ids = {p.perception.image_id};
+  if (x.result.ok()) {
+    e.server_compute_s = x.result->server_compute_s;
+    e.decision = absl::StrFormat("success=%d finger_opening_m=%.4f", x.result->success,
+                                 x.result->final_finger_opening_m);
+    e.message = x.result->message;
+  } else {
+    SetStatus(e, x.result.status());
+  }
+  Emit(std::move(e));
+  return x;
+}
+
+absl::StatusOr<Step> Runner::RunAttempt(int obj, int attempt, AttemptState& s,
+                                        const std::set<int>& exclude, AttemptRecord& rec,
+                                        std::optional<NextPlan>* next_out, bool* recorded) {
+  GraspDecision g;
+  ASSIGN_OR_RETURN(const std::optional<Step> ended,
+                   DetectAndReason(obj, attempt, s, exclude, rec, &g, recorded));
+  if (ended) return *ended;
 
   // g = ExtractGrasp(P, G); t = PlaceTarget(g.label).
   const ObjectClass label = g.target_class != ObjectClass::kUnknown ? g.target_class : s.p->label;
@@ -554,99 +685,45 @@ absl::StatusOr<Step> Runner::RunAttempt(int obj, int attempt, AttemptState& s,
   const Zone zone = *t;
   rec.zone = zone.name;
 
-  // ExecuteGrasp; under ASYNC (sorting) the next object is planned while this one is carried.
   RETURN_IF_ERROR(CheckProgress("execution"));
-  std::shared_ptr<Speculation> spec;
-  ExecutionCallbacks callbacks;
-  // ASYNC: once the arm no longer hides the zone (view_clear_after), Q is captured and
-  // perceived while the rest of the motion finishes.
-  std::shared_ptr<EarlyObservation> early;
-  const bool async = options_.policy == Policy::kAsync;
-  // Any phase report means the arm was driven: an error after that is not a refusal.
-  std::atomic<bool> motion_started{false};
-  callbacks.on_phase = [this, obj, attempt, async, &early,
-                        &motion_started](const PhaseReport& phase) {
-    motion_started.store(true);
-    TaskEvent e = MakeEvent(EventStage::kMotionPhase, obj, attempt, phase.start, false);
-    e.end = phase.end;
-    e.decision = MotionPhaseName(phase.phase);
-    if (!phase.ok) e.code = absl::StatusCode::kAborted;
-    Emit(std::move(e));
-    if (async && phase.ok && phase.phase == stages_.view_clear_after && !early) {
-      early = ObserveAfterRelease(obj, attempt);
-    }
-  };
   std::set<int> next_exclude = exclude;
   next_exclude.insert(s.p->target_id);
-  if (async && sorting()) {
-    callbacks.on_transport_started = [&](double) {
-      if (!spec) spec = StartSpeculation(*s.p, next_exclude, obj + 1);
-    };
-  }
-  // The object's centre goes to the zone centre, or to a free spot if the zone holds others.
-  PlaceHints place;
-  place.target = FindObject(s.p->perception.scene, s.p->target_id);
-  if (place.target != nullptr) {
-    place.p_BPlace_xy = FreePlacePoint(s.p->perception.scene, zone, *place.target);
-  }
-  const absl::Time exec_start = absl::Now();
-  const auto execute = [&] {
-    return CallStage("controller", options_.timeouts.execute, options_.deadline, options_.retry,
-                     cancel_, [&](absl::Time deadline) {
-                       return stages_.controller->ExecuteGrasp(g, s.p->frame.camera,
-                                                               s.p->frame.depth, zone, place,
-                                                               callbacks, deadline, cancel_);
-                     });
-  };
-  absl::StatusOr<ExecutionResult> exec = execute();
-  if (!exec.ok() && exec.status().code() == absl::StatusCode::kOutOfRange && place.p_BPlace_xy &&
-      !motion_started.load()) {
-    // The free spot is out of the arm's reach (the controller refused before moving): the
-    // zone centre instead.
-    place.p_BPlace_xy.reset();
-    exec = execute();
-  }
-  {
-    TaskEvent e = MakeEvent(EventStage::kExecute, obj, attempt, exec_start, false);
-    e.inputs = absl::StrCat(DecisionSummary(g), " -> ", zone.name);
-    e.image_ids = {s.p->perception.image_id};
-    if (exec.ok()) {
-      e.decision = absl::StrFormat("success=%d finger_opening_m=%.4f", exec->success,
-                                   exec->final_finger_opening_m);
-      e.message = exec->message;
-    } else {
-      SetStatus(e, exec.status());
-    }
-    Emit(std::move(e));
-  }
+  Execution x = Execute(obj, attempt, *s.p, g, zone, next_exclude);
   // An early observation is only used after a successful motion; never left running.
-  const auto drop_early = [&early] {
-    if (!early) return;
-    early->token.Cancel();
-    early->result.wait();
+  const auto drop_early = [&x] {
+    if (!x.early) return;
+    x.early->token.Cancel();
+    x.early->result.wait();
   };
-  if (!exec.ok()) {
+  if (!x.result.ok()) {
     drop_early();
-    DiscardNext(spec, obj, attempt, "execution refused");
+    DiscardNext(x.spec, obj, attempt, "execution refused");
     // A refusal before the arm moved means this object cannot be handled; a failure while
     // the arm moved (a diverged simulator session answers FAILED_PRECONDITION to every call,
     // a bus fault) means the robot is broken: the task fails with that reason.
-    if (motion_started.load()) return exec.status();
-    return give_up_or(exec.status());
+    if (x.motion_started) return x.result.status();
+    return GiveUpOr(s, x.result.status());
   }
   rec.executed = true;
-  rec.execution_success = exec->success;
-  if (!exec->success) {
+  rec.execution_success = x.result->success;
+  if (!x.result->success) {
     drop_early();
-    DiscardNext(spec, obj, attempt, "execution failed");
+    DiscardNext(x.spec, obj, attempt, "execution failed");
     return Step::kContinue;
   }
+  return ObserveAndConclude(obj, attempt, s, rec, g, label, zone, next_exclude, x, next_out);
+}
 
+absl::StatusOr<Step> Runner::ObserveAndConclude(int obj, int attempt, AttemptState& s,
+                                                AttemptRecord& rec, const GraspDecision& g,
+                                                ObjectClass label, const Zone& zone,
+                                                const std::set<int>& next_exclude, Execution& x,
+                                                std::optional<NextPlan>* next_out) {
   // Q = DetectOnly(Capture()).
   Frame frame_q;
   PerceptionResult q;
-  if (early) {
-    absl::StatusOr<std::pair<Frame, PerceptionResult>> observed = early->result.get();
+  if (x.early) {
+    absl::StatusOr<std::pair<Frame, PerceptionResult>> observed = x.early->result.get();
     if (!observed.ok()) return observed.status();
     frame_q = std::move(observed->first);
     q = std::move(observed->second);
@@ -657,6 +734,7 @@ absl::StatusOr<Step> Runner::RunAttempt(int obj, int attempt, AttemptState& s,
     ASSIGN_OR_RETURN(q, Perceive(frame_q, obj, attempt, cancel_, false));
   }
   const int q_id = TrackTarget(q, label, s.p->target_id);
+  const double opening_m = x.result->final_finger_opening_m;
 
   // Done if Q is none or PlacementOK(t, g.label).
   const bool placed = q_id != 0 && PlacementOk(q.scene, zone, label, q_id);
@@ -668,41 +746,46 @@ absl::StatusOr<Step> Runner::RunAttempt(int obj, int attempt, AttemptState& s,
     e.decision = q_id == 0 ? "target not seen" : (placed ? "placed" : "not placed");
     Emit(std::move(e));
   }
-  if (q_id == 0 || placed) {
-    RecordAfter(obj, attempt, frame_q, q, q_id, placed, exec->final_finger_opening_m, nullptr);
-  }
+  if (q_id == 0 || placed) RecordAfter(obj, attempt, frame_q, q, q_id, placed, opening_m, nullptr);
   if (q_id == 0) {
-    DiscardNext(spec, obj, attempt, "target no longer seen");
+    DiscardNext(x.spec, obj, attempt, "target no longer seen");
     s.outcome = ObjectOutcome::kObjectRemoved;
     return Step::kBreak;
   }
   rec.target_seen_after = true;
-  if (placed) {
-    rec.placement_ok = true;
-    s.outcome = ObjectOutcome::kPlaced;
-    if (sorting() && next_out != nullptr) {
-      // The next object: ASYNC's plan made during the carry, or (STREAMING) the same plan made
-      // now; either way confirmed against Q.
-      absl::StatusOr<NextPlan> plan =
-          spec ? spec->next.get() : PlanNext(*s.p, next_exclude, obj + 1, cancel_, false);
-      if (plan.ok()) plan = ConfirmNextPlan(std::move(*plan), frame_q, q, next_exclude, obj + 1);
-      if (plan.ok()) {
-        *next_out = std::move(*plan);
-      } else if (!CannotHandle(plan.status())) {
-        return plan.status();
-      }  // else the next object starts afresh (and is given up if it still cannot be handled)
-    }
-    return Step::kBreak;
+  if (!placed) {
+    DiscardNext(x.spec, obj, attempt, "current object needs another attempt");
+    return JudgeAndObserve(obj, attempt, s, rec, g, label, opening_m, std::move(frame_q),
+                           std::move(q), q_id);
   }
-  DiscardNext(spec, obj, attempt, "current object needs another attempt");
+  rec.placement_ok = true;
+  s.outcome = ObjectOutcome::kPlaced;
+  if (sorting() && next_out != nullptr) {
+    // The next object: ASYNC's plan made during the carry, or (STREAMING) the same plan made
+    // now; either way confirmed against Q.
+    absl::StatusOr<NextPlan> plan =
+        x.spec ? x.spec->next.get() : PlanNext(*s.p, next_exclude, obj + 1, cancel_, false);
+    if (plan.ok()) plan = ConfirmNextPlan(std::move(*plan), frame_q, q, next_exclude, obj + 1);
+    if (plan.ok()) {
+      *next_out = std::move(*plan);
+    } else if (!CannotHandle(plan.status())) {
+      return plan.status();
+    }  // else the next object starts afresh (and is given up if it still cannot be handled)
+  }
+  return Step::kBreak;
+}
 
+absl::StatusOr<Step> Runner::JudgeAndObserve(int obj, int attempt, AttemptState& s,
+                                             AttemptRecord& rec, const GraspDecision& g,
+                                             ObjectClass label, double opening_m, Frame frame_q,
+                                             PerceptionResult q, int q_id) {
   // GraspSuccess(P, Q) / JudgerFeedback(P, Q), on the same observations under both policies.
   RETURN_IF_ERROR(CheckProgress("judging"));
   ASSIGN_OR_RETURN(const Judgement judgement,
-                   Judge(*s.p, q, g, exec->final_finger_opening_m, obj, attempt, cancel_, false));
+                   Judge(*s.p, q, g, opening_m, obj, attempt, cancel_, false));
   rec.judged = true;
   rec.verdict = judgement.verdict;
-  RecordAfter(obj, attempt, frame_q, q, q_id, placed, exec->final_finger_opening_m, &judgement);
+  RecordAfter(obj, attempt, frame_q, q, q_id, false, opening_m, &judgement);
   if (judgement.verdict == Verdict::kObjectRemoved) {
     s.outcome = ObjectOutcome::kObjectRemoved;
     return Step::kBreak;
@@ -767,6 +850,74 @@ absl::StatusOr<ObjectResult> Runner::RunObject(int obj, std::optional<NextPlan> 
   return result;
 }
 
+absl::Status Runner::SortTable(absl::Time start, LoopResult& result, bool* nothing_left) {
+  std::set<int> given_up;
+  std::optional<NextPlan> next;
+  absl::Time previous_end = start;
+  for (int obj = 1; obj <= options_.max_objects; ++obj) {
+    std::optional<NextPlan> next_plan;
+    absl::StatusOr<ObjectResult> r =
+        RunObject(obj, std::exchange(next, std::nullopt), given_up, &next_plan);
+    if (!r.ok()) return r.status();
+    if (r->outcome == ObjectOutcome::kTargetNotFound) {
+      *nothing_left = true;
+      return absl::OkStatus();
+    }
+    // Per-object time includes any wait for the plan adopted from the previous object.
+    const absl::Time now = absl::Now();
+    r->elapsed = now - previous_end;
+    previous_end = now;
+    result.objects.push_back(*r);
+    if (r->outcome != ObjectOutcome::kPlaced) given_up.insert(r->target_id);
+    // After a placement the next object was planned (and confirmed against Q) already.
+    if (next_plan) {
+      if (!next_plan->found) {
+        *nothing_left = true;
+        return absl::OkStatus();
+      }
+      next = std::move(*next_plan);
+    }
+  }
+  return absl::OkStatus();
+}
+
+void Runner::Summarise(bool nothing_left, LoopResult& result) const {
+  int placed = 0;
+  for (const ObjectResult& o : result.objects) placed += o.outcome == ObjectOutcome::kPlaced;
+  if (sorting()) {
+    const int n = static_cast<int>(result.objects.size());
+    result.succeeded = nothing_left && placed == n;
+    result.summary = absl::StrCat("placed ", placed, " of ", n, " object(s)");
+    if (!nothing_left) {
+      absl::StrAppend(&result.summary, "; stopped at the bound of ", options_.max_objects,
+                      " objects");
+    } else if (placed < n) {
+      absl::StrAppend(&result.summary, "; ", n - placed, " could not be placed");
+    }
+    return;
+  }
+  const ObjectResult& o = result.objects.front();
+  result.succeeded = o.outcome == ObjectOutcome::kPlaced;
+  const char* name = ObjectClassName(o.label);
+  switch (o.outcome) {
+    case ObjectOutcome::kPlaced:
+      result.summary =
+          absl::StrCat("placed ", name, " in the ", attempts_.empty() ? "" : attempts_.back().zone,
+                       " zone after ", o.attempts, " attempt(s)");
+      break;
+    case ObjectOutcome::kTargetNotFound:
+      result.summary =
+          absl::StrCat("target not found for \"", instruction_, "\": perception saw ", last_seen_);
+      break;
+    case ObjectOutcome::kObjectRemoved:
+      result.summary = absl::StrCat(name, " removed from the scene after attempt ", o.attempts);
+      break;
+    case ObjectOutcome::kAttemptsExhausted:
+      result.summary = absl::StrCat(name, " not placed after ", o.attempts, " attempt(s)");
+      break;
+  }
+}
+
 absl::StatusOr<LoopResult> Runner::Run() {
   if (absl::Status s = stages_.Validate(); !s.ok()) return s;
   if (options_.max_attempts < 1) {
@@ -796,36 +947,7 @@ absl::StatusOr<LoopResult> Runner::Run() {
     if (r.ok()) result.objects.push_back(*r);
     status = r.status();
   } else {
-    std::set<int> given_up;
-    std::optional<NextPlan> next;
-    absl::Time previous_end = start;
-    for (int obj = 1; obj <= options_.max_objects && status.ok(); ++obj) {
-      std::optional<NextPlan> next_plan;
-      absl::StatusOr<ObjectResult> r = RunObject(obj, std::move(next), given_up, &next_plan);
-      next.reset();
-      if (!r.ok()) {
-        status = r.status();
-        break;
-      }
-      if (r->outcome == ObjectOutcome::kTargetNotFound) {
-        nothing_left = true;
-        break;
-      }
-      // Per-object time includes any wait for the plan adopted from the previous object.
-      const absl::Time now = absl::Now();
-      r->elapsed = now - previous_end;
-      previous_end = now;
-      result.objects.push_back(*r);
-      if (r->outcome != ObjectOutcome::kPlaced) given_up.insert(r->target_id);
-      // After a placement the next object was planned (and confirmed against Q) already.
-      if (next_plan) {
-        if (!next_plan->found) {
-          nothing_left = true;
-          break;
-        }
-        next = std::move(*next_plan);
-      }
-    }
+    status = SortTable(start, result, &nothing_left);
   }
   DrainSpeculation();
 
@@ -844,41 +966,7 @@ absl::StatusOr<LoopResult> Runner::Run() {
 
   result.attempts = attempts_;
   result.elapsed = absl::Now() - start;
-  if (status.ok()) {
-    int placed = 0;
-    for (const ObjectResult& o : result.objects) placed += o.outcome == ObjectOutcome::kPlaced;
-    if (!sorting()) {
-      const ObjectResult& o = result.objects.front();
-      result.succeeded = o.outcome == ObjectOutcome::kPlaced;
-      const char* name = ObjectClassName(o.label);
-      switch (o.outcome) {
-        case ObjectOutcome::kPlaced:
-          result.summary = absl::StrCat("placed ", name, " in the ",
-                                        attempts_.empty() ? "" : attempts_.back().zone,
-                                        " zone after ", o.attempts, " attempt(s)");
-          break;
-        case ObjectOutcome::kTargetNotFound:
-          result.summary = absl::StrCat("target not found for \"", instruction_, "\"");
-          break;
-        case ObjectOutcome::kObjectRemoved:
-          result.summary = absl::StrCat(name, " removed from the scene after attempt ", o.attempts);
-          break;
-        case ObjectOutcome::kAttemptsExhausted:
-          result.summary = absl::StrCat(name, " not placed after ", o.attempts, " attempt(s)");
-          break;
-      }
-    } else {
-      const int n = static_cast<int>(result.objects.size());
-      result.succeeded = nothing_left && placed == n;
-      result.summary = absl::StrCat("placed ", placed, " of ", n, " object(s)");
-      if (!nothing_left) {
-        absl::StrAppend(&result.summary, "; stopped at the bound of ", options_.max_objects,
-                        " objects");
-      } else if (placed < n) {
-        absl::StrAppend(&result.summary, "; ", n - placed, " could not be placed");
-      }
-    }
-  }
+  if (status.ok()) Summarise(nothing_left, result);
   {
     TaskEvent e = MakeEvent(EventStage::kTaskFinished, 0, 0, start, false);
     e.decision = status.ok() ? (result.succeeded ? "succeeded" : "failed") : "error";

@@ -32,6 +32,7 @@ struct Frame {
   CameraModel camera;    // intrinsics and X_BC (camera optical frame in the base frame B)
   std::vector<Zone> zones;
   absl::Time stamp = absl::InfinitePast();
+  double server_compute_s = 0.0;  // the camera service's reported compute time; 0 = unknown
 };
 
 // Perception's answer: the scene and the objects that match the instruction.
@@ -41,6 +42,7 @@ struct PerceptionResult {
   // target was not found (the loop's "P = none").
   std::vector<int> candidate_ids;
   std::string image_id;  // the frame the scene was perceived from
+  double server_compute_s = 0.0;  // the perception service's reported compute time; 0 = unknown
 };
 
 // One diagnosis from the judger, handed back to the reasoner (the loop's F).
@@ -89,6 +91,7 @@ struct ExecutionResult {
   double final_finger_opening_m = 0.0;  // each finger's distance from the centre after closing
   std::vector<PhaseReport> phases;
   std::string message;
+  double server_compute_s = 0.0;  // the controller's reported time for the call; 0 = unknown
 };
 
 // Where in the zone ExecuteGrasp puts the object, beyond the zone itself.

@@ -95,6 +95,7 @@ std::string TaskEventToJson(const TaskEvent& e) {
   j["code"] = static_cast<int>(e.code);
   j["message"] = e.message;
   j["speculative"] = e.speculative;
+  j["server_compute_s"] = e.server_compute_s;
   j["task_state"] = static_cast<int>(e.task_state);
   return j.dump();
 }
@@ -119,6 +120,8 @@ absl::StatusOr<TaskEvent> TaskEventFromJson(const std::string& json) {
     e.code = static_cast<absl::StatusCode>(j.at("code").get<int>());
     e.message = j.at("message").get<std::string>();
     e.speculative = j.at("speculative").get<bool>();
+    // Absent in events stored before the field existed.
+    e.server_compute_s = j.value("server_compute_s", 0.0);
     // Absent in events stored before events carried the task's state.
     const int state = j.value("task_state", 0);
     if (state < 0 || state > static_cast<int>(TaskState::kCancelled)) {

@@ -62,6 +62,9 @@ struct TaskEvent {
   absl::StatusCode code = absl::StatusCode::kOk;  // the step's status
   std::string message;
   bool speculative = false;  // computed ahead of need by the ASYNC policy
+  // A stage served by another service: the compute seconds it reported (end - start minus
+  // this is transport and queueing); 0 = not reported.
+  double server_compute_s = 0.0;
   // The task's state once this event happened, set by the task manager under its lock as it
   // records the event (the loop leaves it kUnspecified): RUNNING for the loop's steps, and the
   // terminal state on task_finished, which the manager records only after the task has ended.

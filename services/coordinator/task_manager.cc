@@ -7,6 +7,7 @@
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
 #include "absl/time/clock.h"
+#include "services/coordinator/coordinator_metrics.h"
 
 namespace clasp::coordinator {
 
@@ -130,6 +131,13 @@ absl::StatusOr<std::unique_ptr<TaskManager>> TaskManager::Create(TaskManagerOpti
     return absl::InvalidArgumentError(absl::StrCat(
         "max_finished_tasks_in_memory must be >= 0, got ", options.max_finished_tasks_in_memory));
   }
+  if (options.max_finished_tasks_stored < 0 ||
+      (options.max_finished_tasks_stored > 0 &&
+       options.max_finished_tasks_stored < options.max_finished_tasks_in_memory)) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "max_finished_tasks_stored must be 0 (no bound) or >= max_finished_tasks_in_memory (",
+        options.max_finished_tasks_in_memory, "), got ", options.max_finished_tasks_stored));
+  }
   absl::StatusOr<std::unique_ptr<TaskStore>> store = TaskStore::Open(options.data_dir);
   if (!store.ok()) return store.status();
   std::unique_ptr<TaskManager> m(new TaskManager(std::move(options), std::move(*store)));
@@ -178,6 +186,7 @@ absl::Status TaskManager::Recover() {
     if (rec.state == TaskState::kRunning) {
       rec.state = TaskState::kFailed;
       rec.reason = "interrupted by restart";
+      CountTaskFinished(rec.state, TaskEndReason::kInterruptedByRestart);
       rec.finished = absl::Now();
       PersistLocked(*entry);
       AppendEventLocked(*entry, FinishEvent(rec.reason));
@@ -187,12 +196,14 @@ absl::Status TaskManager::Recover() {
       if (robot == robots_.end()) {
         rec.state = TaskState::kFailed;
         rec.reason = absl::StrCat("robot '", rec.spec.robot, "' is no longer configured");
+        CountTaskFinished(rec.state, TaskEndReason::kRobotNotConfigured);
         rec.finished = absl::Now();
         PersistLocked(*entry);
         AppendEventLocked(*entry, FinishEvent(rec.reason));
         RetireLocked(rec.id);
       } else {
         robot->second.queue.push_back(rec.id);
+        QueuedTasksGauge().Increment();
       }
     }
   }
@@ -227,6 +238,7 @@ bool TaskManager::RepersistLocked(Entry& entry) {
 
 void TaskManager::RetireLocked(const std::string& task_id) {
   finished_.push_back(task_id);
+  PruneStoreLocked();
   // Oldest first. A task whose disk copy is incomplete and cannot be rewritten stays (memory
   // over the bound while the disk fails, rather than a task lost); the others go.
   const size_t bound = static_cast<size_t>(options_.max_finished_tasks_in_memory);
@@ -240,6 +252,16 @@ void TaskManager::RetireLocked(const std::string& task_id) {
     // Watchers still holding the entry finish from it; new readers go to the store.
     if (it != tasks_.end()) tasks_.erase(it);
     finished_.erase(finished_.begin() + static_cast<std::ptrdiff_t>(i));
+  }
+}
+
+void TaskManager::PruneStoreLocked() {
+  if (options_.max_finished_tasks_stored == 0) return;
+  if (++finished_since_prune_ < kPruneEveryFinished) return;
+  // A failed prune (the disk failing: the task writes report that themselves) is retried at
+  // the next retirement; nothing else depends on it.
+  if (store_->PruneFinishedTasks(options_.max_finished_tasks_stored).ok()) {
+    finished_since_prune_ = 0;
   }
 }
 
@@ -349,6 +371,7 @@ absl::StatusOr<std::string> TaskManager::Submit(const TaskSpec& spec) {
   if (absl::Status s = store_->Insert(rec); !s.ok()) return s;
   tasks_[rec.id] = entry;
   robots_.at(spec.robot).queue.push_back(rec.id);
+  QueuedTasksGauge().Increment();
   work_cv_.notify_all();
   return rec.id;
 }
@@ -406,8 +429,10 @@ absl::Status TaskManager::Cancel(const std::string& task_id) {
       case TaskState::kQueued: {
         auto& queue = robots_.at(e.record.spec.robot).queue;
         queue.erase(std::remove(queue.begin(), queue.end(), task_id), queue.end());
+        QueuedTasksGauge().Decrement();
         e.record.state = TaskState::kCancelled;
         e.record.reason = "cancelled by client before start";
+        CountTaskFinished(e.record.state, TaskEndReason::kCancelledBeforeStart);
         e.record.finished = absl::Now();
         PersistLocked(e);
         TaskEvent ev = FinishEvent(e.record.reason);
@@ -554,10 +579,12 @@ void TaskManager::WorkerLoop() {
       robot = pick();
       entry = tasks_.at(robot->queue.front());
       robot->queue.pop_front();
+      QueuedTasksGauge().Decrement();
       TaskRecord& rec = entry->record;
       if (rec.spec.deadline <= absl::Now()) {
         rec.state = TaskState::kFailed;
         rec.reason = "deadline passed before the task started";
+        CountTaskFinished(rec.state, TaskEndReason::kDeadlineBeforeStart);
         rec.finished = absl::Now();
         PersistLocked(*entry);
         AppendEventLocked(*entry, FinishEvent(rec.reason));
@@ -565,6 +592,7 @@ void TaskManager::WorkerLoop() {
         continue;
       }
       robot->busy = true;
+      RunningTasksGauge().Increment();
       rec.state = TaskState::kRunning;
       rec.started = absl::Now();
       PersistLocked(*entry);
@@ -612,6 +640,7 @@ void TaskManager::RunTask(const std::shared_ptr<Entry>& entry, Robot& robot) {
   std::lock_guard<std::mutex> lock(mu_);
   TaskRecord& rec = entry->record;
   robot.busy = false;
+  RunningTasksGauge().Decrement();
   work_cv_.notify_all();
   if (result.ok()) {
     rec.state = result->succeeded ? TaskState::kSucceeded : TaskState::kFailed;
@@ -636,6 +665,7 @@ void TaskManager::RunTask(const std::shared_ptr<Entry>& entry, Robot& robot) {
     rec.reason = absl::StrCat(absl::StatusCodeToString(result.status().code()), ": ",
                               result.status().message());
   }
+  CountRunFinished(rec.state, result, prepared.ok(), entry->cancel_requested);
   rec.finished = absl::Now();
   PersistLocked(*entry);
   // task_finished is recorded only now, under the same lock as the terminal state, so it

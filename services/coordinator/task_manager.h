@@ -55,6 +55,10 @@ inline constexpr int kMaxListedTasks = 1000;
 // a huge id cannot blow up the status (gRPC carries the message in a size-limited header).
 std::string QuoteForMessage(std::string_view s);
 
+// The store is pruned of old finished tasks once per this many finished tasks (a batch of
+// deletes instead of one each; TaskManagerOptions::max_finished_tasks_stored).
+inline constexpr int kPruneEveryFinished = 64;
+
 struct TaskManagerOptions {
   std::string data_dir;            // required: where coordinator.db lives
   int worker_threads = 4;          // tasks running at once (across robots), >= 1
@@ -66,6 +70,11 @@ struct TaskManagerOptions {
   // Finished tasks (and their events) kept in memory, the most recently finished, >= 0;
   // older ones are read from the store. Each costs its events: ~30 KB in the soak (~31 events).
   int max_finished_tasks_in_memory = 1000;
+  // Finished tasks kept in the store (coordinator.db), the newest by submission; older ones
+  // (with their events) are deleted, a batch every kPruneEveryFinished finished tasks, so the
+  // store holds at most this many plus that batch. 0 = keep every task. Otherwise
+  // >= max_finished_tasks_in_memory. ~20 KB of disk a task with its events.
+  int64_t max_finished_tasks_stored = 100000;
   int max_attempts_limit = 10;     // upper bound accepted for TaskSpec::max_attempts
   int max_instruction_chars = 500;  // bytes of TaskSpec::instruction
   int max_objects = 30;  // sort-the-table bound (LoopOptions::max_objects)
@@ -169,6 +178,9 @@ class TaskManager {
   // The task has just ended: it joins the finished tasks in memory, and the oldest finished
   // ones beyond max_finished_tasks_in_memory leave memory. mu_ held.
   void RetireLocked(const std::string& task_id);
+  // Every kPruneEveryFinished retirements, deletes the finished tasks beyond
+  // max_finished_tasks_stored from the store. mu_ held.
+  void PruneStoreLocked();
   // Rewrites a task whose earlier writes failed (record and every event); true when the store
   // then holds all of it. mu_ held.
   bool RepersistLocked(Entry& entry);
@@ -191,6 +203,7 @@ class TaskManager {
   // keys are looked up in the store (its unique index), so no per-key map grows with uptime.
   std::map<std::string, std::shared_ptr<Entry>> tasks_;
   std::deque<std::string> finished_;  // finished task ids in tasks_, oldest end first
+  int finished_since_prune_ = 0;       // retirements since the store was last pruned
   std::map<std::string, Robot> robots_;
   int64_t next_order_ = 1;
   bool stopping_ = false;

@@ -8,6 +8,7 @@
 
 #include "absl/strings/escaping.h"
 #include "absl/strings/str_cat.h"
+#include "services/common/status_macros.h"
 
 namespace clasp::coordinator {
 
@@ -280,6 +281,29 @@ absl::StatusOr<std::vector<TaskRecord>> TaskStore::LoadNewestTasks(std::optional
   if (!rows.ok()) return rows.status();
   std::reverse(rows->begin(), rows->end());
   return rows;
+}
+
+absl::StatusOr<int64_t> TaskStore::PruneFinishedTasks(int64_t keep) {
+  if (keep < 0) return absl::InvalidArgumentError(absl::StrCat("keep must be >= 0, got ", keep));
+  std::lock_guard<std::mutex> lock(mu_);
+  // The finished tasks past the newest `keep`, through the (state, submit_order) index.
+  const std::string doomed = absl::StrCat(
+      "SELECT id FROM tasks WHERE state IN (", static_cast<int>(TaskState::kSucceeded), ", ",
+      static_cast<int>(TaskState::kFailed), ", ", static_cast<int>(TaskState::kCancelled),
+      ") ORDER BY submit_order DESC LIMIT -1 OFFSET ", keep);
+  RETURN_IF_ERROR(Exec("BEGIN IMMEDIATE"));
+  const absl::Status events =
+      Exec(absl::StrCat("DELETE FROM events WHERE task_id IN (", doomed, ")").c_str());
+  const absl::Status tasks =
+      events.ok() ? Exec(absl::StrCat("DELETE FROM tasks WHERE id IN (", doomed, ")").c_str())
+                  : events;
+  if (!tasks.ok()) {
+    (void)Exec("ROLLBACK");
+    return tasks;
+  }
+  const int64_t deleted = sqlite3_changes(db_);
+  RETURN_IF_ERROR(Exec("COMMIT"));
+  return deleted;
 }
 
 absl::StatusOr<int64_t> TaskStore::MaxSubmitOrder() const {

@@ -84,6 +84,11 @@ class TaskStore {
   // The task's events with sequence >= from_sequence, in order.
   absl::StatusOr<std::vector<TaskEvent>> LoadEvents(const std::string& task_id,
                                                     int64_t from_sequence) const;
+  // Deletes every finished (SUCCEEDED, FAILED, CANCELLED) task but the newest `keep` (>= 0,
+  // by submission order), with its events, in one transaction; QUEUED and RUNNING tasks stay.
+  // Returns how many tasks went. Their ids then answer NOT_FOUND, and their idempotency keys
+  // are free again. SQLite reuses the freed pages, so the file stops growing.
+  absl::StatusOr<int64_t> PruneFinishedTasks(int64_t keep);
   // The task id holding (client_id, key), if any.
   absl::StatusOr<std::optional<std::string>> FindByIdempotencyKey(const std::string& client_id,
                                                                   const std::string& key) const;

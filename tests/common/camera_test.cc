@@ -51,11 +51,14 @@ TEST(CameraTest, ValidateIntrinsicsNamesTheField) {
   PinholeIntrinsics k = IntrinsicsFromFov(128, 128, 1.0);
   EXPECT_TRUE(ValidateIntrinsics(k).ok());
   k.fx_px = 0.0;
-  EXPECT_THAT(ValidateIntrinsics(k), StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("fx_px")));
+  EXPECT_THAT(ValidateIntrinsics(k),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("fx_px")));
   k = IntrinsicsFromFov(0, 128, 1.0);
-  EXPECT_THAT(ValidateIntrinsics(k), StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("width_px")));
+  EXPECT_THAT(ValidateIntrinsics(k),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("width_px")));
   k = IntrinsicsFromFov(128, 4097, 1.0);
-  EXPECT_THAT(ValidateIntrinsics(k), StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("height_px")));
+  EXPECT_THAT(ValidateIntrinsics(k),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("height_px")));
 }
 
 }  // namespace

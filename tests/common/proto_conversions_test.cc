@@ -177,6 +177,110 @@ TEST(FrameConversionTest, MismatchedDepthSizeIsRejected) {
               StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("frame.depth")));
 }
 
+// Issue 18: frames travel raw by default; PNG/JPEG on request; every encoding stays validated.
+TEST(FrameEncodingTest, UnspecifiedIsRawAndEachKindTakesOnlyItsEncodings) {
+  auto raw = FrameEncodingFrom(v1::IMAGE_ENCODING_UNSPECIFIED, v1::IMAGE_ENCODING_UNSPECIFIED,
+                               "rgb_encoding", "depth_encoding");
+  ASSERT_TRUE(raw.ok());
+  EXPECT_EQ(raw->rgb, v1::IMAGE_ENCODING_RGB8);
+  EXPECT_EQ(raw->depth, v1::IMAGE_ENCODING_FLOAT32);
+  auto png = FrameEncodingFrom(v1::IMAGE_ENCODING_JPEG, v1::IMAGE_ENCODING_UINT16, "rgb_encoding",
+                               "depth_encoding");
+  ASSERT_TRUE(png.ok());
+  EXPECT_EQ(png->rgb, v1::IMAGE_ENCODING_JPEG);
+  EXPECT_EQ(png->depth, v1::IMAGE_ENCODING_UINT16);
+  EXPECT_THAT(FrameEncodingFrom(v1::IMAGE_ENCODING_FLOAT32, v1::IMAGE_ENCODING_UNSPECIFIED,
+                                "req.rgb_encoding", "req.depth_encoding"),
+              StatusIs(absl::StatusCode::kInvalidArgument,
+                       HasSubstr("req.rgb_encoding: unsupported encoding IMAGE_ENCODING_FLOAT32")));
+  EXPECT_THAT(FrameEncodingFrom(v1::IMAGE_ENCODING_UNSPECIFIED, v1::IMAGE_ENCODING_JPEG,
+                                "req.rgb_encoding", "req.depth_encoding"),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("req.depth_encoding")));
+  EXPECT_THAT(FrameEncodingFrom(static_cast<v1::ImageEncoding>(99), v1::IMAGE_ENCODING_UNSPECIFIED,
+                                "req.rgb_encoding", "req.depth_encoding"),
+              StatusIs(absl::StatusCode::kInvalidArgument,
+                       HasSubstr("req.rgb_encoding: unsupported encoding 99")));
+}
+
+TEST(FrameEncodingTest, EveryColourEncodingDecodesToTheSameImage) {
+  const cv::Mat img = TestImage(33, 17);
+  for (v1::ImageEncoding e : {v1::IMAGE_ENCODING_RGB8, v1::IMAGE_ENCODING_PNG}) {
+    v1::Image proto;
+    ASSERT_TRUE(SetProtoColorImage(img, e, &proto).ok());
+    EXPECT_EQ(proto.encoding(), e);
+    auto back = FromProtoColorImage(proto, "rgb");
+    ASSERT_TRUE(back.ok());
+    EXPECT_TRUE(Equal(img, *back)) << v1::ImageEncoding_Name(e);
+  }
+  v1::Image jpeg;
+  ASSERT_TRUE(SetProtoColorImage(img, v1::IMAGE_ENCODING_JPEG, &jpeg).ok());
+  auto back = FromProtoColorImage(jpeg, "rgb");
+  ASSERT_TRUE(back.ok());
+  EXPECT_EQ(back->size(), img.size());
+  EXPECT_LT(cv::norm(img, *back, cv::NORM_L1) / img.total() / 3.0, 12.0);  // lossy, close
+  EXPECT_THAT(SetProtoColorImage(img, v1::IMAGE_ENCODING_FLOAT32, &jpeg),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("rgb")));
+}
+
+TEST(FrameEncodingTest, DepthInMillimetresRoundTripsWithinHalfAMillimetre) {
+  cv::Mat depth(6, 5, CV_32FC1, cv::Scalar(0.7504f));
+  depth.at<float>(1, 2) = std::numeric_limits<float>::quiet_NaN();
+  depth.at<float>(3, 4) = -1.0f;
+  for (v1::ImageEncoding e : {v1::IMAGE_ENCODING_UINT16, v1::IMAGE_ENCODING_PNG}) {
+    v1::Image proto;
+    ASSERT_TRUE(SetProtoDepth(depth, e, &proto).ok());
+    EXPECT_EQ(proto.encoding(), e);
+    auto back = FromProtoDepth(proto, "depth");
+    ASSERT_TRUE(back.ok()) << back.status();
+    EXPECT_NEAR(back->at<float>(0, 0), 0.7504f, 0.0005f) << v1::ImageEncoding_Name(e);
+    EXPECT_TRUE(std::isnan(back->at<float>(1, 2)));
+    EXPECT_TRUE(std::isnan(back->at<float>(3, 4)));
+  }
+  v1::Image proto;
+  EXPECT_THAT(SetProtoDepth(depth, v1::IMAGE_ENCODING_JPEG, &proto),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("depth")));
+}
+
+TEST(FrameEncodingTest, ReusedMessageIsOverwrittenNotAppended) {
+  CameraModel cam;
+  cam.intrinsics = IntrinsicsFromFov(8, 8, 1.0);
+  v1::Frame frame;
+  ASSERT_TRUE(SetProtoFrame(TestImage(8, 8), cv::Mat(8, 8, CV_32FC1, cv::Scalar(1.0f)), cam,
+                            FrameEncoding{}, &frame)
+                  .ok());
+  ASSERT_TRUE(SetProtoFrame(TestImage(8, 8), cv::Mat(8, 8, CV_32FC1, cv::Scalar(2.0f)), cam,
+                            FrameEncoding{}, &frame)
+                  .ok());
+  EXPECT_EQ(frame.rgb().data().size(), 8u * 8u * 3u);
+  EXPECT_EQ(frame.depth().data().size(), 8u * 8u * 4u);
+  auto back = FromProtoFrame(frame, "frame");
+  ASSERT_TRUE(back.ok());
+  EXPECT_FLOAT_EQ(back->depth.at<float>(7, 7), 2.0f);
+  // A raw frame whose byte count does not match its size names the field.
+  frame.mutable_depth()->mutable_data()->resize(10);
+  EXPECT_THAT(FromProtoFrame(frame, "frame"),
+              StatusIs(absl::StatusCode::kInvalidArgument,
+                       HasSubstr("frame.depth: data has 10 bytes, expected 256")));
+  frame.mutable_rgb()->set_encoding(v1::IMAGE_ENCODING_INT32);
+  EXPECT_THAT(FromProtoFrame(frame, "frame"),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("frame.rgb")));
+}
+
+TEST(SceneConversionTest, WithoutTheFrameCarriesResultsOnly) {
+  Scene scene;
+  scene.rgb = TestImage(8, 8);
+  scene.depth = cv::Mat(8, 8, CV_32FC1, cv::Scalar(1.0f));
+  scene.camera.intrinsics = IntrinsicsFromFov(8, 8, 1.0);
+  scene.summary = "one block";
+  auto with = ToProtoScene(scene);
+  auto without = ToProtoScene(scene, FrameEncoding{}, /*include_frame=*/false);
+  ASSERT_TRUE(with.ok() && without.ok());
+  EXPECT_TRUE(with->has_frame());
+  EXPECT_EQ(with->frame().rgb().encoding(), v1::IMAGE_ENCODING_RGB8);
+  EXPECT_FALSE(without->has_frame());
+  EXPECT_EQ(without->summary(), "one block");
+}
+
 TEST(DecisionConversionTest, RoundTripAndNaNRejected) {
   GraspDecision d;
   d.target_id = 3;

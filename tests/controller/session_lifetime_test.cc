@@ -10,6 +10,7 @@
 
 #include "absl/time/clock.h"
 #include "gtest/gtest.h"
+#include "tests/test_server_options.h"
 #include "services/common/grpc/server.h"
 #include "services/common/status_macros.h"
 #include "services/controller/grpc/controller_service.h"
@@ -62,7 +63,7 @@ struct Rig {
           return arm;
         },
         options);
-    server = std::make_unique<GrpcServer>(ServerOptions{"127.0.0.1", 0, absl::Seconds(1)});
+    server = std::make_unique<GrpcServer>(clasp::testing::TestServerOptions());
     server->AddService(&simulator, "clasp.v1.SimulatorService");
     server->AddService(controller.get(), "clasp.v1.ControllerService");
     EXPECT_TRUE(server->Start().ok());

@@ -12,6 +12,7 @@
 #include "absl/strings/str_format.h"
 #include "clasp/v1/controller.grpc.pb.h"
 #include "clasp/v1/simulator.grpc.pb.h"
+#include "tests/test_server_options.h"
 #include "services/common/grpc/proto_conversions.h"
 #include "services/common/grpc/server.h"
 #include "services/common/status_macros.h"
@@ -90,7 +91,7 @@ absl::StatusOr<std::unique_ptr<SimPickPlaceRig>> SimPickPlaceRig::Start() {
         return arm;
       },
       options);
-  impl->server = std::make_unique<GrpcServer>(ServerOptions{"127.0.0.1", 0, absl::Seconds(1)});
+  impl->server = std::make_unique<GrpcServer>(clasp::testing::TestServerOptions());
   impl->server->AddService(&impl->simulator, "clasp.v1.SimulatorService");
   impl->server->AddService(impl->controller.get(), "clasp.v1.ControllerService");
   RETURN_IF_ERROR(impl->server->Start());

@@ -17,6 +17,7 @@
 #include "nlohmann/json.hpp"
 #include "opencv2/imgcodecs.hpp"
 #include "opencv2/imgproc.hpp"
+#include "tests/test_server_options.h"
 #include "services/common/grpc/server.h"
 #include "services/coordinator/artifacts.h"
 #include "services/coordinator/closed_loop.h"
@@ -512,7 +513,7 @@ TEST(CoordinatorArtifactsRpcTest, ServesImagesAndSummaryAndRejectsBadIds) {
   CoordinatorServiceImpl service(absl::Minutes(1));
   service.SetManager(manager->get());
   service.SetArtifacts(store->get());
-  GrpcServer server(ServerOptions{"127.0.0.1", 0, absl::Seconds(1)});
+  GrpcServer server(clasp::testing::TestServerOptions());
   server.AddService(&service, "clasp.v1.CoordinatorService");
   ASSERT_THAT(server.Start(), IsOk());
   auto stub = v1::CoordinatorService::NewStub(MakeChannel(server.address()));

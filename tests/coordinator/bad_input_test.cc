@@ -20,6 +20,7 @@
 #include "clasp/v1/coordinator.grpc.pb.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
+#include "tests/test_server_options.h"
 #include "services/common/grpc/server.h"
 #include "services/coordinator/grpc/coordinator_service.h"
 #include "services/coordinator/task_manager.h"
@@ -286,7 +287,7 @@ TEST(CoordinatorBadInput, EveryRpcRefusesEveryBadInputNamingTheField) {
   ASSERT_THAT(manager, IsOk());
   CoordinatorServiceImpl service(absl::Minutes(1));
   service.SetManager(manager->get());
-  GrpcServer server(ServerOptions{"127.0.0.1", 0, absl::Seconds(1)});
+  GrpcServer server(clasp::testing::TestServerOptions());
   server.AddService(&service, "clasp.v1.CoordinatorService");
   ASSERT_THAT(server.Start(), IsOk());
   auto stub = v1::CoordinatorService::NewStub(MakeChannel(server.address()));

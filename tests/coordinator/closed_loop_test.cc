@@ -73,6 +73,8 @@ TEST_P(ClosedLoopTest, TargetNotFoundStopsBeforeReasoning) {
   ASSERT_EQ(r->objects.size(), 1u);
   EXPECT_EQ(r->objects[0].outcome, ObjectOutcome::kTargetNotFound);
   EXPECT_THAT(r->summary, HasSubstr("target not found"));
+  // It names what perception saw instead.
+  EXPECT_THAT(r->summary, HasSubstr("perception saw 1 object (duck)"));
   EXPECT_TRUE(r->attempts.empty());
   const fakes::FakeStats st = world->stats();
   EXPECT_EQ(st.reasons, 0);

@@ -2,6 +2,7 @@
 // robot's zones come from its Reset answers (no GetGroundTruth on the capture path), and a
 // controller stop on an unexpected contact is a failed motion that names the contact.
 
+#include "tests/test_server_options.h"
 #include "services/coordinator/grpc/grpc_stages.h"
 
 #include <atomic>
@@ -104,7 +105,7 @@ class ScriptedController final : public v1::ControllerService::Service {
 struct Rig {
   ScriptedSimulator simulator;
   ScriptedController controller;
-  GrpcServer server{ServerOptions{"127.0.0.1", 0, absl::Seconds(1)}};
+  GrpcServer server{clasp::testing::TestServerOptions()};
   ServiceChannels channels;
   Rig() {
     server.AddService(&simulator, "clasp.v1.SimulatorService");
@@ -183,7 +184,7 @@ TEST(SimSessionKeeperTest, AnIdleRobotKeepsItsSessionWhileOthersComeAndGo) {
   sim::SessionOptions sessions;
   sessions.idle_timeout = absl::Milliseconds(600);
   sim::SimulatorServiceImpl simulator(sessions);
-  GrpcServer server(ServerOptions{"127.0.0.1", 0, absl::Seconds(1)});
+  GrpcServer server(clasp::testing::TestServerOptions());
   server.AddService(&simulator, "clasp.v1.SimulatorService");
   ASSERT_THAT(server.Start(), IsOk());
   const std::shared_ptr<grpc::Channel> channel = server.InProcessChannel();

@@ -21,11 +21,13 @@
 #include "services/coordinator/task_manager.h"
 #include "tests/coordinator/fake_stages.h"
 #include "tests/status_matchers.h"
+#include "tests/test_server_options.h"
 
 namespace clasp::coordinator {
 namespace {
 
 using ::clasp::testing::IsOk;
+using ::clasp::testing::StatusIs;
 using fakes::FakeObject;
 using fakes::FakeWorld;
 using ::testing::HasSubstr;
@@ -51,7 +53,7 @@ TEST(CoordinatorRetention, EvictedTasksAnswerEveryRpcFromTheStore) {
   ASSERT_THAT(manager, IsOk());
   CoordinatorServiceImpl service(absl::Minutes(1));
   service.SetManager(manager->get());
-  GrpcServer server(ServerOptions{"127.0.0.1", 0, absl::Seconds(1)});
+  GrpcServer server(clasp::testing::TestServerOptions());
   server.AddService(&service, "clasp.v1.CoordinatorService");
   ASSERT_THAT(server.Start(), IsOk());
   auto stub = v1::CoordinatorService::NewStub(MakeChannel(server.address()));
@@ -156,6 +158,116 @@ TEST(CoordinatorRetention, EvictedTasksAnswerEveryRpcFromTheStore) {
   EXPECT_EQ(list(5), std::vector<std::string>(ids.end() - 5, ids.end()));
   EXPECT_EQ(list(kMaxListedTasks + 1), ids);
   server.Shutdown();
+}
+
+// The store keeps the newest max_finished_tasks_stored finished tasks (plus at most one
+// batch): after 100 tasks with a bound of 10, the first prune (at the 64th finished task) left
+// 10 and 36 more finished since. The pruned ones answer NOT_FOUND; a QUEUED or RUNNING task is
+// never pruned (TaskStore level, below).
+TEST(CoordinatorRetention, TheStoreKeepsOnlyTheNewestFinishedTasks) {
+  const std::string dir = absl::StrCat(::testing::TempDir(), "/coord_store_retention_", getpid(),
+                                       "_", absl::ToUnixNanos(absl::Now()));
+  std::filesystem::remove_all(dir);
+  FakeObject hammer;
+  hammer.id = 1;
+  hammer.object_class = ObjectClass::kHammer;
+  hammer.p_B = Eigen::Vector2d(0.30, -0.10);
+  auto world = std::make_shared<FakeWorld>(std::vector<FakeObject>{hammer}, fakes::DefaultZones(),
+                                           fakes::FakeLatencies{});
+  TaskManagerOptions options;
+  options.data_dir = dir;
+  options.max_finished_tasks_in_memory = kInMemory;
+  options.max_finished_tasks_stored = 10;
+  absl::StatusOr<std::unique_ptr<TaskManager>> manager =
+      TaskManager::Create(options, {world->MakeStages("sim-0")});
+  ASSERT_THAT(manager, IsOk());
+  constexpr int kRun = 100;
+  std::vector<std::string> ids;
+  for (int i = 0; i < kRun; ++i) {
+    TaskSpec spec;
+    spec.instruction = "put the hammer in the tools zone";
+    spec.robot = "sim-0";
+    spec.client_id = "store-retention";
+    spec.idempotency_key = absl::StrCat("key-", i);
+    absl::StatusOr<std::string> id = (*manager)->Submit(spec);
+    ASSERT_THAT(id, IsOk());
+    ids.push_back(*id);
+    ASSERT_THAT((*manager)->WaitUntilDone(*id, absl::Seconds(10)), IsOk());
+  }
+  EXPECT_THAT((*manager)->Get(ids.front()).status(),
+              StatusIs(absl::StatusCode::kNotFound, ::testing::_));
+  EXPECT_THAT((*manager)->Get(ids[kPruneEveryFinished - 11]).status(),
+              StatusIs(absl::StatusCode::kNotFound, ::testing::_));
+  EXPECT_THAT((*manager)->Get(ids[kPruneEveryFinished - 10]), IsOk());
+  EXPECT_THAT((*manager)->Get(ids.back()), IsOk());
+  (*manager)->Shutdown();
+  manager->reset();
+
+  absl::StatusOr<std::unique_ptr<TaskStore>> store = TaskStore::Open(dir);
+  ASSERT_THAT(store, IsOk());
+  absl::StatusOr<std::vector<TaskRecord>> stored = (*store)->LoadTasks();
+  ASSERT_THAT(stored, IsOk());
+  ASSERT_EQ(stored->size(), static_cast<size_t>(kRun - (kPruneEveryFinished - 10)));
+  EXPECT_EQ(stored->front().id, ids[kPruneEveryFinished - 10]);
+  // A pruned task's idempotency key is free again.
+  absl::StatusOr<std::optional<std::string>> holder =
+      (*store)->FindByIdempotencyKey("store-retention", "key-0");
+  ASSERT_THAT(holder, IsOk());
+  EXPECT_FALSE(holder->has_value());
+  std::filesystem::remove_all(dir);
+}
+
+TEST(CoordinatorRetention, PruningKeepsUnfinishedTasksAndRefusesANegativeBound) {
+  const std::string dir = absl::StrCat(::testing::TempDir(), "/coord_store_prune_", getpid(), "_",
+                                       absl::ToUnixNanos(absl::Now()));
+  std::filesystem::remove_all(dir);
+  absl::StatusOr<std::unique_ptr<TaskStore>> store = TaskStore::Open(dir);
+  ASSERT_THAT(store, IsOk());
+  const TaskState states[] = {TaskState::kSucceeded, TaskState::kQueued,    TaskState::kFailed,
+                              TaskState::kRunning,   TaskState::kCancelled, TaskState::kSucceeded};
+  for (int i = 0; i < 6; ++i) {
+    TaskRecord r;
+    r.id = absl::StrCat("task-", i);
+    r.submit_order = i + 1;
+    r.state = states[i];
+    ASSERT_THAT((*store)->Insert(r), IsOk());
+    TaskEvent e;
+    e.task_id = r.id;
+    e.sequence = 1;
+    ASSERT_THAT((*store)->AppendEvent(e), IsOk());
+  }
+  EXPECT_THAT((*store)->PruneFinishedTasks(-1),
+              StatusIs(absl::StatusCode::kInvalidArgument, ::testing::_));
+  absl::StatusOr<int64_t> pruned = (*store)->PruneFinishedTasks(1);
+  ASSERT_THAT(pruned, IsOk());
+  EXPECT_EQ(*pruned, 3);  // 0, 2 and 4 go; 5 (the newest finished) stays
+  absl::StatusOr<std::vector<TaskRecord>> left = (*store)->LoadTasks();
+  ASSERT_THAT(left, IsOk());
+  std::vector<std::string> ids;
+  for (const TaskRecord& r : *left) ids.push_back(r.id);
+  EXPECT_EQ(ids, (std::vector<std::string>{"task-1", "task-3", "task-5"}));
+  absl::StatusOr<std::vector<TaskEvent>> events = (*store)->LoadEvents("task-0", 0);
+  ASSERT_THAT(events, IsOk());
+  EXPECT_TRUE(events->empty());
+  pruned = (*store)->PruneFinishedTasks(0);
+  ASSERT_THAT(pruned, IsOk());
+  EXPECT_EQ(*pruned, 1);
+  std::filesystem::remove_all(dir);
+}
+
+TEST(CoordinatorRetention, AStoreBoundBelowTheMemoryBoundIsRefused) {
+  TaskManagerOptions options;
+  options.data_dir = ::testing::TempDir();
+  options.max_finished_tasks_in_memory = 100;
+  options.max_finished_tasks_stored = 99;
+  FakeObject hammer;
+  hammer.id = 1;
+  auto world = std::make_shared<FakeWorld>(std::vector<FakeObject>{hammer}, fakes::DefaultZones(),
+                                           fakes::FakeLatencies{});
+  EXPECT_THAT(TaskManager::Create(options, {world->MakeStages("sim-0")}).status(),
+              StatusIs(absl::StatusCode::kInvalidArgument,
+                       HasSubstr("max_finished_tasks_stored must be 0 (no bound) or >= "
+                                 "max_finished_tasks_in_memory (100), got 99")));
 }
 
 }  // namespace

@@ -7,3 +7,5 @@ clasp_test(dynamixel_arm_test SOURCES dynamixel_arm_test.cc LIBS clasp_dxl_emula
 clasp_test(dxl_emulator_binary_test SOURCES dxl_emulator_binary_test.cc
   LIBS clasp_dynamixel LABELS e2e TIMEOUT 60)
 add_dependencies(dxl_emulator_binary_test clasp-dxl-emulator)
+# Issue 16: the bus's Prometheus counters (clasp_metrics) follow its BusStats.
+clasp_test(dxl_bus_metrics_test SOURCES bus_metrics_test.cc LIBS clasp_dynamixel TIMEOUT 30)

@@ -33,3 +33,46 @@ clasp_test(stage_bad_input_test
   LIBS clasp_simulator_grpc clasp_controller_grpc clasp_perception_grpc clasp_reasoner_grpc
        clasp_judger_grpc
   LABELS e2e TIMEOUT 60)
+
+# Issue 18: stage responses carry results (the frame only on request) and their compute time.
+clasp_test(stage_results_test
+  SOURCES stage_results_test.cc
+  LIBS clasp_simulator_grpc clasp_controller_grpc clasp_perception_grpc clasp_reasoner_grpc
+       clasp_judger_grpc
+  TIMEOUT 60)
+
+# Issue 16: `cmake --install` into a temporary prefix, moved, then the demo and the model
+# lookup from there (needs every installed binary built: scripts/test builds them all).
+add_test(NAME install_e2e_test
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/install_test.sh ${CMAKE_COMMAND} ${PROJECT_BINARY_DIR}
+          ${PROJECT_SOURCE_DIR})
+string(REPLACE ";" " " installed_list "${CLASP_INSTALLED_BINARIES}")
+set_tests_properties(install_e2e_test PROPERTIES LABELS e2e TIMEOUT 180
+  ENVIRONMENT "CLASP_INSTALLED_BINARIES=${installed_list};CLASP_PERCEPTION_MODEL_NAME=${CLASP_PERCEPTION_MODEL_NAME}")
+
+# Issue 16: the coordinator and the controller started before the stages they call.
+clasp_test(late_dependency_e2e_test
+  SOURCES late_dependency_e2e_test.cc
+  LIBS clasp_test_subprocess clasp_proto clasp_probe_proto
+  LABELS e2e TIMEOUT 120)
+add_dependencies(late_dependency_e2e_test clasp-simulator clasp-controller clasp-perception
+  clasp-reasoner clasp-judger clasp-coordinator)
+
+# Issue 16: every service's /metrics (Prometheus text exposition) counts exactly the RPCs made.
+clasp_test(metrics_e2e_test
+  SOURCES metrics_e2e_test.cc
+  LIBS clasp_test_subprocess clasp_proto clasp_probe_proto gRPC::grpc++ absl::strings
+  LABELS e2e TIMEOUT 120)
+add_dependencies(metrics_e2e_test clasp-simulator clasp-controller clasp-perception
+  clasp-reasoner clasp-judger clasp-coordinator)
+
+# Issue 16: TLS, mutual TLS and bearer tokens across the six processes (CA made at run time).
+clasp_test(security_e2e_test
+  SOURCES security_e2e_test.cc
+  LIBS clasp_test_subprocess clasp_grpc_tls clasp_proto clasp_probe_proto
+  LABELS e2e TIMEOUT 120)
+if(TARGET security_e2e_test)
+  target_compile_definitions(security_e2e_test PRIVATE CLASP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+  add_dependencies(security_e2e_test clasp-simulator clasp-controller clasp-perception
+    clasp-reasoner clasp-judger clasp-coordinator)
+endif()

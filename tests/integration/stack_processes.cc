@@ -12,8 +12,30 @@
 #include "tests/integration/test_channels.h"
 
 namespace clasp::testing {
+namespace {
 
-StackProcesses::StackProcesses(ExtraFlags extra_flags) : extra_flags_(std::move(extra_flags)) {
+// As test_channels.h's WaitForServing (the whole server), over `channel`.
+bool WaitForServing(int port, absl::Time deadline, const StackProcesses::ChannelFactory& channel) {
+  while (absl::Now() < deadline) {
+    auto stub = grpc::health::v1::Health::NewStub(channel(port));
+    grpc::ClientContext ctx;
+    ctx.set_deadline(absl::ToChronoTime(absl::Now() + absl::Milliseconds(500)));
+    grpc::health::v1::HealthCheckRequest req;
+    grpc::health::v1::HealthCheckResponse resp;
+    if (stub->Check(&ctx, req, &resp).ok() &&
+        resp.status() == grpc::health::v1::HealthCheckResponse::SERVING) {
+      return true;
+    }
+    absl::SleepFor(absl::Milliseconds(50));
+  }
+  return false;
+}
+
+}  // namespace
+
+StackProcesses::StackProcesses(ExtraFlags extra_flags, ChannelFactory channel)
+    : extra_flags_(std::move(extra_flags)), channel_(std::move(channel)) {
+  if (!channel_) channel_ = TestChannel;
   for (int& p : ports_) p = PickFreePort();
   data_dir_ = absl::StrCat("/tmp/clasp-e2e-", getpid(), "-", ports_[5]);
   for (int i = 0; i < 6; ++i) Start(static_cast<Service>(i));
@@ -82,9 +104,9 @@ void StackProcesses::Kill(Service service) {
 bool StackProcesses::AllServing(absl::Duration timeout) {
   const absl::Time deadline = absl::Now() + timeout;
   for (int p : ports_) {
-    if (!WaitForServing(p, "", deadline - absl::Now())) return false;
+    if (!WaitForServing(p, deadline, channel_)) return false;
   }
-  auto stub = v1::CoordinatorService::NewStub(TestChannel(port(Service::kCoordinator)));
+  auto stub = v1::CoordinatorService::NewStub(channel_(port(Service::kCoordinator)));
   while (absl::Now() < deadline) {
     grpc::ClientContext ctx;
     v1::ListTasksRequest req;

@@ -4,12 +4,14 @@
 // services can be killed and started again on the same port (restart tests).
 
 #include <array>
+#include <functional>
 #include <map>
 #include <memory>
 #include <string>
 #include <vector>
 
 #include "absl/time/time.h"
+#include "grpcpp/channel.h"
 #include "tests/integration/subprocess.h"
 
 namespace clasp::testing {
@@ -19,8 +21,11 @@ enum class Service { kSimulator = 0, kController, kPerception, kReasoner, kJudge
 class StackProcesses {
  public:
   using ExtraFlags = std::map<Service, std::vector<std::string>>;
-  // Starts all six; `extra_flags[s]` are appended to service s's command line.
-  explicit StackProcesses(ExtraFlags extra_flags = {});
+  // A client channel to a service's port (e.g. with TLS and a token).
+  using ChannelFactory = std::function<std::shared_ptr<grpc::Channel>(int port)>;
+  // Starts all six; `extra_flags[s]` are appended to service s's command line. AllServing
+  // talks to them over `channel` (default: TestChannel, plaintext).
+  explicit StackProcesses(ExtraFlags extra_flags = {}, ChannelFactory channel = {});
   // SIGTERMs every process and removes the data directory.
   ~StackProcesses();
   StackProcesses(const StackProcesses&) = delete;
@@ -45,6 +50,7 @@ class StackProcesses {
   std::array<int, 6> ports_;
   std::string data_dir_;
   ExtraFlags extra_flags_;
+  ChannelFactory channel_;
   std::array<std::unique_ptr<Subprocess>, 6> procs_;
   std::string earlier_output_;  // of processes killed and replaced
 };

@@ -17,6 +17,7 @@
 #include "clasp/v1/reasoner.grpc.pb.h"
 #include "clasp/v1/simulator.grpc.pb.h"
 #include "gtest/gtest.h"
+#include "tests/test_server_options.h"
 #include "services/common/grpc/server.h"
 #include "services/common/status_macros.h"
 #include "services/controller/grpc/controller_service.h"
@@ -52,7 +53,7 @@ struct Stages {
           return arm;
         },
         options);
-    server = std::make_unique<GrpcServer>(ServerOptions{"127.0.0.1", 0, absl::Seconds(1)});
+    server = std::make_unique<GrpcServer>(clasp::testing::TestServerOptions());
     server->AddService(&simulator, "clasp.v1.SimulatorService");
     server->AddService(controller.get(), "clasp.v1.ControllerService");
     server->AddService(&perception, "clasp.v1.PerceptionService");
@@ -101,6 +102,7 @@ TEST(StageBadInputTest, EveryMalformedRequestIsRefusedNamingTheField) {
   }
   v1::PerceiveRequest perceive;
   *perceive.mutable_frame() = rendered.frame();
+  perceive.set_include_frame(true);  // the scene handed to the reasoner needs its frame
   v1::PerceiveResponse perceived;
   {
     grpc::ClientContext ctx;

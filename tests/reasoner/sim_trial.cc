@@ -5,6 +5,7 @@
 #include <random>
 
 #include "absl/strings/str_cat.h"
+#include "tests/test_server_options.h"
 #include "services/common/grpc/proto_conversions.h"
 #include "services/common/grpc/server.h"
 #include "services/common/status_macros.h"
@@ -52,7 +53,7 @@ struct TrialController {
           return arm;
         },
         options);
-    c->server = std::make_unique<GrpcServer>(ServerOptions{"127.0.0.1", 0, absl::Seconds(1)});
+    c->server = std::make_unique<GrpcServer>(clasp::testing::TestServerOptions());
     c->server->AddService(c->service.get(), "clasp.v1.ControllerService");
     RETURN_IF_ERROR(c->server->Start());
     c->stub = v1::ControllerService::NewStub(c->server->InProcessChannel());
@@ -71,7 +72,7 @@ absl::StatusOr<std::unique_ptr<SimTrialBench>> SimTrialBench::Start(int camera_p
   bench->camera_px_ = camera_px;
   bench->servers_ = std::make_unique<Servers>();
   Servers& s = *bench->servers_;
-  s.server = std::make_unique<GrpcServer>(ServerOptions{"127.0.0.1", 0, absl::Seconds(1)});
+  s.server = std::make_unique<GrpcServer>(clasp::testing::TestServerOptions());
   s.server->AddService(&s.simulator, "clasp.v1.SimulatorService");
   RETURN_IF_ERROR(s.server->Start());
   s.self = s.server->InProcessChannel();

@@ -14,6 +14,7 @@
 #include "absl/strings/match.h"
 #include "clasp/v1/simulator.grpc.pb.h"
 #include "gtest/gtest.h"
+#include "tests/test_server_options.h"
 #include "services/common/grpc/server.h"
 #include "services/common/robot/wx250s.h"
 #include "services/simulator/grpc/simulator_service.h"
@@ -39,7 +40,7 @@ long RssKiB() {
 class SimulatorFuzzTest : public ::testing::Test {
  protected:
   void SetUp() override {
-    server_ = std::make_unique<GrpcServer>(ServerOptions{"127.0.0.1", 0, absl::Seconds(1)});
+    server_ = std::make_unique<GrpcServer>(clasp::testing::TestServerOptions());
     server_->AddService(&service_, "clasp.v1.SimulatorService");
     ASSERT_TRUE(server_->Start().ok());
     stub_ = v1::SimulatorService::NewStub(MakeChannel(server_->address()));

@@ -1,15 +1,18 @@
 // SimulatorService over a real gRPC server on a free localhost port: reset, an 80-step
 // stream, renders at 128 and 512, independent sessions, and error codes for bad requests.
 
+#include <algorithm>
 #include <cmath>
 #include <thread>
 
 #include "clasp/v1/simulator.grpc.pb.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
+#include "services/common/grpc/proto_conversions.h"
 #include "services/common/grpc/server.h"
 #include "services/common/robot/wx250s.h"
 #include "services/simulator/grpc/simulator_service.h"
+#include "tests/test_server_options.h"
 
 namespace clasp::sim {
 namespace {
@@ -19,7 +22,7 @@ using ::testing::HasSubstr;
 class SimulatorServiceTest : public ::testing::Test {
  protected:
   void SetUp() override {
-    server_ = std::make_unique<GrpcServer>(ServerOptions{"127.0.0.1", 0, absl::Seconds(1)});
+    server_ = std::make_unique<GrpcServer>(clasp::testing::TestServerOptions());
     server_->AddService(&service_, "clasp.v1.SimulatorService");
     ASSERT_TRUE(server_->Start().ok());
     stub_ = v1::SimulatorService::NewStub(MakeChannel(server_->address()));
@@ -94,12 +97,67 @@ TEST_F(SimulatorServiceTest, RendersAt128And512WithDepthAndIds) {
     v1::RenderResponse resp;
     ASSERT_TRUE(stub_->Render(&ctx, req, &resp).ok());
     EXPECT_EQ(resp.frame().rgb().width_px(), px);
-    EXPECT_EQ(resp.frame().rgb().encoding(), v1::IMAGE_ENCODING_PNG);
+    // Unspecified encodings are raw: RGB8 colour, FLOAT32 depth.
+    EXPECT_EQ(resp.frame().rgb().encoding(), v1::IMAGE_ENCODING_RGB8);
+    EXPECT_EQ(resp.frame().rgb().data().size(), static_cast<size_t>(px) * px * 3);
     EXPECT_EQ(resp.frame().depth().encoding(), v1::IMAGE_ENCODING_FLOAT32);
+    EXPECT_GT(resp.server_compute_s(), 0.0);
+    EXPECT_LT(resp.server_compute_s(), 10.0);
     EXPECT_EQ(resp.frame().depth().data().size(), static_cast<size_t>(px) * px * 4);
     EXPECT_EQ(resp.frame().instance_ids().data().size(), static_cast<size_t>(px) * px * 4);
     EXPECT_EQ(resp.frame().camera().intrinsics().width_px(), px);
   }
+}
+
+// A client that asks for PNG (remote clients, artifacts) gets PNG with the same pixels; an
+// encoding an image kind cannot use is refused naming the field.
+TEST_F(SimulatorServiceTest, RendersTheEncodingsAClientAsksFor) {
+  const std::string session = Reset(6);
+  auto render = [&](v1::ImageEncoding rgb, v1::ImageEncoding depth, v1::RenderResponse* resp) {
+    grpc::ClientContext ctx;
+    v1::RenderRequest req;
+    req.set_session_id(session);
+    req.set_width_px(64);
+    req.set_height_px(48);
+    req.set_rgb_encoding(rgb);
+    req.set_depth_encoding(depth);
+    return stub_->Render(&ctx, req, resp);
+  };
+  v1::RenderResponse raw, png, jpeg, mm;
+  ASSERT_TRUE(render(v1::IMAGE_ENCODING_UNSPECIFIED, v1::IMAGE_ENCODING_UNSPECIFIED, &raw).ok());
+  ASSERT_TRUE(render(v1::IMAGE_ENCODING_PNG, v1::IMAGE_ENCODING_PNG, &png).ok());
+  ASSERT_TRUE(render(v1::IMAGE_ENCODING_JPEG, v1::IMAGE_ENCODING_UINT16, &mm).ok());
+  EXPECT_EQ(png.frame().rgb().encoding(), v1::IMAGE_ENCODING_PNG);
+  EXPECT_EQ(png.frame().depth().encoding(), v1::IMAGE_ENCODING_PNG);
+  EXPECT_EQ(mm.frame().rgb().encoding(), v1::IMAGE_ENCODING_JPEG);
+  EXPECT_EQ(mm.frame().depth().encoding(), v1::IMAGE_ENCODING_UINT16);
+  EXPECT_EQ(mm.frame().depth().data().size(), 64u * 48u * 2u);
+  // PNG is lossless: the same pixels as the raw frame, in fewer bytes.
+  const absl::StatusOr<Scene> a = FromProtoFrame(raw.frame(), "raw");
+  const absl::StatusOr<Scene> b = FromProtoFrame(png.frame(), "png");
+  ASSERT_TRUE(a.ok() && b.ok());
+  EXPECT_EQ(cv::norm(a->rgb, b->rgb, cv::NORM_INF), 0.0);
+  EXPECT_LT(png.frame().rgb().data().size(), raw.frame().rgb().data().size());
+  // Depth through millimetres: within half a millimetre where valid.
+  double worst_m = 0.0;
+  for (int r = 0; r < a->depth.rows; ++r) {
+    for (int c = 0; c < a->depth.cols; ++c) {
+      const float x = a->depth.at<float>(r, c), y = b->depth.at<float>(r, c);
+      if (std::isfinite(x)) worst_m = std::max(worst_m, std::abs(double{x} - y));
+    }
+  }
+  EXPECT_LE(worst_m, 0.0005 + 1e-6);  // rounding to the millimetre, plus float error
+
+  v1::RenderResponse out;
+  grpc::Status s = render(v1::IMAGE_ENCODING_FLOAT32, v1::IMAGE_ENCODING_UNSPECIFIED, &out);
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(s.error_message(), HasSubstr("rgb_encoding"));
+  s = render(v1::IMAGE_ENCODING_UNSPECIFIED, v1::IMAGE_ENCODING_JPEG, &out);
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(s.error_message(), HasSubstr("depth_encoding"));
+  s = render(v1::IMAGE_ENCODING_UNSPECIFIED, static_cast<v1::ImageEncoding>(42), &out);
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(s.error_message(), HasSubstr("depth_encoding"));
 }
 
 TEST_F(SimulatorServiceTest, ConcurrentSessionsDoNotInterfere) {

@@ -2,6 +2,8 @@
 
 #include <cmath>
 #include <cstring>
+#include <limits>
+#include <string>
 #include <vector>
 
 #include "absl/strings/str_cat.h"
@@ -35,8 +37,10 @@ absl::StatusOr<cv::Mat> Decode(const std::string& bytes, int flags, const std::s
   return out;
 }
 
-// Wraps raw row-major bytes of the declared size and element type, checking the length.
-absl::StatusOr<cv::Mat> FromRaw(const v1::Image& image, int type, const std::string& field) {
+// Wraps raw row-major bytes of the declared size and element type, checking the length: a
+// copy, or with `borrow` a header over the message's bytes (no copy).
+absl::StatusOr<cv::Mat> FromRaw(const v1::Image& image, int type, const std::string& field,
+                                bool borrow = false) {
   RETURN_IF_ERROR(CheckSize(image.width_px(), image.height_px(), field));
   const size_t expected = static_cast<size_t>(image.width_px()) * image.height_px() *
                           CV_ELEM_SIZE(type);
@@ -45,17 +49,55 @@ absl::StatusOr<cv::Mat> FromRaw(const v1::Image& image, int type, const std::str
                                                    " bytes, expected ", expected, " for ",
                                                    image.width_px(), "x", image.height_px()));
   }
+  if (borrow) {
+    return cv::Mat(image.height_px(), image.width_px(), type,
+                   const_cast<char*>(image.data().data()));
+  }
   cv::Mat out(image.height_px(), image.width_px(), type);
   std::memcpy(out.data, image.data().data(), expected);
   return out;
 }
 
+// Copies the pixels row by row into out.data, reusing its capacity (no fresh buffer to
+// fault in when the message is kept across frames).
 void SetRaw(const cv::Mat& m, v1::ImageEncoding encoding, v1::Image* out) {
-  const cv::Mat c = m.isContinuous() ? m : m.clone();
-  out->set_width_px(c.cols);
-  out->set_height_px(c.rows);
+  out->set_width_px(m.cols);
+  out->set_height_px(m.rows);
   out->set_encoding(encoding);
-  out->set_data(reinterpret_cast<const char*>(c.data), c.total() * c.elemSize());
+  const size_t row_bytes = static_cast<size_t>(m.cols) * m.elemSize();
+  std::string* data = out->mutable_data();
+  data->resize(row_bytes * m.rows);
+  for (int r = 0; r < m.rows; ++r) std::memcpy(data->data() + r * row_bytes, m.ptr(r), row_bytes);
+}
+
+// Compresses `image` (BGR or grey, as OpenCV wants) into out.data.
+absl::Status SetEncoded(const cv::Mat& image, v1::ImageEncoding encoding, v1::Image* out) {
+  std::vector<uchar> buf;
+  try {
+    if (encoding == v1::IMAGE_ENCODING_JPEG) {
+      cv::imencode(".jpg", image, buf, {cv::IMWRITE_JPEG_QUALITY, 90});
+    } else {
+      // Fast compression: these frames are produced at the control rate.
+      cv::imencode(".png", image, buf, {cv::IMWRITE_PNG_COMPRESSION, 1});
+    }
+  } catch (const cv::Exception& e) {
+    return absl::InternalError(
+        absl::StrCat(v1::ImageEncoding_Name(encoding), " encoding failed: ", e.what()));
+  }
+  out->set_width_px(image.cols);
+  out->set_height_px(image.rows);
+  out->set_encoding(encoding);
+  out->mutable_data()->assign(reinterpret_cast<const char*>(buf.data()), buf.size());
+  return absl::OkStatus();
+}
+
+absl::Status UnsupportedEncoding(v1::ImageEncoding encoding, const std::string& field,
+                                 const char* allowed) {
+  const std::string name = v1::ImageEncoding_IsValid(encoding)
+                               ? v1::ImageEncoding_Name(encoding)
+                               : absl::StrCat(static_cast<int>(encoding));
+  return absl::InvalidArgumentError(
+      absl::StrCat(field, ": unsupported encoding ", name, " (", allowed, ")"));
 }
 
 absl::Status CheckDeclaredSize(const v1::Image& image, const cv::Mat& decoded,
@@ -134,6 +176,79 @@ absl::StatusOr<cv::Mat> FromProtoColorImage(const v1::Image& image, const std::s
           field, ": unsupported colour image encoding ", v1::ImageEncoding_Name(image.encoding()),
           " (", static_cast<int>(image.encoding()), ")"));
   }
+}
+
+absl::StatusOr<FrameEncoding> FrameEncodingFrom(v1::ImageEncoding rgb, v1::ImageEncoding depth,
+                                                const std::string& rgb_field,
+                                                const std::string& depth_field) {
+  FrameEncoding out;
+  switch (rgb) {
+    case v1::IMAGE_ENCODING_UNSPECIFIED:
+      break;
+    case v1::IMAGE_ENCODING_RGB8:
+    case v1::IMAGE_ENCODING_PNG:
+    case v1::IMAGE_ENCODING_JPEG:
+      out.rgb = rgb;
+      break;
+    default:
+      return UnsupportedEncoding(rgb, rgb_field, "RGB8, PNG or JPEG");
+  }
+  switch (depth) {
+    case v1::IMAGE_ENCODING_UNSPECIFIED:
+      break;
+    case v1::IMAGE_ENCODING_FLOAT32:
+    case v1::IMAGE_ENCODING_UINT16:
+    case v1::IMAGE_ENCODING_PNG:
+      out.depth = depth;
+      break;
+    default:
+      return UnsupportedEncoding(depth, depth_field, "FLOAT32, UINT16 or PNG");
+  }
+  return out;
+}
+
+absl::Status SetProtoColorImage(const cv::Mat& rgb, v1::ImageEncoding encoding, v1::Image* out) {
+  if (rgb.empty() || rgb.type() != CV_8UC3) {
+    return absl::InvalidArgumentError("rgb image must be a non-empty CV_8UC3 (RGB)");
+  }
+  if (encoding == v1::IMAGE_ENCODING_RGB8) {
+    SetRaw(rgb, encoding, out);
+    return absl::OkStatus();
+  }
+  if (encoding != v1::IMAGE_ENCODING_PNG && encoding != v1::IMAGE_ENCODING_JPEG) {
+    return UnsupportedEncoding(encoding, "rgb", "RGB8, PNG or JPEG");
+  }
+  cv::Mat bgr;
+  cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
+  return SetEncoded(bgr, encoding, out);
+}
+
+absl::Status SetProtoDepth(const cv::Mat& depth_m, v1::ImageEncoding encoding, v1::Image* out) {
+  if (depth_m.empty() || depth_m.type() != CV_32FC1) {
+    return absl::InvalidArgumentError("depth image must be a non-empty CV_32FC1 (metres)");
+  }
+  if (encoding == v1::IMAGE_ENCODING_FLOAT32) {
+    SetRaw(depth_m, encoding, out);
+    return absl::OkStatus();
+  }
+  if (encoding != v1::IMAGE_ENCODING_UINT16 && encoding != v1::IMAGE_ENCODING_PNG) {
+    return UnsupportedEncoding(encoding, "depth", "FLOAT32, UINT16 or PNG");
+  }
+  // Metres to millimetres; NaN and non-positive depths become 0 (= invalid).
+  cv::Mat mm(depth_m.size(), CV_16UC1);
+  for (int r = 0; r < depth_m.rows; ++r) {
+    const float* src = depth_m.ptr<float>(r);
+    uint16_t* dst = mm.ptr<uint16_t>(r);
+    for (int c = 0; c < depth_m.cols; ++c) {
+      const float v = src[c] * 1e3f;
+      dst[c] = !(v > 0.5f) ? 0 : v >= 65535.0f ? 65535 : static_cast<uint16_t>(std::lround(v));
+    }
+  }
+  if (encoding == v1::IMAGE_ENCODING_UINT16) {
+    SetRaw(mm, encoding, out);
+    return absl::OkStatus();
+  }
+  return SetEncoded(mm, encoding, out);
 }
 
 v1::Image ToProtoDepth(const cv::Mat& depth_m) {
@@ -423,23 +538,49 @@ absl::StatusOr<ObjectInstance> FromProtoObject(const v1::ObjectDescriptor& d, in
   return o;
 }
 
+absl::Status SetProtoFrame(const cv::Mat& rgb, const cv::Mat& depth_m, const CameraModel& camera,
+                           const FrameEncoding& encoding, v1::Frame* out) {
+  if (rgb.type() == CV_8UC1 && !rgb.empty()) {
+    // Grey frames travel as MONO8 (raw) or PNG; there is no grey JPEG consumer.
+    ASSIGN_OR_RETURN(*out->mutable_rgb(),
+                     ToProtoImage(rgb, /*raw=*/encoding.rgb == v1::IMAGE_ENCODING_RGB8));
+  } else {
+    RETURN_IF_ERROR(SetProtoColorImage(rgb, encoding.rgb, out->mutable_rgb()));
+  }
+  if (!depth_m.empty()) {
+    RETURN_IF_ERROR(SetProtoDepth(depth_m, encoding.depth, out->mutable_depth()));
+  } else {
+    out->clear_depth();
+  }
+  *out->mutable_camera() = ToProtoCamera(camera);
+  return absl::OkStatus();
+}
+
 absl::StatusOr<v1::Frame> ToProtoFrame(const cv::Mat& rgb, const cv::Mat& depth_m,
-                                       const CameraModel& camera) {
+                                       const CameraModel& camera, const FrameEncoding& encoding) {
   v1::Frame f;
-  ASSIGN_OR_RETURN(*f.mutable_rgb(), ToProtoImage(rgb));
-  if (!depth_m.empty()) *f.mutable_depth() = ToProtoDepth(depth_m);
-  *f.mutable_camera() = ToProtoCamera(camera);
+  RETURN_IF_ERROR(SetProtoFrame(rgb, depth_m, camera, encoding, &f));
   return f;
 }
 
-absl::StatusOr<Scene> FromProtoFrame(const v1::Frame& frame, const std::string& field) {
+absl::StatusOr<Scene> FromProtoFrame(const v1::Frame& frame, const std::string& field,
+                                     bool borrow_raw) {
   Scene s;
   if (!frame.has_rgb() || frame.rgb().data().empty()) {
     return absl::InvalidArgumentError(absl::StrCat(field, ".rgb is required"));
   }
-  ASSIGN_OR_RETURN(s.rgb, FromProtoColorImage(frame.rgb(), field + ".rgb"));
+  if (borrow_raw && frame.rgb().encoding() == v1::IMAGE_ENCODING_RGB8) {
+    ASSIGN_OR_RETURN(s.rgb, FromRaw(frame.rgb(), CV_8UC3, field + ".rgb", /*borrow=*/true));
+  } else {
+    ASSIGN_OR_RETURN(s.rgb, FromProtoColorImage(frame.rgb(), field + ".rgb"));
+  }
   if (frame.has_depth() && !frame.depth().data().empty()) {
-    ASSIGN_OR_RETURN(s.depth, FromProtoDepth(frame.depth(), field + ".depth"));
+    if (borrow_raw && frame.depth().encoding() == v1::IMAGE_ENCODING_FLOAT32) {
+      ASSIGN_OR_RETURN(s.depth,
+                       FromRaw(frame.depth(), CV_32FC1, field + ".depth", /*borrow=*/true));
+    } else {
+      ASSIGN_OR_RETURN(s.depth, FromProtoDepth(frame.depth(), field + ".depth"));
+    }
     if (s.depth.size() != s.rgb.size()) {
       return absl::InvalidArgumentError(absl::StrCat(
           field, ".depth is ", s.depth.cols, "x", s.depth.rows, " but ", field, ".rgb is ",
@@ -459,10 +600,12 @@ absl::StatusOr<Scene> FromProtoFrame(const v1::Frame& frame, const std::string& 
   return s;
 }
 
-absl::StatusOr<v1::Scene> ToProtoScene(const Scene& scene) {
+absl::StatusOr<v1::Scene> ToProtoScene(const Scene& scene, const FrameEncoding& encoding,
+                                       bool include_frame) {
   v1::Scene out;
-  if (!scene.rgb.empty()) {
-    ASSIGN_OR_RETURN(*out.mutable_frame(), ToProtoFrame(scene.rgb, scene.depth, scene.camera));
+  if (include_frame && !scene.rgb.empty()) {
+    RETURN_IF_ERROR(
+        SetProtoFrame(scene.rgb, scene.depth, scene.camera, encoding, out.mutable_frame()));
   }
   for (const ObjectInstance& o : scene.objects) {
     ASSIGN_OR_RETURN(*out.add_objects(), ToProtoObject(o));
@@ -473,8 +616,9 @@ absl::StatusOr<v1::Scene> ToProtoScene(const Scene& scene) {
   return out;
 }
 
-absl::StatusOr<Scene> FromProtoScene(const v1::Scene& scene, const std::string& field) {
-  ASSIGN_OR_RETURN(Scene s, FromProtoFrame(scene.frame(), field + ".frame"));
+absl::StatusOr<Scene> FromProtoScene(const v1::Scene& scene, const std::string& field,
+                                     bool borrow_raw) {
+  ASSIGN_OR_RETURN(Scene s, FromProtoFrame(scene.frame(), field + ".frame", borrow_raw));
   for (int i = 0; i < scene.objects_size(); ++i) {
     ASSIGN_OR_RETURN(ObjectInstance o,
                      FromProtoObject(scene.objects(i), s.rgb.cols, s.rgb.rows,

@@ -25,6 +25,29 @@ inline constexpr int kMaxImageSidePx = 4096;
 
 // Encodes a CV_8UC3 (RGB) or CV_8UC1 image as PNG (or raw when `raw` is true).
 absl::StatusOr<v1::Image> ToProtoImage(const cv::Mat& image, bool raw = false);
+
+// How a frame's images travel. The defaults are raw (no codec work, lossless), the cheapest
+// between local services; PNG/JPEG are for links where bytes cost more than CPU (remote
+// clients, artifacts).
+struct FrameEncoding {
+  v1::ImageEncoding rgb = v1::IMAGE_ENCODING_RGB8;       // RGB8, PNG or JPEG
+  v1::ImageEncoding depth = v1::IMAGE_ENCODING_FLOAT32;  // FLOAT32, UINT16 (mm) or PNG (mm)
+};
+
+// The encoding a request asks for: UNSPECIFIED = raw (RGB8, FLOAT32). INVALID_ARGUMENT naming
+// `rgb_field` / `depth_field` for an encoding that image kind cannot use (e.g. JPEG depth) or
+// an unknown value.
+absl::StatusOr<FrameEncoding> FrameEncodingFrom(v1::ImageEncoding rgb, v1::ImageEncoding depth,
+                                                const std::string& rgb_field,
+                                                const std::string& depth_field);
+
+// Writes a CV_8UC3 RGB image into `out` as RGB8, PNG or JPEG, reusing `out`'s buffer
+// (a message kept across frames allocates nothing). INVALID_ARGUMENT for another encoding
+// or image type; INTERNAL if the codec fails.
+absl::Status SetProtoColorImage(const cv::Mat& rgb, v1::ImageEncoding encoding, v1::Image* out);
+// Writes CV_32FC1 depth in metres into `out` as FLOAT32 metres, or UINT16 / 16-bit PNG
+// millimetres (NaN, <= 0 -> 0 = invalid; beyond 65.535 m saturates), reusing its buffer.
+absl::Status SetProtoDepth(const cv::Mat& depth_m, v1::ImageEncoding encoding, v1::Image* out);
 // Decodes PNG, JPEG, RGB8 or MONO8 into CV_8UC3 RGB (grey is expanded to three channels).
 absl::StatusOr<cv::Mat> FromProtoColorImage(const v1::Image& image, const std::string& field);
 
@@ -58,14 +81,25 @@ absl::StatusOr<v1::ObjectDescriptor> ToProtoObject(const ObjectInstance& object)
 absl::StatusOr<ObjectInstance> FromProtoObject(const v1::ObjectDescriptor& object, int width_px,
                                                int height_px, const std::string& field);
 
-// A scene with its frame (rgb PNG, depth FLOAT32) and objects.
-absl::StatusOr<v1::Scene> ToProtoScene(const Scene& scene);
-absl::StatusOr<Scene> FromProtoScene(const v1::Scene& scene, const std::string& field);
+// A scene with its frame (rgb and depth as `encoding` says; with include_frame false, no
+// frame: the objects, zones and descriptors only) and objects.
+absl::StatusOr<v1::Scene> ToProtoScene(const Scene& scene, const FrameEncoding& encoding = {},
+                                       bool include_frame = true);
+// borrow_raw: as for FromProtoFrame (the Mats may point into `scene`'s bytes).
+absl::StatusOr<Scene> FromProtoScene(const v1::Scene& scene, const std::string& field,
+                                     bool borrow_raw = false);
 
-// The frame part alone (rgb, optional depth, camera); the rgb is required.
-absl::StatusOr<Scene> FromProtoFrame(const v1::Frame& frame, const std::string& field);
+// The frame part alone (rgb, optional depth, camera); the rgb is required. With borrow_raw,
+// RGB8 and FLOAT32 images are not copied: the Mats point into `frame`'s bytes, which must
+// outlive them unchanged (a handler perceiving its own request); other encodings decode.
+absl::StatusOr<Scene> FromProtoFrame(const v1::Frame& frame, const std::string& field,
+                                     bool borrow_raw = false);
 absl::StatusOr<v1::Frame> ToProtoFrame(const cv::Mat& rgb, const cv::Mat& depth_m,
-                                       const CameraModel& camera);
+                                       const CameraModel& camera,
+                                       const FrameEncoding& encoding = {});
+// As ToProtoFrame, into `out` (its image buffers are reused; its other fields are left).
+absl::Status SetProtoFrame(const cv::Mat& rgb, const cv::Mat& depth_m, const CameraModel& camera,
+                           const FrameEncoding& encoding, v1::Frame* out);
 
 v1::GraspDecision ToProtoDecision(const GraspDecision& decision);
 absl::StatusOr<GraspDecision> FromProtoDecision(const v1::GraspDecision& decision,

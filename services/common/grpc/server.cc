@@ -4,6 +4,7 @@
 #include <pthread.h>
 #include <signal.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <cstdlib>
 
@@ -13,6 +14,9 @@
 #include "absl/strings/str_cat.h"
 #include "grpcpp/ext/proto_server_reflection_plugin.h"
 #include "grpcpp/health_check_service_interface.h"
+#include "services/common/grpc/allocator.h"
+#include "services/common/grpc/metrics_interceptor.h"
+#include "services/common/metrics/metrics_flags.h"
 #include "spdlog/spdlog.h"
 
 ABSL_FLAG(std::string, host, "127.0.0.1", "Address to listen on");
@@ -47,18 +51,43 @@ void SetUpLogging(const std::string& service_name) {
   }
 }
 
+// Loads the --tls_* flags for FlagTlsConfig(); a bad set is a startup error.
+void LoadTlsFlagsOrExit() {
+  absl::StatusOr<TlsConfig> tls = LoadTls(TlsFilesFromFlags(), TlsRole::kServer);
+  if (!tls.ok()) {
+    std::fprintf(stderr, "error: %s\n", std::string(tls.status().message()).c_str());
+    std::exit(1);
+  }
+  SetFlagTlsConfig(*std::move(tls));
+}
+
+// TLS credentials with the token checks of `tokens` when any service has tokens.
+absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> ServerCredentialsFor(
+    const TlsConfig& tls, const std::map<std::string, ServiceTokens>& tokens) {
+  const bool any_tokens = std::any_of(tokens.begin(), tokens.end(), [](const auto& entry) {
+    return !entry.second.accepted.empty();
+  });
+  if (!any_tokens) return MakeServerCredentials(tls);
+  // gRPC runs metadata processors on TLS ports only; a token in clear text is no secret.
+  if (!tls.server_enabled()) {
+    return absl::FailedPreconditionError(
+        "bearer tokens need TLS: set --tls_cert_file and --tls_key_file (a token in clear text "
+        "can be read off the network)");
+  }
+  return MakeServerCredentials(tls, std::make_shared<TokenAuthProcessor>(tokens));
+}
+
 }  // namespace
 
 std::vector<char*> InitBinary(int argc, char** argv, const std::string& service_name,
                               const std::string& usage) {
-  // Two malloc arenas, not glibc's 8 per core: freed frame buffers otherwise stay held in
-  // per-thread arenas. The coordinator soak (bench/coordinator/soak, 10 min, 4 robots): RSS
-  // 321 -> 445 MB with the default, flat 236 -> 253 MB with 2 arenas, and no slower.
-  // MALLOC_ARENA_MAX in the environment still wins.
-  if (std::getenv("MALLOC_ARENA_MAX") == nullptr) mallopt(M_ARENA_MAX, 2);
+  // Frame-sized buffers reused, not re-faulted; bounded arenas (services/common/grpc/allocator.h).
+  ConfigureAllocator();
   absl::SetProgramUsageMessage(usage);
   std::vector<char*> positional = absl::ParseCommandLine(argc, argv);
   SetUpLogging(service_name);
+  LoadTlsFlagsOrExit();
+  metrics::StartExposerFromFlags(absl::GetFlag(FLAGS_host));
   return positional;
 }
 
@@ -67,6 +96,7 @@ ServerOptions ServerOptionsFromFlags(int port) {
   options.host = absl::GetFlag(FLAGS_host);
   options.port = port;
   options.drain_timeout = absl::GetFlag(FLAGS_drain_timeout);
+  options.tls = FlagTlsConfig();
   return options;
 }
 
@@ -93,13 +123,17 @@ GrpcServer::GrpcServer(ServerOptions options) : options_(std::move(options)) {}
 
 GrpcServer::~GrpcServer() { Shutdown(); }
 
-void GrpcServer::AddService(grpc::Service* service, std::string full_name) {
+void GrpcServer::AddService(grpc::Service* service, std::string full_name, ServiceTokens tokens) {
+  tokens_[full_name] = std::move(tokens);
   services_.emplace_back(service, std::move(full_name));
 }
 
 std::string GrpcServer::address() const { return absl::StrCat(options_.host, ":", bound_port_); }
 
 absl::Status GrpcServer::Start() {
+  absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> credentials =
+      ServerCredentialsFor(options_.tls, tokens_);
+  if (!credentials.ok()) return credentials.status();
   grpc::EnableDefaultHealthCheckService(true);
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
   grpc::ServerBuilder builder;
@@ -107,14 +141,16 @@ absl::Status GrpcServer::Start() {
   builder.AddChannelArgument(GRPC_ARG_ALLOW_REUSEPORT, 0);
   builder.SetMaxReceiveMessageSize(kMaxGrpcMessageBytes);
   builder.SetMaxSendMessageSize(kMaxGrpcMessageBytes);
+  InstallMetricsInterceptor(builder);
   const std::string requested = absl::StrCat(options_.host, ":", options_.port);
-  builder.AddListeningPort(requested, grpc::InsecureServerCredentials(), &bound_port_);
+  builder.AddListeningPort(requested, *credentials, &bound_port_);
   for (auto& [service, name] : services_) builder.RegisterService(service);
   server_ = builder.BuildAndStart();
   if (server_ == nullptr || bound_port_ == 0) {
     server_.reset();
-    return absl::UnavailableError(
-        absl::StrCat("cannot listen on ", requested, " (address in use or not available)"));
+    return absl::UnavailableError(absl::StrCat(
+        "cannot listen on ", requested, " (address in use or not available",
+        options_.tls.server_enabled() ? ", or the TLS certificate and key rejected" : "", ")"));
   }
   grpc::HealthCheckServiceInterface* health = server_->GetHealthCheckService();
   health->SetServingStatus(true);
@@ -150,9 +186,10 @@ int ServeUntilSignal(GrpcServer& server, const std::string& service_name) {
 }
 
 int RunServer(int port, grpc::Service* service, const std::string& full_name,
-              const std::string& binary_name, const std::function<void()>& on_serving) {
+              const std::string& binary_name, const std::function<void()>& on_serving,
+              ServiceTokens tokens) {
   GrpcServer server(ServerOptionsFromFlags(port));
-  server.AddService(service, full_name);
+  server.AddService(service, full_name, std::move(tokens));
   if (absl::Status s = server.Start(); !s.ok()) {
     std::fprintf(stderr, "error: %s\n", std::string(s.message()).c_str());
     return 1;
@@ -162,6 +199,12 @@ int RunServer(int port, grpc::Service* service, const std::string& full_name,
 }
 
 std::shared_ptr<grpc::Channel> MakeChannel(const std::string& address) {
+  // Cannot fail: MakeSecuredChannel fails only for a bearer token, and there is none here.
+  return *MakeChannel(address, ChannelSecurity{FlagTlsConfig(), ""});
+}
+
+absl::StatusOr<std::shared_ptr<grpc::Channel>> MakeChannel(const std::string& address,
+                                                           const ChannelSecurity& security) {
   grpc::ChannelArguments args;
   args.SetMaxReceiveMessageSize(kMaxGrpcMessageBytes);
   args.SetMaxSendMessageSize(kMaxGrpcMessageBytes);
@@ -171,7 +214,7 @@ std::shared_ptr<grpc::Channel> MakeChannel(const std::string& address) {
   args.SetInt(GRPC_ARG_INITIAL_RECONNECT_BACKOFF_MS, 100);
   args.SetInt(GRPC_ARG_MIN_RECONNECT_BACKOFF_MS, 100);
   args.SetInt(GRPC_ARG_MAX_RECONNECT_BACKOFF_MS, 1000);
-  return grpc::CreateCustomChannel(address, grpc::InsecureChannelCredentials(), args);
+  return MakeSecuredChannel(address, security, std::move(args));
 }
 
 }  // namespace clasp

@@ -1,7 +1,8 @@
 # Dynamixel Protocol 2.0 backend of the controller (the real WidowX 250S) and its emulator.
 clasp_library(clasp_dynamixel
   SOURCES dxl_packet.cc serial_port.cc dxl_bus.cc wx250s_servo_map.cc dynamixel_arm.cc
-  LIBS Eigen3::Eigen absl::status absl::statusor absl::strings absl::str_format absl::time)
+  LIBS clasp_metrics Eigen3::Eigen absl::status absl::statusor absl::strings absl::str_format
+       absl::time)
 
 clasp_library(clasp_dxl_emulator_core
   SOURCES dxl_emulator.cc

@@ -7,6 +7,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "services/common/status_macros.h"
+#include "services/controller/dynamixel/bus_metrics.h"
 
 namespace clasp::dynamixel {
 namespace {
@@ -134,6 +135,7 @@ absl::StatusOr<std::vector<ServoReply>> DynamixelBus::Transact(const PacketBuild
 }
 
 absl::StatusOr<PingReply> DynamixelBus::Ping(uint8_t id) {
+  const BusStatsPublisher published(stats_);
   const std::array<uint8_t, 1> ids = {id};
   ASSIGN_OR_RETURN(std::vector<ServoReply> replies,
                    Transact(Fixed(EncodeInstruction(id, Instruction::kPing, {})), ids, 3,
@@ -143,6 +145,7 @@ absl::StatusOr<PingReply> DynamixelBus::Ping(uint8_t id) {
 }
 
 absl::StatusOr<ServoReply> DynamixelBus::Read(uint8_t id, uint16_t address, uint16_t length) {
+  const BusStatsPublisher published(stats_);
   const std::array<uint8_t, 1> ids = {id};
   ASSIGN_OR_RETURN(
       std::vector<ServoReply> replies,
@@ -153,6 +156,7 @@ absl::StatusOr<ServoReply> DynamixelBus::Read(uint8_t id, uint16_t address, uint
 
 absl::StatusOr<ServoReply> DynamixelBus::Write(uint8_t id, uint16_t address,
                                                std::span<const uint8_t> data, bool expect_status) {
+  const BusStatsPublisher published(stats_);
   ASSIGN_OR_RETURN(const std::vector<uint8_t> packet,
                    EncodeInstruction(id, Instruction::kWrite, WriteParams(address, data)));
   if (!expect_status || id == kBroadcastId) {
@@ -168,6 +172,7 @@ absl::StatusOr<ServoReply> DynamixelBus::Write(uint8_t id, uint16_t address,
 
 absl::StatusOr<std::vector<ServoReply>> DynamixelBus::SyncRead(uint16_t address, uint16_t length,
                                                                std::span<const uint8_t> ids) {
+  const BusStatsPublisher published(stats_);
   if (ids.empty()) return std::vector<ServoReply>{};
   const PacketBuilder build = [address, length](std::span<const uint8_t> missing) {
     return EncodeInstruction(kBroadcastId, Instruction::kSyncRead,
@@ -179,6 +184,7 @@ absl::StatusOr<std::vector<ServoReply>> DynamixelBus::SyncRead(uint16_t address,
 absl::Status DynamixelBus::SyncWrite(
     uint16_t address, uint16_t length,
     std::span<const std::pair<uint8_t, std::vector<uint8_t>>> data) {
+  const BusStatsPublisher published(stats_);
   ASSIGN_OR_RETURN(const std::vector<uint8_t> params, SyncWriteParams(address, length, data));
   ASSIGN_OR_RETURN(const std::vector<uint8_t> packet,
                    EncodeInstruction(kBroadcastId, Instruction::kSyncWrite, params));
@@ -187,6 +193,7 @@ absl::Status DynamixelBus::SyncWrite(
 }
 
 absl::StatusOr<ServoReply> DynamixelBus::Reboot(uint8_t id) {
+  const BusStatsPublisher published(stats_);
   const std::array<uint8_t, 1> ids = {id};
   ASSIGN_OR_RETURN(std::vector<ServoReply> replies,
                    Transact(Fixed(EncodeInstruction(id, Instruction::kReboot, {})), ids, 0,

@@ -12,6 +12,7 @@
 #include "services/common/grpc/status_conversion.h"
 #include "services/common/robot/kinematics.h"
 #include "services/common/status_macros.h"
+#include "services/controller/controller_metrics.h"
 
 namespace clasp::controller {
 
@@ -72,8 +73,11 @@ class StopTrailer {
                                     ToProtoStop(*stop_).SerializeAsString());
     }
   }
+  // The guard's stop arrives once, on the report of the phase it ended.
   void Note(const PhaseReport& report) {
-    if (report.stop) stop_ = report.stop;
+    if (!report.stop) return;
+    stop_ = report.stop;
+    CountMotionStop(*report.stop);
   }
   PhaseCallback callback() {
     return [this](const PhaseReport& report) { Note(report); };
@@ -229,12 +233,16 @@ absl::StatusOr<ExecutionResult> ControllerServiceImpl::RunMotion(
   if (context->deadline() != std::chrono::system_clock::time_point::max()) {
     control.deadline = absl::FromChrono(context->deadline());
   }
-  return arms_.RunMotion(lease, planner, control, motion);
+  const absl::Time start = absl::Now();
+  absl::StatusOr<ExecutionResult> result = arms_.RunMotion(lease, planner, control, motion);
+  CountExecution(result, absl::Now() - start);
+  return result;
 }
 
 grpc::Status ControllerServiceImpl::ExecuteGrasp(
     grpc::ServerContext* context, const v1::ExecuteGraspRequest* request,
     grpc::ServerWriter<v1::ExecuteGraspEvent>* writer) {
+  const absl::Time start = absl::Now();
   auto run = [&]() -> absl::Status {
     // Everything is translated and validated before the arm is touched.
     ASSIGN_OR_RETURN(const GraspRequest grasp, FromProtoGraspRequest(*request, options_));
@@ -249,6 +257,7 @@ grpc::Status ControllerServiceImpl::ExecuteGrasp(
         AddPlanToEvent(grasp.base, placement, options_.pix2base.table_z_m, &event);
         first = false;
       }
+      event.set_server_compute_s(absl::ToDoubleSeconds(absl::Now() - start));
       writer->Write(event);
     };
     ASSIGN_OR_RETURN(const ExecutionResult result,
@@ -267,6 +276,7 @@ grpc::Status ControllerServiceImpl::ExecuteGrasp(
 grpc::Status ControllerServiceImpl::MoveTo(grpc::ServerContext* context,
                                            const v1::MoveToRequest* request,
                                            v1::MoveToResponse* response) {
+  const absl::Time start = absl::Now();
   auto run = [&]() -> absl::Status {
     ASSIGN_OR_RETURN(const double speed, SpeedScale(request->speed_scale()));
     ArmRegistry::Motion motion;
@@ -290,6 +300,7 @@ grpc::Status ControllerServiceImpl::MoveTo(grpc::ServerContext* context,
     ASSIGN_OR_RETURN(const ExecutionResult result,
                      RunMotion(context, lease, options_.planner, motion));
     ToProtoArmState(result.final_state, response->mutable_joint_state());
+    response->set_server_compute_s(absl::ToDoubleSeconds(absl::Now() - start));
     return absl::OkStatus();
   };
   return GuardedStatus("MoveTo", run);
@@ -298,6 +309,7 @@ grpc::Status ControllerServiceImpl::MoveTo(grpc::ServerContext* context,
 grpc::Status ControllerServiceImpl::Sleep(grpc::ServerContext* context,
                                           const v1::SleepRequest* request,
                                           v1::SleepResponse* response) {
+  const absl::Time start = absl::Now();
   auto run = [&]() -> absl::Status {
     ASSIGN_OR_RETURN(const ArmRegistry::Lease lease, arms_.Acquire(request->sim_session_id()));
     StopTrailer trailer(context);
@@ -307,6 +319,7 @@ grpc::Status ControllerServiceImpl::Sleep(grpc::ServerContext* context,
                                  return mc.Sleep(1.0, trailer.callback(), control);
                                }));
     ToProtoArmState(result.final_state, response->mutable_joint_state());
+    response->set_server_compute_s(absl::ToDoubleSeconds(absl::Now() - start));
     return absl::OkStatus();
   };
   return GuardedStatus("Sleep", run);
@@ -315,11 +328,13 @@ grpc::Status ControllerServiceImpl::Sleep(grpc::ServerContext* context,
 grpc::Status ControllerServiceImpl::GetJointState(grpc::ServerContext* /*context*/,
                                                   const v1::GetJointStateRequest* request,
                                                   v1::GetJointStateResponse* response) {
+  const absl::Time start = absl::Now();
   auto run = [&]() -> absl::Status {
     ASSIGN_OR_RETURN(const ArmRegistry::Lease lease, arms_.Acquire(request->sim_session_id()));
     ASSIGN_OR_RETURN(const ArmState state, lease.arm().ReadState());
     ToProtoArmState(state, response->mutable_joint_state());
     *response->mutable_x_base_fingertip() = ToProtoPose(robot::FingertipPose(state.position_rad));
+    response->set_server_compute_s(absl::ToDoubleSeconds(absl::Now() - start));
     return absl::OkStatus();
   };
   return GuardedStatus("GetJointState", run);
@@ -328,6 +343,7 @@ grpc::Status ControllerServiceImpl::GetJointState(grpc::ServerContext* /*context
 grpc::Status ControllerServiceImpl::Stop(grpc::ServerContext* /*context*/,
                                          const v1::StopRequest* request,
                                          v1::StopResponse* response) {
+  const absl::Time start = absl::Now();
   auto run = [&]() -> absl::Status {
     ASSIGN_OR_RETURN(const ArmRegistry::Lease lease, arms_.Acquire(request->sim_session_id()));
     // A running motion halts through its executor (it then ends ABORTED); an idle arm
@@ -335,6 +351,7 @@ grpc::Status ControllerServiceImpl::Stop(grpc::ServerContext* /*context*/,
     RETURN_IF_ERROR(arms_.Stop(lease));
     ASSIGN_OR_RETURN(const ArmState state, lease.arm().ReadState());
     ToProtoArmState(state, response->mutable_joint_state());
+    response->set_server_compute_s(absl::ToDoubleSeconds(absl::Now() - start));
     return absl::OkStatus();
   };
   return GuardedStatus("Stop", run);

@@ -5,6 +5,7 @@
 
 #include "absl/flags/flag.h"
 #include "absl/strings/str_cat.h"
+#include "services/common/auth/bearer_tokens.h"
 #include "services/common/cell/cell.h"
 #include "services/common/grpc/server.h"
 #include "services/common/status_macros.h"
@@ -45,6 +46,11 @@ ABSL_FLAG(bool, guard_motion, false,
 ABSL_FLAG(double, pad_contact_min_force_n, 0.5,
           "Guarded motion: a finger pad touching another object with less normal force (N) "
           "while carrying does not stop the arm");
+
+ABSL_FLAG(std::string, auth_tokens_file, "",
+          "Bearer tokens the motion RPCs (ExecuteGrasp, MoveTo, Sleep, Stop) require, one per "
+          "line: the coordinator's --controller_token_file (docs/SECURITY.md); needs "
+          "--tls_cert_file. GetJointState and health stay open. Empty = no token check");
 
 using namespace clasp::controller;  // NOLINT
 
@@ -94,6 +100,22 @@ absl::StatusOr<ArmFactory> DynamixelArmFactory(ControllerServiceOptions& options
   });
 }
 
+// The motion RPCs' token check from --auth_tokens_file (none when it is empty). Every method
+// but GetJointState is guarded, so that a motion RPC added later is guarded too.
+absl::StatusOr<clasp::ServiceTokens> MotionTokensFromFlags() {
+  clasp::ServiceTokens tokens;
+  const std::string path = absl::GetFlag(FLAGS_auth_tokens_file);
+  if (path.empty()) return tokens;
+  absl::StatusOr<std::vector<std::string>> accepted = clasp::auth::ReadTokenFile(path);
+  if (!accepted.ok()) {
+    return absl::Status(accepted.status().code(),
+                        absl::StrCat("--auth_tokens_file: ", accepted.status().message()));
+  }
+  tokens.accepted = *std::move(accepted);
+  tokens.open_methods = {"GetJointState"};
+  return tokens;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -102,6 +124,13 @@ int main(int argc, char** argv) {
                     "clasp-controller: arm motion for the simulated or the real WidowX 250S\n"
                     "Usage: clasp-controller [--port=50052] (--arm=sim --sim=ADDR | "
                     "--arm=dynamixel --serial=/dev/ttyUSB0 --baud=1000000)");
+  // Flags first: a bad token file must not leave the real arm opened.
+  absl::StatusOr<clasp::ServiceTokens> tokens = MotionTokensFromFlags();
+  if (!tokens.ok()) {
+    std::fprintf(stderr, "error: %s\n", std::string(tokens.status().message()).c_str());
+    return 1;
+  }
+
   const std::string backend = absl::GetFlag(FLAGS_arm);
   ControllerServiceOptions options;
   options.default_session = absl::GetFlag(FLAGS_sim_session);
@@ -149,5 +178,5 @@ int main(int argc, char** argv) {
 
   ControllerServiceImpl service(*std::move(factory), options);
   return clasp::RunServer(absl::GetFlag(FLAGS_port), &service, "clasp.v1.ControllerService",
-                          "clasp-controller");
+                          "clasp-controller", {}, *std::move(tokens));
 }

@@ -101,6 +101,7 @@ v1::TaskEvent ToProtoEvent(const TaskEvent& e) {
   out.set_status_code(static_cast<int>(e.code));
   out.set_message(e.message);
   out.set_speculative(e.speculative);
+  out.set_server_compute_s(e.server_compute_s);
   out.set_task_state(ToProtoState(e.task_state));
   return out;
 }

@@ -21,18 +21,24 @@ absl::Status CallWithCancel(absl::Time deadline, const CancelToken& cancel, cons
   if (cancel.cancelled()) return absl::CancelledError(absl::StrCat(what, ": cancelled"));
   grpc::ClientContext ctx;
   if (deadline != absl::InfiniteFuture()) ctx.set_deadline(absl::ToChronoTime(deadline));
-  std::atomic<bool> done{false};
+  absl::Mutex mu;
+  bool done = false;
   std::thread watcher([&] {
-    while (!done.load()) {
+    absl::MutexLock lock(&mu);
+    // Polls the token every 10 ms, and wakes at once when the call ends (a plain sleep here
+    // added up to 10 ms to every stage call, waiting for the join).
+    while (!mu.AwaitWithTimeout(absl::Condition(&done), absl::Milliseconds(10))) {
       if (cancel.cancelled()) {
         ctx.TryCancel();
         return;
       }
-      absl::SleepFor(absl::Milliseconds(10));
     }
   });
   const grpc::Status s = call(ctx);
-  done.store(true);
+  {
+    absl::MutexLock lock(&mu);
+    done = true;
+  }
   watcher.join();
   if (s.ok()) return absl::OkStatus();
   const absl::Status status = FromGrpcStatus(s);
@@ -96,12 +102,17 @@ absl::StatusOr<Frame> SimCamera::Capture(absl::Time deadline, const CancelToken&
   req.set_session_id(session_id_);
   req.set_width_px(width_px_);
   req.set_height_px(height_px_);
-  v1::RenderResponse resp;
+  // Raw RGB8 and FLOAT32 (the encodings left unspecified): no codec work on either side.
+  std::unique_lock<std::mutex> reuse(reply_mu_, std::try_to_lock);
+  v1::RenderResponse own;
+  v1::RenderResponse& resp = reuse.owns_lock() ? reply_ : own;
   RETURN_IF_ERROR(CallWithCancel(deadline, cancel, "capture", [&](grpc::ClientContext& ctx) {
     return stub_->Render(&ctx, req, &resp);
   }));
   ASSIGN_OR_RETURN(Scene scene, FromProtoFrame(resp.frame(), "capture.frame"));
   Frame frame;
+  frame.server_compute_s = resp.server_compute_s();
+  if (reuse.owns_lock()) reuse.unlock();
   frame.rgb = std::move(scene.rgb);
   frame.depth = std::move(scene.depth);
   frame.camera = scene.camera;
@@ -119,14 +130,20 @@ absl::StatusOr<PerceptionResult> GrpcPerception::Perceive(const Frame& frame,
                                                           const std::string& instruction,
                                                           absl::Time deadline,
                                                           const CancelToken& cancel) {
-  v1::PerceiveRequest req;
-  ASSIGN_OR_RETURN(*req.mutable_frame(), ToProtoFrame(frame.rgb, frame.depth, frame.camera));
+  std::unique_lock<std::mutex> reuse(request_mu_, std::try_to_lock);
+  v1::PerceiveRequest own;
+  v1::PerceiveRequest& req = reuse.owns_lock() ? request_ : own;
+  // Raw frame; the response carries results only (include_frame unset).
+  RETURN_IF_ERROR(
+      SetProtoFrame(frame.rgb, frame.depth, frame.camera, FrameEncoding{}, req.mutable_frame()));
   req.set_instruction(instruction);
+  req.clear_zones();
   for (const Zone& z : frame.zones) *req.add_zones() = ToProtoZone(z);
   v1::PerceiveResponse resp;
   RETURN_IF_ERROR(CallWithCancel(deadline, cancel, "perceive", [&](grpc::ClientContext& ctx) {
     return stub_->Perceive(&ctx, req, &resp);
   }));
+  if (reuse.owns_lock()) reuse.unlock();
   PerceptionResult out;
   // The response carries masks and descriptors; the images are the ones we sent.
   ASSIGN_OR_RETURN(out.scene, FromFrame(frame));
@@ -141,6 +158,7 @@ absl::StatusOr<PerceptionResult> GrpcPerception::Perceive(const Frame& frame,
   out.scene.summary = resp.scene().summary();
   for (const v1::TargetCandidate& c : resp.candidates()) out.candidate_ids.push_back(c.object_id());
   out.image_id = frame.image_id;
+  out.server_compute_s = resp.server_compute_s();
   return out;
 }
 
@@ -171,7 +189,9 @@ absl::StatusOr<GraspDecision> GrpcReasoner::Reason(const Scene& scene, int targe
   RETURN_IF_ERROR(CallWithCancel(deadline, cancel, "reason", [&](grpc::ClientContext& ctx) {
     return stub_->Reason(&ctx, req, &resp);
   }));
-  return FromProtoDecision(resp.decision(), "reason.decision");
+  ASSIGN_OR_RETURN(GraspDecision decision, FromProtoDecision(resp.decision(), "reason.decision"));
+  decision.server_compute_s = resp.server_compute_s();
+  return decision;
 }
 
 GrpcJudger::GrpcJudger(std::shared_ptr<grpc::Channel> channel)
@@ -192,7 +212,10 @@ absl::StatusOr<Judgement> GrpcJudger::Judge(const Scene& before, const Scene& af
   RETURN_IF_ERROR(CallWithCancel(deadline, cancel, "judge", [&](grpc::ClientContext& ctx) {
     return stub_->Judge(&ctx, req, &resp);
   }));
-  return FromProtoJudgement(resp.judgement(), "judge response: judgement");
+  ASSIGN_OR_RETURN(Judgement judgement,
+                   FromProtoJudgement(resp.judgement(), "judge response: judgement"));
+  judgement.server_compute_s = resp.server_compute_s();
+  return judgement;
 }
 
 GrpcController::GrpcController(std::shared_ptr<grpc::Channel> channel, std::string sim_session_id)
@@ -241,6 +264,7 @@ absl::StatusOr<ExecutionResult> GrpcController::ExecuteGrasp(
             }
             continue;
           }
+          result.server_compute_s = event.server_compute_s();
           PhaseReport report;
           report.phase = ToMotionPhase(event.phase());
           report.start = phase_start;

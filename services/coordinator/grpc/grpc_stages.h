@@ -57,6 +57,10 @@ class SimCamera final : public Camera {
   mutable std::mutex mu_;
   std::vector<Zone> zones_;  // guarded by mu_
   int captures_ = 0;         // guarded by mu_
+  // Kept across captures so that its image buffers are reused, not allocated (and faulted
+  // in) per frame; a capture that finds it busy uses its own.
+  std::mutex reply_mu_;
+  v1::RenderResponse reply_;  // guarded by reply_mu_
 };
 
 class GrpcPerception final : public Perception {
@@ -68,6 +72,9 @@ class GrpcPerception final : public Perception {
 
  private:
   std::unique_ptr<v1::PerceptionService::Stub> stub_;
+  // Kept across calls so that the frame's buffers are reused (see SimCamera::reply_).
+  std::mutex request_mu_;
+  v1::PerceiveRequest request_;  // guarded by request_mu_
 };
 
 class GrpcReasoner final : public Reasoner {

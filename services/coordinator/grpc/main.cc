@@ -9,6 +9,8 @@
 #include <thread>
 
 #include "absl/flags/flag.h"
+#include "absl/strings/str_cat.h"
+#include "services/common/auth/bearer_tokens.h"
 #include "services/common/grpc/server.h"
 #include "services/coordinator/grpc/coordinator_service.h"
 #include "services/coordinator/grpc/grpc_stages.h"
@@ -29,11 +31,67 @@ ABSL_FLAG(int, max_queued_tasks, 1000, "Queued tasks across all clients");
 ABSL_FLAG(int, max_finished_tasks_in_memory, 1000,
           "Finished tasks (and their events) kept in memory, the most recent; older ones are "
           "read back from the task store under --data_dir");
+ABSL_FLAG(int64_t, max_finished_tasks_stored, 100000,
+          "Finished tasks kept in the task store, the newest; older ones and their events are "
+          "deleted (0 = keep all; otherwise >= --max_finished_tasks_in_memory)");
 ABSL_FLAG(std::string, modelled_vlm_latency_s, "",
           "Benchmarks only: LO,HI seconds every reasoner and judger call waits first, drawn "
           "uniformly (a VLM's latency for the Table IV comparison); empty = none");
 ABSL_FLAG(absl::Duration, default_deadline, absl::Minutes(10),
           "Deadline of a task that sets none");
+ABSL_FLAG(std::string, auth_tokens_file, "",
+          "Bearer tokens clients must present on clasp.v1.CoordinatorService, one per line "
+          "(docs/SECURITY.md); needs --tls_cert_file. Empty = no token check");
+ABSL_FLAG(std::string, controller_token_file, "",
+          "The bearer token this coordinator presents on its calls to the controller (the "
+          "file's first token; docs/SECURITY.md); needs TLS (--tls_ca_file)");
+
+namespace {
+
+using clasp::coordinator::ServiceChannels;
+
+// The stage channels from the address flags, secured by the --tls_* flags; the controller's
+// also carries --controller_token_file's token. The error names the flag.
+absl::StatusOr<ServiceChannels> ChannelsFromFlags() {
+  clasp::ChannelSecurity controller{clasp::FlagTlsConfig(), ""};
+  if (const std::string path = absl::GetFlag(FLAGS_controller_token_file); !path.empty()) {
+    absl::StatusOr<std::vector<std::string>> tokens = clasp::auth::ReadTokenFile(path);
+    if (!tokens.ok()) {
+      return absl::Status(tokens.status().code(),
+                          absl::StrCat("--controller_token_file: ", tokens.status().message()));
+    }
+    controller.bearer_token = tokens->front();
+  }
+  absl::StatusOr<std::shared_ptr<grpc::Channel>> controller_channel =
+      clasp::MakeChannel(absl::GetFlag(FLAGS_controller), controller);
+  if (!controller_channel.ok()) {
+    return absl::Status(
+        controller_channel.status().code(),
+        absl::StrCat("--controller_token_file: ", controller_channel.status().message()));
+  }
+  return ServiceChannels{clasp::MakeChannel(absl::GetFlag(FLAGS_simulator)),
+                         *std::move(controller_channel),
+                         clasp::MakeChannel(absl::GetFlag(FLAGS_perception)),
+                         clasp::MakeChannel(absl::GetFlag(FLAGS_reasoner)),
+                         clasp::MakeChannel(absl::GetFlag(FLAGS_judger))};
+}
+
+// The client API's token check from --auth_tokens_file (none when it is empty). Every method
+// is guarded; health and reflection are other services and stay open for probes.
+absl::StatusOr<clasp::ServiceTokens> ClientTokensFromFlags() {
+  clasp::ServiceTokens tokens;
+  const std::string path = absl::GetFlag(FLAGS_auth_tokens_file);
+  if (path.empty()) return tokens;
+  absl::StatusOr<std::vector<std::string>> accepted = clasp::auth::ReadTokenFile(path);
+  if (!accepted.ok()) {
+    return absl::Status(accepted.status().code(),
+                        absl::StrCat("--auth_tokens_file: ", accepted.status().message()));
+  }
+  tokens.accepted = *std::move(accepted);
+  return tokens;
+}
+
+}  // namespace
 
 int main(int argc, char** argv) {
   clasp::BlockTerminationSignals();
@@ -43,11 +101,15 @@ int main(int argc, char** argv) {
                     "[--controller=ADDR] [--perception=ADDR] [--reasoner=ADDR] [--judger=ADDR] "
                     "[--data_dir=DIR]");
   using namespace clasp::coordinator;  // NOLINT
-  ServiceChannels channels{clasp::MakeChannel(absl::GetFlag(FLAGS_simulator)),
-                           clasp::MakeChannel(absl::GetFlag(FLAGS_controller)),
-                           clasp::MakeChannel(absl::GetFlag(FLAGS_perception)),
-                           clasp::MakeChannel(absl::GetFlag(FLAGS_reasoner)),
-                           clasp::MakeChannel(absl::GetFlag(FLAGS_judger))};
+  absl::StatusOr<ServiceChannels> made_channels = ChannelsFromFlags();
+  absl::StatusOr<clasp::ServiceTokens> client_tokens = ClientTokensFromFlags();
+  for (const absl::Status& s : {made_channels.status(), client_tokens.status()}) {
+    if (!s.ok()) {
+      std::fprintf(stderr, "error: %s\n", std::string(s.message()).c_str());
+      return 1;
+    }
+  }
+  const ServiceChannels channels = *std::move(made_channels);
   CoordinatorSetup setup;
   setup.sim_robots = absl::GetFlag(FLAGS_sim_robots);
   setup.camera_px = absl::GetFlag(FLAGS_camera_px);
@@ -56,6 +118,7 @@ int main(int argc, char** argv) {
   setup.manager.max_queued_per_client = absl::GetFlag(FLAGS_max_queued_per_client);
   setup.manager.max_queued_tasks = absl::GetFlag(FLAGS_max_queued_tasks);
   setup.manager.max_finished_tasks_in_memory = absl::GetFlag(FLAGS_max_finished_tasks_in_memory);
+  setup.manager.max_finished_tasks_stored = absl::GetFlag(FLAGS_max_finished_tasks_stored);
   absl::StatusOr<std::optional<ModelledLatency>> latency = ParseModelledLatency(
       absl::GetFlag(FLAGS_modelled_vlm_latency_s), "--modelled_vlm_latency_s");
   if (!latency.ok()) {
@@ -83,7 +146,8 @@ int main(int argc, char** argv) {
   std::unique_ptr<TaskManager> manager;
   std::thread builder;
   const int code = clasp::RunServer(
-      absl::GetFlag(FLAGS_port), &service, "clasp.v1.CoordinatorService", "clasp-coordinator", [&] {
+      absl::GetFlag(FLAGS_port), &service, "clasp.v1.CoordinatorService", "clasp-coordinator",
+      [&] {
         builder = std::thread([&] {
           absl::StatusOr<std::unique_ptr<TaskManager>> built =
               BuildSimTaskManager(channels, setup, &stopping);
@@ -97,7 +161,8 @@ int main(int argc, char** argv) {
             kill(getpid(), SIGTERM);
           }
         });
-      });
+      },
+      *std::move(client_tokens));
   if (!builder.joinable()) return code;  // the server did not start
   stopping.store(true);
   builder.join();

@@ -3,6 +3,7 @@
 #include <cmath>
 
 #include "absl/strings/str_cat.h"
+#include "absl/time/clock.h"
 #include "services/common/grpc/proto_conversions.h"
 #include "services/common/grpc/status_conversion.h"
 #include "services/common/status_macros.h"
@@ -13,8 +14,11 @@ namespace {
 absl::StatusOr<Judgement> JudgeProto(const v1::JudgeRequest& request, const JudgerConfig& config) {
   if (!request.has_before()) return absl::InvalidArgumentError("before is required");
   if (!request.has_after()) return absl::InvalidArgumentError("after is required");
-  ASSIGN_OR_RETURN(const Scene before, FromProtoScene(request.before(), "before"));
-  ASSIGN_OR_RETURN(const Scene after, FromProtoScene(request.after(), "after"));
+  // The request outlives the judgement: its raw images are used in place, uncopied.
+  ASSIGN_OR_RETURN(const Scene before,
+                   FromProtoScene(request.before(), "before", /*borrow_raw=*/true));
+  ASSIGN_OR_RETURN(const Scene after,
+                   FromProtoScene(request.after(), "after", /*borrow_raw=*/true));
   JudgeInput input;
   input.before = &before;
   input.after = &after;
@@ -39,8 +43,10 @@ grpc::Status JudgerServiceImpl::Judge(grpc::ServerContext* /*context*/,
                                       const v1::JudgeRequest* request,
                                       v1::JudgeResponse* response) {
   return GuardedStatus("Judge", [&]() -> absl::Status {
+    const absl::Time start = absl::Now();
     ASSIGN_OR_RETURN(const Judgement judgement, JudgeProto(*request, config_));
     *response->mutable_judgement() = ToProtoJudgement(judgement);
+    response->set_server_compute_s(absl::ToDoubleSeconds(absl::Now() - start));
     return absl::OkStatus();
   });
 }

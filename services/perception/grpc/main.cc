@@ -3,6 +3,7 @@
 #include <cstdio>
 
 #include "absl/flags/flag.h"
+#include "services/common/data_files.h"
 #include "services/common/grpc/server.h"
 #include "services/perception/grpc/perception_service.h"
 #include "spdlog/spdlog.h"
@@ -11,9 +12,11 @@ ABSL_FLAG(int, port, 50053, "Port to listen on (0 = any free port)");
 ABSL_FLAG(std::string, backend, "geometric",
           "Default backend: geometric (RGB-D + calibration only) or oracle (simulator ground "
           "truth, for ablations)");
-ABSL_FLAG(std::string, model, CLASP_DEFAULT_PERCEPTION_MODEL,
-          "Object classifier model file (trained by clasp-train-perception); empty = none "
-          "(every object is then 'unknown')");
+ABSL_FLAG(std::string, model, "",
+          "Object classifier model file (trained by clasp-train-perception); empty = the "
+          "installed one (" CLASP_PERCEPTION_MODEL_NAME
+          " in $CLASP_DATA_DIR, else in "
+          "<binary>/../share/clasp); none = no model (every object is then 'unknown')");
 ABSL_FLAG(int, max_image_side_px, 2048, "Larger images are rejected with INVALID_ARGUMENT");
 
 int main(int argc, char** argv) {
@@ -30,14 +33,20 @@ int main(int argc, char** argv) {
     return 1;
   }
   clasp::perception::Perceiver perceiver;
-  if (const std::string model = absl::GetFlag(FLAGS_model); !model.empty()) {
-    auto loaded = clasp::perception::Perceiver::FromModelFile(model);
+  absl::StatusOr<std::string> model = clasp::ResolveDataFileFlag(
+      absl::GetFlag(FLAGS_model), "--model", CLASP_PERCEPTION_MODEL_NAME);
+  if (!model.ok()) {
+    std::fprintf(stderr, "error: %s\n", std::string(model.status().message()).c_str());
+    return 1;
+  }
+  if (!model->empty()) {
+    auto loaded = clasp::perception::Perceiver::FromModelFile(*model);
     if (!loaded.ok()) {
       std::fprintf(stderr, "error: --model: %s\n", std::string(loaded.status().message()).c_str());
       return 1;
     }
     perceiver = std::move(loaded).value();
-    spdlog::info("classifier model {}", model);
+    spdlog::info("classifier model {}", *model);
   }
   clasp::perception::PerceiveOptions options;
   options.max_image_side_px = absl::GetFlag(FLAGS_max_image_side_px);

@@ -8,6 +8,7 @@
 #include "services/common/grpc/proto_conversions.h"
 #include "services/common/grpc/status_conversion.h"
 #include "services/common/status_macros.h"
+#include "services/perception/grpc/perception_metrics.h"
 
 namespace clasp::perception {
 namespace {
@@ -75,7 +76,9 @@ absl::Status PerceptionServiceImpl::PerceiveOne(const v1::PerceiveRequest& reque
                                                 StreamState* state,
                                                 v1::PerceiveResponse* response) const {
   const absl::Time start = absl::Now();
-  ASSIGN_OR_RETURN(const Scene frame, FromProtoFrame(request.frame(), "frame"));
+  // The request outlives this call's use of its images: perceive them in place, uncopied.
+  ASSIGN_OR_RETURN(const Scene frame,
+                   FromProtoFrame(request.frame(), "frame", /*borrow_raw=*/true));
   PerceiveOptions options = base_options_;
   options.backend = default_backend_;
   if (!v1::PerceptionBackend_IsValid(request.backend())) {
@@ -103,10 +106,13 @@ absl::Status PerceptionServiceImpl::PerceiveOne(const v1::PerceiveRequest& reque
       const PerceptionResult result,
       perceiver_.PerceiveWithState(frame.rgb, frame.depth, frame.camera, request.instruction(),
                                    options, state != nullptr ? state : &unary_state));
+  CountPerceivedFrame(options.backend, absl::Now() - start);
   // An instruction whose target matches nothing is NOT_FOUND, naming what was seen.
   if (!request.instruction().empty() && !result.target_status.ok()) return result.target_status;
 
-  ASSIGN_OR_RETURN(*response->mutable_scene(), ToProtoScene(result.scene));
+  // Results only, unless the client asks for its frame back (it already holds it).
+  ASSIGN_OR_RETURN(*response->mutable_scene(),
+                   ToProtoScene(result.scene, FrameEncoding{}, request.include_frame()));
   for (const TargetCandidate& c : result.candidates) {
     v1::TargetCandidate* out = response->add_candidates();
     out->set_object_id(c.object_id);
@@ -116,7 +122,9 @@ absl::Status PerceptionServiceImpl::PerceiveOne(const v1::PerceiveRequest& reque
   if (result.instruction.has_value()) {
     *response->mutable_parsed() = ToProtoParsed(*result.instruction, result.destination);
   }
-  response->set_latency_s(absl::ToDoubleSeconds(absl::Now() - start));
+  const double compute_s = absl::ToDoubleSeconds(absl::Now() - start);
+  response->set_latency_s(compute_s);
+  response->set_server_compute_s(compute_s);
   return absl::OkStatus();
 }
 

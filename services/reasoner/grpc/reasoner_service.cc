@@ -3,6 +3,7 @@
 #include <string>
 
 #include "absl/strings/str_cat.h"
+#include "absl/time/clock.h"
 #include "services/common/grpc/proto_conversions.h"
 #include "services/common/grpc/status_conversion.h"
 #include "services/common/status_macros.h"
@@ -21,7 +22,8 @@ absl::StatusOr<ReasonInputs> Translate(const v1::ReasonRequest& request, const R
                                        const Reasoner* vlm, Backend default_backend) {
   ReasonInputs in;
   if (!request.has_scene()) return absl::InvalidArgumentError("scene is required");
-  ASSIGN_OR_RETURN(in.scene, FromProtoScene(request.scene(), "scene"));
+  // The request outlives the call: its raw images are used in place, uncopied.
+  ASSIGN_OR_RETURN(in.scene, FromProtoScene(request.scene(), "scene", /*borrow_raw=*/true));
   // Each feedback entry is recorded against the scene it was reasoned on.
   for (int i = 0; i < request.memory_size(); ++i) {
     const v1::FeedbackEntry& entry = request.memory(i);
@@ -31,7 +33,8 @@ absl::StatusOr<ReasonInputs> Translate(const v1::ReasonRequest& request, const R
     Scene before_storage;
     const Scene* before = &in.scene;
     if (entry.has_before()) {
-      ASSIGN_OR_RETURN(before_storage, FromProtoScene(entry.before(), field + ".before"));
+      ASSIGN_OR_RETURN(before_storage,
+                       FromProtoScene(entry.before(), field + ".before", /*borrow_raw=*/true));
       before = &before_storage;
     }
     ASSIGN_OR_RETURN(const Judgement judgement,
@@ -81,12 +84,14 @@ grpc::Status ReasonerServiceImpl::Reason(grpc::ServerContext* context,
                                          const v1::ReasonRequest* request,
                                          v1::ReasonResponse* response) {
   return GuardedStatus("Reason", [&]() -> absl::Status {
+    const absl::Time start = absl::Now();
     ASSIGN_OR_RETURN(const ReasonInputs in,
                      Translate(*request, analytic_.get(), vlm_.get(), default_backend_));
     ASSIGN_OR_RETURN(const GraspDecision decision,
                      in.reasoner->Reason(in.scene, request->target_id(), request->instruction(),
                                          in.memory, OptionsFor(context)));
     *response->mutable_decision() = ToProtoDecision(decision);
+    response->set_server_compute_s(absl::ToDoubleSeconds(absl::Now() - start));
     return absl::OkStatus();
   });
 }

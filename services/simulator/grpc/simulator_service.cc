@@ -9,6 +9,7 @@
 #include "services/common/grpc/server.h"
 #include "services/common/grpc/status_conversion.h"
 #include "services/common/status_macros.h"
+#include "services/simulator/grpc/simulator_metrics.h"
 
 namespace clasp::sim {
 namespace {
@@ -135,6 +136,7 @@ grpc::Status SimulatorServiceImpl::Reset(grpc::ServerContext* /*context*/,
     // Idle sessions expire here, on the next reset: resets are when worlds get created.
     if (sessions_.ExpireIdle() > 0) {
       const std::vector<std::string> live = sessions_.SessionIds();
+      PublishLiveSessions(live);
       std::lock_guard<std::mutex> lock(cameras_mu_);
       std::erase_if(cameras_, [&](const auto& entry) {
         return std::find(live.begin(), live.end(), entry.first) == live.end();
@@ -145,6 +147,7 @@ grpc::Status SimulatorServiceImpl::Reset(grpc::ServerContext* /*context*/,
     const bool created = id.empty();
     if (created) {
       ASSIGN_OR_RETURN(id, sessions_.CreateSession());
+      PublishLiveSessions(sessions_.SessionIds());
     }
     absl::StatusOr<SessionManager::Lease> lease = sessions_.Acquire(id);
     if (!lease.ok()) return lease.status();
@@ -154,6 +157,7 @@ grpc::Status SimulatorServiceImpl::Reset(grpc::ServerContext* /*context*/,
         // Release the lease before closing the session it belongs to.
         { SessionManager::Lease released = std::move(lease).value(); }
         sessions_.CloseSession(id).IgnoreError();
+        PublishLiveSessions(sessions_.SessionIds());
       }
       return objects.status();
     }
@@ -175,21 +179,28 @@ grpc::Status SimulatorServiceImpl::Reset(grpc::ServerContext* /*context*/,
 
 absl::Status SimulatorServiceImpl::StepOne(const v1::StepRequest& request,
                                            v1::StepResponse* response) {
+  const absl::Time start = absl::Now();
   ASSIGN_OR_RETURN(const ArmGoal command, FromProtoCommand(request.command()));
   if (request.render_width_px() < 0 || request.render_height_px() < 0) {
     return absl::InvalidArgumentError("render_width_px and render_height_px must be >= 0");
   }
+  ASSIGN_OR_RETURN(const FrameEncoding encoding,
+                   FrameEncodingFrom(request.rgb_encoding(), request.depth_encoding(),
+                                     "rgb_encoding", "depth_encoding"));
   ASSIGN_OR_RETURN(SessionManager::Lease lease, sessions_.Acquire(request.session_id()));
   ASSIGN_OR_RETURN(const StepResult step, lease.world().StepControl(command));
+  CountControlStep();
   ToProtoJointState(step.joints, response->mutable_joint_state());
   response->set_step_index(step.control_step);
   response->set_steps_remaining(step.steps_remaining);
   response->set_sim_time_s(step.joints.sim_time_s);
   if (request.render_width_px() > 0 || request.render_height_px() > 0) {
-    ASSIGN_OR_RETURN(*response->mutable_frame(),
-                     RenderFrame(lease, request.render_width_px(), request.render_height_px(),
-                                 /*instance_ids=*/false));
+    RETURN_IF_ERROR(RenderFrame(lease, request.render_width_px(), request.render_height_px(),
+                                /*instance_ids=*/false, encoding, response->mutable_frame()));
+  } else {
+    response->clear_frame();
   }
+  response->set_server_compute_s(absl::ToDoubleSeconds(absl::Now() - start));
   return absl::OkStatus();
 }
 
@@ -203,9 +214,11 @@ grpc::Status SimulatorServiceImpl::StreamSteps(
     grpc::ServerContext* context,
     grpc::ServerReaderWriter<v1::StepResponse, v1::StepRequest>* stream) {
   v1::StepRequest request;
+  // One response message for the whole stream: its frame buffers are reused step to step.
+  v1::StepResponse response;
   while (stream->Read(&request)) {
     if (context->IsCancelled()) return grpc::Status(grpc::StatusCode::CANCELLED, "cancelled");
-    v1::StepResponse response;
+    response.clear_joint_state();
     // A rejected step ends the stream with its error; the world is unchanged by it.
     const grpc::Status s =
         GuardedStatus("StreamSteps", [&] { return StepOne(request, &response); });
@@ -215,9 +228,9 @@ grpc::Status SimulatorServiceImpl::StreamSteps(
   return grpc::Status::OK;
 }
 
-absl::StatusOr<v1::Frame> SimulatorServiceImpl::RenderFrame(SessionManager::Lease& lease,
-                                                            int width_px, int height_px,
-                                                            bool instance_ids) {
+absl::Status SimulatorServiceImpl::RenderFrame(SessionManager::Lease& lease, int width_px,
+                                               int height_px, bool instance_ids,
+                                               const FrameEncoding& encoding, v1::Frame* out) {
   if (!lease.world().diverged().empty()) {
     return absl::FailedPreconditionError(lease.world().diverged());
   }
@@ -241,23 +254,32 @@ absl::StatusOr<v1::Frame> SimulatorServiceImpl::RenderFrame(SessionManager::Leas
   ASSIGN_OR_RETURN(const CameraModel camera, DefaultCamera(w, h, config.tilt_rad));
   ASSIGN_OR_RETURN(const render::RenderedFrame rendered,
                    renderer_.Render(lease.world().RenderShapes(), camera));
-  ASSIGN_OR_RETURN(v1::Frame frame, ToProtoFrame(rendered.rgb, rendered.depth, camera));
-  if (instance_ids) *frame.mutable_instance_ids() = ToProtoInstanceIds(rendered.instance);
-  frame.set_sim_time_s(lease.world().episode_time_s());
-  return frame;
+  RETURN_IF_ERROR(SetProtoFrame(rendered.rgb, rendered.depth, camera, encoding, out));
+  if (instance_ids) {
+    *out->mutable_instance_ids() = ToProtoInstanceIds(rendered.instance);
+  } else {
+    out->clear_instance_ids();
+  }
+  out->set_sim_time_s(lease.world().episode_time_s());
+  return absl::OkStatus();
 }
 
 grpc::Status SimulatorServiceImpl::Render(grpc::ServerContext* /*context*/,
                                           const v1::RenderRequest* request,
                                           v1::RenderResponse* response) {
   auto run = [&]() -> absl::Status {
+    const absl::Time start = absl::Now();
     if (request->width_px() < 0 || request->height_px() < 0) {
       return absl::InvalidArgumentError("width_px and height_px must be >= 0");
     }
+    ASSIGN_OR_RETURN(const FrameEncoding encoding,
+                     FrameEncodingFrom(request->rgb_encoding(), request->depth_encoding(),
+                                       "rgb_encoding", "depth_encoding"));
     ASSIGN_OR_RETURN(SessionManager::Lease lease, sessions_.Acquire(request->session_id()));
-    ASSIGN_OR_RETURN(*response->mutable_frame(),
-                     RenderFrame(lease, request->width_px(), request->height_px(),
-                                 request->include_instance_ids()));
+    RETURN_IF_ERROR(RenderFrame(lease, request->width_px(), request->height_px(),
+                                request->include_instance_ids(), encoding,
+                                response->mutable_frame()));
+    response->set_server_compute_s(absl::ToDoubleSeconds(absl::Now() - start));
     return absl::OkStatus();
   };
   return GuardedStatus("Render", run);
@@ -270,17 +292,23 @@ grpc::Status SimulatorServiceImpl::StreamFrames(grpc::ServerContext* context,
     return ToGrpcStatus(
         absl::InvalidArgumentError("width_px, height_px and max_frames must be >= 0"));
   }
+  const absl::StatusOr<FrameEncoding> encoding = FrameEncodingFrom(
+      request->rgb_encoding(), request->depth_encoding(), "rgb_encoding", "depth_encoding");
+  if (!encoding.ok()) return ToGrpcStatus(encoding.status());
   // One frame per control period (0.2 s) of wall time, until cancelled or max_frames.
   const absl::Duration period = absl::Milliseconds(200);
   absl::Time next = absl::Now();
+  // One response message for the stream: its image buffers are reused frame to frame.
+  v1::RenderResponse response;
   for (int n = 0; request->max_frames() == 0 || n < request->max_frames(); ++n) {
     if (context->IsCancelled()) break;
-    v1::RenderResponse response;
     {
       const grpc::Status s = GuardedStatus("StreamFrames", [&]() -> absl::Status {
+        const absl::Time start = absl::Now();
         ASSIGN_OR_RETURN(SessionManager::Lease lease, sessions_.Acquire(request->session_id()));
-        ASSIGN_OR_RETURN(*response.mutable_frame(),
-                         RenderFrame(lease, request->width_px(), request->height_px(), false));
+        RETURN_IF_ERROR(RenderFrame(lease, request->width_px(), request->height_px(), false,
+                                    *encoding, response.mutable_frame()));
+        response.set_server_compute_s(absl::ToDoubleSeconds(absl::Now() - start));
         return absl::OkStatus();
       });
       if (!s.ok()) return s;
@@ -350,6 +378,7 @@ grpc::Status SimulatorServiceImpl::CloseSession(grpc::ServerContext* /*context*/
                                                 v1::CloseSessionResponse* /*response*/) {
   return GuardedStatus("CloseSession", [&]() -> absl::Status {
     RETURN_IF_ERROR(sessions_.CloseSession(request->session_id()));
+    PublishLiveSessions(sessions_.SessionIds());
     std::lock_guard<std::mutex> lock(cameras_mu_);
     cameras_.erase(request->session_id());
     return absl::OkStatus();

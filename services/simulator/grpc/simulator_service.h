@@ -9,6 +9,7 @@
 
 #include "clasp/v1/simulator.grpc.pb.h"
 #include "services/common/camera.h"
+#include "services/common/grpc/proto_conversions.h"
 #include "services/simulator/render/renderer.h"
 #include "services/simulator/session_manager.h"
 
@@ -48,9 +49,10 @@ class SimulatorServiceImpl final : public v1::SimulatorService::Service {
   };
 
   absl::Status StepOne(const v1::StepRequest& request, v1::StepResponse* response);
-  // Renders the session's world; width/height 0 = the session's camera size.
-  absl::StatusOr<v1::Frame> RenderFrame(SessionManager::Lease& lease, int width_px,
-                                        int height_px, bool instance_ids);
+  // Renders the session's world into `out` (its buffers reused); width/height 0 = the
+  // session's camera size.
+  absl::Status RenderFrame(SessionManager::Lease& lease, int width_px, int height_px,
+                           bool instance_ids, const FrameEncoding& encoding, v1::Frame* out);
   absl::StatusOr<CameraConfig> CameraOf(const std::string& session_id) const;
 
   SessionManager sessions_;
