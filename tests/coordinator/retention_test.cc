@@ -35,16 +35,27 @@ using ::testing::HasSubstr;
 constexpr int kTasks = 20;
 constexpr int kInMemory = 3;
 
-TEST(CoordinatorRetention, EvictedTasksAnswerEveryRpcFromTheStore) {
-  const std::string dir = absl::StrCat(::testing::TempDir(), "/coord_retention_", getpid(), "_",
+// A fresh, empty directory under the test's temp dir.
+std::string FreshDir(const char* name) {
+  const std::string dir = absl::StrCat(::testing::TempDir(), "/", name, "_", getpid(), "_",
                                        absl::ToUnixNanos(absl::Now()));
   std::filesystem::remove_all(dir);
+  return dir;
+}
+
+// A table with one hammer, outside the tools zone.
+std::shared_ptr<FakeWorld> HammerWorld() {
   FakeObject hammer;
   hammer.id = 1;
   hammer.object_class = ObjectClass::kHammer;
   hammer.p_B = Eigen::Vector2d(0.30, -0.10);
-  auto world = std::make_shared<FakeWorld>(std::vector<FakeObject>{hammer}, fakes::DefaultZones(),
-                                           fakes::FakeLatencies{});
+  return std::make_shared<FakeWorld>(std::vector<FakeObject>{hammer}, fakes::DefaultZones(),
+                                     fakes::FakeLatencies{});
+}
+
+TEST(CoordinatorRetention, EvictedTasksAnswerEveryRpcFromTheStore) {
+  const std::string dir = FreshDir("coord_retention");
+  auto world = HammerWorld();
   TaskManagerOptions options;
   options.data_dir = dir;
   options.max_finished_tasks_in_memory = kInMemory;
@@ -165,15 +176,8 @@ TEST(CoordinatorRetention, EvictedTasksAnswerEveryRpcFromTheStore) {
 // 10 and 36 more finished since. The pruned ones answer NOT_FOUND; a QUEUED or RUNNING task is
 // never pruned (TaskStore level, below).
 TEST(CoordinatorRetention, TheStoreKeepsOnlyTheNewestFinishedTasks) {
-  const std::string dir = absl::StrCat(::testing::TempDir(), "/coord_store_retention_", getpid(),
-                                       "_", absl::ToUnixNanos(absl::Now()));
-  std::filesystem::remove_all(dir);
-  FakeObject hammer;
-  hammer.id = 1;
-  hammer.object_class = ObjectClass::kHammer;
-  hammer.p_B = Eigen::Vector2d(0.30, -0.10);
-  auto world = std::make_shared<FakeWorld>(std::vector<FakeObject>{hammer}, fakes::DefaultZones(),
-                                           fakes::FakeLatencies{});
+  const std::string dir = FreshDir("coord_store_retention");
+  auto world = HammerWorld();
   TaskManagerOptions options;
   options.data_dir = dir;
   options.max_finished_tasks_in_memory = kInMemory;
@@ -218,9 +222,7 @@ TEST(CoordinatorRetention, TheStoreKeepsOnlyTheNewestFinishedTasks) {
 }
 
 TEST(CoordinatorRetention, PruningKeepsUnfinishedTasksAndRefusesANegativeBound) {
-  const std::string dir = absl::StrCat(::testing::TempDir(), "/coord_store_prune_", getpid(), "_",
-                                       absl::ToUnixNanos(absl::Now()));
-  std::filesystem::remove_all(dir);
+  const std::string dir = FreshDir("coord_store_prune");
   absl::StatusOr<std::unique_ptr<TaskStore>> store = TaskStore::Open(dir);
   ASSERT_THAT(store, IsOk());
   const TaskState states[] = {TaskState::kSucceeded, TaskState::kQueued,    TaskState::kFailed,
@@ -260,10 +262,7 @@ TEST(CoordinatorRetention, AStoreBoundBelowTheMemoryBoundIsRefused) {
   options.data_dir = ::testing::TempDir();
   options.max_finished_tasks_in_memory = 100;
   options.max_finished_tasks_stored = 99;
-  FakeObject hammer;
-  hammer.id = 1;
-  auto world = std::make_shared<FakeWorld>(std::vector<FakeObject>{hammer}, fakes::DefaultZones(),
-                                           fakes::FakeLatencies{});
+  auto world = HammerWorld();
   EXPECT_THAT(TaskManager::Create(options, {world->MakeStages("sim-0")}).status(),
               StatusIs(absl::StatusCode::kInvalidArgument,
                        HasSubstr("max_finished_tasks_stored must be 0 (no bound) or >= "

@@ -1,7 +1,9 @@
 #include "services/common/grpc/token_auth.h"
 
 #include <iterator>
+#include <utility>
 
+#include "absl/strings/str_cat.h"
 #include "absl/strings/string_view.h"
 
 namespace clasp {
@@ -16,6 +18,21 @@ grpc::Status Unauthenticated(const char* why) {
 }
 
 }  // namespace
+
+absl::StatusOr<ServiceTokens> ServiceTokensFromFile(const std::string& path,
+                                                    const std::string& flag_name,
+                                                    std::vector<std::string> open_methods) {
+  ServiceTokens tokens;
+  if (path.empty()) return tokens;
+  absl::StatusOr<std::vector<std::string>> accepted = auth::ReadTokenFile(path);
+  if (!accepted.ok()) {
+    return absl::Status(accepted.status().code(),
+                        absl::StrCat(flag_name, ": ", accepted.status().message()));
+  }
+  tokens.accepted = *std::move(accepted);
+  tokens.open_methods = std::move(open_methods);
+  return tokens;
+}
 
 TokenAuthProcessor::TokenAuthProcessor(const std::map<std::string, ServiceTokens>& services) {
   for (const auto& [name, tokens] : services) {

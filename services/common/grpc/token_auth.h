@@ -10,6 +10,7 @@
 #include <string>
 #include <vector>
 
+#include "absl/status/statusor.h"
 #include "grpcpp/security/auth_metadata_processor.h"
 #include "services/common/auth/bearer_tokens.h"
 
@@ -22,6 +23,13 @@ struct ServiceTokens {
   // Methods (e.g. "GetJointState") callable without a token.
   std::vector<std::string> open_methods;
 };
+
+// The tokens of the token file `path` (auth::ReadTokenFile's format) guarding every method
+// but `open_methods`; no tokens (an open service) when `path` is empty. Errors name
+// `flag_name` (e.g. "--auth_tokens_file").
+absl::StatusOr<ServiceTokens> ServiceTokensFromFile(const std::string& path,
+                                                    const std::string& flag_name,
+                                                    std::vector<std::string> open_methods = {});
 
 // Checks calls against per-service tokens, keyed by full service name
 // ("clasp.v1.CoordinatorService"). Calls to services not in the map (health, reflection) and

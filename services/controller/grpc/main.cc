@@ -103,17 +103,7 @@ absl::StatusOr<ArmFactory> DynamixelArmFactory(ControllerServiceOptions& options
 // The motion RPCs' token check from --auth_tokens_file (none when it is empty). Every method
 // but GetJointState is guarded, so that a motion RPC added later is guarded too.
 absl::StatusOr<clasp::ServiceTokens> MotionTokensFromFlags() {
-  clasp::ServiceTokens tokens;
-  const std::string path = absl::GetFlag(FLAGS_auth_tokens_file);
-  if (path.empty()) return tokens;
-  absl::StatusOr<std::vector<std::string>> accepted = clasp::auth::ReadTokenFile(path);
-  if (!accepted.ok()) {
-    return absl::Status(accepted.status().code(),
-                        absl::StrCat("--auth_tokens_file: ", accepted.status().message()));
-  }
-  tokens.accepted = *std::move(accepted);
-  tokens.open_methods = {"GetJointState"};
-  return tokens;
+  return clasp::ServiceTokensFromFile(absl::GetFlag(FLAGS_auth_tokens_file), "--auth_tokens_file", {"GetJointState"});
 }
 
 }  // namespace

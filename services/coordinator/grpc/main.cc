@@ -79,16 +79,7 @@ absl::StatusOr<ServiceChannels> ChannelsFromFlags() {
 // The client API's token check from --auth_tokens_file (none when it is empty). Every method
 // is guarded; health and reflection are other services and stay open for probes.
 absl::StatusOr<clasp::ServiceTokens> ClientTokensFromFlags() {
-  clasp::ServiceTokens tokens;
-  const std::string path = absl::GetFlag(FLAGS_auth_tokens_file);
-  if (path.empty()) return tokens;
-  absl::StatusOr<std::vector<std::string>> accepted = clasp::auth::ReadTokenFile(path);
-  if (!accepted.ok()) {
-    return absl::Status(accepted.status().code(),
-                        absl::StrCat("--auth_tokens_file: ", accepted.status().message()));
-  }
-  tokens.accepted = *std::move(accepted);
-  return tokens;
+  return clasp::ServiceTokensFromFile(absl::GetFlag(FLAGS_auth_tokens_file), "--auth_tokens_file");
 }
 
 }  // namespace
