@@ -10,8 +10,10 @@
 #include <thread>
 
 #include "absl/flags/flag.h"
+#include "absl/strings/str_cat.h"
 #include "services/common/data_files.h"
 #include "services/common/grpc/server.h"
+#include "services/common/status_macros.h"
 #include "services/coordinator/grpc/coordinator_service.h"
 #include "services/coordinator/grpc/grpc_stages.h"
 #include "services/perception/perceiver.h"
@@ -35,32 +37,39 @@ ABSL_FLAG(bool, sim_real_time, false,
           "instead of as fast as the simulator steps");
 ABSL_FLAG(absl::Duration, default_deadline, absl::Minutes(10), "Deadline of a task that sets none");
 
+namespace {
+
+// Perception's classifier from --perception_model (data_files.h lookup; "none": untrained).
+absl::StatusOr<clasp::perception::Perceiver> LoadPerceiver() {
+  ASSIGN_OR_RETURN(const std::string model,
+                   clasp::ResolveDataFileFlag(absl::GetFlag(FLAGS_perception_model),
+                                              "--perception_model", CLASP_PERCEPTION_MODEL_NAME));
+  if (model.empty()) return clasp::perception::Perceiver();
+  absl::StatusOr<clasp::perception::Perceiver> loaded =
+      clasp::perception::Perceiver::FromModelFile(model);
+  if (!loaded.ok()) {
+    return absl::Status(loaded.status().code(),
+                        absl::StrCat("--perception_model: ", loaded.status().message()));
+  }
+  spdlog::info("classifier model {}", model);
+  return loaded;
+}
+
+}  // namespace
+
 int main(int argc, char** argv) {
   clasp::BlockTerminationSignals();
   clasp::InitBinary(argc, argv, "clasp-stack",
                     "clasp-stack: every CLASP service in one process\n"
                     "Usage: clasp-stack [--host=127.0.0.1] [--port=50060] [--data_dir=DIR]");
-  clasp::perception::Perceiver perceiver;
-  absl::StatusOr<std::string> model = clasp::ResolveDataFileFlag(
-      absl::GetFlag(FLAGS_perception_model), "--perception_model", CLASP_PERCEPTION_MODEL_NAME);
-  if (!model.ok()) {
-    std::fprintf(stderr, "error: %s\n", std::string(model.status().message()).c_str());
+  absl::StatusOr<clasp::perception::Perceiver> perceiver = LoadPerceiver();
+  if (!perceiver.ok()) {
+    std::fprintf(stderr, "error: %s\n", std::string(perceiver.status().message()).c_str());
     return 1;
   }
-  if (!model->empty()) {
-    auto loaded = clasp::perception::Perceiver::FromModelFile(*model);
-    if (!loaded.ok()) {
-      std::fprintf(stderr, "error: --perception_model: %s\n",
-                   std::string(loaded.status().message()).c_str());
-      return 1;
-    }
-    perceiver = std::move(loaded).value();
-    spdlog::info("classifier model {}", *model);
-  }
-
   clasp::InProcessStackOptions options;
   options.server = clasp::ServerOptionsFromFlags(absl::GetFlag(FLAGS_port));
-  options.perceiver = std::move(perceiver);
+  options.perceiver = *std::move(perceiver);
   if (absl::GetFlag(FLAGS_sim_real_time)) {
     options.controller.executor.pacing = clasp::controller::ExecutorOptions::Pacing::kRealTime;
   }
