@@ -785,8 +785,14 @@ void Sim::CheckDivergence() {
     const Eigen::Vector3d pos(p[0], p[1], p[2]);
     const double speed = std::hypot(v[0], v[1], v[2]);
     const double spin = std::hypot(w[0], w[1], w[2]);
-    if (!std::isfinite(speed) || !std::isfinite(spin) || !pos.allFinite() ||
-        (pos.array() < lo.array()).any() || (pos.array() > hi.array()).any() ||
+    // Below the table's top (z = 0) a body has fallen off the table: on the floor plane, which
+    // has no edge, a ball may roll on at its own pace far beyond the table's box; only its
+    // height, speed and spin still tell physics from a blow-up.
+    const bool fallen = pos.z() < 0.0;
+    const bool outside_box =
+        fallen ? pos.z() < lo.z()
+               : (pos.array() < lo.array()).any() || (pos.array() > hi.array()).any();
+    if (!std::isfinite(speed) || !std::isfinite(spin) || !pos.allFinite() || outside_box ||
         speed > kDivergenceSpeed_m_s || spin > kDivergenceSpin_rad_s) {
       diverged_ = absl::StrFormat("%s at (%.4g, %.4g, %.4g) m moving at %.4g m/s, %.4g rad/s",
                                   name(), pos.x(), pos.y(), pos.z(), speed, spin);

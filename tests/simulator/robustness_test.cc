@@ -108,6 +108,31 @@ TEST(DivergenceTest, ADivergedWorldFailsEveryCallUntilReset) {
   EXPECT_TRUE(world.diverged().empty());
 }
 
+// A ball that has rolled off the table rolls on along the floor, beyond the box the
+// divergence check keeps above the table: that is physics, not a blow-up (the soak bench
+// found sessions failing "the world diverged" for a ball 1.6 m away on the floor).
+TEST(DivergenceTest, ABallRollingAwayOnTheFloorIsNotDivergence) {
+  World world;
+  ResetRequest req;
+  req.objects = {{"cuboid", 0.30, 0.10, 0.0}, {"ball", 0.30, -0.10, 0.0}};
+  ASSERT_THAT(world.Reset(req), IsOk());
+  // Just above the floor, 3 m beyond the table's edge (the box reaches 1 m past it).
+  const double y_m = DefaultTableLayout().table_min.y() - 3.0;
+  ASSERT_THAT(world.SetObjectPose(2, Eigen::Isometry3d(Eigen::Translation3d(0.3, y_m, -0.70))),
+              IsOk());
+  const ArmGoal hold = Goal(robot::Wx250s().sleep_pose_rad);
+  for (int i = 0; i < 50; ++i) ASSERT_THAT(world.StepControl(hold), IsOk()) << "step " << i;
+  EXPECT_TRUE(world.diverged().empty()) << world.diverged();
+  const auto truth = world.GetGroundTruth();
+  ASSERT_THAT(truth, IsOk());
+  EXPECT_TRUE(truth->objects[1].off_table);
+  // Above the table's top, the same place is still outside the box: diverged.
+  ASSERT_THAT(world.SetObjectPose(2, Eigen::Isometry3d(Eigen::Translation3d(0.3, y_m, 0.10))),
+              IsOk());
+  EXPECT_THAT(world.StepControl(hold),
+              StatusIs(absl::StatusCode::kFailedPrecondition, HasSubstr("ball (object 2)")));
+}
+
 TEST(ScoringTest, FarAwayObjectsScoreAsRemovedAndOffTableQuickly) {
   World world;
   ResetRequest req;
