@@ -30,15 +30,13 @@ add_dependencies(coordinator_resilience_e2e_test clasp-simulator clasp-controlle
 # Issue 19: malformed requests at every stage service's edge (in-process, localhost gRPC).
 clasp_test(stage_bad_input_test
   SOURCES stage_bad_input_test.cc
-  LIBS clasp_simulator_grpc clasp_controller_grpc clasp_perception_grpc clasp_reasoner_grpc
-       clasp_judger_grpc
+  LIBS clasp_in_process_stack
   LABELS e2e TIMEOUT 60)
 
 # Issue 18: stage responses carry results (the frame only on request) and their compute time.
 clasp_test(stage_results_test
   SOURCES stage_results_test.cc
-  LIBS clasp_simulator_grpc clasp_controller_grpc clasp_perception_grpc clasp_reasoner_grpc
-       clasp_judger_grpc
+  LIBS clasp_in_process_stack
   TIMEOUT 60)
 
 # Issue 16: `cmake --install` into a temporary prefix, moved, then the demo and the model

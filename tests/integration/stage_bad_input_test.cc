@@ -17,7 +17,6 @@
 #include "clasp/v1/reasoner.grpc.pb.h"
 #include "clasp/v1/simulator.grpc.pb.h"
 #include "gtest/gtest.h"
-#include "tests/test_server_options.h"
 #include "services/common/grpc/server.h"
 #include "services/common/status_macros.h"
 #include "services/controller/grpc/controller_service.h"
@@ -26,6 +25,8 @@
 #include "services/perception/grpc/perception_service.h"
 #include "services/reasoner/grpc/reasoner_service.h"
 #include "services/simulator/grpc/simulator_service.h"
+#include "tests/test_server_options.h"
+#include "tools/in_process_stack.h"
 
 namespace clasp {
 namespace {
@@ -33,37 +34,15 @@ namespace {
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 constexpr double kInf = std::numeric_limits<double>::infinity();
 
-struct Stages {
-  sim::SimulatorServiceImpl simulator;
-  std::shared_ptr<grpc::Channel> self;
-  std::unique_ptr<controller::ControllerServiceImpl> controller;
-  perception::PerceptionServiceImpl perception{perception::Perceiver{},
-                                               perception::PerceptionBackend::kGeometric};
-  std::unique_ptr<reasoner::ReasonerServiceImpl> reasoner = reasoner::ReasonerServiceImpl::AnalyticOnly();
-  judger::JudgerServiceImpl judger;
-  std::unique_ptr<GrpcServer> server;
-
-  Stages() {
-    controller::ControllerServiceOptions options;
-    options.executor.pacing = controller::ExecutorOptions::Pacing::kBackend;
-    controller = std::make_unique<controller::ControllerServiceImpl>(
-        [this](const std::string& session) -> absl::StatusOr<std::unique_ptr<controller::Arm>> {
-          auto arm = std::make_unique<controller::SimArm>(self, session);
-          RETURN_IF_ERROR(arm->Connect());
-          return arm;
-        },
-        options);
-    server = std::make_unique<GrpcServer>(clasp::testing::TestServerOptions());
-    server->AddService(&simulator, "clasp.v1.SimulatorService");
-    server->AddService(controller.get(), "clasp.v1.ControllerService");
-    server->AddService(&perception, "clasp.v1.PerceptionService");
-    server->AddService(reasoner.get(), "clasp.v1.ReasonerService");
-    server->AddService(&judger, "clasp.v1.JudgerService");
-    EXPECT_TRUE(server->Start().ok());
-    self = server->InProcessChannel();
-  }
-  ~Stages() { server->Shutdown(); }
-};
+// Every stage service on one loopback server (tools/in_process_stack.h), an untrained
+// perceiver: these tests send their own scenes.
+std::unique_ptr<InProcessStack> StartStages() {
+  InProcessStackOptions options;
+  options.server = clasp::testing::TestServerOptions();
+  absl::StatusOr<std::unique_ptr<InProcessStack>> stack = InProcessStack::Start(std::move(options));
+  EXPECT_TRUE(stack.ok()) << stack.status();
+  return stack.ok() ? *std::move(stack) : nullptr;
+}
 
 struct BadCase {
   std::string name;
@@ -72,9 +51,9 @@ struct BadCase {
 };
 
 TEST(StageBadInputTest, EveryMalformedRequestIsRefusedNamingTheField) {
-  Stages stages;
+  const std::unique_ptr<InProcessStack> stack = StartStages();
   // Over the network, as a client sees it (message size limits included).
-  auto channel = grpc::CreateChannel(stages.server->address(), grpc::InsecureChannelCredentials());
+  auto channel = grpc::CreateChannel(stack->server().address(), grpc::InsecureChannelCredentials());
   auto sim = v1::SimulatorService::NewStub(channel);
   auto ctl = v1::ControllerService::NewStub(channel);
   auto per = v1::PerceptionService::NewStub(channel);
