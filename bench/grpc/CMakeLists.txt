@@ -18,8 +18,9 @@ protobuf_generate(TARGET clasp_bench_echo_proto LANGUAGE grpc
 clasp_bench(grpc_bench
   SOURCES grpc_bench.cc
   LIBS clasp_bench_echo_proto clasp_simulator_grpc clasp_controller_grpc clasp_perception_grpc
-       clasp_reasoner_grpc clasp_judger_grpc absl::flags absl::flags_parse)
+       clasp_reasoner_grpc clasp_judger_grpc clasp_data_files absl::flags absl::flags_parse
+       absl::flags_usage)
 if(TARGET grpc_bench)
   target_compile_definitions(grpc_bench PRIVATE
-    CLASP_DEFAULT_PERCEPTION_MODEL="${PROJECT_SOURCE_DIR}/services/perception/model/classifier.yml.gz")
+    CLASP_PERCEPTION_MODEL_NAME="${CLASP_PERCEPTION_MODEL_NAME}")
 endif()

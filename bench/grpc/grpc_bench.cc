@@ -24,12 +24,14 @@
 
 #include "absl/flags/flag.h"
 #include "absl/flags/parse.h"
+#include "absl/flags/usage.h"
 #include "absl/status/statusor.h"
 #include "absl/strings/str_cat.h"
 #include "absl/time/clock.h"
 #include "absl/time/time.h"
 #include "echo.grpc.pb.h"
 #include "services/common/grpc/allocator.h"
+#include "services/common/data_files.h"
 #include "services/common/grpc/server.h"
 #include "services/common/grpc/status_conversion.h"
 #include "services/common/status_macros.h"
@@ -154,8 +156,8 @@ struct Stack {
 };
 
 absl::Status StartStack(Stack& stack) {
-  ASSIGN_OR_RETURN(perception::Perceiver perceiver,
-                   perception::Perceiver::FromModelFile(CLASP_DEFAULT_PERCEPTION_MODEL));
+  ASSIGN_OR_RETURN(const std::string model, FindDataFile(CLASP_PERCEPTION_MODEL_NAME));
+  ASSIGN_OR_RETURN(perception::Perceiver perceiver, perception::Perceiver::FromModelFile(model));
   stack.perception = std::make_unique<perception::PerceptionServiceImpl>(
       std::move(perceiver), perception::PerceptionBackend::kGeometric);
   stack.controller = std::make_unique<controller::ControllerServiceImpl>(
@@ -423,6 +425,8 @@ absl::Status RunStages(Client& c, int px, int calls) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  absl::SetProgramUsageMessage(
+      "grpc_bench: each stage RPC against a bare echo of the same bytes (docs/PERFORMANCE.md)");
   absl::ParseCommandLine(argc, argv);
   const std::string malloc_mode = absl::GetFlag(FLAGS_malloc);
   if (malloc_mode != "clasp" && malloc_mode != "arena2" && malloc_mode != "glibc") {

@@ -73,8 +73,8 @@ struct TaskManagerOptions {
   // Finished tasks kept in the store (coordinator.db), the newest by submission; older ones
   // (with their events) are deleted, a batch every kPruneEveryFinished finished tasks, so the
   // store holds at most this many plus that batch. 0 = keep every task. Otherwise
-  // >= max_finished_tasks_in_memory. ~20 KB of disk a task with its events.
-  int64_t max_finished_tasks_stored = 100000;
+  // >= max_finished_tasks_in_memory. ~17 KB of disk a task with its events (the soak).
+  int64_t max_finished_tasks_stored = 10000;
   int max_attempts_limit = 10;     // upper bound accepted for TaskSpec::max_attempts
   int max_instruction_chars = 500;  // bytes of TaskSpec::instruction
   int max_objects = 30;  // sort-the-table bound (LoopOptions::max_objects)

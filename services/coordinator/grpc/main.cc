@@ -31,7 +31,7 @@ ABSL_FLAG(int, max_queued_tasks, 1000, "Queued tasks across all clients");
 ABSL_FLAG(int, max_finished_tasks_in_memory, 1000,
           "Finished tasks (and their events) kept in memory, the most recent; older ones are "
           "read back from the task store under --data_dir");
-ABSL_FLAG(int64_t, max_finished_tasks_stored, 100000,
+ABSL_FLAG(int64_t, max_finished_tasks_stored, 10000,
           "Finished tasks kept in the task store, the newest; older ones and their events are "
           "deleted (0 = keep all; otherwise >= --max_finished_tasks_in_memory)");
 ABSL_FLAG(std::string, modelled_vlm_latency_s, "",
