@@ -4,8 +4,9 @@
 # when every package is present. Works as root or through sudo.
 #   scripts/install-deps.sh          everything: build, tests, benchmarks, lint, fuzzing
 #   scripts/install-deps.sh --demo   only what scripts/demo needs to build its binaries
-# On a bare Debian 12 (debootstrap minbase) the full set is 278 packages, 294 MB to
-# download; --demo is 242 packages, 222 MB. (It was 465 packages, 404 MB with libopencv-dev,
+# On a bare Debian 12 (debootstrap minbase) the full set was 278 packages, 294 MB to
+# download, --demo 242 packages, 222 MB (measured before prometheus-cpp-dev and openssl were
+# added: a few more). (It was 465 packages, 404 MB with libopencv-dev,
 # which depends on every OpenCV module: VTK, Qt, GStreamer, ...)
 set -euo pipefail
 
