@@ -24,7 +24,7 @@ namespace clasp {
 
 struct InProcessStackOptions {
   ServerOptions server;
-  perception::Perceiver perceiver;                  // an untrained one leaves every class unknown
+  perception::Perceiver perceiver;  // an untrained one leaves every class unknown
   controller::ControllerServiceOptions controller = controller::SimControllerOptions();
   absl::Duration default_task_deadline = absl::Minutes(10);  // for tasks that set none
 };

@@ -203,7 +203,7 @@ class TaskManager {
   // keys are looked up in the store (its unique index), so no per-key map grows with uptime.
   std::map<std::string, std::shared_ptr<Entry>> tasks_;
   std::deque<std::string> finished_;  // finished task ids in tasks_, oldest end first
-  int finished_since_prune_ = 0;       // retirements since the store was last pruned
+  int finished_since_prune_ = 0;      // retirements since the store was last pruned
   std::map<std::string, Robot> robots_;
   int64_t next_order_ = 1;
   bool stopping_ = false;

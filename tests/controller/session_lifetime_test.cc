@@ -10,12 +10,12 @@
 
 #include "absl/time/clock.h"
 #include "gtest/gtest.h"
-#include "tests/test_server_options.h"
 #include "services/common/grpc/server.h"
 #include "services/common/status_macros.h"
 #include "services/controller/grpc/controller_service.h"
 #include "services/controller/grpc/sim_arm.h"
 #include "services/simulator/grpc/simulator_service.h"
+#include "tests/test_server_options.h"
 
 namespace clasp::controller {
 namespace {

@@ -12,7 +12,6 @@
 #include "absl/strings/str_format.h"
 #include "clasp/v1/controller.grpc.pb.h"
 #include "clasp/v1/simulator.grpc.pb.h"
-#include "tests/test_server_options.h"
 #include "services/common/grpc/proto_conversions.h"
 #include "services/common/grpc/server.h"
 #include "services/common/status_macros.h"
@@ -22,6 +21,7 @@
 #include "services/simulator/grpc/simulator_service.h"
 #include "services/simulator/object_catalog.h"
 #include "services/simulator/world.h"
+#include "tests/test_server_options.h"
 
 namespace clasp::controller::testing {
 

@@ -17,13 +17,13 @@
 #include "nlohmann/json.hpp"
 #include "opencv2/imgcodecs.hpp"
 #include "opencv2/imgproc.hpp"
-#include "tests/test_server_options.h"
 #include "services/common/grpc/server.h"
 #include "services/coordinator/artifacts.h"
 #include "services/coordinator/closed_loop.h"
 #include "services/coordinator/grpc/coordinator_service.h"
 #include "services/coordinator/task_manager.h"
 #include "tests/status_matchers.h"
+#include "tests/test_server_options.h"
 
 namespace clasp::coordinator {
 namespace {

@@ -18,12 +18,12 @@
 #include "clasp/v1/coordinator.grpc.pb.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
-#include "tests/test_server_options.h"
 #include "services/common/grpc/server.h"
 #include "services/coordinator/grpc/coordinator_service.h"
 #include "services/coordinator/task_manager.h"
 #include "tests/coordinator/fake_stages.h"
 #include "tests/status_matchers.h"
+#include "tests/test_server_options.h"
 
 namespace clasp::coordinator {
 namespace {

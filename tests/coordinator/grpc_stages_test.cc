@@ -2,8 +2,8 @@
 // robot's zones come from its Reset answers (no GetGroundTruth on the capture path), and a
 // controller stop on an unexpected contact is a failed motion that names the contact.
 
-#include "tests/test_server_options.h"
 #include "services/coordinator/grpc/grpc_stages.h"
+#include "tests/test_server_options.h"
 
 #include <atomic>
 #include <mutex>

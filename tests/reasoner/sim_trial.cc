@@ -5,13 +5,13 @@
 #include <random>
 
 #include "absl/strings/str_cat.h"
-#include "tests/test_server_options.h"
 #include "services/common/grpc/proto_conversions.h"
 #include "services/common/grpc/server.h"
 #include "services/common/status_macros.h"
 #include "services/controller/grpc/controller_service.h"
 #include "services/controller/grpc/sim_arm.h"
 #include "services/simulator/grpc/simulator_service.h"
+#include "tests/test_server_options.h"
 
 namespace clasp::simtrial {
 namespace {

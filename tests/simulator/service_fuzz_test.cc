@@ -14,11 +14,11 @@
 #include "absl/strings/match.h"
 #include "clasp/v1/simulator.grpc.pb.h"
 #include "gtest/gtest.h"
-#include "tests/test_server_options.h"
 #include "services/common/grpc/server.h"
 #include "services/common/robot/wx250s.h"
 #include "services/simulator/grpc/simulator_service.h"
 #include "services/simulator/object_catalog.h"
+#include "tests/test_server_options.h"
 
 namespace clasp::sim {
 namespace {

@@ -103,7 +103,8 @@ absl::StatusOr<ArmFactory> DynamixelArmFactory(ControllerServiceOptions& options
 // The motion RPCs' token check from --auth_tokens_file (none when it is empty). Every method
 // but GetJointState is guarded, so that a motion RPC added later is guarded too.
 absl::StatusOr<clasp::ServiceTokens> MotionTokensFromFlags() {
-  return clasp::ServiceTokensFromFile(absl::GetFlag(FLAGS_auth_tokens_file), "--auth_tokens_file", {"GetJointState"});
+  return clasp::ServiceTokensFromFile(absl::GetFlag(FLAGS_auth_tokens_file), "--auth_tokens_file",
+                                      {"GetJointState"});
 }
 
 }  // namespace
