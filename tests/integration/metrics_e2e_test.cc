@@ -206,14 +206,19 @@ std::array<Exposition, kServices> ScrapeAll(const std::array<int, kServices>& po
   return out;
 }
 
-TEST(MetricsE2eTest, EveryServiceCountsExactlyTheRpcsMade) {
-  std::array<int, kServices> metrics_ports;
+// A free metrics port for every service, and the flags that give it to each.
+StackProcesses::ExtraFlags MetricsFlags(std::array<int, kServices>* metrics_ports) {
   StackProcesses::ExtraFlags flags;
   for (int s = 0; s < kServices; ++s) {
-    metrics_ports[s] = PickFreePort();
-    flags[static_cast<Service>(s)] = {absl::StrCat("--metrics_port=", metrics_ports[s])};
+    (*metrics_ports)[s] = PickFreePort();
+    flags[static_cast<Service>(s)] = {absl::StrCat("--metrics_port=", (*metrics_ports)[s])};
   }
-  StackProcesses stack(flags);
+  return flags;
+}
+
+TEST(MetricsE2eTest, EveryServiceCountsExactlyTheRpcsMade) {
+  std::array<int, kServices> metrics_ports;
+  StackProcesses stack(MetricsFlags(&metrics_ports));
   ASSERT_TRUE(stack.AllServing(absl::Seconds(45))) << stack.Output();
 
   const std::array<Exposition, kServices> before = ScrapeAll(metrics_ports);
@@ -306,12 +311,7 @@ TEST(MetricsE2eTest, EveryServiceCountsExactlyTheRpcsMade) {
 // controller, simulator and perception count the work the task made them do.
 TEST(MetricsE2eTest, DomainMetricsFollowOneTask) {
   std::array<int, kServices> metrics_ports;
-  StackProcesses::ExtraFlags flags;
-  for (int s = 0; s < kServices; ++s) {
-    metrics_ports[s] = PickFreePort();
-    flags[static_cast<Service>(s)] = {absl::StrCat("--metrics_port=", metrics_ports[s])};
-  }
-  StackProcesses stack(flags);
+  StackProcesses stack(MetricsFlags(&metrics_ports));
   ASSERT_TRUE(stack.AllServing(absl::Seconds(45))) << stack.Output();
   const std::array<Exposition, kServices> before = ScrapeAll(metrics_ports);
 
