@@ -73,10 +73,11 @@ configure_file(services/perception/model/classifier.yml.gz
 # deployment files may run only these (tests/deploy/manifest_test.cc).
 set(CLASP_INSTALLED_BINARIES clasp-simulator clasp-controller clasp-perception clasp-reasoner
     clasp-judger clasp-coordinator clasp-stack clasp clasp-health-probe clasp-dxl-emulator
-    clasp-train-perception)
+    clasp-train-perception clasp-calibrate clasp-eval clasp-data)
 
 add_subdirectory(proto)
 add_subdirectory(services/common)
+add_subdirectory(services/camera)
 add_subdirectory(services/simulator)
 add_subdirectory(services/controller)
 add_subdirectory(services/perception)

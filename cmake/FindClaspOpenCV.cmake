@@ -58,6 +58,27 @@ if(ClaspOpenCV_FOUND)
   endforeach()
 endif()
 
+# Optional modules for the real robot (docs/REAL_ROBOT.md): videoio (V4L2 cameras and video
+# files) and calib3d (clasp-calibrate, undistortion). Not in OpenCV_LIBS: the code that needs
+# one links opencv_<module> when `TARGET opencv_<module>` exists and builds without it
+# otherwise. Their Debian -dev packages cost, on top of the four above: videoio 59 packages,
+# 28 MB download, 98 MB installed; calib3d (which pulls videoio and highgui/Qt5 through
+# features2d-dev) 109 packages, 51 MB download, 186 MB installed.
+foreach(_m videoio calib3d)
+  if(ClaspOpenCV_FOUND AND EXISTS "${OpenCV_INCLUDE_DIR}/opencv2/${_m}.hpp")
+    find_library(OpenCV_${_m}_LIBRARY opencv_${_m} HINTS ${OpenCV_ROOT} ENV OpenCV_ROOT
+                 PATH_SUFFIXES lib lib64)
+    if(OpenCV_${_m}_LIBRARY AND NOT TARGET opencv_${_m})
+      add_library(opencv_${_m} SHARED IMPORTED)
+      set_target_properties(opencv_${_m} PROPERTIES
+        IMPORTED_LOCATION "${OpenCV_${_m}_LIBRARY}"
+        INTERFACE_INCLUDE_DIRECTORIES "${OpenCV_INCLUDE_DIR}"
+        INTERFACE_LINK_LIBRARIES "opencv_imgproc;opencv_core")
+    endif()
+    mark_as_advanced(OpenCV_${_m}_LIBRARY)
+  endif()
+endforeach()
+
 mark_as_advanced(OpenCV_INCLUDE_DIR OpenCV_core_LIBRARY OpenCV_imgproc_LIBRARY
                  OpenCV_imgcodecs_LIBRARY OpenCV_ml_LIBRARY)
 unset(_clasp_opencv_modules)

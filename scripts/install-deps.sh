@@ -37,6 +37,11 @@ if [ "$demo_only" -eq 0 ]; then
   packages+=(
     # benchmarks (bench/ is built only when this is present)
     libbenchmark-dev
+    # the real robot (docs/REAL_ROBOT.md): cameras and video files (videoio) and
+    # clasp-calibrate (calib3d, which pulls videoio and highgui/Qt5 through features2d):
+    # 109 packages, 51 MB to download, 186 MB installed on top of the rest. Optional at
+    # build time (cmake/FindClaspOpenCV.cmake), so --demo and the images go without.
+    libopencv-videoio-dev libopencv-calib3d-dev
     # fuzzing (scripts/fuzz): clang with libFuzzer and the sanitizer runtimes
     clang libclang-rt-14-dev
     # lint (scripts/lint: git clang-format and git diff against the base commit)

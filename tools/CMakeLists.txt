@@ -19,3 +19,12 @@ clasp_binary(clasp SOURCES clasp_cli.cc
 
 clasp_binary(clasp-train-perception SOURCES train_perception_sim.cc
   LIBS clasp_perception clasp_simulator_view absl::flags absl::flags_parse absl::flags_usage)
+
+# The data engine: clasp-data (tools/data/, docs/DATA.md).
+add_subdirectory(data)
+
+# clasp-calibrate: a real camera's intrinsics and camera-to-base transform (docs/REAL_ROBOT.md).
+add_subdirectory(calibrate)
+
+# clasp-eval: the paper's experiments scored by ground truth (docs/EVALUATION.md).
+add_subdirectory(eval)

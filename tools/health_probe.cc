@@ -11,6 +11,7 @@
 #include "absl/flags/flag.h"
 #include "absl/flags/parse.h"
 #include "absl/flags/usage.h"
+#include "absl/time/clock.h"
 #include "absl/time/time.h"
 #include "grpc/health/v1/health.grpc.pb.h"
 #include "grpc/reflection/v1alpha/reflection.grpc.pb.h"
@@ -21,6 +22,9 @@ ABSL_FLAG(std::string, addr, "127.0.0.1:50050", "Server address host:port");
 ABSL_FLAG(std::string, service, "", "Service name to check (empty = the whole server)");
 ABSL_FLAG(absl::Duration, timeout, absl::Seconds(2), "Deadline of each call");
 ABSL_FLAG(bool, list_services, false, "Also list the services reported by reflection");
+ABSL_FLAG(absl::Duration, wait, absl::ZeroDuration(),
+          "Keep asking (every 0.2 s) until SERVING or this long has passed: for scripts that "
+          "start a server and probe it at once (0 = ask once)");
 
 namespace {
 
@@ -61,7 +65,7 @@ bool ListServices(const std::shared_ptr<grpc::Channel>& channel) {
 
 int main(int argc, char** argv) {
   absl::SetProgramUsageMessage(
-      "clasp-health-probe --addr=HOST:PORT [--service=NAME] [--list_services]");
+      "clasp-health-probe --addr=HOST:PORT [--service=NAME] [--list_services] [--wait=30s]");
   absl::ParseCommandLine(argc, argv);
   const std::string addr = absl::GetFlag(FLAGS_addr);
   absl::StatusOr<clasp::TlsConfig> tls =
@@ -74,12 +78,20 @@ int main(int argc, char** argv) {
   const std::shared_ptr<grpc::Channel> channel =
       *clasp::MakeSecuredChannel(addr, clasp::ChannelSecurity{*std::move(tls), ""}, {});
   auto stub = grpc::health::v1::Health::NewStub(channel);
-  grpc::ClientContext ctx;
-  ctx.set_deadline(Deadline());
   grpc::health::v1::HealthCheckRequest req;
   req.set_service(absl::GetFlag(FLAGS_service));
   grpc::health::v1::HealthCheckResponse resp;
-  const grpc::Status status = stub->Check(&ctx, req, &resp);
+  grpc::Status status;
+  const absl::Time give_up = absl::Now() + absl::GetFlag(FLAGS_wait);
+  while (true) {
+    grpc::ClientContext ctx;
+    ctx.set_deadline(Deadline());
+    status = stub->Check(&ctx, req, &resp);
+    const bool serving =
+        status.ok() && resp.status() == grpc::health::v1::HealthCheckResponse::SERVING;
+    if (serving || absl::Now() >= give_up) break;
+    absl::SleepFor(absl::Milliseconds(200));
+  }
   if (!status.ok()) {
     std::fprintf(stderr, "error: %s: health check failed: %s\n", addr.c_str(),
                  status.error_message().c_str());

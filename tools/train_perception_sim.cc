@@ -3,12 +3,17 @@
 // seeds give the same scenes, samples and forest.
 //
 //   clasp-train-perception --out services/perception/model/classifier.yml.gz
-//       [--scenes 300 --first_seed 1000]
+//       [--scenes 300 --first_seed 1000 --profiles ideal,realistic]
+//
+// Each scene is rendered under every sensing profile of --profiles (docs/SENSING.md): the
+// realistic one gives the classifier noisy depth, holes, per-instance colours and a camera
+// with a calibration error, so that it learns shape and depth rather than class colours.
 //
 // Training scenes use seeds [first_seed, first_seed + scenes); the evaluation in
 // tests/perception/sim_eval_test.cc uses seeds below 1000, so the two never overlap.
 
 #include <cstdio>
+#include <optional>
 #include <vector>
 
 #include "absl/flags/flag.h"
@@ -22,6 +27,8 @@
 ABSL_FLAG(std::string, out, "", "Model file to write (required)");
 ABSL_FLAG(int, scenes, 300, "Number of training scenes");
 ABSL_FLAG(int64_t, first_seed, 1000, "Seed of the first training scene");
+ABSL_FLAG(std::vector<std::string>, profiles, std::vector<std::string>({"ideal", "realistic"}),
+          "Sensing profiles to render each scene under (ideal, realistic)");
 ABSL_FLAG(std::vector<std::string>, sizes, std::vector<std::string>({"512", "128"}),
           "Square image sizes to render each scene at");
 
@@ -36,42 +43,70 @@ int main(int argc, char** argv) {
   std::vector<int> sizes;
   for (const std::string& s : absl::GetFlag(FLAGS_sizes)) sizes.push_back(std::stoi(s));
 
+  using clasp::sim::SensingProfile;
+  std::vector<SensingProfile> profiles;
+  for (const std::string& p : absl::GetFlag(FLAGS_profiles)) {
+    const std::optional<SensingProfile> profile = clasp::sim::SensingProfileFromName(p);
+    if (!profile) {
+      std::fprintf(stderr, "error: --profiles: unknown profile '%s' (ideal, realistic)\n",
+                   p.c_str());
+      return 1;
+    }
+    profiles.push_back(*profile);
+  }
+  if (profiles.empty() || sizes.empty()) {
+    std::fprintf(stderr, "error: --profiles and --sizes must not be empty\n");
+    return 1;
+  }
+
   using namespace clasp;  // NOLINT
   const int scenes = absl::GetFlag(FLAGS_scenes);
   const int64_t first_seed = absl::GetFlag(FLAGS_first_seed);
   int next = 0;
   int64_t seed = first_seed;
-  int size_index = 0;
+  int size_index = 0, profile_index = 0;
+  std::uint64_t scene_seed = 0;
   sim::World world;
-  // One labelled frame per (scene, size): the simulator's instance ids label the segments.
+  // One labelled frame per (scene, profile, size): the simulator's instance ids label the
+  // segments. The scene is reset once per profile (same layout, that profile's draws).
   perception::FrameSource source =
       [&]() -> absl::StatusOr<std::optional<perception::LabelledFrame>> {
     if (next >= scenes) return std::optional<perception::LabelledFrame>();
-    // A seed whose layout does not fit on the table is skipped (deterministically).
-    while (size_index == 0) {
-      sim::ResetRequest reset;
-      reset.seed = static_cast<std::uint64_t>(seed++);
-      reset.num_objects = 0;  // random 1..10
-      absl::StatusOr<std::vector<sim::ObjectState>> objects = world.Reset(reset);
-      if (objects.ok()) break;
-      if (!absl::IsResourceExhausted(objects.status())) return objects.status();
+    if (size_index == 0) {
+      // A seed whose layout does not fit on the table is skipped (deterministically).
+      for (bool fitted = false; !fitted;) {
+        if (profile_index == 0) scene_seed = static_cast<std::uint64_t>(seed++);
+        sim::ResetRequest reset;
+        reset.seed = scene_seed;
+        reset.num_objects = 0;  // random 1..10
+        reset.sensing = profiles[profile_index];
+        absl::StatusOr<std::vector<sim::ObjectState>> objects = world.Reset(reset);
+        fitted = objects.ok();
+        // Another profile of a scene that fitted has the same layout: it fits too.
+        if (!fitted && (profile_index > 0 || !absl::IsResourceExhausted(objects.status()))) {
+          return objects.status();
+        }
+      }
     }
     const int px = sizes[size_index];
     absl::StatusOr<CameraModel> camera = sim::DefaultCamera(px, px, 0.0);
     if (!camera.ok()) return camera.status();
-    absl::StatusOr<render::RenderedFrame> frame = sim::RenderWorld(world, *camera);
-    if (!frame.ok()) return frame.status();
+    absl::StatusOr<sim::SensedFrame> sensed = sim::RenderSensed(world, *camera);
+    if (!sensed.ok()) return sensed.status();
     absl::StatusOr<sim::GroundTruth> gt = world.GetGroundTruth();
     if (!gt.ok()) return gt.status();
     perception::LabelledFrame labelled;
-    labelled.rgb = frame->rgb;
-    labelled.depth = frame->depth;
-    labelled.camera = *camera;
-    labelled.instance_ids = frame->instance;
+    labelled.rgb = sensed->frame.rgb;
+    labelled.depth = sensed->frame.depth;
+    labelled.camera = sensed->reported_camera;  // what perception would be handed
+    labelled.instance_ids = sensed->frame.instance;
     for (const sim::ObjectState& o : gt->objects) labelled.classes.push_back(o.object_class);
     if (++size_index == static_cast<int>(sizes.size())) {
       size_index = 0;
-      ++next;
+      if (++profile_index == static_cast<int>(profiles.size())) {
+        profile_index = 0;
+        ++next;
+      }
     }
     return std::optional<perception::LabelledFrame>(std::move(labelled));
   };
@@ -83,7 +118,8 @@ int main(int argc, char** argv) {
     return 1;
   }
   std::printf("harvested %zu samples from %d scenes\n", samples->size(), scenes);
-  absl::StatusOr<perception::ObjectClassifier> model = perception::ObjectClassifier::Train(*samples);
+  absl::StatusOr<perception::ObjectClassifier> model =
+      perception::ObjectClassifier::Train(*samples);
   if (!model.ok()) {
     std::fprintf(stderr, "error: %s\n", model.status().ToString().c_str());
     return 1;

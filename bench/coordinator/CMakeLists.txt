@@ -16,3 +16,8 @@ if(TARGET coordinator_soak)
   target_compile_definitions(coordinator_soak PRIVATE
     CLASP_PERCEPTION_MODEL_NAME="${CLASP_PERCEPTION_MODEL_NAME}")
 endif()
+
+# Issue 11: sort-the-table on seeded scenes by the simulator's ground truth (in-process stack).
+clasp_bench(coordinator_sort_table_bench
+  SOURCES sort_table_bench.cc
+  LIBS clasp_sort_evaluation)

@@ -1,11 +1,17 @@
 // Control-cycle latency of DynamixelArm over the emulated pty bus: one SYNC_READ of the
-// state block (7 servos × 10 bytes) plus one SYNC_WRITE of the goal block (7 × 20 bytes),
-// compared with the wire-time minimum of those packets at 1 Mbps (10 bits per byte).
-// The pty carries bytes at memory speed, so the measured figure is software + scheduling
-// latency; on a real bus the wire time adds to it.
+// state block (Goal Position .. Present Position, 116..135: 9 servos × 20 bytes) plus one
+// SYNC_WRITE of the arm goal (Profile Acceleration .. Goal Position, 108..119: 6 × 12 bytes),
+// with the servos' Return Delay Time 0 (what Connect writes, as Interbotix) and 250 (500 µs,
+// the factory value), each with the emulator at memory speed and with the replies' wire time
+// at 1 Mbps modelled, against the wire-time minimum of those packets.
+// A pty carries bytes at memory speed, so the memory-speed figure is software + scheduling
+// latency; on a real bus the wire time and the adapter latency add to it.
 
 #include <algorithm>
+#include <array>
 #include <cstdio>
+#include <map>
+#include <utility>
 #include <vector>
 
 #include "benchmark/benchmark.h"
@@ -14,6 +20,9 @@
 
 namespace clasp::dynamixel {
 namespace {
+
+// The state SYNC_READ asks all nine servos (the shadows too, for their faults and load).
+constexpr std::array<uint8_t, 9> kAllIds = {1, 2, 3, 4, 5, 6, 7, 8, 9};
 
 struct CycleBytes {
   size_t sync_read_request, sync_read_replies, sync_write;
@@ -24,14 +33,14 @@ struct CycleBytes {
 CycleBytes MeasureCycleBytes() {
   CycleBytes b{};
   b.sync_read_request = EncodeInstruction(kBroadcastId, Instruction::kSyncRead,
-                                          SyncReadParams(ct::kPresentCurrent, 10, kPrimaryIds))
+                                          SyncReadParams(ct::kGoalPosition, 20, kAllIds))
                             ->size();
-  const std::vector<uint8_t> state(10, 0);
-  b.sync_read_replies = kPrimaryIds.size() * EncodeStatus(1, 0, state)->size();
+  const std::vector<uint8_t> state(20, 0);
+  b.sync_read_replies = kAllIds.size() * EncodeStatus(1, 0, state)->size();
   std::vector<std::pair<uint8_t, std::vector<uint8_t>>> goals;
-  for (uint8_t id : kPrimaryIds) goals.push_back({id, std::vector<uint8_t>(20, 0)});
+  for (uint8_t id : kJointServoIds) goals.push_back({id, std::vector<uint8_t>(12, 0)});
   b.sync_write = EncodeInstruction(kBroadcastId, Instruction::kSyncWrite,
-                                   *SyncWriteParams(ct::kGoalPwm, 20, goals))
+                                   *SyncWriteParams(ct::kProfileAcceleration, 12, goals))
                      ->size();
   return b;
 }
@@ -41,25 +50,33 @@ struct Rig {
   std::unique_ptr<controller::DynamixelArm> arm;
 };
 
-Rig& SharedRig() {
-  static Rig* rig = [] {
-    auto* r = new Rig;
-    r->server = std::move(*EmulatorServer::CreatePty({}));
-    r->server->Start();
-    controller::DynamixelArmOptions o;
-    o.device = r->server->device_path();
-    r->arm = std::move(*controller::DynamixelArm::Open(o));
-    if (absl::Status s = r->arm->Connect(); !s.ok()) {
-      std::fprintf(stderr, "connect failed: %s\n", s.ToString().c_str());
-      std::abort();
-    }
-    return r;
-  }();
-  return *rig;
+// One emulator + arm per (Return Delay Time, wire time modelled) configuration.
+Rig& SharedRig(int return_delay_units, bool wire) {
+  static std::map<std::pair<int, bool>, Rig*> rigs;
+  Rig*& r = rigs[{return_delay_units, wire}];
+  if (r != nullptr) return *r;
+  r = new Rig;
+  EmulatorOptions e;
+  e.return_delay_units = static_cast<uint8_t>(return_delay_units);
+  e.wire_baud = wire ? 1'000'000 : 0;
+  r->server = std::move(*EmulatorServer::CreatePty(e));
+  r->server->Start();
+  controller::DynamixelArmOptions o;
+  o.device = r->server->device_path();
+  o.return_delay_units = static_cast<uint8_t>(return_delay_units);
+  r->arm = std::move(*controller::DynamixelArm::Open(o));
+  if (absl::Status s = r->arm->Connect(); !s.ok()) {
+    std::fprintf(stderr, "connect failed: %s\n", s.ToString().c_str());
+    std::abort();
+  }
+  return *r;
 }
 
+Rig& SharedRig() { return SharedRig(0, false); }
+
+// Args: Return Delay Time units (0 or 250 = 500 µs), wire time modelled (0/1).
 void BM_ControlCycle(benchmark::State& state) {
-  Rig& rig = SharedRig();
+  Rig& rig = SharedRig(static_cast<int>(state.range(0)), state.range(1) != 0);
   controller::ArmGoal goal;
   goal.position_rad << 0, -1.80, 1.55, 0, 0.8, 0;
   int64_t errors = 0;
@@ -88,12 +105,20 @@ void BM_ControlCycle(benchmark::State& state) {
   state.counters["errors"] = static_cast<double>(errors);
   state.counters["retries"] = static_cast<double>(rig.arm->bus().stats().retries);
 }
-BENCHMARK(BM_ControlCycle)->UseRealTime()->Unit(benchmark::kMicrosecond)->MinTime(2.0);
+BENCHMARK(BM_ControlCycle)
+    ->ArgNames({"rdt_units", "wire"})
+    ->Args({0, 0})
+    ->Args({250, 0})
+    ->Args({0, 1})
+    ->Args({250, 1})
+    ->UseRealTime()
+    ->Unit(benchmark::kMicrosecond)
+    ->MinTime(2.0);
 
 void BM_SyncReadState(benchmark::State& state) {
   Rig& rig = SharedRig();
   for (auto _ : state) {
-    auto r = rig.arm->bus().SyncRead(ct::kPresentCurrent, 10, kPrimaryIds);
+    auto r = rig.arm->bus().SyncRead(ct::kGoalPosition, 20, kAllIds);
     benchmark::DoNotOptimize(r);
   }
 }
@@ -101,8 +126,8 @@ BENCHMARK(BM_SyncReadState)->UseRealTime()->Unit(benchmark::kMicrosecond)->MinTi
 
 void BM_PacketEncodeDecode(benchmark::State& state) {
   std::vector<std::pair<uint8_t, std::vector<uint8_t>>> goals;
-  for (uint8_t id : kPrimaryIds) goals.push_back({id, std::vector<uint8_t>(20, 0xFF)});
-  const auto params = *SyncWriteParams(ct::kGoalPwm, 20, goals);
+  for (uint8_t id : kJointServoIds) goals.push_back({id, std::vector<uint8_t>(12, 0xFF)});
+  const auto params = *SyncWriteParams(ct::kProfileAcceleration, 12, goals);
   PacketParser parser;
   for (auto _ : state) {
     auto bytes = EncodeInstruction(kBroadcastId, Instruction::kSyncWrite, params);
@@ -120,11 +145,17 @@ int main(int argc, char** argv) {
   using clasp::dynamixel::MeasureCycleBytes;
   const auto b = MeasureCycleBytes();
   const double wire_us = b.total() * 10.0 / 1e6 * 1e6;  // 10 bits per byte at 1 Mbps
+  // Each of the 9 replies waits its servo's Return Delay Time (factory 250 × 2 µs).
+  const double rdt_us = 9 * 500.0;
   std::printf(
-      "Theoretical bus minimum at 1 Mbps (10 bits/byte, Return Delay Time 0):\n"
-      "  SYNC_READ request %zu B + 7 status replies %zu B + SYNC_WRITE %zu B = %zu B\n"
-      "  = %.0f us per cycle -> at most %.0f cycles/s\n\n",
-      b.sync_read_request, b.sync_read_replies, b.sync_write, b.total(), wire_us, 1e6 / wire_us);
+      "Theoretical bus minimum at 1 Mbps (10 bits/byte):\n"
+      "  SYNC_READ request %zu B + 9 status replies %zu B + SYNC_WRITE %zu B = %zu B\n"
+      "  Return Delay Time 0:      %.0f us per cycle -> at most %.0f cycles/s\n"
+      "  Return Delay Time 500 us: %.0f us per cycle -> at most %.0f cycles/s\n"
+      "  (+ 2 x the USB adapter's latency timer per transaction on real hardware: 2 ms at 1 ms, "
+      "32 ms at the stock 16 ms)\n\n",
+      b.sync_read_request, b.sync_read_replies, b.sync_write, b.total(), wire_us, 1e6 / wire_us,
+      wire_us + rdt_us, 1e6 / (wire_us + rdt_us));
   benchmark::Initialize(&argc, argv);
   benchmark::RunSpecifiedBenchmarks();
   benchmark::Shutdown();

@@ -53,10 +53,39 @@ struct ArmState {
   // The goal's guard (ArmGoal::stop_on_contact) stopped the arm during the last control
   // cycle; `contacts` and `stalled` say why.
   bool contact_stop = false;
+  // Current sensing on the real arm (DynamixelArm; the simulator leaves both at their
+  // defaults and reports contacts instead). collision: per joint, its servo pushes at least
+  // DynamixelArmOptions::collision_torque_fraction of its stall torque while it lags its goal
+  // and does not move — the arm is pressing against something (below the stall level).
+  std::array<bool, robot::kNumArmJoints> collision{};
+  enum class GripperSense {
+    kUnknown,        // not sensed (the simulator), or the gripper is not closing
+    kClosing,        // closing, the fingers still move
+    kHoldingObject,  // closing, stopped with the fingers apart and loaded: something is held
+    kClosedEmpty,    // closing, stopped at the closed end: nothing between the fingers
+  };
+  GripperSense gripper_sense = GripperSense::kUnknown;
   double finger_position_m = 0.0;  // each finger's distance from the gripper centre
   double finger_velocity_m_s = 0.0;
   bool torque_enabled = false;
   absl::Time stamp = absl::InfinitePast();
+};
+
+// One servo of a real arm and its fault state (Dynamixel Hardware Error Status, address 70).
+struct ServoFault {
+  int servo_id = 0;
+  std::string servo;              // Interbotix motor name ("elbow_shadow")
+  std::string joint;              // the joint it drives ("elbow", "gripper")
+  int hardware_error_status = 0;  // the status byte; 0 = none
+  std::string description;        // "overload", "no reply"
+  bool torque_enabled = false;
+};
+
+// What a backend knows about its own health (ReadHealth).
+struct ArmHealth {
+  bool connected = false;
+  std::vector<ServoFault> faults;  // faulted servos only
+  std::string last_error;          // the error that last failed a call, if any
 };
 
 // One control cycle's goal and gripper command: defined once for the simulator and the arm
@@ -87,6 +116,20 @@ class Arm {
 
   // Nominal period of one control cycle for this backend (sim: 0.2 s at 5 Hz).
   virtual absl::Duration control_period() const = 0;
+
+  // Fault state (real arm: each servo's Hardware Error Status). UNIMPLEMENTED by default
+  // (the simulated arm has no servos to fault).
+  virtual absl::StatusOr<ArmHealth> ReadHealth() {
+    return absl::UnimplementedError("this arm backend reports no servo faults");
+  }
+  // Reboots servo `servo_id` (real arm: Dynamixel REBOOT, instruction 0x08), or every faulted
+  // servo for 0; returns the IDs rebooted. Reconnect() afterwards. UNIMPLEMENTED by default.
+  virtual absl::StatusOr<std::vector<int>> RebootServo(int servo_id) {
+    (void)servo_id;
+    return absl::UnimplementedError("this arm backend has no servos to reboot");
+  }
+  // Connects again after a fault without restarting the process (default: Connect()).
+  virtual absl::Status Reconnect() { return Connect(); }
 };
 
 }  // namespace clasp::controller

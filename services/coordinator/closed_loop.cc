@@ -17,6 +17,7 @@
 #include "absl/time/clock.h"
 #include "services/common/status_macros.h"
 #include "services/coordinator/coordinator_metrics.h"
+#include "services/coordinator/table_model.h"
 
 namespace clasp::coordinator {
 
@@ -36,6 +37,24 @@ const char* ObjectOutcomeName(ObjectOutcome outcome) {
       return "attempts_exhausted";
   }
   return "unknown";
+}
+
+const char* ExecutionOutcomeName(const ExecutionResult& result) {
+  if (!result.success) {
+    const bool guard = result.message.find("contact") != std::string::npos ||
+                       result.message.find("torque") != std::string::npos ||
+                       result.message.find("stall") != std::string::npos;
+    return guard ? "motion_stopped" : "motion_failed";
+  }
+  // The controller's own verdict at CLOSE (fingers at their stop), or no opening at all.
+  if (result.final_finger_opening_m <= 0.0 ||
+      result.message.find("closed on nothing") != std::string::npos) {
+    return "closed_on_nothing";
+  }
+  for (const PhaseReport& p : result.phases) {
+    if (p.phase == MotionPhase::kRelease && !p.ok) return "release_blocked";
+  }
+  return "completed";
 }
 
 namespace {
@@ -66,10 +85,11 @@ std::string DecisionSummary(const GraspDecision& g) {
 
 std::string AttemptRecord::DebugString() const {
   return absl::StrFormat(
-      "object=%d attempt=%d reason_only=%d memory=%d [%s] place=%s executed=%d ok=%d seen=%d "
-      "placed=%d judged=%d verdict=%s",
+      "object=%d attempt=%d reason_only=%d memory=%d [%s] place=%s executed=%d ok=%d "
+      "outcome=%s seen=%d placed=%d judged=%d verdict=%s",
       object_index, attempt, reason_only, memory_size, DecisionSummary(decision),
-      zone.empty() ? "none" : zone, executed, execution_success, target_seen_after, placement_ok,
+      zone.empty() ? "none" : zone, executed, execution_success,
+      execution_outcome.empty() ? "none" : execution_outcome, target_seen_after, placement_ok,
       judged, VerdictName(verdict));
 }
 
@@ -129,6 +149,8 @@ class Runner {
     std::optional<GraspDecision> adopted;  // G speculated by ASYNC for the first attempt
     FeedbackMemory memory;
     ObjectOutcome outcome = ObjectOutcome::kAttemptsExhausted;
+    // Given up because a stage said it cannot be handled (no feasible grasp, unreachable).
+    bool cannot_handle = false;
   };
 
   bool sorting() const { return intent_.kind == language::TaskKind::kSortTable; }
@@ -197,6 +219,7 @@ class Runner {
     bool motion_started = false;              // a phase was reported: the arm was driven
     std::shared_ptr<Speculation> spec;        // ASYNC sort: the next object's plan
     std::shared_ptr<EarlyObservation> early;  // ASYNC: Q, started once the view cleared
+    Eigen::Vector2d p_BPlace_xy = Eigen::Vector2d::Zero();  // where the object is put (B)
   };
   // Sorting gives up an object that cannot be handled; a single task ends with the error.
   absl::StatusOr<Step> GiveUpOr(AttemptState& s, const absl::Status& status) const;
@@ -252,6 +275,37 @@ class Runner {
   const CancelToken cancel_;
   std::vector<AttemptRecord> attempts_;
   std::string last_seen_;  // SceneContents of the last perceived scene, for the summary
+
+  // Sort-the-table with options_.use_table_model: the tracks of the table's objects. Touched
+  // by the calling thread only (background plans get exclusion sets computed beforehand), at
+  // the same points under both policies, so both decide alike.
+  bool tracking() const { return sorting() && options_.use_table_model; }
+  // Perception ids of observation `image_id` the sort must not pick (tracks done, given up,
+  // lost, and `also_track`); without the table model, `fallback`.
+  std::set<int> Excluded(const std::string& image_id, const std::set<int>& fallback,
+                         int also_track) const {
+    return tracking() ? model_.ExcludedIds(image_id, also_track) : fallback;
+  }
+  // Takes an observation into the table model; `hint_id`: the handled object in it (0: none).
+  void ObserveTable(const Frame& frame, const PerceptionResult& p, int hint_id) {
+    if (!tracking()) return;
+    model_.Observe(p.image_id.empty() ? frame.image_id : p.image_id, p.scene, frame.zones,
+                   hint_id != 0 ? handled_track_ : 0, hint_id, &frame.camera);
+  }
+  // The loop starts (or ends) on the track of `d`'s target.
+  void BeginHandling(int obj, const Detection& d);
+  // Returns true when the object was deferred: it cannot be handled now (its neighbours may
+  // block every grasp), so the sort handles the others first and comes back to it once.
+  bool EndHandling(const ObjectResult& r, bool cannot_handle);
+  // Sort-the-table's end: the whole table observed again. True when an object is still to be
+  // sorted (an earlier placement displaced, an object not seen before).
+  absl::StatusOr<bool> VerifyTable(int obj);
+  // result.objects from the tracks of the final observation.
+  void ObjectsFromTracks(LoopResult& result) const;
+  TableModel model_;
+  int handled_track_ = 0;                        // the track the current loop works on
+  std::map<int, absl::Duration> track_elapsed_;  // per track, over all its loops
+  std::map<int, int> track_first_object_;        // per track, its first loop's object index
 
   std::mutex spec_mu_;
   std::vector<std::shared_ptr<Speculation>> outstanding_;
@@ -557,6 +611,7 @@ bool CannotHandle(const absl::Status& status) {
 absl::StatusOr<Step> Runner::GiveUpOr(AttemptState& s, const absl::Status& status) const {
   if (!sorting() || !CannotHandle(status)) return status;
   s.outcome = ObjectOutcome::kAttemptsExhausted;
+  s.cannot_handle = true;
   return Step::kBreak;
 }
 
@@ -569,7 +624,9 @@ absl::StatusOr<std::optional<Step>> Runner::DetectAndReason(int obj, int attempt
     ASSIGN_OR_RETURN(Frame frame, Capture(obj, attempt, cancel_, false));
     RETURN_IF_ERROR(CheckProgress("perception"));
     ASSIGN_OR_RETURN(PerceptionResult perception, Perceive(frame, obj, attempt, cancel_, false));
-    s.p = Select(frame, perception, exclude);
+    ObserveTable(frame, perception, 0);
+    s.p = Select(frame, perception, Excluded(perception.image_id, exclude, 0));
+    if (s.p) BeginHandling(obj, *s.p);
     last_seen_ = SceneContents(perception.scene);
     if (s.p) {
       RETURN_IF_ERROR(CheckProgress("reasoning"));
@@ -627,6 +684,7 @@ Runner::Execution Runner::Execute(int obj, int attempt, const Detection& p, cons
   if (place.target != nullptr) {
     place.p_BPlace_xy = FreePlacePoint(p.perception.scene, zone, *place.target);
   }
+  x.p_BPlace_xy = place.p_BPlace_xy.value_or(zone.center_B);
   const absl::Time exec_start = absl::Now();
   const auto execute = [&] {
     return CallStage("controller", options_.timeouts.execute, options_.deadline, options_.retry,
@@ -642,6 +700,7 @@ Runner::Execution Runner::Execute(int obj, int attempt, const Detection& p, cons
     // The free spot is out of the arm's reach (the controller refused before moving): the
     // zone centre instead.
     place.p_BPlace_xy.reset();
+    x.p_BPlace_xy = zone.center_B;
     x.result = execute();
   }
   x.motion_started = motion_started.load();
@@ -650,7 +709,8 @@ Runner::Execution Runner::Execute(int obj, int attempt, const Detection& p, cons
   e.image_ids = {p.perception.image_id};
   if (x.result.ok()) {
     e.server_compute_s = x.result->server_compute_s;
-    e.decision = absl::StrFormat("success=%d finger_opening_m=%.4f", x.result->success,
+    e.decision = absl::StrFormat("outcome=%s success=%d finger_opening_m=%.4f",
+                                 ExecutionOutcomeName(*x.result), x.result->success,
                                  x.result->final_finger_opening_m);
     e.message = x.result->message;
   } else {
@@ -688,6 +748,7 @@ absl::StatusOr<Step> Runner::RunAttempt(int obj, int attempt, AttemptState& s,
   RETURN_IF_ERROR(CheckProgress("execution"));
   std::set<int> next_exclude = exclude;
   next_exclude.insert(s.p->target_id);
+  if (tracking()) next_exclude = model_.ExcludedIds(s.p->perception.image_id, handled_track_);
   Execution x = Execute(obj, attempt, *s.p, g, zone, next_exclude);
   // An early observation is only used after a successful motion; never left running.
   const auto drop_early = [&x] {
@@ -706,6 +767,7 @@ absl::StatusOr<Step> Runner::RunAttempt(int obj, int attempt, AttemptState& s,
   }
   rec.executed = true;
   rec.execution_success = x.result->success;
+  rec.execution_outcome = ExecutionOutcomeName(*x.result);
   if (!x.result->success) {
     drop_early();
     DiscardNext(x.spec, obj, attempt, "execution failed");
@@ -734,20 +796,56 @@ absl::StatusOr<Step> Runner::ObserveAndConclude(int obj, int attempt, AttemptSta
     ASSIGN_OR_RETURN(q, Perceive(frame_q, obj, attempt, cancel_, false));
   }
   const int q_id = TrackTarget(q, label, s.p->target_id);
+  // With the table model, a target not seen may lie where it was put, merged in the view with
+  // a touching neighbour in the zone (same colour, no depth step between them): an object of
+  // Q inside the zone covers the place point at the target's height, and the jaws held it.
+  const ObjectInstance* merged = nullptr;
+  if (tracking() && q_id == 0 && x.result->final_finger_opening_m > 0.0) {
+    // What the zone shows grew by half the target's area or more: the target is there, merged
+    // with what it touches (a target flung away or dropped on the way adds nothing).
+    const ObjectInstance* before = FindObject(s.p->perception.scene, s.p->target_id);
+    const auto zone_area = [&zone](const Scene& scene) {
+      double area = 0.0;
+      for (const ObjectInstance& o : scene.objects) area += InsideZone(o, zone) ? o.area_px : 0.0;
+      return area;
+    };
+    if (before != nullptr &&
+        zone_area(q.scene) - zone_area(s.p->perception.scene) >= 0.5 * before->area_px) {
+      // The zone's object nearest the place point is the one it merged with.
+      double best = INFINITY;
+      for (const ObjectInstance& o : q.scene.objects) {
+        const double d = (o.p_BCentroid.head<2>() - x.p_BPlace_xy).norm();
+        if (InsideZone(o, zone) && d < best) {
+          best = d;
+          merged = &o;
+        }
+      }
+    }
+  }
+  ObserveTable(frame_q, q, q_id);
+  if (merged != nullptr) {
+    if (ObjectTrack* t = model_.Track(handled_track_)) {
+      t->p_B_xy = x.p_BPlace_xy;
+      t->misses = 0;
+    }
+  }
   const double opening_m = x.result->final_finger_opening_m;
 
   // Done if Q is none or PlacementOK(t, g.label).
-  const bool placed = q_id != 0 && PlacementOk(q.scene, zone, label, q_id);
+  const bool placed = (q_id != 0 && PlacementOk(q.scene, zone, label, q_id)) || merged != nullptr;
   {
     TaskEvent e = MakeEvent(EventStage::kPlacementCheck, obj, attempt, absl::Now(), false);
     e.inputs = absl::StrCat("image ", q.image_id, ", zone ", zone.name, ", label ",
                             ObjectClassName(label));
     e.image_ids = {q.image_id};
-    e.decision = q_id == 0 ? "target not seen" : (placed ? "placed" : "not placed");
+    e.decision = merged != nullptr ? absl::StrCat("placed (merged in the view with the ",
+                                                  ObjectClassName(merged->best_class), ")")
+                 : q_id == 0       ? "target not seen"
+                                   : (placed ? "placed" : "not placed");
     Emit(std::move(e));
   }
   if (q_id == 0 || placed) RecordAfter(obj, attempt, frame_q, q, q_id, placed, opening_m, nullptr);
-  if (q_id == 0) {
+  if (q_id == 0 && !placed) {
     DiscardNext(x.spec, obj, attempt, "target no longer seen");
     s.outcome = ObjectOutcome::kObjectRemoved;
     return Step::kBreak;
@@ -765,7 +863,10 @@ absl::StatusOr<Step> Runner::ObserveAndConclude(int obj, int attempt, AttemptSta
     // now; either way confirmed against Q.
     absl::StatusOr<NextPlan> plan =
         x.spec ? x.spec->next.get() : PlanNext(*s.p, next_exclude, obj + 1, cancel_, false);
-    if (plan.ok()) plan = ConfirmNextPlan(std::move(*plan), frame_q, q, next_exclude, obj + 1);
+    if (plan.ok()) {
+      plan = ConfirmNextPlan(std::move(*plan), frame_q, q,
+                             Excluded(q.image_id, next_exclude, handled_track_), obj + 1);
+    }
     if (plan.ok()) {
       *next_out = std::move(*plan);
     } else if (!CannotHandle(plan.status())) {
@@ -821,10 +922,13 @@ absl::StatusOr<ObjectResult> Runner::RunObject(int obj, std::optional<NextPlan> 
   if (initial) {
     s.p = std::move(initial->detection);
     s.adopted = std::move(initial->decision);
+    BeginHandling(obj, *s.p);
   }
   ObjectResult result;
   result.object_index = obj;
-  for (int attempt = 1; attempt <= options_.max_attempts; ++attempt) {
+  const int first_attempt = sorting() ? 1 : options_.first_attempt;
+  result.attempts = first_attempt - 1;
+  for (int attempt = first_attempt; attempt <= options_.max_attempts; ++attempt) {
     AttemptRecord rec;
     rec.object_index = obj;
     rec.attempt = attempt;
@@ -841,43 +945,146 @@ absl::StatusOr<ObjectResult> Runner::RunObject(int obj, std::optional<NextPlan> 
     result.label = s.p->label;
   }
   result.elapsed = absl::Now() - start;
+  const bool deferred = EndHandling(result, s.cannot_handle);
   if (s.outcome != ObjectOutcome::kTargetNotFound || !sorting()) {
     TaskEvent e = MakeEvent(EventStage::kObjectFinished, obj, result.attempts, start, false);
-    e.decision = absl::StrCat(ObjectOutcomeName(s.outcome), " ", ObjectClassName(result.label),
-                              " after ", result.attempts, " attempt(s)");
+    e.decision =
+        absl::StrCat(ObjectOutcomeName(s.outcome), " ", ObjectClassName(result.label), " after ",
+                     result.attempts, " attempt(s)",
+                     deferred ? "; deferred: making room by handling the others first" : "");
     Emit(std::move(e));
   }
   return result;
 }
 
-absl::Status Runner::SortTable(absl::Time start, LoopResult& result, bool* nothing_left) {
-  std::set<int> given_up;
-  std::optional<NextPlan> next;
-  absl::Time previous_end = start;
-  for (int obj = 1; obj <= options_.max_objects; ++obj) {
-    std::optional<NextPlan> next_plan;
-    absl::StatusOr<ObjectResult> r =
-        RunObject(obj, std::exchange(next, std::nullopt), given_up, &next_plan);
-    if (!r.ok()) return r.status();
-    if (r->outcome == ObjectOutcome::kTargetNotFound) {
-      *nothing_left = true;
-      return absl::OkStatus();
-    }
-    // Per-object time includes any wait for the plan adopted from the previous object.
-    const absl::Time now = absl::Now();
-    r->elapsed = now - previous_end;
-    previous_end = now;
-    result.objects.push_back(*r);
-    if (r->outcome != ObjectOutcome::kPlaced) given_up.insert(r->target_id);
-    // After a placement the next object was planned (and confirmed against Q) already.
-    if (next_plan) {
-      if (!next_plan->found) {
-        *nothing_left = true;
-        return absl::OkStatus();
-      }
-      next = std::move(*next_plan);
+void Runner::BeginHandling(int obj, const Detection& d) {
+  if (!tracking()) return;
+  handled_track_ = model_.TrackIdOf(d.perception.image_id, d.target_id);
+  ObjectTrack* t = model_.Track(handled_track_);
+  if (t == nullptr) return;
+  t->state = TrackState::kBeingHandled;
+  track_first_object_.emplace(t->track_id, obj);
+}
+
+bool Runner::EndHandling(const ObjectResult& r, bool cannot_handle) {
+  if (!tracking()) return false;
+  ObjectTrack* t = model_.Track(std::exchange(handled_track_, 0));
+  if (t == nullptr) return false;
+  t->attempts += r.attempts;
+  ++t->loops;
+  track_elapsed_[t->track_id] += r.elapsed;
+  switch (r.outcome) {
+    case ObjectOutcome::kPlaced:
+      t->state = TrackState::kInZone;
+      t->placed_once = true;
+      break;
+    case ObjectOutcome::kObjectRemoved:
+      t->state = TrackState::kLost;
+      break;
+    default:
+      t->state = TrackState::kGivenUp;
+      break;
+  }
+  // A placement displaced later goes back in the queue, within twice the per-object budget.
+  if (t->attempts >= 2 * options_.max_attempts && t->state != TrackState::kInZone) {
+    t->state = TrackState::kGivenUp;
+  }
+  // Cannot be handled now: the others first, then once more (VerifyTable lifts the deferral).
+  if (cannot_handle && t->state == TrackState::kGivenUp && !t->deferred_once) {
+    t->state = TrackState::kOnTable;
+    t->deferred = t->deferred_once = true;
+    return true;
+  }
+  return false;
+}
+
+absl::StatusOr<bool> Runner::VerifyTable(int obj) {
+  RETURN_IF_ERROR(CheckProgress("final observation"));
+  ASSIGN_OR_RETURN(Frame frame, Capture(obj, 0, cancel_, false));
+  RETURN_IF_ERROR(CheckProgress("final perception"));
+  ASSIGN_OR_RETURN(PerceptionResult perception, Perceive(frame, obj, 0, cancel_, false));
+  ObserveTable(frame, perception, 0);
+  last_seen_ = SceneContents(perception.scene);
+  // Objects deferred to make room: their turn now.
+  for (const ObjectTrack& t : model_.tracks()) model_.Track(t.track_id)->deferred = false;
+  // A displaced placement is out of its zone again; a track used up is given up for good.
+  for (const ObjectTrack& t : model_.tracks()) {
+    if (t.state == TrackState::kOnTable && t.attempts >= 2 * options_.max_attempts) {
+      model_.Track(t.track_id)->state = TrackState::kGivenUp;
     }
   }
+  const bool more = Select(frame, perception, Excluded(perception.image_id, {}, 0)).has_value();
+  TaskEvent e = MakeEvent(EventStage::kPlacementCheck, obj, 0, absl::Now(), false);
+  e.inputs = absl::StrCat("final observation, image ", perception.image_id);
+  e.image_ids = {perception.image_id};
+  e.decision = absl::StrCat("table: ", model_.Summary(), more ? "; objects to sort again" : "");
+  e.rationale = model_.Detail();
+  Emit(std::move(e));
+  return more;
+}
+
+void Runner::ObjectsFromTracks(LoopResult& result) const {
+  result.objects.clear();
+  for (const ObjectTrack* t : model_.Confirmed()) {
+    ObjectResult o;
+    auto first = track_first_object_.find(t->track_id);
+    o.object_index = first == track_first_object_.end() ? 0 : first->second;
+    o.label = t->label;
+    o.target_id = t->track_id;
+    o.attempts = t->attempts;
+    auto elapsed = track_elapsed_.find(t->track_id);
+    if (elapsed != track_elapsed_.end()) o.elapsed = elapsed->second;
+    // In its zone in the final observation, whatever the loop made of it before (an object
+    // given up may have been pushed into its zone since).
+    const bool in_zone = t->state == TrackState::kInZone ||
+                         (t->perception_id != 0 && t->in_zone && t->state != TrackState::kLost);
+    o.outcome = in_zone ? ObjectOutcome::kPlaced
+                : t->state == TrackState::kLost || t->state == TrackState::kOffTable
+                    ? ObjectOutcome::kObjectRemoved
+                    : ObjectOutcome::kAttemptsExhausted;
+    result.objects.push_back(o);
+  }
+}
+
+absl::Status Runner::SortTable(absl::Time start, LoopResult& result, bool* nothing_left) {
+  std::set<int> given_up;  // without the table model: perception ids of objects given up
+  std::optional<NextPlan> next;
+  absl::Time previous_end = start;
+  int obj = 1;
+  // With the table model, the table is observed again once no object seems left; objects to
+  // sort then get more loops (three rounds at most: a deferred object's turn, then a displaced
+  // placement's; each track's attempt budget bounds them anyway).
+  for (int round = 0;; ++round) {
+    *nothing_left = false;
+    for (; obj <= options_.max_objects && !*nothing_left; ++obj) {
+      std::optional<NextPlan> next_plan;
+      absl::StatusOr<ObjectResult> r =
+          RunObject(obj, std::exchange(next, std::nullopt), given_up, &next_plan);
+      if (!r.ok()) return r.status();
+      if (r->outcome == ObjectOutcome::kTargetNotFound) {
+        *nothing_left = true;
+        continue;
+      }
+      // Per-object time includes any wait for the plan adopted from the previous object.
+      const absl::Time now = absl::Now();
+      r->elapsed = now - previous_end;
+      previous_end = now;
+      result.objects.push_back(*r);
+      if (r->outcome != ObjectOutcome::kPlaced) given_up.insert(r->target_id);
+      // After a placement the next object was planned (and confirmed against Q) already.
+      if (next_plan) {
+        if (!next_plan->found) {
+          *nothing_left = true;
+          continue;
+        }
+        next = std::move(*next_plan);
+      }
+    }
+    if (!tracking()) return absl::OkStatus();
+    ASSIGN_OR_RETURN(const bool more, VerifyTable(obj));
+    if (!more || round >= 2 || obj > options_.max_objects) break;
+  }
+  ObjectsFromTracks(result);
   return absl::OkStatus();
 }
 
@@ -894,6 +1101,8 @@ void Runner::Summarise(bool nothing_left, LoopResult& result) const {
     } else if (placed < n) {
       absl::StrAppend(&result.summary, "; ", n - placed, " could not be placed");
     }
+    if (tracking())
+      absl::StrAppend(&result.summary, " (final observation: ", model_.Summary(), ")");
     return;
   }
   const ObjectResult& o = result.objects.front();
@@ -923,6 +1132,10 @@ absl::StatusOr<LoopResult> Runner::Run() {
   if (options_.max_attempts < 1) {
     return absl::InvalidArgumentError(
         absl::StrCat("max_attempts must be >= 1, got ", options_.max_attempts));
+  }
+  if (options_.first_attempt < 1) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("first_attempt must be >= 1, got ", options_.first_attempt));
   }
   std::unique_ptr<WorkerPool> own_pool;
   if (options_.policy == Policy::kAsync && pool_ == nullptr) {

@@ -15,10 +15,14 @@
 //   ArmSleep()
 //
 // Pick-and-place runs it once; sort-the-table runs it once per object still outside its zone
-// (ArmSleep once at the very end). GraspSuccess/JudgerFeedback are one Judge call: its verdict
-// SUCCESS means the grasp was fine; otherwise its rationale and correction join the feedback
-// memory F (kept for the whole object, oldest first). A judge verdict OBJECT_REMOVED ends the
-// object like "Q is none".
+// (ArmSleep once at the very end). With LoopOptions::use_table_model (issue 11,
+// docs/TABLE_MODEL.md) the sort keeps object tracks across frames (table_model.h): objects
+// done, given up or deferred are known by their tracks, the whole table is observed again
+// once no object seems left (displaced placements go back in the queue), and the task's
+// objects and counts are the tracks of that final observation.
+// GraspSuccess/JudgerFeedback are one Judge call: its verdict SUCCESS means the grasp was fine;
+// otherwise its rationale and correction join the feedback memory F (kept for the whole object,
+// oldest first). A judge verdict OBJECT_REMOVED ends the object like "Q is none".
 //
 // Policies. STREAMING runs every stage in turn on the calling thread. ASYNC overlaps stages
 // with the arm on a worker pool: the after-image Q is captured and perceived as soon as the
@@ -75,6 +79,17 @@ struct LoopOptions {
   RetryPolicy retry;
   absl::Time deadline = absl::InfiniteFuture();  // whole task
   std::string task_id;                           // copied into every event
+  // A pick-and-place resumed after a coordinator restart: the attempts its interrupted run
+  // spent (those that moved the arm, resume.h) stay spent, so this run numbers its attempts
+  // from here to max_attempts (none left: the object ends with its attempts exhausted).
+  // Sort-the-table ignores it: every object left outside its zone gets a full budget.
+  int first_attempt = 1;
+  // Sort-the-table (issue 11): keep a table model (table_model.h) of object tracks across
+  // frames; objects done or given up are known by their tracks, the whole table is observed
+  // again when no object seems left, and the task's objects and counts are the tracks of that
+  // final observation. False: the older per-frame bookkeeping (perception ids, one result
+  // per loop), for comparisons.
+  bool use_table_model = true;
   // Receives every attempt's before/after frames and decisions (may be null). Must outlive
   // the call.
   AttemptRecorder* artifacts = nullptr;
@@ -88,6 +103,14 @@ enum class ObjectOutcome {
 };
 const char* ObjectOutcomeName(ObjectOutcome outcome);
 
+// Named outcome of one ExecuteGrasp from what the controller reported (its finger opening
+// after closing, each phase's result, its message): "motion_stopped" (the guard stopped the
+// arm on a contact or a stalled joint), "motion_failed" (another failed motion),
+// "closed_on_nothing" (opening 0 after closing), "release_blocked" (the fingers stalled
+// instead of opening at the release), else "completed". Never "success": whether the object
+// was placed is for the after-image to tell.
+const char* ExecutionOutcomeName(const ExecutionResult& result);
+
 // What one attempt decided; the policy-independent record of a run.
 struct AttemptRecord {
   int object_index = 0;      // 1-based
@@ -99,6 +122,9 @@ struct AttemptRecord {
   std::string zone;     // place target; empty when none
   bool executed = false;
   bool execution_success = false;
+  // What the motion came to, from the arm's own signals (ExecutionOutcomeName): "completed",
+  // "closed_on_nothing", "release_blocked", "motion_stopped", "motion_failed"; empty if not run.
+  std::string execution_outcome;
   bool target_seen_after = false;  // Q is not none
   bool placement_ok = false;
   bool judged = false;

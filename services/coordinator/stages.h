@@ -157,9 +157,22 @@ class Judger {
                                           const CancelToken& cancel) = 0;
 };
 
+// What the arm reports about itself (its own encoders, no ground truth): enough to tell
+// whether it rests at its sleep pose with nothing in its gripper.
+struct ArmReading {
+  std::vector<double> position_rad;    // the six arm joints, chain order
+  std::vector<double> velocity_rad_s;  // same order; may be empty
+  double finger_position_m = 0.0;      // each finger's distance from the gripper centre
+};
+
 class Controller {
  public:
   virtual ~Controller() = default;
+  // The arm's current reading. UNIMPLEMENTED when this controller cannot report one (then a
+  // task interrupted by a coordinator restart cannot be resumed on it).
+  virtual absl::StatusOr<ArmReading> ReadArm(absl::Time /*deadline*/) {
+    return absl::UnimplementedError("this controller reports no arm state");
+  }
   // Picks the object at decision.grasp (pixels of the image described by `camera` and `depth`,
   // projected to the base frame inside the controller: Pix2Base) and places it in `zone`.
   // `place` refines where in the zone the object goes.
@@ -196,6 +209,11 @@ struct RobotStages {
   // Applies a task's TaskSpec::setup before its loop starts (a simulated robot resets its
   // world to the task's scene). Null: the robot takes no setup.
   std::function<absl::Status(const std::string& setup, absl::Time deadline)> prepare;
+  // The robot's world is the one a previous coordinator process left (a real table; a
+  // simulator session re-attached after a restart): a task that process was running may
+  // resume here, from a fresh observation, if the arm rests asleep with nothing held. False
+  // (a new simulator session): such tasks fail with the reason.
+  bool world_kept_across_restart = false;
 
   // INVALID_ARGUMENT naming the first empty field.
   absl::Status Validate() const;

@@ -26,6 +26,7 @@ constexpr StageName kStageNames[] = {
     {EventStage::kSpeculationDiscarded, "speculation_discarded"},
     {EventStage::kSleep, "sleep"},
     {EventStage::kTaskFinished, "task_finished"},
+    {EventStage::kTaskResumed, "task_resumed"},
 };
 
 int64_t ToMicros(absl::Time t) {

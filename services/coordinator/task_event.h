@@ -29,6 +29,9 @@ enum class EventStage {
   kSpeculationDiscarded,  // ASYNC work computed ahead and thrown away as stale
   kSleep,
   kTaskFinished,
+  // After a coordinator restart: whether the task it interrupted goes on ("resumed") or
+  // fails ("not resumed"), and why.
+  kTaskResumed,
 };
 const char* EventStageName(EventStage stage);
 EventStage EventStageFromName(const std::string& name);

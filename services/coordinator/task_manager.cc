@@ -7,7 +7,9 @@
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
 #include "absl/time/clock.h"
+#include "services/common/status_macros.h"
 #include "services/coordinator/coordinator_metrics.h"
+#include "services/coordinator/resume.h"
 
 namespace clasp::coordinator {
 
@@ -22,6 +24,8 @@ struct TaskManager::Entry {
   // A write of the record or of an event failed: the store's copy is incomplete, so the task
   // leaves memory only once RepersistLocked has rewritten it.
   bool store_stale = false;
+  // Interrupted by a restart and queued again: RunTask checks the arm before resuming.
+  bool resuming = false;
 };
 
 // Routes one task's loop events into the manager.
@@ -87,6 +91,35 @@ void FillMissingStates(const TaskRecord& record, std::vector<TaskEvent>& events)
                        ? record.state
                        : TaskState::kRunning;
   }
+}
+
+// Reads the arm of a task that a restart interrupted and emits its task_resumed event: OK to
+// go on, else FAILED_PRECONDITION "interrupted by restart; not resumed: <why>".
+absl::Status ResumeOrSayWhyNot(const RobotStages& stages, const AttemptsSoFar& so_far,
+                               absl::Time task_deadline, EventSink& sink) {
+  TaskEvent e;
+  e.stage = EventStage::kTaskResumed;
+  e.start = absl::Now();
+  const absl::Time deadline = std::min(task_deadline, e.start + absl::Seconds(10));
+  const absl::StatusOr<ArmReading> arm = stages.controller->ReadArm(deadline);
+  const absl::Status at_rest = arm.ok() ? CheckArmAsleepAndEmpty(*arm) : arm.status();
+  e.end = absl::Now();
+  e.inputs = absl::StrCat(so_far.attempts, " attempt(s) spent before the restart");
+  if (at_rest.ok()) {
+    e.decision = "resumed";
+    e.message = absl::StrCat(
+        "the arm is asleep with nothing held: the loop starts again from a new observation of "
+        "the world the interrupted run left (a pick-and-place goes on at attempt ",
+        so_far.last_attempt + 1, ")");
+  } else {
+    e.decision = "not resumed";
+    e.code = at_rest.code();
+    e.message = std::string(at_rest.message());
+  }
+  sink.Emit(std::move(e));
+  if (at_rest.ok()) return absl::OkStatus();
+  return absl::FailedPreconditionError(
+      absl::StrCat("interrupted by restart; not resumed: ", at_rest.message()));
 }
 
 TaskEvent FinishEvent(const std::string& message) {
@@ -182,17 +215,28 @@ absl::Status TaskManager::Recover() {
     TaskRecord& rec = entry->record;
     rec.last_sequence = entry->events.empty() ? 0 : entry->events.back().sequence;
     tasks_[rec.id] = entry;
-    // A task that was running when the process went away is not resumed.
-    if (rec.state == TaskState::kRunning) {
+    auto robot = robots_.find(rec.spec.robot);
+    // A task that was running when the process went away resumes (first in its robot's queue)
+    // only where its world is the one it left.
+    if (rec.state == TaskState::kRunning && robot != robots_.end() &&
+        robot->second.stages.world_kept_across_restart) {
+      rec.state = TaskState::kQueued;
+      entry->resuming = true;
+      PersistLocked(*entry);
+      robot->second.queue.push_front(rec.id);
+      QueuedTasksGauge().Increment();
+    } else if (rec.state == TaskState::kRunning) {
       rec.state = TaskState::kFailed;
-      rec.reason = "interrupted by restart";
+      rec.reason = robot == robots_.end()
+                       ? "interrupted by restart"
+                       : "interrupted by restart; not resumed: the robot's world did not "
+                         "survive the restart";
       CountTaskFinished(rec.state, TaskEndReason::kInterruptedByRestart);
       rec.finished = absl::Now();
       PersistLocked(*entry);
       AppendEventLocked(*entry, FinishEvent(rec.reason));
       RetireLocked(rec.id);
     } else if (rec.state == TaskState::kQueued) {
-      auto robot = robots_.find(rec.spec.robot);
       if (robot == robots_.end()) {
         rec.state = TaskState::kFailed;
         rec.reason = absl::StrCat("robot '", rec.spec.robot, "' is no longer configured");
@@ -594,7 +638,7 @@ void TaskManager::WorkerLoop() {
       robot->busy = true;
       RunningTasksGauge().Increment();
       rec.state = TaskState::kRunning;
-      rec.started = absl::Now();
+      if (!entry->resuming) rec.started = absl::Now();
       PersistLocked(*entry);
     }
     RunTask(entry, *robot);
@@ -602,41 +646,63 @@ void TaskManager::WorkerLoop() {
 }
 
 void TaskManager::RunTask(const std::shared_ptr<Entry>& entry, Robot& robot) {
+  Sink sink(this, entry);
+  TaskRun run;
+  absl::StatusOr<LoopResult> result = RunLoopOf(*entry, robot, sink, run);
+  EndTask(entry, robot, result, run);
+}
+
+absl::StatusOr<LoopResult> TaskManager::RunLoopOf(Entry& entry, Robot& robot, EventSink& sink,
+                                                  TaskRun& run) {
   LoopOptions loop;
-  loop.policy = entry->record.spec.policy;
-  loop.max_attempts = entry->record.spec.max_attempts;
+  loop.policy = entry.record.spec.policy;
+  loop.max_attempts = entry.record.spec.max_attempts;
   loop.max_objects = options_.max_objects;
   loop.timeouts = options_.timeouts;
   loop.retry = options_.retry;
-  loop.deadline = entry->record.spec.deadline;
-  loop.task_id = entry->record.id;
+  loop.deadline = entry.record.spec.deadline;
+  loop.task_id = entry.record.id;
   loop.artifacts = options_.artifacts.get();
-  Sink sink(this, entry);
-  // The robot's setup (a simulated robot's scene) comes first; its failure fails the task.
-  absl::StatusOr<LoopResult> result = absl::UnknownError("not run");
-  const std::string& setup = entry->record.spec.setup;
-  absl::Status prepared = absl::OkStatus();
-  if (!setup.empty()) {
-    prepared = robot.stages.prepare
-                   ? robot.stages.prepare(setup, loop.deadline)
-                   : absl::FailedPreconditionError("this robot takes no scene setup");
+  if (entry.resuming) {
+    AttemptsSoFar so_far;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      so_far = CountAttemptsSoFar(entry.events);
+    }
+    run.earlier_attempts = so_far.attempts;
+    loop.first_attempt = so_far.last_attempt + 1;
+    // A refusal was said by the task_resumed event; the task fails with it.
+    RETURN_IF_ERROR(ResumeOrSayWhyNot(robot.stages, so_far, loop.deadline, sink));
   }
-  if (prepared.ok()) {
-    result = RunClosedLoop(robot.stages, entry->record.spec.instruction, loop, &sink,
-                           stage_pool_.get(), entry->cancel);
-  } else {
-    result = absl::Status(prepared.code(), absl::StrCat("scene setup: ", prepared.message()));
-    // Watchers see why the task ended without a loop (otherwise its stream would be empty).
-    TaskEvent e;
-    e.task_id = entry->record.id;
-    e.stage = EventStage::kTaskFinished;
-    e.start = e.end = absl::Now();
-    e.decision = "error";
-    e.code = result.status().code();
-    e.message = std::string(result.status().message());
-    sink.Emit(std::move(e));
+  // The robot's setup (a simulated robot's scene) comes first; its failure fails the task. A
+  // resumed task's world is already set up (and partly worked on): it is not reset.
+  const std::string& setup = entry.record.spec.setup;
+  if (!entry.resuming && !setup.empty()) {
+    const absl::Status prepared =
+        robot.stages.prepare ? robot.stages.prepare(setup, loop.deadline)
+                             : absl::FailedPreconditionError("this robot takes no scene setup");
+    if (!prepared.ok()) {
+      run.setup_ok = false;
+      const absl::Status failed(prepared.code(),
+                                absl::StrCat("scene setup: ", prepared.message()));
+      // Watchers see why the task ended without a loop (otherwise its stream would be empty).
+      TaskEvent e;
+      e.task_id = entry.record.id;
+      e.stage = EventStage::kTaskFinished;
+      e.start = e.end = absl::Now();
+      e.decision = "error";
+      e.code = failed.code();
+      e.message = std::string(failed.message());
+      sink.Emit(std::move(e));
+      return failed;
+    }
   }
+  return RunClosedLoop(robot.stages, entry.record.spec.instruction, loop, &sink,
+                       stage_pool_.get(), entry.cancel);
+}
 
+void TaskManager::EndTask(const std::shared_ptr<Entry>& entry, Robot& robot,
+                          const absl::StatusOr<LoopResult>& result, const TaskRun& run) {
   std::lock_guard<std::mutex> lock(mu_);
   TaskRecord& rec = entry->record;
   robot.busy = false;
@@ -645,7 +711,7 @@ void TaskManager::RunTask(const std::shared_ptr<Entry>& entry, Robot& robot) {
   if (result.ok()) {
     rec.state = result->succeeded ? TaskState::kSucceeded : TaskState::kFailed;
     rec.reason = result->summary;
-    rec.attempts = static_cast<int>(result->attempts.size());
+    rec.attempts = run.earlier_attempts + static_cast<int>(result->attempts.size());
     rec.objects_total = static_cast<int>(result->objects.size());
     rec.objects_placed = 0;
     for (const ObjectResult& o : result->objects) {
@@ -655,8 +721,8 @@ void TaskManager::RunTask(const std::shared_ptr<Entry>& entry, Robot& robot) {
     rec.state = TaskState::kCancelled;
     rec.reason = "cancelled by client";
   } else if (stopping_ && result.status().code() == absl::StatusCode::kCancelled) {
-    // Shut down mid-task: leave it RUNNING on disk, as a crash would; the next start fails it
-    // (and records its only task_finished event then).
+    // Shut down mid-task: leave it RUNNING on disk, as a crash would; the next start resumes
+    // or fails it (and records its only task_finished event then).
     entry->pending_finish.reset();
     event_cv_.notify_all();
     return;
@@ -665,7 +731,7 @@ void TaskManager::RunTask(const std::shared_ptr<Entry>& entry, Robot& robot) {
     rec.reason = absl::StrCat(absl::StatusCodeToString(result.status().code()), ": ",
                               result.status().message());
   }
-  CountRunFinished(rec.state, result, prepared.ok(), entry->cancel_requested);
+  CountRunFinished(rec.state, result, run.setup_ok, entry->cancel_requested);
   rec.finished = absl::Now();
   PersistLocked(*entry);
   // task_finished is recorded only now, under the same lock as the terminal state, so it

@@ -5,9 +5,14 @@
 // SQLite. Pure C++ — the gRPC adapter maps each method onto one RPC.
 //
 // Durability: every task and event is written through to `<data_dir>/coordinator.db`. On
-// Create(), QUEUED tasks are queued again in submission order; tasks found RUNNING (the process
-// died or was shut down mid-task) are FAILED with reason "interrupted by restart" — they are
-// not resumed, because a half-executed grasp cannot be resumed safely without re-perceiving.
+// Create(), QUEUED tasks are queued again in submission order. A task found RUNNING (the process
+// died or was shut down mid-task) resumes when its robot's world survived the restart
+// (RobotStages::world_kept_across_restart): it goes to the front of its robot's queue, and when
+// its turn comes the arm is read — asleep at its sleep pose with nothing in the gripper, it
+// resumes from a new observation without its scene setup (the world is as the interrupted run
+// left it), with the attempts it began still spent (LoopOptions::first_attempt); otherwise it
+// FAILS with reason "interrupted by restart; not resumed: <why>". A `task_resumed` event says
+// which. A half-executed grasp is never continued: the loop starts again from perception.
 //
 // Memory: queued and running tasks are held in memory, and at most
 // max_finished_tasks_in_memory finished ones (with their events; the most recently finished).
@@ -185,7 +190,18 @@ class TaskManager {
   // then holds all of it. mu_ held.
   bool RepersistLocked(Entry& entry);
   void WorkerLoop();
+  // What RunLoopOf learnt that EndTask needs.
+  struct TaskRun {
+    int earlier_attempts = 0;  // spent before a restart (a resumed task)
+    bool setup_ok = true;
+  };
   void RunTask(const std::shared_ptr<Entry>& entry, Robot& robot);
+  // The resume check (a task interrupted by a restart), the scene setup, then the loop.
+  absl::StatusOr<LoopResult> RunLoopOf(Entry& entry, Robot& robot, EventSink& sink,
+                                       TaskRun& run);
+  // Records the task's end: state, reason, counts and its one task_finished event.
+  void EndTask(const std::shared_ptr<Entry>& entry, Robot& robot,
+               const absl::StatusOr<LoopResult>& result, const TaskRun& run);
   // Assigns the next sequence and the task's current state, keeps, persists and broadcasts an
   // event. mu_ held.
   void AppendEventLocked(Entry& entry, TaskEvent event);

@@ -9,6 +9,63 @@
 
 namespace clasp::perception {
 
+namespace {
+
+// Profile of `stations` bins, higher half first (the object's ends are unordered in the image).
+void PutProfile(const std::array<double, 8>& bins, double top, int first, FeatureVector* f) {
+  double a = 0, b = 0;
+  for (int i = 0; i < 4; ++i) {
+    a += bins[i];
+    b += bins[7 - i];
+  }
+  for (int i = 0; i < 8; ++i) {
+    (*f)[first + i] = static_cast<float>((b > a ? bins[7 - i] : bins[i]) / top);
+  }
+}
+
+// Features 48..64: the object's height over its footprint, binned along and across the
+// principal axis of its minimum-area rectangle, and the share of its top that is flat. Robust
+// to missing depth pixels (bins take the highest valid pixel) and to millimetre noise (the
+// flat-top band is 15 % of the height).
+void DepthShapeFeatures(const ObjectInstance& o, const cv::Rect& roi, const cv::Mat& height_m,
+                        double h_max, FeatureVector* f) {
+  for (int i = 48; i < kFeatureCount; ++i) (*f)[i] = -1.0f;
+  if (height_m.empty() || h_max <= 0.0) return;
+  const cv::RotatedRect& r = o.min_area_rect;
+  // Long axis of the rectangle (OpenCV: angle of `width`'s side, degrees).
+  double angle = r.angle * M_PI / 180.0;
+  double length = r.size.width, width = r.size.height;
+  if (width > length) {
+    std::swap(length, width);
+    angle += M_PI / 2;
+  }
+  if (length < 1.0 || width < 1.0) return;
+  const double ca = std::cos(angle), sa = std::sin(angle);
+  std::array<double, 8> along{}, across{};
+  int flat = 0, valid = 0;
+  for (int v = 0; v < roi.height; ++v) {
+    const uchar* mk = o.mask.ptr<uchar>(roi.y + v) + roi.x;
+    const float* h = height_m.ptr<float>(roi.y + v) + roi.x;
+    for (int u = 0; u < roi.width; ++u) {
+      if (!mk[u] || !std::isfinite(h[u])) continue;
+      const double du = roi.x + u + 0.5 - r.center.x, dv = roi.y + v + 0.5 - r.center.y;
+      const double s = du * ca + dv * sa, t = -du * sa + dv * ca;
+      const int i = std::clamp(static_cast<int>((s / length + 0.5) * 8), 0, 7);
+      const int j = std::clamp(static_cast<int>((t / width + 0.5) * 8), 0, 7);
+      along[i] = std::max<double>(along[i], h[u]);
+      across[j] = std::max<double>(across[j], h[u]);
+      ++valid;
+      flat += h[u] >= 0.85 * h_max;
+    }
+  }
+  if (valid == 0) return;
+  PutProfile(along, h_max, 48, f);
+  PutProfile(across, h_max, 56, f);
+  (*f)[64] = static_cast<float>(1.0 * flat / valid);
+}
+
+}  // namespace
+
 FeatureVector ExtractFeatures(const ObjectInstance& o, const cv::Mat& rgb,
                               const cv::Mat& height_m) {
   FeatureVector f{};
@@ -103,6 +160,7 @@ FeatureVector ExtractFeatures(const ObjectInstance& o, const cv::Mat& rgb,
   double perimeter = 0;
   for (const auto& c : contours) perimeter += cv::arcLength(c, true);
   f[47] = static_cast<float>(o.area_px > 0 ? perimeter * perimeter / (4 * M_PI * o.area_px) : 0);
+  DepthShapeFeatures(o, roi, height_m, h_max, &f);
   return f;
 }
 

@@ -1,6 +1,6 @@
 #pragma once
 // Object classifier of the target-grounding pathway: scores an instance over the 15 classes
-// (+ unknown) from shape and colour features, with an OpenCV random forest (cv::ml::RTrees)
+// (+ unknown) from shape, depth and colour features, with an OpenCV random forest (cv::ml::RTrees)
 // trained from labelled instances (simulator renders or synthetic scenes) and stored in a
 // small model file (OpenCV FileStorage YAML/XML).
 
@@ -22,8 +22,12 @@ namespace clasp::perception {
 // solidity, 7 mean/max height, 8 height std/max (-1 without depth), 9..24 width profile /
 // max width (wider end first), 25..31 log Hu moments, 32..43 hue histogram (12 bins,
 // saturation-weighted, sums to 1), 44 mean saturation, 45 mean value, 46 grey fraction,
-// 47 compactness perimeter^2 / (4 pi area).
-inline constexpr int kFeatureCount = 48;
+// 47 compactness perimeter^2 / (4 pi area); from depth (all -1 without depth): 48..55 height
+// profile along the principal axis (8 stations, the highest point of each / the object's
+// height, higher half first), 56..63 height profile across it (likewise), 64 flat-top share
+// (pixels within 15 % of the top). The depth features tell shapes apart that colour no
+// longer does (a cuboid from a semi-cylinder or a triangular prism of the same colour).
+inline constexpr int kFeatureCount = 65;
 using FeatureVector = std::array<float, kFeatureCount>;
 
 // Features of a described instance (geometric fields filled, see DescribeInstance).

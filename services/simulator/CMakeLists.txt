@@ -6,7 +6,7 @@ add_subdirectory(render)
 # sessions. Its code uses only the renderer's Shape types; clasp_render is linked so that
 # users rendering RenderShapes() (the gRPC adapter) get it too.
 clasp_library(clasp_simulator_core
-  SOURCES object_catalog.cc servo_model.cc world.cc scene_layout.cc placement_scoring.cc
+  SOURCES object_catalog.cc sensing.cc servo_model.cc world.cc scene_layout.cc placement_scoring.cc
           session_manager.cc
   LIBS clasp_robot clasp_cell clasp_common clasp_render PkgConfig::ODE Eigen3::Eigen spdlog::spdlog absl::status
        absl::statusor absl::strings absl::time absl::synchronization ${OpenCV_LIBS}

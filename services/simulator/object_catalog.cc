@@ -362,4 +362,48 @@ const ObjectModel& CatalogModel(ObjectClass object_class) {
   return kModels->at(object_class);
 }
 
+const InstanceColourChoices& InstanceColours(ObjectClass object_class) {
+  using V = cv::Vec3b;
+  // Toy-block and tool-handle colours: primary plastics.
+  const std::vector<V> blocks = {V{210, 40, 40},  V{30, 90, 220},  V{250, 200, 30},
+                                 V{40, 170, 80},  V{250, 130, 20}, V{140, 60, 200},
+                                 V{230, 60, 150}, V{235, 235, 230}};
+  const std::vector<V> handles = {V{210, 40, 40}, V{30, 60, 200}, V{240, 210, 30}, V{40, 40, 40},
+                                  V{250, 130, 20}};
+  auto with_first = [](V first, std::vector<V> rest) {
+    rest.erase(std::remove(rest.begin(), rest.end(), first), rest.end());
+    rest.insert(rest.begin(), first);
+    return rest;
+  };
+  static const auto* const kChoices = [&] {
+    auto* m = new std::map<ObjectClass, InstanceColourChoices>();
+    // Natural colours: ripeness and toy variants.
+    (*m)[ObjectClass::kBanana] = {V{240, 210, 40},
+                                  {V{240, 210, 40}, V{215, 205, 70}, V{235, 185, 45}}};
+    (*m)[ObjectClass::kDuck] = {V{255, 200, 0},
+                                {V{255, 200, 0}, V{250, 225, 60}, V{240, 240, 230}}};
+    (*m)[ObjectClass::kPear] = {
+        V{170, 200, 60}, {V{170, 200, 60}, V{205, 205, 70}, V{120, 150, 50}, V{175, 120, 60}}};
+    (*m)[ObjectClass::kTeddy] = {
+        V{150, 95, 55}, {V{150, 95, 55}, V{200, 160, 110}, V{100, 65, 40}, V{235, 225, 210}}};
+    (*m)[ObjectClass::kLego] = {V{210, 20, 30}, with_first(V{210, 20, 30}, blocks)};
+    (*m)[ObjectClass::kCuboid] = {V{30, 90, 220}, with_first(V{30, 90, 220}, blocks)};
+    (*m)[ObjectClass::kCylinder] = {V{250, 130, 20}, with_first(V{250, 130, 20}, blocks)};
+    (*m)[ObjectClass::kSemiCylinder] = {V{140, 60, 200}, with_first(V{140, 60, 200}, blocks)};
+    (*m)[ObjectClass::kBall] = {V{230, 60, 150}, with_first(V{230, 60, 150}, blocks)};
+    (*m)[ObjectClass::kTriangular] = {V{40, 180, 90}, with_first(V{40, 180, 90}, blocks)};
+    (*m)[ObjectClass::kHammer] = {
+        V{190, 140, 80}, {V{190, 140, 80}, V{40, 40, 40}, V{210, 40, 40}, V{240, 210, 30}}};
+    (*m)[ObjectClass::kScissors] = {V{220, 40, 40}, with_first(V{220, 40, 40}, handles)};
+    (*m)[ObjectClass::kScrewdriver] = {V{240, 220, 30}, with_first(V{240, 220, 30}, handles)};
+    (*m)[ObjectClass::kSpatula] = {
+        V{60, 160, 200}, {V{60, 160, 200}, V{210, 40, 40}, V{40, 40, 40}, V{150, 150, 150}}};
+    (*m)[ObjectClass::kPliers] = {V{30, 60, 200}, with_first(V{30, 60, 200}, handles)};
+    return m;
+  }();
+  static const InstanceColourChoices kNone{};
+  const auto it = kChoices->find(object_class);
+  return it == kChoices->end() ? kNone : it->second;
+}
+
 }  // namespace clasp::sim

@@ -59,6 +59,17 @@ struct ObjectModel {
 // kUnknown); the reference stays valid for the life of the process.
 const ObjectModel& CatalogModel(ObjectClass object_class);
 
+// The colours an instance of a class may plausibly have (the sensing profile `realistic`,
+// services/simulator/sensing.h): the parts whose catalogue colour is `base` take one of
+// `colours` (the first is the catalogue's own). Chosen so that colour alone no longer names
+// the class: the five blocks share one palette, a lego brick comes in the usual brick
+// colours, tool handles are red, blue, yellow or black, a pear ripens from green to yellow.
+struct InstanceColourChoices {
+  cv::Vec3b base;
+  std::vector<cv::Vec3b> colours;
+};
+const InstanceColourChoices& InstanceColours(ObjectClass object_class);
+
 // Points in O that outline a part's projection onto the table plane, given the part pose
 // X_OP (the convex hull of these points is the part's footprint). Used for scoring and for
 // the scene generator.

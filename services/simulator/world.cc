@@ -227,6 +227,7 @@ struct SimObject {
   bool dropped = false;
   int slow_steps = 0;
   std::vector<dGeomID> geoms;
+  double friction = kFriction;  // Coulomb mu of its surfaces (sensing.h ObjectVariation)
 };
 
 // All ODE state of one scene. Built fresh by each Reset.
@@ -237,7 +238,8 @@ class Sim {
   Sim(const Sim&) = delete;
   Sim& operator=(const Sim&) = delete;
 
-  void AddObject(ObjectClass c, const Eigen::Isometry3d& X_BO);
+  void AddObject(ObjectClass c, const Eigen::Isometry3d& X_BO,
+                 const ObjectVariation* variation = nullptr);
   void PhysicsStep();
   // Steps until the objects rest (or the cap); the arm holds still.
   void Settle();
@@ -274,6 +276,16 @@ class Sim {
  private:
   static void NearCallback(void* data, dGeomID a, dGeomID b);
   void Collide(dGeomID a, dGeomID b);
+  // Coulomb mu of a contact: an object's own (sensing.h) against the table, a pad or a link;
+  // the geometric mean of two objects' (the usual combination rule, e.g. Bullet's and
+  // Gazebo's); kFriction between anything else.
+  double ContactFriction(const GeomInfo* a, const GeomInfo* b) const {
+    const double mu_a = a->kind == GeomInfo::kObject ? objects_[a->object].friction : kFriction;
+    const double mu_b = b->kind == GeomInfo::kObject ? objects_[b->object].friction : kFriction;
+    if (mu_a == mu_b) return mu_a;
+    if (a->kind == GeomInfo::kObject && b->kind == GeomInfo::kObject) return std::sqrt(mu_a * mu_b);
+    return a->kind == GeomInfo::kObject ? mu_a : mu_b;
+  }
   GeomInfo* NewInfo(GeomInfo::Kind kind, int object = -1, ArmLink link = ArmLink::kBase) {
     infos_.push_back(GeomInfo{kind, object, link});
     return &infos_.back();
@@ -505,9 +517,11 @@ void Sim::BuildArm() {
   }
 }
 
-void Sim::AddObject(ObjectClass c, const Eigen::Isometry3d& X_BO) {
+void Sim::AddObject(ObjectClass c, const Eigen::Isometry3d& X_BO,
+                    const ObjectVariation* variation) {
   const ObjectModel& model = CatalogModel(c);
   SimObject obj;
+  if (variation != nullptr) obj.friction = variation->friction;
   obj.object_class = c;
   obj.model = &model;
   obj.body = dBodyCreate(world_);
@@ -554,13 +568,18 @@ void Sim::AddObject(ObjectClass c, const Eigen::Isometry3d& X_BO) {
     dMassTranslate(&pm, c_O.x(), c_O.y(), c_O.z());
     dMassAdd(&total, &pm);
   }
+  // A varied mass scales the inertia with it (same shape, denser or lighter fill).
+  if (variation != nullptr && variation->mass_scale != 1.0) {
+    dMassAdjust(&total, total.mass * variation->mass_scale);
+  }
   const Eigen::Vector3d p_OCm(total.c[0], total.c[1], total.c[2]);
   dMassTranslate(&total, -p_OCm.x(), -p_OCm.y(), -p_OCm.z());
   dBodySetMass(obj.body, &total);
   obj.X_BodyO = Translation(-p_OCm);
   SetBodyPose(obj.body, X_BO * Translation(p_OCm));
   const int index = static_cast<int>(objects_.size());
-  for (const PartSpec& part : model.parts) {
+  for (size_t p = 0; p < model.parts.size(); ++p) {
+    const PartSpec& part = model.parts[p];
     dGeomID g = MakeGeom(part);
     dGeomSetBody(g, obj.body);
     const Eigen::Isometry3d X_BodyP = obj.X_BodyO * part.X_OP;
@@ -571,6 +590,9 @@ void Sim::AddObject(ObjectClass c, const Eigen::Isometry3d& X_BO) {
     dGeomSetOffsetRotation(g, R);
     dGeomSetData(g, NewInfo(GeomInfo::kObject, index));
     visuals_.push_back({g, part, index + 1});
+    if (variation != nullptr && p < variation->part_rgb.size()) {
+      visuals_.back().spec.rgb = variation->part_rgb[p];
+    }
     obj.geoms.push_back(g);
   }
   objects_.push_back(obj);
@@ -696,7 +718,7 @@ void Sim::Collide(dGeomID a, dGeomID b) {
       c.surface.soft_erp = kLinkErp;
       c.surface.soft_cfm = kLinkCfm;
     }
-    c.surface.mu = kFriction;
+    c.surface.mu = ContactFriction(ia, ib);
     c.surface.bounce = 0.0;
     dJointID j = dJointCreateContact(world_, contacts_, &c);
     dJointAttach(j, ba, bb);
@@ -1235,7 +1257,9 @@ struct World::Impl {
   int control_step = 0;
   int budget = 0;
   int target_object_id = 0;
-  std::string diverged;  // why the scene diverged, "" while it has not
+  std::string diverged;      // why the scene diverged, "" while it has not
+  EpisodeSensing sensing;    // this episode's sensing draws
+  std::uint64_t frames = 0;  // frames ApplySensing has produced this episode
 
   absl::Status Usable() const {
     if (!has_scene) return absl::FailedPreconditionError("no scene: call Reset first");
@@ -1304,9 +1328,14 @@ absl::StatusOr<std::vector<ObjectState>> World::Reset(const ResetRequest& reques
   }
 
   // Build the new scene aside; swap it in only when complete.
+  EpisodeSensing sensing =
+      DrawEpisodeSensing(request.sensing, EffectiveSensingSeed(request.sensing_seed, request.seed),
+                         classes, kFriction);
+  const bool varied = request.sensing != SensingProfile::kIdeal;
   auto sim = std::make_unique<Sim>(impl_->options);
   for (size_t i = 0; i < specs.size(); ++i) {
-    sim->AddObject(classes[i], PlanarPose(specs[i].x_m, specs[i].y_m, 0.0005, specs[i].yaw_rad));
+    sim->AddObject(classes[i], PlanarPose(specs[i].x_m, specs[i].y_m, 0.0005, specs[i].yaw_rad),
+                   varied ? &sensing.objects[i] : nullptr);
   }
   // An object inside the robot is flung out by the first contact (PHYSICS.md, "Scenes that
   // cannot break").
@@ -1331,6 +1360,8 @@ absl::StatusOr<std::vector<ObjectState>> World::Reset(const ResetRequest& reques
   impl_->control_step = 0;
   impl_->budget = StepBudget(request.episode);
   impl_->target_object_id = target_id;
+  impl_->sensing = std::move(sensing);
+  impl_->frames = 0;
   std::vector<ObjectState> states;
   for (int i = 0; i < impl_->sim->num_objects(); ++i)
     states.push_back(impl_->sim->ObjectStateOf(i));
@@ -1442,6 +1473,23 @@ absl::Status World::SetObjectPose(int object_id, const Eigen::Isometry3d& X_BO) 
   }
   impl_->sim->SetObjectPose(object_id - 1, X_BO);
   return absl::OkStatus();
+}
+
+const EpisodeSensing& World::sensing() const { return impl_->sensing; }
+
+CameraModel World::ReportedCamera(const CameraModel& true_camera) const {
+  if (impl_->sensing.profile == SensingProfile::kIdeal) return true_camera;
+  CameraModel reported = true_camera;
+  reported.X_BC = true_camera.X_BC * impl_->sensing.X_CtrueCreported;
+  return reported;
+}
+
+absl::Status World::ApplySensing(const CameraModel& true_camera, render::RenderedFrame& frame) {
+  if (impl_->sensing.profile == SensingProfile::kIdeal) return absl::OkStatus();
+  const SensingConditions& c = ConditionsFor(impl_->sensing.profile);
+  const std::uint64_t n = impl_->frames++;
+  return render::ApplySensorModel(c.depth, FrameColourModel(c, impl_->sensing.seed, n), true_camera,
+                                  FrameNoiseSeed(impl_->sensing.seed, n), frame);
 }
 
 std::vector<render::Shape> World::RenderShapes() const {

@@ -29,6 +29,7 @@
 #include "services/common/scene.h"
 #include "services/simulator/object_catalog.h"
 #include "services/simulator/render/renderer.h"
+#include "services/simulator/sensing.h"
 
 namespace clasp::sim {
 
@@ -69,6 +70,10 @@ struct ResetRequest {
   // Name of the task's target class (optional; must name a class present in the scene).
   std::string target_class;
   EpisodeKind episode = EpisodeKind::kGrasp;
+  // Sensing conditions of the episode (sensing.h, docs/SENSING.md) and the seed of their
+  // draws (0 = derived from `seed`).
+  SensingProfile sensing = SensingProfile::kIdeal;
+  std::uint64_t sensing_seed = 0;
 };
 
 // One control step's goal (joint position goals within the wx250s limits, the gripper, and
@@ -278,6 +283,21 @@ class World {
 
   // Simulated seconds since the episode started.
   double episode_time_s() const;
+
+  // The episode's sensing draws (profile, seed, per-object friction, mass and colour, the
+  // calibration error); the ideal profile's before the first Reset.
+  const EpisodeSensing& sensing() const;
+
+  // The camera as calibration reports it to perception: `true_camera` with the episode's
+  // calibration error (the ideal profile: `true_camera` itself).
+  CameraModel ReportedCamera(const CameraModel& true_camera) const;
+
+  // Applies the episode's camera conditions (depth noise, quantisation and dropout, colour
+  // noise, exposure and white balance) in place to a frame rendered by `true_camera`; each call
+  // is a new frame with fresh noise (frames are numbered from the Reset, so an episode's
+  // frames are reproducible). Does nothing under the ideal profile. INVALID_ARGUMENT naming
+  // the field for a frame not of the camera's size (render::ApplySensorModel).
+  absl::Status ApplySensing(const CameraModel& true_camera, render::RenderedFrame& frame);
 
  private:
   struct Impl;

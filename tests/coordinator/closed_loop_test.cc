@@ -209,7 +209,7 @@ TEST_P(ClosedLoopTest, SortTablePlacesFiveObjects) {
   ASSERT_TRUE(r.ok()) << r.status();
   EXPECT_EQ(r->kind, language::TaskKind::kSortTable);
   EXPECT_TRUE(r->succeeded);
-  EXPECT_EQ(r->summary, "placed 5 of 5 object(s)");
+  EXPECT_EQ(r->summary, "placed 5 of 5 object(s) (final observation: 5 tracked: 5 in zone)");
   ASSERT_EQ(r->objects.size(), 5u);
   EXPECT_EQ(r->attempts.size(), 6u);
   for (const FakeObject& o : world->objects()) {
@@ -230,7 +230,9 @@ TEST_P(ClosedLoopTest, SortTableGivesUpOnUnplaceableObject) {
                                                nullptr, nullptr, CancelToken());
   ASSERT_TRUE(r.ok()) << r.status();
   EXPECT_FALSE(r->succeeded);
-  EXPECT_EQ(r->summary, "placed 4 of 5 object(s); 1 could not be placed");
+  EXPECT_EQ(r->summary,
+            "placed 4 of 5 object(s); 1 could not be placed (final observation: 5 tracked: 4 in "
+            "zone, 1 given_up (lego))");
   EXPECT_EQ(r->objects[2].outcome, ObjectOutcome::kAttemptsExhausted);
   EXPECT_EQ(world->stats().executes, 6);
 }
@@ -258,7 +260,7 @@ TEST_P(ClosedLoopTest, TidyUpTheTableRunsAsASort) {
   ASSERT_TRUE(r.ok()) << r.status();
   EXPECT_EQ(r->kind, language::TaskKind::kSortTable);
   EXPECT_TRUE(r->succeeded);
-  EXPECT_EQ(r->summary, "placed 4 of 4 object(s)");
+  EXPECT_EQ(r->summary, "placed 4 of 4 object(s) (final observation: 4 tracked: 4 in zone)");
   ASSERT_EQ(r->objects.size(), 4u);
   for (const FakeObject& o : world->objects()) {
     const Zone* z = PlaceTarget(o.object_class, std::nullopt, world->zones());
@@ -303,7 +305,7 @@ TEST(ClosedLoopPolicies, StreamingAndAsyncDecideTheSameAndAsyncIsFaster) {
   ASSERT_TRUE(async.ok()) << async.status();
   EXPECT_EQ(Records(*streaming), Records(*async));
   EXPECT_EQ(streaming->summary, async->summary);
-  EXPECT_EQ(streaming->summary, "placed 4 of 5 object(s); 1 could not be placed");
+  EXPECT_THAT(streaming->summary, HasSubstr("placed 4 of 5 object(s); 1 could not be placed"));
   EXPECT_EQ(streaming->attempts.size(), 8u);  // 2 + 1 + 1 + 3 + 1
   // ASYNC hides the 4 next-object reasonings behind the carry: with 20-40 ms per call about
   // 120 ms. Asserted generously (less than half of that).
@@ -321,21 +323,35 @@ TEST(ClosedLoopPolicies, StreamingAndAsyncDecideTheSameAndAsyncIsFaster) {
   for (const TaskEvent& e : streaming_events.events()) EXPECT_FALSE(e.speculative);
 }
 
-// An object the reasoner finds no feasible grasp for (FAILED_PRECONDITION) is given up in
-// sort-the-table; the others are still sorted. A single pick-and-place ends with the error.
-TEST(ClosedLoopSort, ObjectThatCannotBeGraspedIsGivenUp) {
-  for (Policy policy : {Policy::kStreaming, Policy::kAsync}) {
-    auto world = std::make_shared<FakeWorld>(fakes::RowOfObjects(3, 9), fakes::DefaultZones(),
-                                             ScaledLatencies(), 42);
-    world->InjectFailures(fakes::FakeStage::kReason, 1, absl::StatusCode::kFailedPrecondition);
-    RobotStages stages = world->MakeStages("r1");
-    absl::StatusOr<LoopResult> r = RunClosedLoop(stages, "put every object in its zone",
-                                                 Options(policy), nullptr, nullptr, CancelToken());
-    ASSERT_TRUE(r.ok()) << r.status();
-    int placed = 0;
-    for (const ObjectResult& o : r->objects) placed += o.outcome == ObjectOutcome::kPlaced;
-    EXPECT_EQ(placed, 2) << r->summary;
-    EXPECT_FALSE(r->succeeded);
+// An object the reasoner finds no feasible grasp for (FAILED_PRECONDITION) does not end
+// sort-the-table: the loop makes room by handling the others first and comes back to it
+// (issue 11), and says so; with the older bookkeeping it is given up. A single
+// pick-and-place ends with the error.
+TEST(ClosedLoopSort, ObjectThatCannotBeGraspedIsDeferredThenSorted) {
+  for (bool table_model : {true, false}) {
+    for (Policy policy : {Policy::kStreaming, Policy::kAsync}) {
+      auto world = std::make_shared<FakeWorld>(fakes::RowOfObjects(3, 9), fakes::DefaultZones(),
+                                               ScaledLatencies(), 42);
+      world->InjectFailures(fakes::FakeStage::kReason, 1, absl::StatusCode::kFailedPrecondition);
+      RobotStages stages = world->MakeStages("r1");
+      LoopOptions options = Options(policy);
+      options.use_table_model = table_model;
+      fakes::RecordingSink sink;
+      absl::StatusOr<LoopResult> r = RunClosedLoop(stages, "put every object in its zone", options,
+                                                   &sink, nullptr, CancelToken());
+      ASSERT_TRUE(r.ok()) << r.status();
+      int placed = 0;
+      for (const ObjectResult& o : r->objects) placed += o.outcome == ObjectOutcome::kPlaced;
+      int deferred = 0;
+      for (const TaskEvent& e : sink.events()) {
+        deferred += e.stage == EventStage::kObjectFinished &&
+                    e.decision.find("deferred: making room") != std::string::npos;
+      }
+      EXPECT_EQ(placed, table_model ? 3 : 2) << r->summary;
+      EXPECT_EQ(r->succeeded, table_model) << r->summary;
+      EXPECT_EQ(deferred, table_model ? 1 : 0);
+      EXPECT_EQ(r->objects.size(), 3u);
+    }
   }
   auto world = MakeWorld({Hammer({})});
   world->InjectFailures(fakes::FakeStage::kReason, 1, absl::StatusCode::kFailedPrecondition);
@@ -493,6 +509,33 @@ TEST(Placement, InsideZoneHonoursYaw) {
   EXPECT_FALSE(InsideZone(o, z));
   z.yaw_rad = M_PI / 2;  // long side now along base y
   EXPECT_TRUE(InsideZone(o, z));
+}
+
+}  // namespace
+}  // namespace clasp::coordinator
+
+namespace clasp::coordinator {
+namespace {
+
+// Issue 11: a motion's outcome is named from the arm's own signals, never just "success".
+TEST(ExecutionOutcomeTest, NamesWhatTheArmReported) {
+  ExecutionResult r;
+  r.success = true;
+  r.final_finger_opening_m = 0.03;
+  r.phases = {PhaseReport{MotionPhase::kClose}, PhaseReport{MotionPhase::kRelease}};
+  EXPECT_STREQ(ExecutionOutcomeName(r), "completed");
+  r.phases[1].ok = false;  // the fingers stalled instead of opening
+  EXPECT_STREQ(ExecutionOutcomeName(r), "release_blocked");
+  r.message = "PHASE_CLOSE: closed on nothing: fingers at 0.0150 m";
+  EXPECT_STREQ(ExecutionOutcomeName(r), "closed_on_nothing");
+  r.message.clear();
+  r.final_finger_opening_m = 0.0;
+  EXPECT_STREQ(ExecutionOutcomeName(r), "closed_on_nothing");
+  r.success = false;
+  r.message = "unexpected contact: forearm_roll touched banana (id 3) with 4.2 N during TRANSPORT";
+  EXPECT_STREQ(ExecutionOutcomeName(r), "motion_stopped");
+  r.message = "PHASE_DESCEND: no IK solution";
+  EXPECT_STREQ(ExecutionOutcomeName(r), "motion_failed");
 }
 
 }  // namespace

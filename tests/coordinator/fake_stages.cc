@@ -6,6 +6,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/time/clock.h"
 #include "services/common/language/instruction.h"
+#include "services/common/robot/wx250s.h"
 #include "services/coordinator/placement.h"
 
 namespace clasp::coordinator::fakes {
@@ -80,6 +81,7 @@ class FakeController : public Controller {
     return w_->Sleep(deadline, cancel);
   }
   absl::Status Stop() override { return w_->Stop(); }
+  absl::StatusOr<ArmReading> ReadArm(absl::Time) override { return w_->ReadArm(); }
 
  private:
   std::shared_ptr<FakeWorld> w_;
@@ -330,6 +332,7 @@ absl::StatusOr<ExecutionResult> FakeWorld::Execute(const GraspDecision& decision
     std::lock_guard<std::mutex> lock(mu_);
     ++stats_.executes;
     stop_requested_ = false;
+    arm_asleep_ = false;
     auto it = std::find_if(objects_.begin(), objects_.end(),
                            [&](const FakeObject& o) { return o.id == decision.target_id; });
     if (it == objects_.end() || !it->present) {
@@ -391,6 +394,8 @@ absl::StatusOr<ExecutionResult> FakeWorld::Execute(const GraspDecision& decision
     if (absl::Status s = RunPhase(phase, lat, callbacks, r, deadline, cancel); !s.ok()) return s;
   }
   r.success = true;
+  std::lock_guard<std::mutex> lock(mu_);
+  arm_asleep_ = true;  // the last phase takes it back to its sleep pose
   return r;
 }
 
@@ -399,7 +404,20 @@ absl::Status FakeWorld::Sleep(absl::Time deadline, const CancelToken& cancel) {
   if (absl::Status s = Wait(latencies_.sleep, deadline, cancel); !s.ok()) return s;
   std::lock_guard<std::mutex> lock(mu_);
   ++stats_.sleeps;
+  arm_asleep_ = true;
   return absl::OkStatus();
+}
+
+ArmReading FakeWorld::ReadArm() const {
+  const robot::ArmDescription& wx = robot::Wx250s();
+  ArmReading arm;
+  arm.position_rad.assign(wx.sleep_pose_rad.data(),
+                          wx.sleep_pose_rad.data() + robot::kNumArmJoints);
+  arm.velocity_rad_s.assign(robot::kNumArmJoints, 0.0);
+  arm.finger_position_m = wx.gripper.finger_max_m;
+  std::lock_guard<std::mutex> lock(mu_);
+  if (!arm_asleep_) arm.position_rad[robot::kShoulder] += 0.5;
+  return arm;
 }
 
 absl::Status FakeWorld::Stop() {

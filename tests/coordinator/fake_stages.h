@@ -100,6 +100,9 @@ class FakeWorld : public std::enable_shared_from_this<FakeWorld> {
                                           const CancelToken& cancel);
   absl::Status Sleep(absl::Time deadline, const CancelToken& cancel);
   absl::Status Stop();
+  // The sleep pose with the gripper open once a motion has finished (or Sleep ran); mid-motion
+  // (a motion cut short) the shoulder is 0.5 rad off it.
+  ArmReading ReadArm() const;
 
  private:
   // Sleeps a latency drawn from `l`: CANCELLED / DEADLINE_EXCEEDED when cut short.
@@ -118,6 +121,7 @@ class FakeWorld : public std::enable_shared_from_this<FakeWorld> {
   std::deque<Verdict> verdict_overrides_;
   FakeStats stats_;
   bool stop_requested_ = false;
+  bool arm_asleep_ = true;
   int next_image_ = 1;
   std::mt19937_64 rng_;
 };

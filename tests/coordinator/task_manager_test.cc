@@ -10,6 +10,7 @@
 #include "absl/time/clock.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
+#include "services/common/robot/wx250s.h"
 #include "tests/coordinator/fake_stages.h"
 #include "tests/status_matchers.h"
 
@@ -342,7 +343,9 @@ TEST(TaskManager, RestartRequeuesQueuedAndFailsInterruptedTasks) {
     absl::StatusOr<TaskRecord> interrupted = (*m)->Get(running_id);
     ASSERT_TRUE(interrupted.ok());
     EXPECT_EQ(interrupted->state, TaskState::kFailed);
-    EXPECT_EQ(interrupted->reason, "interrupted by restart");
+    // Its robot is a new one (a new world): the task cannot resume.
+    EXPECT_EQ(interrupted->reason,
+              "interrupted by restart; not resumed: the robot's world did not survive the restart");
     absl::StatusOr<TaskRecord> requeued = (*m)->WaitUntilDone(queued_id, absl::Seconds(10));
     ASSERT_TRUE(requeued.ok()) << requeued.status();
     EXPECT_EQ(requeued->state, TaskState::kSucceeded);
@@ -362,7 +365,7 @@ TEST(TaskManager, RestartRequeuesQueuedAndFailsInterruptedTasks) {
     ASSERT_GE(events.size(), 3u);
     EXPECT_EQ(events.front().stage, EventStage::kTaskStarted);
     EXPECT_EQ(events.back().stage, EventStage::kTaskFinished);
-    EXPECT_EQ(events.back().message, "interrupted by restart");
+    EXPECT_EQ(events.back().message, interrupted->reason);
     for (size_t i = 0; i < events.size(); ++i) EXPECT_EQ(events[i].sequence, int64_t(i + 1));
     // Only the restart's verdict ended it (the loop cut short by Shutdown recorded none), and
     // it carries the state the task was failed with.
@@ -377,6 +380,144 @@ TEST(TaskManager, RestartRequeuesQueuedAndFailsInterruptedTasks) {
     EXPECT_GT((*m)->Get(*next)->submit_order, (*m)->Get(queued_id)->submit_order);
     ASSERT_TRUE((*m)->WaitUntilDone(*next, absl::Seconds(10)).ok());
   }
+}
+
+// A restart in the middle of a task, on a robot whose world is kept (the same FakeWorld, as a
+// re-attached simulator session): the manager shut down during `interrupt_during` of the first
+// attempt, and a new manager over the same world. Returns the task's id; `world` is the world.
+struct Interrupted {
+  std::string id;
+  std::shared_ptr<FakeWorld> world;
+};
+Interrupted InterruptMidTask(const std::string& dir, fakes::FakeLatencies l, bool during_motion,
+                             int max_attempts = 3) {
+  auto world =
+      std::make_shared<FakeWorld>(std::vector<FakeObject>{Hammer()}, fakes::DefaultZones(), l);
+  auto m = TaskManager::Create(Options(dir), {world->MakeStages("r1")});
+  EXPECT_TRUE(m.ok()) << m.status();
+  TaskSpec spec = Spec();
+  spec.max_attempts = max_attempts;
+  absl::StatusOr<std::string> id = (*m)->Submit(spec);
+  EXPECT_TRUE(id.ok());
+  EXPECT_TRUE(WaitRunning(**m, *id));
+  const absl::Time give_up = absl::Now() + absl::Seconds(5);
+  // While reasoning (perceived, the arm asleep), or once the grasp has begun.
+  while (absl::Now() < give_up &&
+         (during_motion ? world->stats().executes < 1 : world->stats().perceives < 1)) {
+    absl::SleepFor(absl::Milliseconds(1));
+  }
+  absl::SleepFor(absl::Milliseconds(50));
+  (*m)->Shutdown();
+  return {*id, world};
+}
+
+std::vector<TaskEvent> EventsOf(const TaskManager& m, const std::string& id) {
+  std::vector<TaskEvent> events;
+  EXPECT_THAT(m.Watch(id, 0,
+                      [&](const TaskEvent& e) {
+                        events.push_back(e);
+                        return true;
+                      }),
+              IsOk());
+  return events;
+}
+
+const TaskEvent* FindStage(const std::vector<TaskEvent>& events, EventStage stage) {
+  for (const TaskEvent& e : events) {
+    if (e.stage == stage) return &e;
+  }
+  return nullptr;
+}
+
+TEST(TaskManager, ResumesATaskInterruptedWithTheArmAsleep) {
+  const std::string dir = FreshDir("resume");
+  fakes::FakeLatencies l;
+  l.reason = fakes::Fixed(absl::Milliseconds(400));
+  Interrupted t = InterruptMidTask(dir, l, /*during_motion=*/false);
+  ASSERT_EQ(t.world->stats().executes, 0);
+  RobotStages stages = t.world->MakeStages("r1");
+  stages.world_kept_across_restart = true;
+  auto m = TaskManager::Create(Options(dir), {stages});
+  ASSERT_TRUE(m.ok()) << m.status();
+  absl::StatusOr<TaskRecord> r = (*m)->WaitUntilDone(t.id, absl::Seconds(10));
+  ASSERT_TRUE(r.ok()) << r.status();
+  EXPECT_EQ(r->state, TaskState::kSucceeded) << r->reason;
+  EXPECT_EQ(r->attempts, 1);  // the interrupted attempt had not moved the arm: not spent
+  EXPECT_EQ(t.world->stats().executes, 1);
+  EXPECT_TRUE(t.world->object(7).p_B.isApprox(fakes::DefaultZones()[2].center_B));
+  const std::vector<TaskEvent> events = EventsOf(**m, t.id);
+  const TaskEvent* resumed = FindStage(events, EventStage::kTaskResumed);
+  ASSERT_NE(resumed, nullptr);
+  EXPECT_EQ(resumed->decision, "resumed");
+  EXPECT_THAT(resumed->message, HasSubstr("attempt 1"));
+  EXPECT_EQ(resumed->task_state, TaskState::kRunning);
+  for (size_t i = 0; i < events.size(); ++i) EXPECT_EQ(events[i].sequence, int64_t(i + 1));
+  EXPECT_EQ(events.back().stage, EventStage::kTaskFinished);
+  EXPECT_EQ(events.back().task_state, TaskState::kSucceeded);
+}
+
+TEST(TaskManager, ResumedPickAndPlaceKeepsTheAttemptsItSpent) {
+  const std::string dir = FreshDir("resume_budget");
+  fakes::FakeLatencies l;
+  l.reason = fakes::Fixed(absl::Milliseconds(400));
+  // The first grasp misses (the arm returns to sleep); the restart comes while attempt 2 reasons.
+  FakeObject hammer = Hammer();
+  hammer.script = {GraspScript::kMiss, GraspScript::kMiss};
+  auto world =
+      std::make_shared<FakeWorld>(std::vector<FakeObject>{hammer}, fakes::DefaultZones(), l);
+  std::string id;
+  {
+    auto m = TaskManager::Create(Options(dir), {world->MakeStages("r1")});
+    ASSERT_TRUE(m.ok()) << m.status();
+    TaskSpec spec = Spec();
+    spec.max_attempts = 2;
+    id = *(*m)->Submit(spec);
+    const absl::Time give_up = absl::Now() + absl::Seconds(10);
+    const auto asleep = [&] {
+      return world->ReadArm().position_rad[robot::kShoulder] ==
+             robot::Wx250s().sleep_pose_rad[robot::kShoulder];
+    };
+    while (absl::Now() < give_up && (world->stats().executes < 1 || !asleep())) {
+      absl::SleepFor(absl::Milliseconds(1));
+    }
+    absl::SleepFor(absl::Milliseconds(100));  // into attempt 2's 400 ms of reasoning
+    ASSERT_EQ(world->stats().executes, 1);
+    (*m)->Shutdown();
+  }
+  RobotStages stages = world->MakeStages("r1");
+  stages.world_kept_across_restart = true;
+  auto m = TaskManager::Create(Options(dir), {stages});
+  ASSERT_TRUE(m.ok()) << m.status();
+  absl::StatusOr<TaskRecord> r = (*m)->WaitUntilDone(id, absl::Seconds(10));
+  ASSERT_TRUE(r.ok()) << r.status();
+  // Attempt 2 of 2 ran after the restart, and missed again: the budget held across it.
+  EXPECT_EQ(r->state, TaskState::kFailed);
+  EXPECT_EQ(r->attempts, 2);
+  EXPECT_EQ(world->stats().executes, 2);
+  EXPECT_THAT(r->reason, HasSubstr("after 2 attempt(s)"));
+}
+
+TEST(TaskManager, TaskInterruptedMidMotionIsNotResumed) {
+  const std::string dir = FreshDir("resume_moving");
+  fakes::FakeLatencies l;
+  l.transport = fakes::Fixed(absl::Seconds(20));
+  Interrupted t = InterruptMidTask(dir, l, /*during_motion=*/true);
+  RobotStages stages = t.world->MakeStages("r1");
+  stages.world_kept_across_restart = true;
+  auto m = TaskManager::Create(Options(dir), {stages});
+  ASSERT_TRUE(m.ok()) << m.status();
+  absl::StatusOr<TaskRecord> r = (*m)->WaitUntilDone(t.id, absl::Seconds(10));
+  ASSERT_TRUE(r.ok()) << r.status();
+  EXPECT_EQ(r->state, TaskState::kFailed);
+  EXPECT_THAT(r->reason, HasSubstr("interrupted by restart; not resumed: the arm is not asleep: "
+                                   "shoulder is 0.500 rad from its sleep pose"));
+  EXPECT_EQ(t.world->stats().executes, 1);  // nothing moved after the restart
+  const std::vector<TaskEvent> events = EventsOf(**m, t.id);
+  const TaskEvent* resumed = FindStage(events, EventStage::kTaskResumed);
+  ASSERT_NE(resumed, nullptr);
+  EXPECT_EQ(resumed->decision, "not resumed");
+  EXPECT_EQ(events.back().stage, EventStage::kTaskFinished);
+  EXPECT_EQ(events.back().task_state, TaskState::kFailed);
 }
 
 // Every event carries the state the task had when it was recorded; task_finished is recorded

@@ -324,6 +324,53 @@ TEST(KubernetesManifestTest, WorkloadsServicesAndProbesMatchTheBinaries) {
   for (const Workload& w : workloads) CheckAddresses(w.command, service_ports, w.name);
 }
 
+// Indexed Jobs (the data engine, deploy/k8s/clasp-data-job.yaml): pod i runs shard
+// $JOB_COMPLETION_INDEX of `completions` shards, writing to a mounted volume.
+TEST(KubernetesManifestTest, IndexedJobsRunOneShardPerIndex) {
+  int jobs = 0;
+  for (const Doc& doc : LoadDocs(KubernetesFiles())) {
+    const YamlNode* kind = doc.node.Find("kind");
+    if (kind == nullptr || kind->scalar != "Job") continue;
+    ++jobs;
+    const std::string where = doc.file + ": Job " + doc.node.At({"metadata", "name"})->scalar;
+    const YamlNode* mode = doc.node.At({"spec", "completionMode"});
+    EXPECT_TRUE(mode != nullptr && mode->scalar == "Indexed") << where;
+    const YamlNode* completions = doc.node.At({"spec", "completions"});
+    ASSERT_NE(completions, nullptr) << where;
+    const YamlNode* restart = doc.node.At({"spec", "template", "spec", "restartPolicy"});
+    EXPECT_TRUE(restart != nullptr &&
+                (restart->scalar == "OnFailure" || restart->scalar == "Never"))
+        << where;
+    const YamlNode* containers = doc.node.At({"spec", "template", "spec", "containers"});
+    ASSERT_TRUE(containers != nullptr && containers->is_seq()) << where;
+    for (const YamlNode& c : containers->seq) {
+      ASSERT_NE(c.Find("image"), nullptr) << where;
+      EXPECT_EQ(c.Find("image")->scalar, kImage) << where;
+      ASSERT_NE(c.Find("command"), nullptr) << where;
+      std::vector<std::string> command = c.Find("command")->Strings();
+      ASSERT_GE(command.size(), 2u) << where;
+      // clasp-data's subcommand, then flags only.
+      EXPECT_EQ(command[1], "generate") << where;
+      command.erase(command.begin() + 1);
+      CheckCommand(command, where);
+      const auto flags = FlagValues(command);
+      EXPECT_EQ(flags.count("shard_env") ? flags.at("shard_env") : "", "JOB_COMPLETION_INDEX")
+          << where;
+      EXPECT_EQ(flags.count("num_shards") ? flags.at("num_shards") : "", completions->scalar)
+          << where << ": --num_shards is not the Job's completions";
+      bool mounted = false;
+      const YamlNode* mounts = c.Find("volumeMounts");
+      for (const YamlNode& m : mounts != nullptr ? mounts->seq : std::vector<YamlNode>{}) {
+        const YamlNode* path = m.Find("mountPath");
+        mounted |= path != nullptr && flags.count("out") &&
+                   absl::StartsWith(flags.at("out"), path->scalar + "/");
+      }
+      EXPECT_TRUE(mounted) << where << ": --out is not on a mounted volume";
+    }
+  }
+  EXPECT_GE(jobs, 1);
+}
+
 // ---- compose -----------------------------------------------------------------------------
 
 TEST(ComposeFileTest, ServicesHealthchecksAndPortsMatchTheBinaries) {

@@ -238,9 +238,15 @@ TEST(DynamixelBus, AttemptTimeoutFollowsBaudAndLength) {
   EmulatorTransport t({});
   BusOptions bo;
   bo.timeout_margin = absl::Milliseconds(3);
+  bo.return_delay = absl::ZeroDuration();
   DynamixelBus bus(&t, bo);
   // 100 bytes at 1 Mbps, 10 bits each: 1 ms, plus the margin.
   EXPECT_EQ(bus.AttemptTimeout(40, 60), absl::Milliseconds(4));
+  // As ROBOTIS' SDK: twice the adapter's latency timer (a stock FTDI: 16 ms), and each reply's
+  // Return Delay Time (factory 500 µs): 1 + 32 + 3 × 0.5 + 3 ms.
+  bus.set_adapter_latency(absl::Milliseconds(16));
+  bus.set_return_delay(absl::Microseconds(500));
+  EXPECT_EQ(bus.AttemptTimeout(40, 60, 3), absl::Microseconds(37500));
   EXPECT_EQ(TransmitTime(10, 57600), absl::Nanoseconds(100 * 1'000'000'000LL / 57600));
 }
 

@@ -1,5 +1,7 @@
 #include "services/controller/dynamixel/dxl_packet.h"
 
+#include <cmath>
+#include <numbers>
 #include <string>
 #include <vector>
 
@@ -276,8 +278,54 @@ TEST(ServoMap, TickConversionAndMap) {
   EXPECT_EQ(ServoLabel(4), "servo 4 (elbow)");
   EXPECT_EQ(FindServo(10), nullptr);
   EXPECT_EQ(HardwareErrorName(kHwErrorOverload | kHwErrorOverheating), "overheating|overload");
-  EXPECT_DOUBLE_EQ(GripperRadToFingerM(kGripperOpenRad + 1), kFingerMaxM);
-  EXPECT_DOUBLE_EQ(GripperRadToFingerM(kGripperClosedRad), kFingerMinM);
+  EXPECT_NEAR(GripperRadToFingerM(GripperOpenRad()), kFingerMaxM, 1e-9);
+  EXPECT_NEAR(GripperRadToFingerM(GripperClosedRad()), kFingerMinM, 1e-9);
+  EXPECT_DOUBLE_EQ(GripperRadToFingerM(-1.0), kFingerMinM);  // clamped to the finger range
+  // Position limits: the URDF's angles rounded inward (the elbow's +92° is 3094, not 3095).
+  EXPECT_EQ(FindServo(4)->max_position_tick, 3094);
+  EXPECT_EQ(FindServo(5)->max_position_tick, 3094);
+  EXPECT_EQ(FindServo(4)->min_position_tick, 648);
+  EXPECT_EQ(FindServo(2)->min_position_tick, 819);
+  EXPECT_EQ(FindServo(7)->max_position_tick, 3447);
+  EXPECT_LT(TickToRad(3094), 92.0 * std::numbers::pi / 180.0);
+  EXPECT_GT(TickToRad(3095), 92.0 * std::numbers::pi / 180.0);
+}
+
+// The Interbotix linkage d(θ) = r·sin θ + sqrt(L² − r²cos²θ), r = 14 mm, L = 24 mm
+// (widowx250s.md): 19.5 mm at θ = 0; the finger limits at θ ≈ −0.378 / 1.268 rad.
+TEST(ServoMap, GripperFollowsTheInterbotixLinkage) {
+  EXPECT_NEAR(GripperRadToFingerM(0.0), std::sqrt(0.024 * 0.024 - 0.014 * 0.014), 1e-12);
+  EXPECT_NEAR(GripperRadToFingerM(0.0), 0.01949, 1e-5);
+  EXPECT_NEAR(GripperClosedRad(), -0.378, 2e-3);
+  EXPECT_NEAR(GripperOpenRad(), 1.268, 2e-3);
+  // The inverse round-trips over the finger range.
+  for (double d = kFingerMinM; d <= kFingerMaxM; d += 0.001) {
+    EXPECT_NEAR(GripperRadToFingerM(GripperFingerMToRad(d)), d, 1e-9) << d;
+  }
+  // Mid-travel the old linear model (0..1.5 rad → 15..37 mm) was 5 mm off: at θ = 0.75 rad
+  // it gave 26.0 mm, the linkage gives 31.2 mm.
+  const double linear_old = 0.015 + 0.75 / 1.5 * 0.022;
+  EXPECT_NEAR(GripperRadToFingerM(0.75), 0.03125, 1e-4);
+  EXPECT_NEAR(GripperRadToFingerM(0.75) - linear_old, 0.0052, 3e-4);
+  // Finger speed is the linkage's slope times the servo speed (positive while opening).
+  EXPECT_NEAR(GripperRadPerSecToFingerMPerSec(0.0, 1.0), 0.014, 1e-3);
+  EXPECT_GT(GripperRadPerSecToFingerMPerSec(1.0, 1.0), 0.0);
+}
+
+// Model-specific control tables (e-Manual): the XL430-W250 has no Goal Current (102) nor
+// Current Limit (38); both models share the rest; reserved addresses belong to neither.
+TEST(ServoMap, ModelSpecificControlTables) {
+  EXPECT_TRUE(ModelDefines(kModelXm430W350, ct::kGoalCurrent, 2));
+  EXPECT_FALSE(ModelDefines(kModelXl430W250, ct::kGoalCurrent, 2));
+  EXPECT_FALSE(ModelDefines(kModelXl430W250, ct::kCurrentLimit, 2));
+  EXPECT_FALSE(ModelDefines(kModelXl430W250, ct::kGoalPwm, 20));  // the old 100..119 block
+  EXPECT_TRUE(ModelDefines(kModelXl430W250, ct::kProfileAcceleration, 12));  // 108..119
+  EXPECT_TRUE(ModelDefines(kModelXl430W250, ct::kGoalPosition, 20));         // 116..135
+  EXPECT_TRUE(ModelDefines(kModelXm430W350, ct::kReturnDelayTime, 4));       // 9..12
+  EXPECT_FALSE(ModelDefines(kModelXm430W350, 14, 1));
+  EXPECT_FALSE(ModelDefines(kModelXm430W350, 147, 1));
+  EXPECT_EQ(FindField(kModelXl430W250, 126)->name, "Present Current / Load");
+  EXPECT_EQ(FindField(kModelXm430W350, 118)->address, ct::kGoalPosition);
 }
 
 }  // namespace

@@ -141,9 +141,10 @@ TEST(DynamixelArm, ReportsLoadTorqueAndNoStallWhileMoving) {
       EXPECT_FALSE(state->stalled[robot::kWaist]);
     }
   }
-  // The emulator caps its current at 800 counts: 800 · 2.69 mA · 1.783 N·m/A = 3.84 N·m.
+  // The emulator caps its current at the stall current, 855 counts: 855 · 2.69 mA ·
+  // 1.783 N·m/A = 4.1 N·m.
   EXPECT_GT(max_waist_n_m, 0.1);
-  EXPECT_LE(max_waist_n_m, 3.84 + 1e-6);
+  EXPECT_LE(max_waist_n_m, 4.1 + 1e-6);
 }
 
 TEST(DynamixelArm, MovesHomeAndBackToSleep) {
@@ -300,7 +301,8 @@ TEST(DynamixelArm, HardwareErrorReportedAndClearedByReboot) {
   faults.hardware_error_after = absl::Seconds(1);
   Rig rig = MakeRig(faults);
   ASSERT_THAT(rig.arm->Connect(), IsOk());
-  // The elbow overloads while the arm runs: reported, naming the servo, torque off.
+  // The elbow overloads while the arm runs: reported, naming the servo; only its torque is
+  // off, the other servos hold.
   absl::Status failure;
   const absl::Time deadline = absl::Now() + absl::Seconds(5);
   while (failure.ok() && absl::Now() < deadline) {
@@ -310,7 +312,26 @@ TEST(DynamixelArm, HardwareErrorReportedAndClearedByReboot) {
   EXPECT_THAT(failure, StatusIs(absl::StatusCode::kFailedPrecondition,
                                 HasSubstr("servo 4 (elbow) reports hardware error status 0x20 "
                                           "(overload)")));
-  EXPECT_FALSE(rig.arm->connected());
+  EXPECT_EQ(rig.arm->faults().size(), 1u);
+  EXPECT_EQ(rig.arm->faults().at(4), dxl::kHwErrorOverload);
+  rig.server->WithEmulator([](const dxl::Wx250sBusEmulator& e) {
+    for (uint8_t id : {1, 2, 3, 6, 7, 8}) EXPECT_EQ(e.ReadField(id, dxl::ct::kTorqueEnable, 1), 1u);
+    EXPECT_EQ(e.ReadField(4, dxl::ct::kTorqueEnable, 1), 0u);
+  });
+  // No new goals while a servo is faulted; Halt still holds the healthy ones.
+  ArmGoal hold;
+  hold.position_rad = SleepPose();
+  EXPECT_THAT(rig.arm->WriteGoal(hold),
+              StatusIs(absl::StatusCode::kFailedPrecondition, HasSubstr("servo 4 (elbow)")));
+  EXPECT_THAT(rig.arm->Halt(), IsOk());
+  auto health = rig.arm->ReadHealth();
+  ASSERT_THAT(health, IsOk());
+  EXPECT_FALSE(health->connected);
+  ASSERT_EQ(health->faults.size(), 1u);
+  EXPECT_EQ(health->faults[0].servo_id, 4);
+  EXPECT_EQ(health->faults[0].joint, "elbow");
+  EXPECT_EQ(health->faults[0].description, "overload");
+  EXPECT_THAT(health->last_error, HasSubstr("servo 4 (elbow)"));
   auto errors = rig.arm->ReadHardwareErrors();
   ASSERT_THAT(errors, IsOk());
   EXPECT_EQ(errors->at(4), dxl::kHwErrorOverload);

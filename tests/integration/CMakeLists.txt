@@ -48,6 +48,12 @@ string(REPLACE ";" " " installed_list "${CLASP_INSTALLED_BINARIES}")
 set_tests_properties(install_e2e_test PROPERTIES LABELS e2e TIMEOUT 180
   ENVIRONMENT "CLASP_INSTALLED_BINARIES=${installed_list};CLASP_PERCEPTION_MODEL_NAME=${CLASP_PERCEPTION_MODEL_NAME}")
 
+# Issue 19: the README's examples run as written (a free port for the example's 50060).
+add_test(NAME readme_examples_e2e_test
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/readme_examples_test.sh ${PROJECT_SOURCE_DIR}
+          ${PROJECT_BINARY_DIR})
+set_tests_properties(readme_examples_e2e_test PROPERTIES LABELS e2e TIMEOUT 240)
+
 # Issue 16: the coordinator and the controller started before the stages they call.
 clasp_test(late_dependency_e2e_test
   SOURCES late_dependency_e2e_test.cc
@@ -74,3 +80,13 @@ if(TARGET security_e2e_test)
   add_dependencies(security_e2e_test clasp-simulator clasp-controller clasp-perception
     clasp-reasoner clasp-judger clasp-coordinator)
 endif()
+
+# Issue 15: a coordinator task on the digital twin (the simulator session driven by
+# clasp-dxl-emulator --sim), through clasp-controller --arm=dynamixel, with a servo fault
+# mid-task and recovery over RebootServo/ReconnectArm (docs/REAL_ROBOT.md "The digital twin").
+clasp_test(twin_task_e2e_test
+  SOURCES twin_task_e2e_test.cc
+  LIBS clasp_test_subprocess clasp_proto gRPC::grpc++ absl::strings
+  LABELS e2e TIMEOUT 240)
+add_dependencies(twin_task_e2e_test clasp-simulator clasp-controller clasp-dxl-emulator
+  clasp-perception clasp-reasoner clasp-judger clasp-coordinator)

@@ -11,6 +11,7 @@
 #include "absl/time/clock.h"
 #include "clasp/v1/controller.grpc.pb.h"
 #include "clasp/v1/coordinator.grpc.pb.h"
+#include "clasp/v1/simulator.grpc.pb.h"
 #include "gmock/gmock.h"
 #include "grpcpp/grpcpp.h"
 #include "gtest/gtest.h"
@@ -23,7 +24,6 @@ namespace clasp {
 namespace {
 
 using ::clasp::testing::EventLog;
-using ::clasp::testing::GetTask;
 using ::clasp::testing::Service;
 using ::clasp::testing::StackProcesses;
 using ::clasp::testing::Submit;
@@ -132,11 +132,13 @@ TEST(CoordinatorResilienceE2eTest, CoordinatorKilledMidTaskLosesNoTask) {
   ASSERT_TRUE(stack.AllServing()) << stack.Output();
   stub = CoordinatorStub(stack);
 
-  // The interrupted task ended with the reason, its events kept; the queued one ran.
-  const std::optional<v1::Task> interrupted = GetTask(*stub, *running);
+  // The interrupted task ended with the reason (the arm stopped mid-lift cannot resume), its
+  // events kept; the queued one ran.
+  const std::optional<v1::Task> interrupted = WaitForEnd(*stub, *running, absl::Seconds(30));
   ASSERT_TRUE(interrupted.has_value());
   EXPECT_EQ(interrupted->state(), v1::TASK_STATE_FAILED);
-  EXPECT_THAT(interrupted->reason(), HasSubstr("interrupted by restart"));
+  EXPECT_THAT(interrupted->reason(),
+              HasSubstr("interrupted by restart; not resumed: the arm is not asleep"));
   std::vector<v1::TaskEvent> kept;
   WatchUntil(*stub, *running, [](const v1::TaskEvent&) { return false; }, absl::Seconds(10),
              &kept);
@@ -145,6 +147,57 @@ TEST(CoordinatorResilienceE2eTest, CoordinatorKilledMidTaskLosesNoTask) {
   const std::optional<v1::Task> next = WaitForEnd(*stub, *queued, absl::Seconds(120));
   ASSERT_TRUE(next.has_value()) << stack.Output();
   EXPECT_EQ(next->state(), v1::TASK_STATE_SUCCEEDED) << next->reason();
+}
+
+// The simulator's ground truth for object `object_id` of robot sim-0 (the simulator's first
+// session; a restarted coordinator re-attaches to it).
+v1::ScorePlacementResponse Score(StackProcesses& stack, int object_id) {
+  auto sim = v1::SimulatorService::NewStub(TestChannel(stack.port(Service::kSimulator)));
+  grpc::ClientContext ctx;
+  v1::ScorePlacementRequest req;
+  req.set_session_id("session-1");
+  req.set_object_id(object_id);
+  v1::ScorePlacementResponse score;
+  EXPECT_TRUE(sim->ScorePlacement(&ctx, req, &score).ok());
+  return score;
+}
+
+TEST(CoordinatorResilienceE2eTest, CoordinatorKilledWhileTheArmSleepsResumesTheTask) {
+  // Every reasoner call takes 3 s (a modelled VLM latency): the kill lands while the first
+  // decision is being made, the arm asleep.
+  StackProcesses stack({{Service::kCoordinator, {"--modelled_vlm_latency_s=3,3"}}});
+  ASSERT_TRUE(stack.AllServing()) << stack.Output();
+  auto stub = CoordinatorStub(stack);
+  const std::optional<std::string> id = Submit(*stub, PickTask());
+  ASSERT_TRUE(id.has_value());
+  std::vector<v1::TaskEvent> before;
+  ASSERT_TRUE(WatchUntil(
+      *stub, *id, [](const v1::TaskEvent& e) { return e.stage() == "perceive"; }, absl::Seconds(60),
+      &before))
+      << EventLog(before) << stack.Output();
+
+  stack.Kill(Service::kCoordinator);
+  stack.Start(Service::kCoordinator);
+  ASSERT_TRUE(stack.AllServing()) << stack.Output();
+  stub = CoordinatorStub(stack);
+
+  const std::optional<v1::Task> task = WaitForEnd(*stub, *id, absl::Seconds(120));
+  ASSERT_TRUE(task.has_value()) << stack.Output();
+  std::vector<v1::TaskEvent> events;
+  WatchUntil(
+      *stub, *id, [](const v1::TaskEvent&) { return false; }, absl::Seconds(10), &events);
+  EXPECT_EQ(task->state(), v1::TASK_STATE_SUCCEEDED) << task->reason() << "\n" << EventLog(events);
+  int resumed = 0;
+  int executed = 0;
+  for (const v1::TaskEvent& e : events) {
+    resumed += e.stage() == "task_resumed" && e.decision() == "resumed";
+    executed += e.stage() == "execute";
+  }
+  EXPECT_EQ(resumed, 1) << EventLog(events);
+  EXPECT_EQ(executed, 1) << EventLog(events);
+  // The world the interrupted run left (not a new scene) holds the cuboid in its zone.
+  const v1::ScorePlacementResponse score = Score(stack, 1);
+  EXPECT_TRUE(score.in_correct_zone()) << "IoU " << score.iou() << "\n" << EventLog(events);
 }
 
 TEST(CoordinatorResilienceE2eTest, DownstreamRestartMidTaskIsRiddenOut) {

@@ -1,5 +1,6 @@
 // Held-out evaluation of the default geometric perception pathway on cluttered scenes that the
-// simulator generates and renders (its own layout generator and renderer). Perception sees RGB,
+// simulator generates and renders (its own layout generator and renderer), under both sensing
+// profiles (ideal and realistic, docs/SENSING.md). Perception sees RGB,
 // depth and the calibration only; the simulator's instance-id image and object classes are
 // used here for scoring and nothing else.
 //
@@ -156,6 +157,7 @@ void Print(const char* name, const Tally& t) {
 }
 
 struct Evaluation {
+  sim::SensingProfile profile = sim::SensingProfile::kIdeal;
   int scenes = 0;
   Tally rgbd_512, rgbd_128, rgb_512, rgb_128;
   double total_seconds = 0.0;
@@ -172,10 +174,12 @@ double ThreadCpuSeconds() {
   return ts.tv_sec + 1e-9 * ts.tv_nsec;
 }
 
-// Runs the whole evaluation once (the tests below assert on its figures).
-const Evaluation& RunEvaluation() {
-  static const Evaluation* evaluation = [] {
+// Runs the whole evaluation of one sensing profile (the tests below assert on its figures).
+Evaluation* Evaluate(sim::SensingProfile profile) {
+  {
     auto* e = new Evaluation;
+    e->profile = profile;
+    const std::string name(sim::SensingProfileName(profile));
     cv::setNumThreads(1);  // one core, as in bench/perception
     const auto start = std::chrono::steady_clock::now();
     absl::StatusOr<Perceiver> perceiver = Perceiver::FromModelFile(CLASP_PERCEPTION_MODEL);
@@ -199,6 +203,7 @@ const Evaluation& RunEvaluation() {
       sim::ResetRequest reset;
       reset.seed = seed;
       reset.num_objects = 6 + static_cast<int>(seed % 5);  // cluttered: 6..10 objects
+      reset.sensing = profile;  // sensing seed derived from the scene seed
       ++seed;
       absl::StatusOr<std::vector<sim::ObjectState>> objects = world.Reset(reset);
       if (absl::IsResourceExhausted(objects.status())) continue;
@@ -210,19 +215,21 @@ const Evaluation& RunEvaluation() {
       std::vector<ObjectClass> classes;
       for (const sim::ObjectState& o : *objects) classes.push_back(o.object_class);
       for (const CameraModel* camera : {&*cam512, &*cam128}) {
-        absl::StatusOr<render::RenderedFrame> frame = sim::RenderWorld(world, *camera);
-        if (!frame.ok()) {
-          ADD_FAILURE() << frame.status();
+        // The frame as the sensor delivers it, and the camera as calibration reports it.
+        absl::StatusOr<sim::SensedFrame> sensed = sim::RenderSensed(world, *camera);
+        if (!sensed.ok()) {
+          ADD_FAILURE() << sensed.status();
           return e;
         }
+        const render::RenderedFrame* frame = &sensed->frame;
         const bool big = camera->intrinsics.width_px == 512;
         const int min_px = big ? kMinVisiblePx512 : kMinVisiblePx512 / 16;
         for (const bool with_depth : {true, false}) {
           Tally* tally = big ? (with_depth ? &e->rgbd_512 : &e->rgb_512)
                              : (with_depth ? &e->rgbd_128 : &e->rgb_128);
           const double t0 = ThreadCpuSeconds();
-          absl::StatusOr<PerceptionResult> result =
-              perceiver->Perceive(frame->rgb, with_depth ? frame->depth : cv::Mat(), *camera, "");
+          absl::StatusOr<PerceptionResult> result = perceiver->Perceive(
+              frame->rgb, with_depth ? frame->depth : cv::Mat(), sensed->reported_camera, "");
           tally->seconds += ThreadCpuSeconds() - t0;
           ++tally->frames;
           if (!result.ok()) {
@@ -232,9 +239,9 @@ const Evaluation& RunEvaluation() {
           Score(frame->instance, classes, *result, min_px, tally);
           // CLASP_SIM_EVAL_DUMP=DIR: the first scenes' images and perceived labels, for a look.
           if (const char* dir = std::getenv("CLASP_SIM_EVAL_DUMP"); dir && e->scenes <= 3) {
-            const std::string stem = std::string(dir) + "/scene" + std::to_string(e->scenes) + "_" +
-                                     std::to_string(camera->intrinsics.width_px) +
-                                     (with_depth ? "_rgbd" : "_rgb");
+            const std::string stem =
+                std::string(dir) + "/" + name + "_scene" + std::to_string(e->scenes) + "_" +
+                std::to_string(camera->intrinsics.width_px) + (with_depth ? "_rgbd" : "_rgb");
             cv::Mat bgr, labels = cv::Mat::zeros(frame->rgb.size(), CV_8UC3);
             cv::cvtColor(frame->rgb, bgr, cv::COLOR_RGB2BGR);
             for (const ObjectInstance& o : result->scene.objects) {
@@ -249,16 +256,25 @@ const Evaluation& RunEvaluation() {
       }
     }
     e->total_seconds = Since(start);
-    std::printf("%d scenes (seeds %llu..%llu), %.1f s wall in all\n", e->scenes,
+    std::printf("[%s] %d scenes (seeds %llu..%llu), %.1f s wall in all\n", name.c_str(), e->scenes,
                 static_cast<unsigned long long>(kFirstSeed),
                 static_cast<unsigned long long>(seed - 1), e->total_seconds);
-    Print("rgbd 512", e->rgbd_512);
-    Print("rgbd 128", e->rgbd_128);
-    Print("rgb-only 512", e->rgb_512);
-    Print("rgb-only 128", e->rgb_128);
+    Print((name + " rgbd 512").c_str(), e->rgbd_512);
+    Print((name + " rgbd 128").c_str(), e->rgbd_128);
+    Print((name + " rgb-only 512").c_str(), e->rgb_512);
+    Print((name + " rgb-only 128").c_str(), e->rgb_128);
     std::fflush(stdout);
     return e;
-  }();
+  }
+}
+
+const Evaluation& RunEvaluation() {
+  static const Evaluation* evaluation = Evaluate(sim::SensingProfile::kIdeal);
+  return *evaluation;
+}
+
+const Evaluation& RunRealisticEvaluation() {
+  static const Evaluation* evaluation = Evaluate(sim::SensingProfile::kRealistic);
   return *evaluation;
 }
 
@@ -307,6 +323,48 @@ TEST(SimEvalTest, ArmAndZoneMarkingsAreIgnored) {
     EXPECT_EQ(t->spurious_table, 0);
   }
   EXPECT_LE(e.rgbd_512.spurious_fragment, e.scenes / 20);
+}
+
+// Under the realistic sensing profile (services/simulator/sensing.h, docs/SENSING.md): depth
+// noise, quantisation and holes, colour noise, exposure and white-balance jitter, per-instance
+// colours, and a calibration error in the camera handed to perception; the same held-out
+// scenes. Floors just below the figures measured 2026-12-24 with the committed model (trained
+// on both profiles): rgbd 512 recall 0.903, mean IoU 0.887, accuracy 0.997, 529 spurious
+// instances (434 on the table: depth noise above the foreground's 2-4 mm height thresholds);
+// rgbd 128 0.935 / 0.839 / 0.983, 8 on the arm; rgb-only 512 0.963 / 0.953 / 0.984; rgb-only
+// 128 0.946 / 0.914 / 0.925. Segmentation, not the classifier, loses most (the spatula's dark
+// handle and 3 mm blade: recall about 0.5 at 512 with depth).
+TEST(SimEvalTest, RealisticSensingMeetsItsFloors) {
+  const Evaluation& e = RunRealisticEvaluation();
+  ASSERT_EQ(e.scenes, kScenes);
+  EXPECT_GE(e.rgbd_512.objects, 1590);
+  EXPECT_GE(e.rgbd_512.recall(), 0.895);
+  EXPECT_GE(e.rgbd_512.mean_iou(), 0.88);
+  EXPECT_GE(e.rgbd_512.accuracy(), 0.99);
+  EXPECT_GE(e.rgbd_128.recall(), 0.93);
+  EXPECT_GE(e.rgbd_128.mean_iou(), 0.83);
+  EXPECT_GE(e.rgbd_128.accuracy(), 0.97);
+  EXPECT_GE(e.rgb_512.recall(), 0.955);
+  EXPECT_GE(e.rgb_512.mean_iou(), 0.945);
+  EXPECT_GE(e.rgb_512.accuracy(), 0.98);
+  EXPECT_GE(e.rgb_128.recall(), 0.94);
+  EXPECT_GE(e.rgb_128.mean_iou(), 0.905);
+  EXPECT_GE(e.rgb_128.accuracy(), 0.915);
+  EXPECT_LE(e.rgbd_512.spurious(), 555);
+  EXPECT_EQ(e.rgbd_512.spurious_arm, 0);
+  EXPECT_LE(e.rgbd_128.spurious_arm, 12);
+  EXPECT_EQ(e.rgb_512.spurious_arm, 0);
+  EXPECT_EQ(e.rgb_128.spurious_arm, 0);
+}
+
+// Colour alone no longer names the class under `realistic`; the retrained classifier (shape,
+// depth and colour) keeps the ideal profile's accuracy (measured 2026-12-24: rgbd 512 1.000,
+// rgbd 128 1.000, rgb-only 512 0.999, rgb-only 128 0.997) and most of it under `realistic`.
+TEST(SimEvalTest, ClassifierHoldsUpUnderRealisticSensing) {
+  const Evaluation& ideal = RunEvaluation();
+  const Evaluation& realistic = RunRealisticEvaluation();
+  EXPECT_GE(realistic.rgbd_512.accuracy(), ideal.rgbd_512.accuracy() - 0.01);
+  EXPECT_GE(realistic.rgb_512.accuracy(), ideal.rgb_512.accuracy() - 0.02);
 }
 
 }  // namespace

@@ -28,8 +28,11 @@ DynamixelBus::DynamixelBus(Transport* transport, BusOptions options)
   if (options_.max_attempts < 1) options_.max_attempts = 1;
 }
 
-absl::Duration DynamixelBus::AttemptTimeout(size_t request_bytes, size_t reply_bytes) const {
-  return TransmitTime(request_bytes + reply_bytes, transport_->baud()) + options_.timeout_margin;
+absl::Duration DynamixelBus::AttemptTimeout(size_t request_bytes, size_t reply_bytes,
+                                            size_t replies) const {
+  return TransmitTime(request_bytes + reply_bytes, transport_->baud()) +
+         2 * options_.adapter_latency + static_cast<int64_t>(replies) * options_.return_delay +
+         options_.timeout_margin;
 }
 
 absl::Status DynamixelBus::Send(const std::vector<uint8_t>& packet) {
@@ -55,8 +58,8 @@ absl::StatusOr<std::vector<ServoReply>> DynamixelBus::Transact(const PacketBuild
       if (!got.contains(id)) missing.push_back(id);
     }
     ASSIGN_OR_RETURN(const std::vector<uint8_t> packet, build(missing));
-    const absl::Duration timeout =
-        AttemptTimeout(packet.size(), missing.size() * StatusPacketSize(data_length));
+    const absl::Duration timeout = AttemptTimeout(
+        packet.size(), missing.size() * StatusPacketSize(data_length), missing.size());
     // Stale bytes from an earlier, late reply must not be taken for this one's.
     transport_->DiscardInput();
     parser_.Clear();

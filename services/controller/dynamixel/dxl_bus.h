@@ -20,9 +20,16 @@ struct BusOptions {
   // Attempts per transaction: timeouts, CRC errors, garbled replies and servo-reported CRC
   // errors (error 3) are retried; after the last attempt the call fails UNAVAILABLE.
   int max_attempts = 3;
-  // Added to the wire time of the request and replies to form the reply timeout: covers
-  // USB-serial latency (set the FTDI latency timer to 1 ms), scheduling and Return Delay
-  // Time. Per attempt.
+  // Per-attempt reply timeout, sized as ROBOTIS' DynamixelSDK sizes its packet timeout
+  // (port_handler_linux.cpp setPacketTimeout: wire time + 2 × LATENCY_TIMER + 2 ms):
+  //   wire time of request + replies + 2 × adapter_latency + replies × return_delay
+  //   + timeout_margin.
+  // adapter_latency: the USB-serial adapter's latency timer (DynamixelArm::Open reads it from
+  // sysfs; 16 ms is the FTDI default, 0 for a pty). return_delay: each servo's Return Delay
+  // Time (factory 250 = 500 µs; DynamixelArm sets 0 and then tells the bus). timeout_margin:
+  // scheduling and the servo's own processing.
+  absl::Duration adapter_latency = absl::ZeroDuration();
+  absl::Duration return_delay = absl::Microseconds(500);
   absl::Duration timeout_margin = absl::Milliseconds(10);
   // Time budget to hand the request bytes to the port.
   absl::Duration write_timeout = absl::Milliseconds(50);
@@ -93,12 +100,15 @@ class DynamixelBus {
   // REBOOT `id` and wait for its status (sent before it restarts).
   absl::StatusOr<ServoReply> Reboot(uint8_t id);
 
-  // Reply timeout for one attempt expecting `reply_bytes` back after sending
-  // `request_bytes`: wire time of both at the transport's baud plus the margin.
-  absl::Duration AttemptTimeout(size_t request_bytes, size_t reply_bytes) const;
+  // Reply timeout for one attempt expecting `replies` status packets of `reply_bytes` in all
+  // after sending `request_bytes` (BusOptions: the SDK's formula plus Return Delay Time).
+  absl::Duration AttemptTimeout(size_t request_bytes, size_t reply_bytes, size_t replies = 1) const;
 
   const BusStats& stats() const { return stats_; }
   const BusOptions& options() const { return options_; }
+  // The servos' Return Delay Time once known (after Connect configured it).
+  void set_return_delay(absl::Duration d) { options_.return_delay = d; }
+  void set_adapter_latency(absl::Duration d) { options_.adapter_latency = d; }
   Transport& transport() { return *transport_; }
 
  private:

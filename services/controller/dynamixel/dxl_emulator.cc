@@ -16,73 +16,10 @@
 namespace clasp::dynamixel {
 namespace {
 
-// One control table field: address, size, writable, and its power-up value per model.
-struct Field {
-  uint16_t address;
-  uint8_t size;
-  bool writable;
-  bool xm430_only;
-  int32_t xm430_default;
-  int32_t xl430_default;
-};
-
-// ROBOTIS XM430-W350 / XL430-W250 control tables (e-manual), without the indirect area.
-// Baud Rate 3 (1 Mbps) and Return Delay Time 0 as Interbotix ships the arm.
-constexpr Field kFields[] = {
-    {0, 2, false, false, kModelXm430W350, kModelXl430W250},  // Model Number
-    {2, 4, false, false, 0, 0},                              // Model Information
-    {6, 1, false, false, 46, 46},                            // Firmware Version
-    {7, 1, true, false, 1, 1},                               // ID (set per servo)
-    {8, 1, true, false, 3, 3},                               // Baud Rate
-    {9, 1, true, false, 0, 0},                               // Return Delay Time
-    {10, 1, true, false, 0, 0},                              // Drive Mode
-    {11, 1, true, false, 3, 3},                              // Operating Mode
-    {12, 1, true, false, 255, 255},                          // Secondary ID
-    {13, 1, true, false, 2, 2},                              // Protocol Type
-    {20, 4, true, false, 0, 0},                              // Homing Offset
-    {24, 4, true, false, 10, 10},                            // Moving Threshold
-    {31, 1, true, false, 80, 72},                            // Temperature Limit
-    {32, 2, true, false, 160, 140},                          // Max Voltage Limit
-    {34, 2, true, false, 95, 60},                            // Min Voltage Limit
-    {36, 2, true, false, 885, 885},                          // PWM Limit
-    {38, 2, true, true, 1193, 0},                            // Current Limit (XM430)
-    {44, 4, true, false, 200, 265},                          // Velocity Limit
-    {48, 4, true, false, 4095, 4095},                        // Max Position Limit
-    {52, 4, true, false, 0, 0},                              // Min Position Limit
-    {63, 1, true, false, 52, 52},                            // Shutdown
-    {64, 1, true, false, 0, 0},                              // Torque Enable
-    {65, 1, true, false, 0, 0},                              // LED
-    {68, 1, true, false, 2, 2},                              // Status Return Level
-    {69, 1, false, false, 0, 0},                             // Registered Instruction
-    {70, 1, false, false, 0, 0},                             // Hardware Error Status
-    {76, 2, true, false, 1920, 1000},                        // Velocity I Gain
-    {78, 2, true, false, 100, 100},                          // Velocity P Gain
-    {80, 2, true, false, 0, 4000},                           // Position D Gain
-    {82, 2, true, false, 0, 0},                              // Position I Gain
-    {84, 2, true, false, 800, 640},                          // Position P Gain
-    {88, 2, true, false, 0, 0},                              // Feedforward 2nd Gain
-    {90, 2, true, false, 0, 0},                              // Feedforward 1st Gain
-    {98, 1, true, false, 0, 0},                              // Bus Watchdog
-    {100, 2, true, false, 885, 885},                         // Goal PWM
-    {102, 2, true, true, 1193, 0},                           // Goal Current (XM430)
-    {104, 4, true, false, 0, 0},                             // Goal Velocity
-    {108, 4, true, false, 0, 0},                             // Profile Acceleration
-    {112, 4, true, false, 0, 0},                             // Profile Velocity
-    {116, 4, true, false, 2048, 2048},                       // Goal Position
-    {120, 2, false, false, 0, 0},                            // Realtime Tick
-    {122, 1, false, false, 0, 0},                            // Moving
-    {123, 1, false, false, 0, 0},                            // Moving Status
-    {124, 2, false, false, 0, 0},                            // Present PWM
-    {126, 2, false, false, 0, 0},                            // Present Current / Load
-    {128, 4, false, false, 0, 0},                            // Present Velocity
-    {132, 4, false, false, 2048, 2048},                      // Present Position
-    {136, 4, false, false, 0, 0},                            // Velocity Trajectory
-    {140, 4, false, false, 0, 0},                            // Position Trajectory
-    {144, 2, false, false, 120, 120},                        // Present Input Voltage
-    {146, 1, false, false, 35, 35},                          // Present Temperature
-};
+using Field = ControlField;
 
 constexpr uint8_t kErrResultFail = 1;
+constexpr uint8_t kErrCrc = 3;
 constexpr uint8_t kErrInstruction = 2;
 constexpr uint8_t kErrDataRange = 4;
 constexpr uint8_t kErrDataLength = 5;
@@ -96,13 +33,7 @@ constexpr double kGripperNoLoadRadPerSec = 61.0 * 2.0 * 3.14159265358979323846 /
 // A shadow whose goal differs from its primary's by more than this fights it: overload.
 constexpr double kFightTicks = 100.0;
 
-const Field* FieldAt(uint16_t address, uint16_t model) {
-  for (const Field& f : kFields) {
-    if (f.xm430_only && model != kModelXm430W350) continue;
-    if (address >= f.address && address < f.address + f.size) return &f;
-  }
-  return nullptr;
-}
+const Field* FieldAt(uint16_t address, uint16_t model) { return FindField(model, address); }
 
 void Put(std::array<uint8_t, ct::kTableSize>& t, uint16_t address, int size, int64_t value) {
   for (int i = 0; i < size; ++i) {
@@ -136,9 +67,18 @@ double JointTickToPhysical(double joint_tick, bool mounted_reversed) {
 
 // In EmulatedServo, position_tick holds the PHYSICAL shaft position (drive mode normal);
 // the control table shows it through the configured drive mode.
+// Present Position = the shaft through the drive mode's direction + Homing Offset (address 20;
+// e-Manual: "Present Position = Actual Position + Homing Offset").
 namespace {
+double HomingOffset(const EmulatedServo& s) {
+  return static_cast<int32_t>(Get(s.table, ct::kHomingOffset, 4));
+}
 double LogicalFromPhysical(const EmulatedServo& s, double physical) {
-  return Reversed(s.table) ? 4096.0 - physical : physical;
+  return (Reversed(s.table) ? 4096.0 - physical : physical) + HomingOffset(s);
+}
+double PhysicalFromLogical(const EmulatedServo& s, double logical) {
+  const double raw = logical - HomingOffset(s);
+  return Reversed(s.table) ? 4096.0 - raw : raw;
 }
 }  // namespace
 
@@ -152,14 +92,15 @@ Wx250sBusEmulator::Wx250sBusEmulator(const EmulatorOptions& options, absl::Time 
     if (spec.id == options.wrong_model_id) {
       s.model_number = spec.model_number == kModelXm430W350 ? kModelXl430W250 : kModelXm430W350;
     }
-    for (const Field& f : kFields) {
+    for (const Field& f : ControlTable()) {
       if (f.xm430_only && s.model_number != kModelXm430W350) continue;
       Put(s.table, f.address, f.size,
           s.model_number == kModelXm430W350 ? f.xm430_default : f.xl430_default);
     }
     s.table[ct::kId] = spec.id;
+    s.table[ct::kReturnDelayTime] = options.return_delay_units;
     // Power-up pose: joint angle → physical shaft position per the mounting.
-    const double q = spec.joint == kGripperJoint ? 0.5 * (kGripperClosedRad + kGripperOpenRad)
+    const double q = spec.joint == kGripperJoint ? 0.5 * (GripperClosedRad() + GripperOpenRad())
                                                  : options.initial_joint_rad[spec.joint];
     s.position_tick = JointTickToPhysical(kCenterTick + q * kTicksPerRad, MountedReversed(spec.id));
     servos_.push_back(s);
@@ -171,7 +112,26 @@ Wx250sBusEmulator::Wx250sBusEmulator(const EmulatorOptions& options, absl::Time 
 }
 
 bool Wx250sBusEmulator::Silent(absl::Time now) const {
-  return options_.silent_after != absl::InfiniteDuration() && now - start_ >= options_.silent_after;
+  if (options_.silent_after == absl::InfiniteDuration()) return false;
+  const absl::Duration t = now - start_;
+  // A cable pulled and (after silent_for) plugged back in: the servos neither hear nor answer.
+  return t >= options_.silent_after && (options_.silent_for == absl::InfiniteDuration() ||
+                                        t < options_.silent_after + options_.silent_for);
+}
+
+void Wx250sBusEmulator::RaiseHardwareError(int id, absl::Time now) {
+  // The scheduled fault, rescheduled to now: Advance raises it as it does at hardware_error_after.
+  options_.hardware_error_id = id;
+  options_.hardware_error_after = now - start_;
+  for (EmulatedServo& s : servos_) {
+    if (s.primary_id == id) s.hardware_error_raised = false;
+  }
+  Advance(now);
+}
+
+void Wx250sBusEmulator::SilenceFrom(absl::Time now, absl::Duration silent_for) {
+  options_.silent_after = now - start_;
+  options_.silent_for = silent_for;
 }
 
 const EmulatedServo* Wx250sBusEmulator::servo(uint8_t id) const {
@@ -183,6 +143,38 @@ const EmulatedServo* Wx250sBusEmulator::servo(uint8_t id) const {
 
 EmulatedServo* Wx250sBusEmulator::MutableServo(uint8_t id) {
   return const_cast<EmulatedServo*>(static_cast<const Wx250sBusEmulator*>(this)->servo(id));
+}
+
+std::array<double, 6> Wx250sBusEmulator::JointAnglesRad() const {
+  std::array<double, 6> q{};
+  for (const EmulatedServo& s : servos_) {
+    const ServoSpec* spec = FindServo(s.primary_id);
+    if (spec == nullptr || !spec->primary() || spec->joint == kGripperJoint) continue;
+    const double joint_tick = JointTickToPhysical(s.position_tick, MountedReversed(s.primary_id));
+    q[spec->joint] = (joint_tick - kCenterTick) / kTicksPerRad;
+  }
+  return q;
+}
+
+int Wx250sBusEmulator::GripperPwm() const {
+  const EmulatedServo* g = servo(kGripperId);
+  if (g == nullptr || g->table[ct::kTorqueEnable] == 0) return 0;
+  return static_cast<int16_t>(Get(g->table, ct::kGoalPwm, 2));
+}
+
+void Wx250sBusEmulator::SetJointAnglesRad(const std::array<double, 6>& q_rad) {
+  for (EmulatedServo& s : servos_) {
+    const ServoSpec* spec = FindServo(s.primary_id);
+    if (spec == nullptr || spec->joint == kGripperJoint || MechanicalPrimary(s.primary_id) != 0) {
+      continue;
+    }
+    s.position_tick = JointTickToPhysical(kCenterTick + q_rad[spec->joint] * kTicksPerRad,
+                                          MountedReversed(s.primary_id));
+    if (s.table[ct::kTorqueEnable] == 0) {
+      Put(s.table, ct::kGoalPosition, 4, std::lround(LogicalFromPhysical(s, s.position_tick)));
+    }
+  }
+  Advance(last_advance_);  // the shadows follow their primaries
 }
 
 uint32_t Wx250sBusEmulator::ReadField(uint8_t id, uint16_t address, int size) const {
@@ -201,9 +193,12 @@ void Wx250sBusEmulator::RefreshPresent(EmulatedServo& s) {
   const bool pwm_mode = s.table[ct::kOperatingMode] == kOperatingModePwm;
   // Emulated effort: proportional to the position error (PWM mode: to the PWM command).
   const double pwm = static_cast<int16_t>(Get(s.table, ct::kGoalPwm, 2));
+  // Saturates at the stall current (XM430-W350: 2.3 A = 855 counts of 2.69 mA; the XL430's
+  // Present Load at 100 % = 1000), so a blocked servo reads its stall torque.
+  const double saturation = s.model_number == kModelXm430W350 ? 855.0 : 1000.0;
   const double effort = !torque    ? 0.0
                         : pwm_mode ? pwm * 0.5
-                                   : std::clamp(error * 2.0, -800.0, 800.0);
+                                   : std::clamp(error * 2.0, -saturation, saturation);
   Put(s.table, ct::kPresentCurrent, 2, std::lround(effort));
   Put(s.table, ct::kPresentPwm, 2, std::lround(torque ? (pwm_mode ? pwm : effort) : 0.0));
   const double threshold = Get(s.table, 24, 4);
@@ -232,7 +227,13 @@ void Wx250sBusEmulator::Advance(absl::Time now) {
         mode == kOperatingModeCurrentPosition) {
       // First-order response toward the goal, in physical ticks.
       const double goal_logical = static_cast<int32_t>(Get(s.table, ct::kGoalPosition, 4));
-      const double goal = LogicalFromPhysical(s, goal_logical);  // the map is an involution
+      const double goal = PhysicalFromLogical(s, goal_logical);
+      // A blocked joint (options.blocked_joint) does not move: it pushes against the obstacle.
+      const ServoSpec* spec = FindServo(s.primary_id);
+      if (spec != nullptr && spec->joint == options_.blocked_joint &&
+          now - start_ >= options_.blocked_after) {
+        continue;
+      }
       const double next = goal + (s.position_tick - goal) * std::exp(-dt / tau);
       s.velocity_tick_s = (goal - next) / tau;
       s.position_tick = next;
@@ -241,8 +242,13 @@ void Wx250sBusEmulator::Advance(absl::Time now) {
       const double pwm = static_cast<int16_t>(Get(s.table, ct::kGoalPwm, 2));
       double w = pwm / kMaxPwm * kGripperNoLoadRadPerSec * kTicksPerRad;
       if (Reversed(s.table)) w = -w;
-      const double lo = JointTickToPhysical(kCenterTick + kGripperClosedRad * kTicksPerRad, false);
-      const double hi = JointTickToPhysical(kCenterTick + kGripperOpenRad * kTicksPerRad, false);
+      // An object between the fingers stops them at its half width.
+      const double closed_rad =
+          options_.gripper_object_width_m > 0.0
+              ? GripperFingerMToRad(std::max(kFingerMinM, 0.5 * options_.gripper_object_width_m))
+              : GripperClosedRad();
+      const double lo = kCenterTick + closed_rad * kTicksPerRad;
+      const double hi = kCenterTick + GripperOpenRad() * kTicksPerRad;
       const double next = std::clamp(s.position_tick + w * dt, lo, hi);
       s.velocity_tick_s = (next - s.position_tick) / dt;
       s.position_tick = next;
@@ -261,13 +267,17 @@ void Wx250sBusEmulator::Advance(absl::Time now) {
     if (primary == nullptr) continue;
     const double joint_tick =
         JointTickToPhysical(primary->position_tick, MountedReversed(primary->primary_id));
-    shadow.position_tick = JointTickToPhysical(joint_tick, MountedReversed(shadow.primary_id));
+    shadow.position_tick = JointTickToPhysical(joint_tick, MountedReversed(shadow.primary_id)) +
+                           options_.shadow_mount_offset_ticks;
     shadow.velocity_tick_s = -primary->velocity_tick_s;
     if (shadow.table[ct::kTorqueEnable] && primary->table[ct::kTorqueEnable]) {
-      const auto joint_goal = [](const EmulatedServo& s) {
+      const auto joint_goal = [this](const EmulatedServo& s) {
         const double logical = static_cast<int32_t>(Get(s.table, ct::kGoalPosition, 4));
-        const double physical = Reversed(s.table) ? 4096.0 - logical : logical;
-        return JointTickToPhysical(physical, MountedReversed(s.primary_id));
+        const double mount = MechanicalPrimary(s.primary_id) != 0
+                                 ? static_cast<double>(options_.shadow_mount_offset_ticks)
+                                 : 0.0;
+        return JointTickToPhysical(PhysicalFromLogical(s, logical) - mount,
+                                   MountedReversed(s.primary_id));
       };
       if (std::abs(joint_goal(shadow) - joint_goal(*primary)) > kFightTicks) {
         shadow.table[ct::kHardwareErrorStatus] |= kHwErrorOverload;
@@ -295,6 +305,9 @@ void Wx250sBusEmulator::Reply(std::vector<uint8_t>& out, const EmulatedServo& s,
                               std::span<const uint8_t> data) {
   absl::StatusOr<std::vector<uint8_t>> bytes = EncodeStatus(s.id(), error, data);
   if (!bytes.ok()) return;
+  // Each servo waits its Return Delay Time after the bus goes quiet (after the instruction,
+  // or after the previous servo's reply in a SYNC_READ), dropped reply or not.
+  last_reply_delay_ += ReturnDelay(s);
   std::uniform_real_distribution<double> u(0.0, 1.0);
   if (options_.drop_fraction > 0.0 && u(rng_) < options_.drop_fraction) {
     ++stats_.dropped;
@@ -311,7 +324,7 @@ void Wx250sBusEmulator::Reply(std::vector<uint8_t>& out, const EmulatedServo& s,
 uint8_t Wx250sBusEmulator::ApplyWrite(EmulatedServo& s, uint16_t address,
                                       std::span<const uint8_t> data, bool via_secondary) {
   if (data.empty()) return kErrDataLength;
-  if (address + data.size() > ct::kTableSize) return kErrDataRange;
+  if (address + data.size() > ct::kTableSize) return kErrAccess;
   // Through the Secondary ID only RAM is written.
   if (via_secondary && address < ct::kEepromEnd) return 0;
   const bool torque = s.table[ct::kTorqueEnable] != 0;
@@ -319,7 +332,14 @@ uint8_t Wx250sBusEmulator::ApplyWrite(EmulatedServo& s, uint16_t address,
   for (size_t i = 0; i < data.size(); ++i) {
     const uint16_t a = static_cast<uint16_t>(address + i);
     const Field* f = FieldAt(a, s.model_number);
-    if (f == nullptr) continue;  // reserved bytes are ignored
+    // An address this model does not define (a reserved byte, or the XM430-only Goal Current
+    // 102-103 / Current Limit 38-39 on an XL430): Access error, nothing written.
+    if (f == nullptr) return kErrAccess;
+    // A write must cover whole fields: starting or ending inside a multi-byte field is a Data
+    // Length error (e-Manual, Protocol 2.0 status error 5).
+    if ((i == 0 && a != f->address) || (i + 1 == data.size() && a + 1 != f->address + f->size)) {
+      return kErrDataLength;
+    }
     if (!f->writable) return kErrAccess;
     if (a < ct::kEepromEnd && torque) return kErrAccess;  // EEPROM is locked while torque is on
     next[a] = data[i];
@@ -363,7 +383,7 @@ uint8_t Wx250sBusEmulator::ApplyWrite(EmulatedServo& s, uint16_t address,
 
 void Wx250sBusEmulator::Reboot(EmulatedServo& s) {
   // RAM back to power-up values, EEPROM kept; the goal starts at the present position.
-  for (const Field& f : kFields) {
+  for (const Field& f : ControlTable()) {
     if (f.address < ct::kEepromEnd) continue;
     if (f.xm430_only && s.model_number != kModelXm430W350) continue;
     Put(s.table, f.address, f.size,
@@ -374,8 +394,25 @@ void Wx250sBusEmulator::Reboot(EmulatedServo& s) {
   RefreshPresent(s);
 }
 
+std::vector<uint8_t> Wx250sBusEmulator::HandleCorrupt(uint8_t id, absl::Time now) {
+  std::vector<uint8_t> out;
+  last_reply_delay_ = absl::ZeroDuration();
+  Advance(now);
+  if (Silent(now) || id == kBroadcastId) return out;
+  EmulatedServo* s = MutableServo(id);
+  // The addressed servo answers a packet whose CRC fails with a CRC error status (error 3).
+  if (s == nullptr || s->table[ct::kStatusReturnLevel] == 0) return out;
+  Reply(out, *s, ErrorByte(*s, kErrCrc), {});
+  return out;
+}
+
+absl::Duration Wx250sBusEmulator::ReturnDelay(const EmulatedServo& s) const {
+  return absl::Microseconds(kReturnDelayMicrosPerUnit * s.table[ct::kReturnDelayTime]);
+}
+
 std::vector<uint8_t> Wx250sBusEmulator::Handle(const RawPacket& packet, absl::Time now) {
   std::vector<uint8_t> out;
+  last_reply_delay_ = absl::ZeroDuration();
   Advance(now);
   ++stats_.packets;
   if (Silent(now)) return out;
@@ -389,7 +426,7 @@ std::vector<uint8_t> Wx250sBusEmulator::Handle(const RawPacket& packet, absl::Ti
       const uint16_t length = ReadLe16(params, 2);
       for (size_t i = 4; i < params.size(); ++i) {
         EmulatedServo* s = MutableServo(params[i]);
-        if (s == nullptr || !Answers(*s, inst)) continue;
+        if (s == nullptr || now < s->restarting_until || !Answers(*s, inst)) continue;
         if (address + length > ct::kTableSize || length == 0) {
           Reply(out, *s, ErrorByte(*s, kErrDataRange), {});
           continue;
@@ -405,6 +442,7 @@ std::vector<uint8_t> Wx250sBusEmulator::Handle(const RawPacket& packet, absl::Ti
       const uint16_t length = ReadLe16(params, 2);
       if (length == 0 || (params.size() - 4) % (length + 1) != 0) return out;
       for (EmulatedServo& s : servos_) {
+        if (now < s.restarting_until) continue;  // still restarting after a REBOOT
         // Its own block, else the block for its Secondary ID (RAM only).
         const uint8_t secondary = s.table[ct::kSecondaryId];
         std::span<const uint8_t> own, shadowed;
@@ -429,6 +467,7 @@ std::vector<uint8_t> Wx250sBusEmulator::Handle(const RawPacket& packet, absl::Ti
 
   // Single-ID and broadcast instructions.
   for (EmulatedServo& s : servos_) {
+    if (now < s.restarting_until) continue;  // a restarting servo hears nothing
     const bool own = packet.id == s.id();
     const bool broadcast = packet.id == kBroadcastId;
     const bool secondary =
@@ -479,6 +518,7 @@ std::vector<uint8_t> Wx250sBusEmulator::Handle(const RawPacket& packet, absl::Ti
         if (answer) Reply(out, s, ErrorByte(s, 0), {});
         s.table[ct::kHardwareErrorStatus] = 0;
         Reboot(s);
+        s.restarting_until = now + options_.reboot_time;
         break;
       }
       default:
@@ -581,16 +621,26 @@ absl::Status EmulatorServer::Serve(const std::atomic<bool>& stop) {
     parser.Feed(std::span<const uint8_t>(buffer.data(), *n));
     while (auto next = parser.Next()) {
       std::vector<uint8_t> reply;
+      absl::Duration delay;
       {
         std::lock_guard<std::mutex> lock(mu_);
         if (!next->ok()) {
-          // A real servo drops a packet it cannot verify.
-          continue;
+          // A packet whose CRC fails: the servo it names answers with a CRC error status.
+          reply = parser.last_corrupt_id().has_value()
+                      ? emulator_.HandleCorrupt(*parser.last_corrupt_id(), absl::Now())
+                      : std::vector<uint8_t>{};
+        } else {
+          reply = emulator_.Handle(**next, absl::Now());
         }
-        reply = emulator_.Handle(**next, absl::Now());
+        delay = emulator_.last_reply_delay();
       }
       if (reply.empty()) continue;
-      if (options_.reply_delay > absl::ZeroDuration()) absl::SleepFor(options_.reply_delay);
+      // Return Delay Time of the answering servos, the adapter's latency (its latency timer
+      // holds received bytes before passing them to the host) and, optionally, the replies'
+      // time on the wire.
+      delay += options_.reply_delay + options_.adapter_latency;
+      if (options_.wire_baud > 0) delay += TransmitTime(reply.size(), options_.wire_baud);
+      if (delay > absl::ZeroDuration()) absl::SleepFor(delay);
       WriteAllFd(fd_, reply, absl::Milliseconds(100), device_path_).IgnoreError();
     }
   }

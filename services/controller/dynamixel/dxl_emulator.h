@@ -39,6 +39,8 @@ struct EmulatorOptions {
   absl::Duration reply_delay = absl::ZeroDuration();
   // The bus goes silent (no replies at all) this long after start.
   absl::Duration silent_after = absl::InfiniteDuration();
+  // ...for this long, then it answers again (infinite: for good).
+  absl::Duration silent_for = absl::InfiniteDuration();
   // Seed of the fault randomness.
   uint32_t seed = 1;
   // Wiring faults: this servo is absent from the bus (never answers) / reports the other
@@ -47,6 +49,27 @@ struct EmulatorOptions {
   int wrong_model_id = 0;
   // Initial joint angles (rad) of the arm at power-up (the sleep pose by default).
   std::array<double, 6> initial_joint_rad = {0, -1.80, 1.55, 0, 0.8, 0};
+  // Return Delay Time (address 9) at power-up, 2 µs units: the factory 250 (500 µs) unless
+  // set; each status packet waits its servo's value (EmulatorServer sleeps it).
+  uint8_t return_delay_units = 250;
+  // USB-serial adapter latency added once per reply burst (an FTDI's latency timer: 16 ms
+  // stock, 1 ms with the udev rule). EmulatorServer only.
+  absl::Duration adapter_latency = absl::ZeroDuration();
+  // > 0: the replies also take their wire time at this baud (10 bits per byte). A pty moves
+  // bytes at memory speed otherwise. EmulatorServer only.
+  int wire_baud = 0;
+  // The shadow servos' horns are bolted this many ticks off their primary's (a real pair never
+  // agrees exactly; Interbotix calibrates a Homing Offset on the shadow, as Connect does).
+  int shadow_mount_offset_ticks = 0;
+  // Current sensing: an object of this width between the fingers stops them at its half width
+  // (0 = none); robot joint `blocked_joint` (robot::JointIndex, -1 = none) stops moving once
+  // blocked_after has passed (it pushes against an obstacle: its current rises to stall).
+  double gripper_object_width_m = 0.0;
+  int blocked_joint = -1;
+  absl::Duration blocked_after = absl::ZeroDuration();
+  // A rebooted servo answers nothing for this long (a real X-series restarts its firmware;
+  // the driver waits, PINGing, up to 2 s).
+  absl::Duration reboot_time = absl::ZeroDuration();
 };
 
 // Counters for tests and logs.
@@ -65,6 +88,7 @@ struct EmulatedServo {
   double position_tick = 2048;  // logical (after drive-mode direction), fractional
   double velocity_tick_s = 0;
   bool hardware_error_raised = false;
+  absl::Time restarting_until = absl::InfinitePast();  // after a REBOOT: deaf until then
   uint8_t id() const { return table[ct::kId]; }
 };
 
@@ -76,11 +100,33 @@ class Wx250sBusEmulator {
   // to send back (zero, one or several status packets; fault injection applied).
   std::vector<uint8_t> Handle(const RawPacket& packet, absl::Time now);
 
+  // A packet that arrived with a bad CRC and names `id`: that servo's CRC error status (error
+  // 3), as a real servo answers; nothing for broadcast or an absent servo.
+  std::vector<uint8_t> HandleCorrupt(uint8_t id, absl::Time now);
+  // How long the last Handle/HandleCorrupt's replies wait on the servos' Return Delay Times.
+  absl::Duration last_reply_delay() const { return last_reply_delay_; }
+
   // Advances the motion (position response, gripper travel, scheduled faults) to `now`.
   void Advance(absl::Time now);
 
-  // True once options.silent_after has passed: no replies any more.
+  // True from options.silent_after for options.silent_for: no replies, nothing executed.
   bool Silent(absl::Time now) const;
+
+  // Digital-twin coupling (DxlTwin): the arm's joint angles (rad) as the primaries' shafts
+  // show them through the mounting; the gripper's Goal PWM (0 while its torque is off).
+  std::array<double, 6> JointAnglesRad() const;
+  int GripperPwm() const;
+  // Puts the arm at `q_rad` (every servo's shaft, shadows with their primary; goals follow for
+  // servos without torque), e.g. to match a simulated arm before the driver connects.
+  void SetJointAnglesRad(const std::array<double, 6>& q_rad);
+  // Something between the fingers (width m; 0 = nothing): they stop at its half width.
+  void SetGripperObstacleWidth(double width_m) { options_.gripper_object_width_m = width_m; }
+  // Fault injection at a moment the caller picks rather than at a fixed time after start (the
+  // emulator binary's SIGUSR1/SIGUSR2, so that a test can fault the arm mid-task): servo `id`
+  // raises its overload hardware error at `now` (again, if it raised one before); the bus is
+  // silent from `now` for `silent_for`.
+  void RaiseHardwareError(int id, absl::Time now);
+  void SilenceFrom(absl::Time now, absl::Duration silent_for);
 
   // The servo with ID `id` (nullptr if none). For tests and introspection.
   const EmulatedServo* servo(uint8_t id) const;
@@ -99,6 +145,7 @@ class Wx250sBusEmulator {
              std::span<const uint8_t> data);
   bool Answers(const EmulatedServo& s, uint8_t instruction) const;
   void RefreshPresent(EmulatedServo& s);
+  absl::Duration ReturnDelay(const EmulatedServo& s) const;
 
   EmulatorOptions options_;
   absl::Time start_;
@@ -106,6 +153,7 @@ class Wx250sBusEmulator {
   std::vector<EmulatedServo> servos_;
   std::mt19937 rng_;
   EmulatorStats stats_;
+  absl::Duration last_reply_delay_ = absl::ZeroDuration();
 };
 
 // Serves a Wx250sBusEmulator on a terminal from a background thread.
@@ -132,6 +180,12 @@ class EmulatorServer {
   // Serves on the calling thread until `stop` becomes true. UNAVAILABLE on an I/O error.
   absl::Status Serve(const std::atomic<bool>& stop);
 
+  // Runs `f` on the emulator under its lock, mutable (DxlTwin).
+  template <typename F>
+  auto WithMutableEmulator(F&& f) {
+    std::lock_guard<std::mutex> lock(mu_);
+    return f(emulator_);
+  }
   // Runs `f` on the emulator under its lock (introspection from tests).
   template <typename F>
   auto WithEmulator(F&& f) {

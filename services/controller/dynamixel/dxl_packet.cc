@@ -284,6 +284,7 @@ std::optional<absl::StatusOr<RawPacket>> PacketParser::Next() {
     const uint16_t received = static_cast<uint16_t>(packet[total - 2] | (packet[total - 1] << 8));
     if (crc != received) {
       Discard(1);
+      last_corrupt_id_ = id;
       return absl::StatusOr<RawPacket>(absl::DataLossError(
           absl::StrFormat("CRC mismatch in packet from id %d: computed 0x%04X, received 0x%04X", id,
                           crc, received)));
@@ -294,6 +295,7 @@ std::optional<absl::StatusOr<RawPacket>> PacketParser::Next() {
       return absl::StatusOr<RawPacket>(body.status());
     }
     buffer_.erase(buffer_.begin(), buffer_.begin() + static_cast<std::ptrdiff_t>(total));
+    last_corrupt_id_.reset();
     RawPacket out;
     out.id = id;
     out.instruction = (*body)[0];

@@ -128,11 +128,15 @@ class PacketParser {
   size_t buffered_bytes() const { return buffer_.size(); }
   // Bytes thrown away so far while resynchronising (garbage, corrupt packets).
   size_t discarded_bytes() const { return discarded_bytes_; }
+  // The ID field of the last packet Next() rejected for a bad CRC (a servo answers such a
+  // packet addressed to it with a CRC error status); nullopt after a good packet.
+  std::optional<uint8_t> last_corrupt_id() const { return last_corrupt_id_; }
 
  private:
   void Discard(size_t n);
   std::deque<uint8_t> buffer_;
   size_t discarded_bytes_ = 0;
+  std::optional<uint8_t> last_corrupt_id_;
 };
 
 }  // namespace clasp::dynamixel

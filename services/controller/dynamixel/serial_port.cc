@@ -8,6 +8,9 @@
 #include <unistd.h>
 
 #include <cerrno>
+#include <climits>
+#include <cstdio>
+#include <cstdlib>
 #include <cstring>
 
 #include "absl/strings/str_cat.h"
@@ -148,6 +151,23 @@ absl::StatusOr<size_t> ReadSomeFd(int fd, std::span<uint8_t> buffer, absl::Durat
       return absl::UnavailableError(absl::StrCat(name, " hung up (device gone)"));
     }
   }
+}
+
+std::optional<LatencyTimer> ReadLatencyTimer(const std::string& path,
+                                             const std::string& sysfs_root) {
+  char resolved[PATH_MAX];
+  if (::realpath(path.c_str(), resolved) == nullptr) return std::nullopt;
+  std::string tty = resolved;
+  tty = tty.substr(tty.find_last_of('/') + 1);
+  const std::string file =
+      absl::StrCat(sysfs_root, "/bus/usb-serial/devices/", tty, "/latency_timer");
+  std::FILE* f = std::fopen(file.c_str(), "r");
+  if (f == nullptr) return std::nullopt;
+  int ms = -1;
+  const int n = std::fscanf(f, "%d", &ms);
+  std::fclose(f);
+  if (n != 1 || ms < 0 || ms > 255) return std::nullopt;
+  return LatencyTimer{file, absl::Milliseconds(ms)};
 }
 
 absl::StatusOr<std::unique_ptr<SerialPort>> SerialPort::Open(const std::string& path, int baud) {

@@ -4,8 +4,10 @@
 
 #include <cstdint>
 #include <memory>
+#include <optional>
 #include <span>
 #include <string>
+#include <string_view>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
@@ -38,6 +40,23 @@ class Transport {
 
 // Time to send `bytes` bytes at `baud` (10 bits per byte: start, 8 data, stop).
 absl::Duration TransmitTime(size_t bytes, int baud);
+
+// The USB-serial adapter's latency timer behind a serial device: how long an FTDI chip (the
+// U2D2's) holds received bytes before passing them to the host. Linux exposes it as
+// /sys/bus/usb-serial/devices/<tty>/latency_timer in ms (stock 16; the udev rule
+//   ACTION=="add", SUBSYSTEM=="usb-serial", DRIVERS=="ftdi_sio", ATTR{latency_timer}="1"
+// sets 1 ms). `path` may be a symlink (/dev/ttyDXL → ttyUSB0). nullopt when there is no such
+// file: not a USB-serial device (a pty, a built-in UART). `sysfs_root` is for tests.
+struct LatencyTimer {
+  std::string sysfs_path;
+  absl::Duration latency;
+};
+std::optional<LatencyTimer> ReadLatencyTimer(const std::string& path,
+                                             const std::string& sysfs_root = "/sys");
+// The udev rule text above, for messages.
+inline constexpr std::string_view kLatencyTimerUdevRule =
+    "ACTION==\"add\", SUBSYSTEM==\"usb-serial\", DRIVERS==\"ftdi_sio\", "
+    "ATTR{latency_timer}=\"1\"";
 
 // True if `baud` is one of the standard rates SerialPort supports (9600 ... 4000000,
 // including 57600 and 1000000).

@@ -27,6 +27,8 @@ inline constexpr uint16_t kOperatingMode = 11;         // 1
 inline constexpr uint16_t kSecondaryId = 12;           // 1, 255 = none
 inline constexpr uint16_t kHomingOffset = 20;          // 4
 inline constexpr uint16_t kPwmLimit = 36;              // 2
+inline constexpr uint16_t kCurrentLimit = 38;          // 2, XM430 only
+inline constexpr uint16_t kVelocityLimit = 44;         // 4, 0.229 rpm units
 inline constexpr uint16_t kMaxPositionLimit = 48;      // 4
 inline constexpr uint16_t kMinPositionLimit = 52;      // 4
 inline constexpr uint16_t kEepromEnd = 64;             // EEPROM is [0, 64)
@@ -40,7 +42,9 @@ inline constexpr uint16_t kGoalVelocity = 104;         // 4
 inline constexpr uint16_t kProfileAcceleration = 108;  // 4 (time-based: ms)
 inline constexpr uint16_t kProfileVelocity = 112;      // 4 (time-based: ms)
 inline constexpr uint16_t kGoalPosition = 116;         // 4
+inline constexpr uint16_t kRealtimeTick = 120;         // 2, R
 inline constexpr uint16_t kMoving = 122;               // 1, R
+inline constexpr uint16_t kMovingStatus = 123;         // 1, R
 inline constexpr uint16_t kPresentPwm = 124;           // 2, R
 inline constexpr uint16_t kPresentCurrent = 126;       // 2, R (XL430: Present Load)
 inline constexpr uint16_t kPresentVelocity = 128;      // 4, R
@@ -53,6 +57,26 @@ inline constexpr uint16_t kTableSize = 147;            // modelled part (no indi
 // Model numbers (ROBOTIS e-manual).
 inline constexpr uint16_t kModelXm430W350 = 1020;
 inline constexpr uint16_t kModelXl430W250 = 1060;
+
+// One field of a model's control table (ROBOTIS e-Manual, XM430-W350 and XL430-W250 control
+// tables; the indirect-address area 168+ is not used and not listed). The XL430-W250 has no
+// current sensor: it lacks Current Limit (38) and Goal Current (102..103), and reads Present
+// Load at 126 where the XM430 reads Present Current. Addresses not listed (14-19, 28-30,
+// 40-43, 56-62, 66-67, 71-75, 86-87, 92-97, 99, 148+) are reserved on both.
+struct ControlField {
+  uint16_t address;
+  uint8_t size;
+  bool writable;
+  bool xm430_only;
+  int32_t xm430_default;  // power-up value (the ID field is set per servo)
+  int32_t xl430_default;
+  std::string_view name;
+};
+std::span<const ControlField> ControlTable();
+// The field of `model` that contains byte `address`; nullptr if the model does not define it.
+const ControlField* FindField(uint16_t model_number, uint16_t address);
+// True when every byte of [address, address + length) belongs to a field `model` defines.
+bool ModelDefines(uint16_t model_number, uint16_t address, uint16_t length);
 
 // Operating Mode values (address 11).
 inline constexpr uint8_t kOperatingModeCurrent = 0;
@@ -81,7 +105,8 @@ inline constexpr uint8_t kNoSecondaryId = 255;
 // Joint index of the gripper in ServoSpec::joint (not a robot::JointIndex).
 inline constexpr int kGripperJoint = -1;
 
-// One servo of the arm.
+// One servo of the arm with the EEPROM settings Connect writes and verifies (Interbotix
+// wx250s.yaml motor config, shared/reference/widowx250s.md).
 struct ServoSpec {
   uint8_t id;
   std::string_view name;  // Interbotix motor name
@@ -90,8 +115,22 @@ struct ServoSpec {
   uint8_t drive_mode;    // bits as above
   uint8_t secondary_id;  // kNoSecondaryId unless it shadows another servo
   int joint;             // robot::JointIndex, or kGripperJoint
+  // Min / Max Position Limit (52 / 48), ticks: the URDF joint limits rounded INWARD (min up,
+  // max down), so a goal the servo accepts is always inside the URDF range: the elbow's
+  // +92° is tick 2048 + 92/180·2048 = 3094.76, written 3094 (rounding to nearest gives 3095 =
+  // 92.04°, outside the URDF). Interbotix' wx250s.yaml has 3094.
+  int32_t min_position_tick;
+  int32_t max_position_tick;
   bool primary() const { return secondary_id == kNoSecondaryId; }
 };
+
+// EEPROM values every servo gets (Interbotix wx250s.yaml): Return Delay Time 0 (address 9;
+// factory 250 = 500 µs, which would add half a millisecond per reply) and Velocity Limit 131
+// (address 44, 131 × 0.229 rpm ≈ π rad/s).
+inline constexpr uint8_t kReturnDelayTimeValue = 0;
+inline constexpr int32_t kVelocityLimitValue = 131;
+// Return Delay Time unit: 2 µs per count (e-Manual, address 9).
+inline constexpr int kReturnDelayMicrosPerUnit = 2;
 
 // All nine servos in ID order (1-9): waist, shoulder, shoulder_shadow, elbow,
 // elbow_shadow, forearm_roll, wrist_angle, wrist_rotate, gripper.
@@ -144,18 +183,27 @@ int ServosOnJoint(int joint);
 // PWM: 885 counts = 100 % duty (PWM Limit default).
 inline constexpr int16_t kMaxPwm = 885;
 
-// Gripper servo travel and the finger it drives. ASSUMPTION to calibrate on the real arm: the
-// finger position is taken as linear in the gripper servo angle between these two angles
-// (the linkage is close to linear over this travel). Finger range from robot::Wx250s()
-// gripper (finger_min_m 0.015, finger_max_m 0.037), mirrored here so this library does not
-// need the robot model's implementation.
-inline constexpr double kGripperClosedRad = 0.0;
-inline constexpr double kGripperOpenRad = 1.5;
+// Gripper linkage (Interbotix driver, wx250s.yaml grippers: horn_radius 0.014 m, arm_length
+// 0.024 m; shared/reference/widowx250s.md): the servo turns a horn of radius r that pushes
+// each finger through an arm of length L, so a finger sits at
+//   d(θ) = r·sin θ + sqrt(L² − r²·cos² θ)
+// from the gripper centre (0.0195 m at θ = 0). Finger range from robot::Wx250s() gripper
+// (finger_min_m 0.015, finger_max_m 0.037), mirrored here so this library does not link the
+// robot model; the servo angles at the two ends follow from the inverse.
+inline constexpr double kGripperHornRadiusM = 0.014;
+inline constexpr double kGripperArmLengthM = 0.024;
 inline constexpr double kFingerMinM = 0.015;
 inline constexpr double kFingerMaxM = 0.037;
-// Each finger's distance from the gripper centre for a gripper servo angle (clamped).
+// Each finger's distance from the gripper centre for a gripper servo angle (the linkage
+// formula, clamped to the finger range).
 double GripperRadToFingerM(double q_rad);
-// Finger velocity for a gripper servo angular velocity.
-double GripperRadPerSecToFingerMPerSec(double w_rad_s);
+// The inverse on the finger range (d clamped to [kFingerMinM, kFingerMaxM]).
+double GripperFingerMToRad(double finger_m);
+// Gripper servo angles at the closed (0.015 m, ≈ −0.378 rad) and open (0.037 m, ≈ 1.268 rad)
+// ends of the finger travel.
+double GripperClosedRad();
+double GripperOpenRad();
+// Finger velocity for a gripper servo angular velocity at angle q_rad (dd/dθ · ω).
+double GripperRadPerSecToFingerMPerSec(double q_rad, double w_rad_s);
 
 }  // namespace clasp::dynamixel

@@ -211,6 +211,15 @@ void AddPlanToEvent(const BaseGrasp& base, const Placement& place, double table_
   }
 }
 
+void ToProtoFault(const ServoFault& f, v1::ServoFault* out) {
+  out->set_servo_id(f.servo_id);
+  out->set_servo(f.servo);
+  out->set_joint(f.joint);
+  out->set_hardware_error_status(static_cast<uint32_t>(f.hardware_error_status));
+  out->set_description(f.description);
+  out->set_torque_enabled(f.torque_enabled);
+}
+
 ArmRegistryOptions RegistryOptions(const ControllerServiceOptions& options) {
   ArmRegistryOptions out;
   out.default_session = options.default_session;
@@ -223,6 +232,11 @@ ArmRegistryOptions RegistryOptions(const ControllerServiceOptions& options) {
 
 ControllerServiceImpl::ControllerServiceImpl(ArmFactory factory, ControllerServiceOptions options)
     : options_(std::move(options)), arms_(std::move(factory), RegistryOptions(options_)) {}
+
+absl::StatusOr<ArmRegistry::Lease> ControllerServiceImpl::AcquireArm(
+    const std::string& session_id) {
+  return arms_.Acquire(options_.ignore_session_ids ? std::string() : session_id);
+}
 
 absl::StatusOr<ExecutionResult> ControllerServiceImpl::RunMotion(
     grpc::ServerContext* context, const ArmRegistry::Lease& lease, const PlannerConfig& planner,
@@ -246,7 +260,7 @@ grpc::Status ControllerServiceImpl::ExecuteGrasp(
   auto run = [&]() -> absl::Status {
     // Everything is translated and validated before the arm is touched.
     ASSIGN_OR_RETURN(const GraspRequest grasp, FromProtoGraspRequest(*request, options_));
-    ASSIGN_OR_RETURN(const ArmRegistry::Lease lease, arms_.Acquire(request->sim_session_id()));
+    ASSIGN_OR_RETURN(const ArmRegistry::Lease lease, AcquireArm(request->sim_session_id()));
     bool first = true;
     Placement placement;
     StopTrailer trailer(context);
@@ -296,7 +310,7 @@ grpc::Status ControllerServiceImpl::MoveTo(grpc::ServerContext* context,
     } else {
       return absl::InvalidArgumentError("target: set joints or fingertip_pose");
     }
-    ASSIGN_OR_RETURN(const ArmRegistry::Lease lease, arms_.Acquire(request->sim_session_id()));
+    ASSIGN_OR_RETURN(const ArmRegistry::Lease lease, AcquireArm(request->sim_session_id()));
     ASSIGN_OR_RETURN(const ExecutionResult result,
                      RunMotion(context, lease, options_.planner, motion));
     ToProtoArmState(result.final_state, response->mutable_joint_state());
@@ -311,7 +325,7 @@ grpc::Status ControllerServiceImpl::Sleep(grpc::ServerContext* context,
                                           v1::SleepResponse* response) {
   const absl::Time start = absl::Now();
   auto run = [&]() -> absl::Status {
-    ASSIGN_OR_RETURN(const ArmRegistry::Lease lease, arms_.Acquire(request->sim_session_id()));
+    ASSIGN_OR_RETURN(const ArmRegistry::Lease lease, AcquireArm(request->sim_session_id()));
     StopTrailer trailer(context);
     ASSIGN_OR_RETURN(const ExecutionResult result,
                      RunMotion(context, lease, options_.planner,
@@ -330,7 +344,7 @@ grpc::Status ControllerServiceImpl::GetJointState(grpc::ServerContext* /*context
                                                   v1::GetJointStateResponse* response) {
   const absl::Time start = absl::Now();
   auto run = [&]() -> absl::Status {
-    ASSIGN_OR_RETURN(const ArmRegistry::Lease lease, arms_.Acquire(request->sim_session_id()));
+    ASSIGN_OR_RETURN(const ArmRegistry::Lease lease, AcquireArm(request->sim_session_id()));
     ASSIGN_OR_RETURN(const ArmState state, lease.arm().ReadState());
     ToProtoArmState(state, response->mutable_joint_state());
     *response->mutable_x_base_fingertip() = ToProtoPose(robot::FingertipPose(state.position_rad));
@@ -345,7 +359,7 @@ grpc::Status ControllerServiceImpl::Stop(grpc::ServerContext* /*context*/,
                                          v1::StopResponse* response) {
   const absl::Time start = absl::Now();
   auto run = [&]() -> absl::Status {
-    ASSIGN_OR_RETURN(const ArmRegistry::Lease lease, arms_.Acquire(request->sim_session_id()));
+    ASSIGN_OR_RETURN(const ArmRegistry::Lease lease, AcquireArm(request->sim_session_id()));
     // A running motion halts through its executor (it then ends ABORTED); an idle arm
     // halts directly.
     RETURN_IF_ERROR(arms_.Stop(lease));
@@ -355,6 +369,57 @@ grpc::Status ControllerServiceImpl::Stop(grpc::ServerContext* /*context*/,
     return absl::OkStatus();
   };
   return GuardedStatus("Stop", run);
+}
+
+grpc::Status ControllerServiceImpl::GetArmFaults(grpc::ServerContext* /*context*/,
+                                                 const v1::GetArmFaultsRequest* request,
+                                                 v1::GetArmFaultsResponse* response) {
+  auto run = [&]() -> absl::Status {
+    ASSIGN_OR_RETURN(const ArmRegistry::Lease lease, AcquireArm(request->sim_session_id()));
+    ASSIGN_OR_RETURN(const ArmHealth health, lease.arm().ReadHealth());
+    response->set_connected(health.connected);
+    response->set_last_error(health.last_error);
+    for (const ServoFault& f : health.faults) ToProtoFault(f, response->add_faults());
+    return absl::OkStatus();
+  };
+  return GuardedStatus("GetArmFaults", run);
+}
+
+grpc::Status ControllerServiceImpl::RebootServo(grpc::ServerContext* /*context*/,
+                                                const v1::RebootServoRequest* request,
+                                                v1::RebootServoResponse* response) {
+  auto run = [&]() -> absl::Status {
+    if (request->servo_id() < 0 || request->servo_id() > 252) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("servo_id: ", request->servo_id(), " is not 0 (all faulted) or 1-252"));
+    }
+    ASSIGN_OR_RETURN(const ArmRegistry::Lease lease, AcquireArm(request->sim_session_id()));
+    // A running motion is stopped first: a rebooted servo drops its torque. Halting a faulted
+    // arm may itself fail (that is why it is being rebooted): not an error here.
+    arms_.Stop(lease).IgnoreError();
+    ASSIGN_OR_RETURN(const std::vector<int> rebooted, lease.arm().RebootServo(request->servo_id()));
+    for (int id : rebooted) response->add_rebooted_servo_ids(id);
+    absl::StatusOr<ArmHealth> health = lease.arm().ReadHealth();
+    if (health.ok()) {
+      for (const ServoFault& f : health->faults) ToProtoFault(f, response->add_faults());
+    }
+    return absl::OkStatus();
+  };
+  return GuardedStatus("RebootServo", run);
+}
+
+grpc::Status ControllerServiceImpl::ReconnectArm(grpc::ServerContext* /*context*/,
+                                                 const v1::ReconnectArmRequest* request,
+                                                 v1::ReconnectArmResponse* response) {
+  auto run = [&]() -> absl::Status {
+    ASSIGN_OR_RETURN(const ArmRegistry::Lease lease, AcquireArm(request->sim_session_id()));
+    arms_.Stop(lease).IgnoreError();  // as in RebootServo
+    RETURN_IF_ERROR(lease.arm().Reconnect());
+    ASSIGN_OR_RETURN(const ArmState state, lease.arm().ReadState());
+    ToProtoArmState(state, response->mutable_joint_state());
+    return absl::OkStatus();
+  };
+  return GuardedStatus("ReconnectArm", run);
 }
 
 }  // namespace clasp::controller

@@ -27,6 +27,10 @@ struct ControllerServiceOptions {
   // its thread) when another session's arm is next looked up; it reconnects on its next use.
   // Zero: never (a real arm, opened once at startup). See ArmRegistry.
   absl::Duration arm_idle_timeout = absl::ZeroDuration();
+  // One real arm (--arm=dynamixel): every request reaches it, whatever its sim_session_id
+  // says (the proto: "The real arm ignores it"). Without this a request naming a session and
+  // one naming none would ask the factory for two arms.
+  bool ignore_session_ids = false;
 };
 
 class ControllerServiceImpl final : public v1::ControllerService::Service {
@@ -43,6 +47,13 @@ class ControllerServiceImpl final : public v1::ControllerService::Service {
                              v1::GetJointStateResponse* response) override;
   grpc::Status Stop(grpc::ServerContext* context, const v1::StopRequest* request,
                     v1::StopResponse* response) override;
+  // Real-arm recovery without a restart (Arm::ReadHealth / RebootServo / Reconnect).
+  grpc::Status GetArmFaults(grpc::ServerContext* context, const v1::GetArmFaultsRequest* request,
+                            v1::GetArmFaultsResponse* response) override;
+  grpc::Status RebootServo(grpc::ServerContext* context, const v1::RebootServoRequest* request,
+                           v1::RebootServoResponse* response) override;
+  grpc::Status ReconnectArm(grpc::ServerContext* context, const v1::ReconnectArmRequest* request,
+                            v1::ReconnectArmResponse* response) override;
 
  private:
   // Runs `motion` on the lease's arm (ArmRegistry::RunMotion) with the call's deadline and
@@ -51,6 +62,9 @@ class ControllerServiceImpl final : public v1::ControllerService::Service {
                                             const ArmRegistry::Lease& lease,
                                             const PlannerConfig& planner,
                                             const ArmRegistry::Motion& motion);
+
+  // arms_.Acquire for a request's session (none when options_.ignore_session_ids).
+  absl::StatusOr<ArmRegistry::Lease> AcquireArm(const std::string& session_id);
 
   const ControllerServiceOptions options_;
   ArmRegistry arms_;

@@ -21,6 +21,10 @@ ABSL_FLAG(std::string, sim, "127.0.0.1:50051", "--arm=sim: the simulator service
 ABSL_FLAG(std::string, sim_session, "", "--arm=sim: session driven when a request names none");
 ABSL_FLAG(std::string, serial, "/dev/ttyDXL", "--arm=dynamixel: serial port of the U2D2");
 ABSL_FLAG(int, baud, 1000000, "--arm=dynamixel: bus baud rate");
+ABSL_FLAG(std::string, release_policy, "sleep",
+          "--arm=dynamixel: what the controller does with the arm when it shuts down (SIGTERM): "
+          "sleep (lower to the sleep pose over 3 s, then torque off; a faulted arm is held), "
+          "hold (torque stays on where it is), off (torque off at once: the arm falls)");
 ABSL_FLAG(absl::Duration, control_period, absl::Milliseconds(20),
           "--arm=dynamixel: control period (the simulator always steps 0.2 s, 5 Hz)");
 ABSL_FLAG(absl::Duration, sim_arm_idle_timeout, clasp::controller::kSimArmIdleTimeout,
@@ -47,10 +51,11 @@ ABSL_FLAG(double, pad_contact_min_force_n, 0.5,
           "Guarded motion: a finger pad touching another object with less normal force (N) "
           "while carrying does not stop the arm");
 
-ABSL_FLAG(std::string, auth_tokens_file, "",
-          "Bearer tokens the motion RPCs (ExecuteGrasp, MoveTo, Sleep, Stop) require, one per "
-          "line: the coordinator's --controller_token_file (docs/SECURITY.md); needs "
-          "--tls_cert_file. GetJointState and health stay open. Empty = no token check");
+ABSL_FLAG(
+    std::string, auth_tokens_file, "",
+    "Bearer tokens the motion RPCs (ExecuteGrasp, MoveTo, Sleep, Stop) require, one per "
+    "line: the coordinator's --controller_token_file (docs/SECURITY.md); needs "
+    "--tls_cert_file. GetJointState, GetArmFaults and health stay open. Empty = no token check");
 
 using namespace clasp::controller;  // NOLINT
 
@@ -80,6 +85,16 @@ absl::StatusOr<ArmFactory> SimArmFactory(ControllerServiceOptions& options) {
   });
 }
 
+// The real arm until the first call takes it into the ArmRegistry (which releases it when the
+// server stops). If no call ever did, the shutdown torque policy (--release_policy) is applied
+// here, when the factory goes.
+struct PendingArm {
+  std::unique_ptr<Arm> arm;
+  ~PendingArm() {
+    if (arm != nullptr) arm->Release().IgnoreError();
+  }
+};
+
 // --arm=dynamixel: the one real arm on --serial, opened and checked now: a missing port or a
 // silent servo is a startup error, not a surprise at the first motion. Sets the executor and
 // planner for it; the error to print when it cannot be opened.
@@ -88,23 +103,38 @@ absl::StatusOr<ArmFactory> DynamixelArmFactory(ControllerServiceOptions& options
   arm_options.device = absl::GetFlag(FLAGS_serial);
   arm_options.baud = absl::GetFlag(FLAGS_baud);
   arm_options.control_period = absl::GetFlag(FLAGS_control_period);
+  const std::string policy = absl::GetFlag(FLAGS_release_policy);
+  if (policy == "sleep") {
+    arm_options.release_policy = ReleasePolicy::kSleepThenTorqueOff;
+  } else if (policy == "hold") {
+    arm_options.release_policy = ReleasePolicy::kHold;
+  } else if (policy == "off") {
+    arm_options.release_policy = ReleasePolicy::kTorqueOff;
+  } else {
+    return absl::InvalidArgumentError(
+        absl::StrCat("--release_policy must be sleep, hold or off, got '", policy, "'"));
+  }
+  const clasp::robot::JointVector sleep = clasp::robot::Wx250s().sleep_pose_rad;
+  for (int j = 0; j < clasp::robot::kNumArmJoints; ++j) arm_options.sleep_pose_rad[j] = sleep[j];
   options.planner.control_period = arm_options.control_period;
   options.executor.pacing = ExecutorOptions::Pacing::kRealTime;
+  options.ignore_session_ids = true;  // one arm, whatever a request's sim_session_id says
   ASSIGN_OR_RETURN(std::unique_ptr<DynamixelArm> opened, DynamixelArm::Open(arm_options));
-  auto arm =
-      std::make_shared<std::unique_ptr<Arm>>(std::make_unique<SerializedArm>(std::move(opened)));
-  RETURN_IF_ERROR((*arm)->Connect());
+  auto arm = std::make_shared<PendingArm>();
+  arm->arm = std::make_unique<SerializedArm>(std::move(opened));
+  RETURN_IF_ERROR(arm->arm->Connect());
   return ArmFactory([arm](const std::string&) -> absl::StatusOr<std::unique_ptr<Arm>> {
-    if (*arm == nullptr) return absl::FailedPreconditionError("the real arm is already in use");
-    return std::move(*arm);
+    if (arm->arm == nullptr) return absl::FailedPreconditionError("the real arm is already in use");
+    return std::move(arm->arm);
   });
 }
 
 // The motion RPCs' token check from --auth_tokens_file (none when it is empty). Every method
-// but GetJointState is guarded, so that a motion RPC added later is guarded too.
+// but GetJointState and GetArmFaults (read-only) is guarded, so that a motion RPC added later
+// is guarded too; RebootServo and ReconnectArm move servos and are guarded.
 absl::StatusOr<clasp::ServiceTokens> MotionTokensFromFlags() {
   return clasp::ServiceTokensFromFile(absl::GetFlag(FLAGS_auth_tokens_file), "--auth_tokens_file",
-                                      {"GetJointState"});
+                                      {"GetJointState", "GetArmFaults"});
 }
 
 }  // namespace

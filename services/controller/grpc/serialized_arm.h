@@ -34,6 +34,18 @@ class SerializedArm final : public Arm {
     return inner_->Release();
   }
   absl::Duration control_period() const override { return inner_->control_period(); }
+  absl::StatusOr<ArmHealth> ReadHealth() override {
+    std::lock_guard<std::mutex> lock(mu_);
+    return inner_->ReadHealth();
+  }
+  absl::StatusOr<std::vector<int>> RebootServo(int servo_id) override {
+    std::lock_guard<std::mutex> lock(mu_);
+    return inner_->RebootServo(servo_id);
+  }
+  absl::Status Reconnect() override {
+    std::lock_guard<std::mutex> lock(mu_);
+    return inner_->Reconnect();
+  }
 
  private:
   std::mutex mu_;

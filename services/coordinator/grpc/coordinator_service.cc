@@ -118,6 +118,10 @@ absl::Status CheckLabel(const std::string& field, const std::string& label) {
 // Class names, counts and finite numbers are checked here so that a bad scene is refused at
 // submission, not when the task starts; positions are the simulator's to check.
 absl::Status ValidateScene(const v1::RobotSpec& robot) {
+  if (!v1::SensingProfile_IsValid(robot.sensing_profile())) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("robot.sensing_profile: unknown value ", robot.sensing_profile()));
+  }
   if (robot.has_sim_random()) {
     const v1::RandomScene& random = robot.sim_random();
     if (random.num_objects() < 0 || random.num_objects() > kMaxSceneObjects) {

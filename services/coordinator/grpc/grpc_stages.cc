@@ -1,6 +1,10 @@
 #include "services/coordinator/grpc/grpc_stages.h"
 
 #include <algorithm>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <system_error>
 #include <thread>
 
 #include "absl/strings/str_cat.h"
@@ -317,6 +321,21 @@ absl::Status GrpcController::Stop() {
                         [&](grpc::ClientContext& ctx) { return stub_->Stop(&ctx, req, &resp); });
 }
 
+absl::StatusOr<ArmReading> GrpcController::ReadArm(absl::Time deadline) {
+  v1::GetJointStateRequest req;
+  req.set_sim_session_id(session_id_);
+  v1::GetJointStateResponse resp;
+  RETURN_IF_ERROR(CallWithCancel(
+      deadline, CancelToken(), "read arm",
+      [&](grpc::ClientContext& ctx) { return stub_->GetJointState(&ctx, req, &resp); }));
+  const v1::JointState& js = resp.joint_state();
+  ArmReading arm;
+  arm.position_rad.assign(js.position_rad().begin(), js.position_rad().end());
+  arm.velocity_rad_s.assign(js.velocity_rad_s().begin(), js.velocity_rad_s().end());
+  arm.finger_position_m = js.finger_position_m();
+  return arm;
+}
+
 SimScenePreparer::SimScenePreparer(std::shared_ptr<grpc::Channel> simulator, std::string session_id)
     : stub_(v1::SimulatorService::NewStub(simulator)), session_id_(std::move(session_id)) {}
 
@@ -342,6 +361,7 @@ absl::StatusOr<std::optional<std::vector<Zone>>> SimScenePreparer::Prepare(
   req.set_episode_type(v1::EPISODE_TYPE_TASK);
   if (robot.has_sim_random()) *req.mutable_random() = robot.sim_random();
   if (robot.has_sim_spec()) *req.mutable_spec() = robot.sim_spec();
+  req.set_sensing_profile(robot.sensing_profile());
   v1::ResetResponse resp;
   RETURN_IF_ERROR(
       CallWithCancel(deadline, CancelToken(), "reset scene",
@@ -366,6 +386,56 @@ absl::StatusOr<SimSession> SimScenePreparer::CreateSession(
   SimSession session;
   session.id = resp.session_id();
   ASSIGN_OR_RETURN(session.zones, ZonesOf(resp, "create simulator session"));
+  return session;
+}
+
+absl::Status SaveSimSession(const std::string& path, const SimSession& session) {
+  v1::ResetResponse remembered;
+  remembered.set_session_id(session.id);
+  for (const Zone& z : session.zones) *remembered.add_zones() = ToProtoZone(z);
+  std::error_code ec;
+  std::filesystem::create_directories(std::filesystem::path(path).parent_path(), ec);
+  if (ec)
+    return absl::InternalError(
+        absl::StrCat("cannot create the folder of ", path, ": ", ec.message()));
+  const std::string tmp = path + ".tmp";
+  {
+    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
+    if (!out || !remembered.SerializeToOstream(&out) || !out.flush()) {
+      return absl::InternalError(absl::StrCat("cannot write ", tmp));
+    }
+  }
+  std::filesystem::rename(tmp, path, ec);
+  if (ec) return absl::InternalError(absl::StrCat("cannot rename ", tmp, ": ", ec.message()));
+  return absl::OkStatus();
+}
+
+absl::StatusOr<std::optional<SimSession>> ReattachSimSession(
+    const std::shared_ptr<grpc::Channel>& simulator, const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return std::nullopt;
+  v1::ResetResponse remembered;
+  if (!remembered.ParseFromIstream(&in) || remembered.session_id().empty()) {
+    spdlog::warn("{} is unreadable: the robot gets a new simulator session", path);
+    return std::nullopt;
+  }
+  auto stub = v1::SimulatorService::NewStub(simulator);
+  v1::KeepAliveRequest req;
+  req.set_session_id(remembered.session_id());
+  v1::KeepAliveResponse resp;
+  const absl::Status alive =
+      CallWithCancel(absl::Now() + absl::Seconds(10), CancelToken(), "re-attach simulator session",
+                     [&](grpc::ClientContext& ctx) { return stub->KeepAlive(&ctx, req, &resp); });
+  if (absl::IsNotFound(alive)) {
+    spdlog::warn("simulator session {} (from {}) is gone: the robot's world was lost",
+                 remembered.session_id(), path);
+    return std::nullopt;
+  }
+  if (!alive.ok()) return alive;
+  SimSession session;
+  session.id = remembered.session_id();
+  ASSIGN_OR_RETURN(session.zones, ZonesOf(remembered, "remembered session"));
+  session.reattached = true;
   return session;
 }
 
@@ -417,7 +487,8 @@ void SimSessionKeeper::Run() {
 }
 
 RobotStages SimRobotStages(const std::string& name, const SimSession& session,
-                           const ServiceChannels& channels, int camera_px) {
+                           const ServiceChannels& channels, int camera_px,
+                           const std::string& session_file) {
   RobotStages stages;
   stages.robot_name = name;
   auto camera = std::make_shared<SimCamera>(channels.simulator, session.id, camera_px, camera_px,
@@ -432,14 +503,22 @@ RobotStages SimRobotStages(const std::string& name, const SimSession& session,
   // A task's scene: reset the session, then capture with the zones that Reset answered.
   auto preparer = std::make_shared<SimScenePreparer>(channels.simulator, session.id);
   auto keeper = std::make_shared<SimSessionKeeper>(channels.simulator, session.id);
-  stages.prepare = [preparer, camera, keeper](const std::string& setup_bytes,
-                                              absl::Time deadline) -> absl::Status {
+  stages.world_kept_across_restart = session.reattached;
+  stages.prepare = [preparer, camera, keeper, session_file, id = session.id](
+                       const std::string& setup_bytes, absl::Time deadline) -> absl::Status {
     v1::RobotSpec spec;
     if (!spec.ParseFromString(setup_bytes)) {
       return absl::InvalidArgumentError("robot: unreadable scene setup");
     }
     ASSIGN_OR_RETURN(std::optional<std::vector<Zone>> zones, preparer->Prepare(spec, deadline));
-    if (zones) camera->SetZones(std::move(*zones));
+    if (!zones) return absl::OkStatus();
+    // Remembered first: a restart during the task re-attaches with this scene's zones.
+    if (!session_file.empty()) {
+      if (absl::Status saved = SaveSimSession(session_file, SimSession{id, *zones}); !saved.ok()) {
+        spdlog::warn("{}: a restart cannot resume this robot's task", saved.ToString());
+      }
+    }
+    camera->SetZones(std::move(*zones));
     return absl::OkStatus();
   };
   return stages;
@@ -452,27 +531,49 @@ namespace clasp::coordinator {
 absl::StatusOr<std::unique_ptr<TaskManager>> BuildSimTaskManager(const ServiceChannels& channels,
                                                                  const CoordinatorSetup& setup,
                                                                  const std::atomic<bool>* stop) {
-  if (setup.sim_robots < 1) {
+  if (setup.sim_robots < (setup.configured_robots.empty() ? 1 : 0)) {
     return absl::InvalidArgumentError(
-        absl::StrCat("sim_robots must be >= 1, got ", setup.sim_robots));
+        absl::StrCat("sim_robots must be >= ", setup.configured_robots.empty() ? 1 : 0, ", got ",
+                     setup.sim_robots));
   }
   std::vector<RobotStages> robots;
   const absl::Time give_up = absl::Now() + setup.startup_timeout;
   for (int i = 0; i < setup.sim_robots; ++i) {
+    const std::string name = absl::StrCat("sim-", i);
+    const std::string session_file =
+        setup.manager.data_dir.empty()
+            ? ""
+            : absl::StrCat(setup.manager.data_dir, "/robots/", name, ".session");
     absl::StatusOr<SimSession> session;
     // The simulator may still be starting (compose, Kubernetes): retry UNAVAILABLE.
     while (true) {
-      session = SimScenePreparer::CreateSession(channels.simulator, setup.camera_px);
+      absl::StatusOr<std::optional<SimSession>> kept =
+          session_file.empty() ? std::optional<SimSession>()
+                               : ReattachSimSession(channels.simulator, session_file);
+      if (kept.ok() && kept->has_value()) {
+        session = std::move(**kept);
+      } else if (kept.ok()) {
+        session = SimScenePreparer::CreateSession(channels.simulator, setup.camera_px);
+      } else {
+        session = kept.status();
+      }
       if (session.ok() || !absl::IsUnavailable(session.status()) || absl::Now() > give_up) break;
       if (stop != nullptr && stop->load()) return absl::CancelledError("stopping");
       absl::SleepFor(absl::Milliseconds(500));
     }
     if (!session.ok()) return session.status();
-    RobotStages stages =
-        SimRobotStages(absl::StrCat("sim-", i), *session, channels, setup.camera_px);
+    if (session->reattached) {
+      spdlog::info("{} re-attached to simulator session {}", name, session->id);
+    } else if (!session_file.empty()) {
+      if (absl::Status saved = SaveSimSession(session_file, *session); !saved.ok()) {
+        spdlog::warn("{}: a restart cannot resume this robot's tasks", saved.ToString());
+      }
+    }
+    RobotStages stages = SimRobotStages(name, *session, channels, setup.camera_px, session_file);
     if (setup.modelled_latency) AddModelledLatency(stages, *setup.modelled_latency);
     robots.push_back(std::move(stages));
   }
+  robots.insert(robots.end(), setup.configured_robots.begin(), setup.configured_robots.end());
   return TaskManager::Create(setup.manager, std::move(robots));
 }
 

@@ -113,6 +113,8 @@ class GrpcController final : public Controller {
                                                const CancelToken& cancel) override;
   absl::Status Sleep(absl::Time deadline, const CancelToken& cancel) override;
   absl::Status Stop() override;
+  // GetJointState: the arm's encoders as the controller reads them.
+  absl::StatusOr<ArmReading> ReadArm(absl::Time deadline) override;
 
  private:
   std::unique_ptr<v1::ControllerService::Stub> stub_;
@@ -122,8 +124,20 @@ class GrpcController final : public Controller {
 // A simulator session as the coordinator configures its robot from it.
 struct SimSession {
   std::string id;
-  std::vector<Zone> zones;  // the category zones of its table, from the Reset that made it
+  std::vector<Zone> zones;  // the category zones of its table, from its latest Reset
+  bool reattached = false;  // found again after a coordinator restart: its world is kept
 };
+
+// A simulated robot's session is remembered in a file (a ResetResponse holding only the
+// session id and the zones) so that a restarted coordinator re-attaches to the same world
+// and can resume the task it was running. Written atomically (a temporary file renamed).
+absl::Status SaveSimSession(const std::string& path, const SimSession& session);
+// The remembered session, if the file exists and the simulator still has that session
+// (KeepAlive answers OK): reattached = true. nullopt when there is no file or the simulator
+// answers NOT_FOUND (the session expired or the simulator restarted: the world is gone);
+// other errors (UNAVAILABLE while the simulator starts) are returned.
+absl::StatusOr<std::optional<SimSession>> ReattachSimSession(
+    const std::shared_ptr<grpc::Channel>& simulator, const std::string& path);
 
 // Resets a simulated robot's world to the scene of a task (RobotSpec.sim_random/sim_spec).
 class SimScenePreparer {
@@ -171,8 +185,11 @@ class SimSessionKeeper {
 // The stages of one simulated robot (its own simulator session): its camera carries the
 // session's zones, its `prepare` resets the session and hands the camera the new zones, and
 // a SimSessionKeeper (held by `prepare`) keeps the session from expiring.
+// `session_file` (may be empty: nothing remembered) is rewritten with the zones after every
+// scene reset; a reattached session marks the robot's world as kept across the restart.
 RobotStages SimRobotStages(const std::string& name, const SimSession& session,
-                           const ServiceChannels& channels, int camera_px);
+                           const ServiceChannels& channels, int camera_px,
+                           const std::string& session_file = "");
 
 }  // namespace clasp::coordinator
 
@@ -186,10 +203,16 @@ struct CoordinatorSetup {
   TaskManagerOptions manager;
   // Benchmarks only: every robot's reasoner and judger wait this long first (a VLM's latency).
   std::optional<ModelledLatency> modelled_latency;
+  // Robots built elsewhere (real arms from --robots_file: robot_config.h), served beside the
+  // simulated ones. With any, sim_robots may be 0: no simulator is needed.
+  std::vector<RobotStages> configured_robots;
 };
 
 // Creates one simulator session per simulated robot (retrying while the simulator is not
-// up yet, within startup_timeout, or until *stop) and the task manager over them.
+// up yet, within startup_timeout, or until *stop) and the task manager over them. Each
+// robot's session is remembered in `<manager.data_dir>/robots/<robot>.session`; after a
+// restart the robot re-attaches to it while the simulator still has it (its tasks may then
+// resume), else gets a new one.
 absl::StatusOr<std::unique_ptr<TaskManager>> BuildSimTaskManager(
     const ServiceChannels& channels, const CoordinatorSetup& setup,
     const std::atomic<bool>* stop = nullptr);

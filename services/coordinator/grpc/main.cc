@@ -14,6 +14,7 @@
 #include "services/common/grpc/server.h"
 #include "services/coordinator/grpc/coordinator_service.h"
 #include "services/coordinator/grpc/grpc_stages.h"
+#include "services/coordinator/robot_config.h"
 #include "spdlog/spdlog.h"
 
 ABSL_FLAG(int, port, 50050, "Port to listen on (0 = any free port)");
@@ -24,6 +25,9 @@ ABSL_FLAG(std::string, reasoner, "127.0.0.1:50054", "Reasoner service address");
 ABSL_FLAG(std::string, judger, "127.0.0.1:50055", "Judger service address");
 ABSL_FLAG(std::string, data_dir, "./clasp-data", "Directory of the task store (SQLite, WAL)");
 ABSL_FLAG(int, sim_robots, 1, "Simulated robots sim-0 .. sim-N-1 (one simulator session each)");
+ABSL_FLAG(std::string, robots_file, "",
+          "Real robots (JSON: docs/REAL_ROBOT.md), served beside the simulated ones and chosen by "
+          "RobotSpec.name; with it, --sim_robots may be 0 (no simulator)");
 ABSL_FLAG(int, camera_px, 512, "Observation size (square) the robots capture at");
 ABSL_FLAG(int, workers, 4, "Tasks running at once across robots");
 ABSL_FLAG(int, max_queued_per_client, 16, "Queued tasks one client may have");
@@ -117,6 +121,19 @@ int main(int argc, char** argv) {
     return 1;
   }
   setup.modelled_latency = *latency;
+  // Real robots (--robots_file): a bad file or a camera that does not open stops the start-up.
+  if (const std::string path = absl::GetFlag(FLAGS_robots_file); !path.empty()) {
+    clasp::ChannelSecurity controller_security{clasp::FlagTlsConfig(), ""};
+    if (const std::string token_file = absl::GetFlag(FLAGS_controller_token_file);
+        !token_file.empty()) {
+      controller_security.bearer_token = clasp::auth::ReadTokenFile(token_file)->front();
+    }
+    if (absl::Status s = AddConfiguredRobots(path, channels, controller_security, &setup);
+        !s.ok()) {
+      std::fprintf(stderr, "error: --robots_file: %s\n", std::string(s.message()).c_str());
+      return 1;
+    }
+  }
 
   CoordinatorServiceImpl service(absl::GetFlag(FLAGS_default_deadline));
   // Attempt frames for GetTaskArtifacts; the store outlives the task manager below.
@@ -146,6 +163,9 @@ int main(int argc, char** argv) {
             manager = std::move(built).value();
             service.SetManager(manager.get());
             spdlog::info("{} simulated robot(s) ready", setup.sim_robots);
+            if (!setup.configured_robots.empty()) {
+              spdlog::info("{} real robot(s) ready", setup.configured_robots.size());
+            }
           } else if (!stopping.load()) {
             spdlog::error("cannot set up the robots: {}", built.status().ToString());
             failed.store(true);

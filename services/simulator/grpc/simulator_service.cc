@@ -94,6 +94,15 @@ absl::StatusOr<ResetRequest> FromProtoReset(const v1::ResetRequest& request) {
       return absl::InvalidArgumentError(
           absl::StrCat("episode_type: unknown episode type ", request.episode_type()));
   }
+  switch (request.sensing_profile()) {
+    case v1::SENSING_PROFILE_UNSPECIFIED:
+    case v1::SENSING_PROFILE_IDEAL: out.sensing = SensingProfile::kIdeal; break;
+    case v1::SENSING_PROFILE_REALISTIC: out.sensing = SensingProfile::kRealistic; break;
+    default:
+      return absl::InvalidArgumentError(
+          absl::StrCat("sensing_profile: unknown sensing profile ", request.sensing_profile()));
+  }
+  out.sensing_seed = static_cast<std::uint64_t>(request.sensing_seed());
   return out;
 }
 
@@ -169,7 +178,8 @@ grpc::Status SimulatorServiceImpl::Reset(grpc::ServerContext* /*context*/,
     response->set_session_id(id);
     for (const ObjectState& o : *objects) ToProtoObjectState(o, response->add_objects());
     for (const Zone& z : gt.zones) *response->add_zones() = ToProtoZone(z);
-    *response->mutable_camera() = ToProtoCamera(model);
+    // Perception gets the calibrated camera, not the true one (sensing profile).
+    *response->mutable_camera() = ToProtoCamera(lease->world().ReportedCamera(model));
     response->set_step_budget(gt.step_budget);
     response->set_target_id(gt.target_object_id);
     return absl::OkStatus();
@@ -252,9 +262,12 @@ absl::Status SimulatorServiceImpl::RenderFrame(SessionManager::Lease& lease, int
         " instance ids, e.g. 2048x2048)"));
   }
   ASSIGN_OR_RETURN(const CameraModel camera, DefaultCamera(w, h, config.tilt_rad));
-  ASSIGN_OR_RETURN(const render::RenderedFrame rendered,
+  ASSIGN_OR_RETURN(render::RenderedFrame rendered,
                    renderer_.Render(lease.world().RenderShapes(), camera));
-  RETURN_IF_ERROR(SetProtoFrame(rendered.rgb, rendered.depth, camera, encoding, out));
+  // The episode's sensing conditions (noise, dropout, calibration error; none when ideal).
+  RETURN_IF_ERROR(lease.world().ApplySensing(camera, rendered));
+  RETURN_IF_ERROR(SetProtoFrame(rendered.rgb, rendered.depth,
+                                lease.world().ReportedCamera(camera), encoding, out));
   if (instance_ids) {
     *out->mutable_instance_ids() = ToProtoInstanceIds(rendered.instance);
   } else {
