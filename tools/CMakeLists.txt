@@ -17,11 +17,13 @@ clasp_binary(clasp SOURCES clasp_cli.cc
   LIBS clasp_proto clasp_grpc_tls absl::flags absl::flags_parse absl::flags_usage absl::strings absl::time
        absl::str_format_internal)
 
-clasp_binary(clasp-train-perception SOURCES train_perception_sim.cc
-  LIBS clasp_perception clasp_simulator_view absl::flags absl::flags_parse absl::flags_usage)
-
 # The data engine: clasp-data (tools/data/, docs/DATA.md).
 add_subdirectory(data)
+
+# Trains the classifier from a clasp-data dataset or the same samples rendered in memory
+# through the engine (docs/DATA.md "Training the classifier").
+clasp_binary(clasp-train-perception SOURCES train_perception_sim.cc
+  LIBS clasp_data_training clasp_perception absl::flags absl::flags_parse absl::flags_usage)
 
 # clasp-calibrate: a real camera's intrinsics and camera-to-base transform (docs/REAL_ROBOT.md).
 add_subdirectory(calibrate)

@@ -47,6 +47,237 @@ void ForegroundFromColourModel(const cv::Mat& rgb, const TableColourModel& model
   }
 }
 
+// Height of an unknown pixel (a depth hole that could not be filled) in the filtered map:
+// below the table, so never foreground, and never the arm.
+constexpr float kUnknownHeight = -1.0f;
+
+// A residual plane left on the height map by a calibration error: h_err = a x + b y + c, with
+// x = (u + 0.5) / cols - 0.5 and y = (v + 0.5) / rows - 0.5 (for a camera looking down on the
+// table the error of the plane is, to first order, affine in the pixel).
+struct ResidualPlane {
+  double a = 0.0, b = 0.0, c = 0.0;
+  // Largest |h_err| in the image (at a corner).
+  double max_abs() const { return std::abs(c) + 0.5 * std::abs(a) + 0.5 * std::abs(b); }
+};
+
+// Least-squares plane through the samples (x, y, h triples) whose residual to `prior` is
+// below `tolerance`; `prior` when fewer than 30 qualify.
+ResidualPlane FitResidualPlane(const std::vector<float>& xyh, const ResidualPlane& prior,
+                               double tolerance) {
+  Eigen::Matrix3d ata = Eigen::Matrix3d::Zero();
+  Eigen::Vector3d atb = Eigen::Vector3d::Zero();
+  int used = 0;
+  for (size_t i = 0; i + 2 < xyh.size(); i += 3) {
+    const double x = xyh[i], y = xyh[i + 1], h = xyh[i + 2];
+    if (std::abs(h - (prior.a * x + prior.b * y + prior.c)) >= tolerance) continue;
+    const Eigen::Vector3d row(x, y, 1.0);
+    ata += row * row.transpose();
+    atb += row * h;
+    ++used;
+  }
+  if (used < 30) return prior;
+  const Eigen::Vector3d p = ata.ldlt().solve(atb);
+  return ResidualPlane{p.x(), p.y(), p.z()};
+}
+
+// Robust spread (1.4826 * median absolute residual, the standard deviation for Gaussian
+// noise) of the samples' heights about `plane`.
+double RobustSpread(const std::vector<float>& xyh, const ResidualPlane& plane,
+                    std::vector<float>* scratch) {
+  scratch->clear();
+  for (size_t i = 0; i + 2 < xyh.size(); i += 3) {
+    scratch->push_back(std::abs(
+        xyh[i + 2] - static_cast<float>(plane.a * xyh[i] + plane.b * xyh[i + 1] + plane.c)));
+  }
+  if (scratch->empty()) return 0.0;
+  auto mid = scratch->begin() + scratch->size() / 2;
+  std::nth_element(scratch->begin(), mid, scratch->end());
+  return 1.4826 * *mid;
+}
+
+// Strided sample (about 64 x 64) of the pixels whose height is valid and below `band`
+// (table and zone markings), as (x, y, h) triples.
+void SampleTable(const cv::Mat& height, float band, std::vector<float>* xyh) {
+  xyh->clear();
+  const int step = std::max(1, std::min(height.cols, height.rows) / 64);
+  for (int v = step / 2; v < height.rows; v += step) {
+    const float* h = height.ptr<float>(v);
+    const float y = (v + 0.5f) / height.rows - 0.5f;
+    for (int u = step / 2; u < height.cols; u += step) {
+      if (!(std::abs(h[u]) < band)) continue;  // NaN and the unknown sentinel fail too
+      xyh->insert(xyh->end(), {(u + 0.5f) / height.cols - 0.5f, y, h[u]});
+    }
+  }
+}
+
+// Thresholds for one frame, and the height map they apply to: g.height_m as it is (exact
+// depth), or ws.height_filtered (see SegmentationOptions denoise_height).
+struct HeightThresholds {
+  const cv::Mat* height = nullptr;
+  float object_m = 0.0f, attached_m = 0.0f;
+};
+
+HeightThresholds PrepareHeight(const cv::Mat& raw, const SegmentationOptions& options,
+                               SegmentationWorkspace* ws) {
+  HeightThresholds t{&raw, static_cast<float>(options.min_object_height_m),
+                     static_cast<float>(options.min_attached_height_m)};
+  if (!options.denoise_height) return t;
+  thread_local std::vector<float> residuals;
+  std::vector<float>& samples = ws->height_samples;
+  SampleTable(raw, t.object_m, &samples);
+  if (samples.size() < 3 * 30) return t;
+  // First fit on every sample, then again on the inliers of the first (zone markings, 1-3 mm,
+  // and object pixels below the threshold are outliers of exact depth).
+  ResidualPlane plane = FitResidualPlane(samples, ResidualPlane{}, 1e9);
+  const double spread0 = RobustSpread(samples, plane, &residuals);
+  plane = FitResidualPlane(samples, plane, std::max(5e-4, 3.0 * spread0));
+  const double spread = RobustSpread(samples, plane, &residuals);
+  if (spread <= options.noise_trigger_m && plane.max_abs() <= options.plane_correction_trigger_m) {
+    return t;  // exact depth and an exact plane: nothing to filter
+  }
+  // The residual plane removed; holes kept as NaN for the fill below.
+  const int rows = raw.rows, cols = raw.cols;
+  cv::Mat& pre = ws->height_scratch;
+  pre.create(raw.size(), CV_32FC1);
+  for (int v = 0; v < rows; ++v) {
+    const float* h = raw.ptr<float>(v);
+    float* out = pre.ptr<float>(v);
+    const double y = (v + 0.5) / rows - 0.5;
+    const float base = static_cast<float>(plane.b * y + plane.c);
+    const float slope = static_cast<float>(plane.a / cols);
+    const float x0 = static_cast<float>(plane.a * (0.5 / cols - 0.5));
+    for (int u = 0; u < cols; ++u) out[u] = h[u] - (base + x0 + slope * u);  // NaN stays NaN
+  }
+  // Holes: filled with the median of their valid 8-neighbours where there are enough of them
+  // and they agree (a smooth surface: a dark handle, a ball's steep side); a hole on a depth
+  // step (between an object and the table, or two objects) stays unknown, as the step cuts
+  // instances apart there. Two passes, so that a hole two pixels wide fills from both sides.
+  const float jump = static_cast<float>(options.depth_jump_m);
+  for (int pass = 0; pass < 2; ++pass) {
+    bool any_hole = false;
+    for (int v = 0; v < rows; ++v) {
+      float* row = pre.ptr<float>(v);
+      for (int u = 0; u < cols; ++u) {
+        if (!std::isnan(row[u])) continue;
+        float nb[8];
+        int n = 0;
+        for (int dv = -1; dv <= 1; ++dv) {
+          const int vv = v + dv;
+          if (vv < 0 || vv >= rows) continue;
+          const float* r = pre.ptr<float>(vv);
+          for (int du = -1; du <= 1; ++du) {
+            const int uu = u + du;
+            if ((dv == 0 && du == 0) || uu < 0 || uu >= cols) continue;
+            if (std::isfinite(r[uu]) && r[uu] != kUnknownHeight) nb[n++] = r[uu];
+          }
+        }
+        if (n < options.hole_fill_min_valid) {
+          any_hole = true;
+          continue;
+        }
+        for (int i = 1; i < n; ++i) {  // insertion sort of at most 8
+          const float x = nb[i];
+          int j = i;
+          for (; j > 0 && nb[j - 1] > x; --j) nb[j] = nb[j - 1];
+          nb[j] = x;
+        }
+        if (nb[n - 1] - nb[0] > jump) continue;
+        row[u] = nb[n / 2];
+      }
+    }
+    if (!any_hole) break;
+  }
+  for (int v = 0; v < rows; ++v) {
+    float* row = pre.ptr<float>(v);
+    for (int u = 0; u < cols; ++u) {
+      if (std::isnan(row[u])) row[u] = kUnknownHeight;
+    }
+  }
+  // The median only where the noise would cross the fixed thresholds (at 512 x 512 with
+  // sigma 1.5 mm, not at 128 x 128, whose pixels average the sensor's): it rounds a small
+  // image's outlines.
+  cv::Mat& filtered = ws->height_filtered;
+  const int k = options.height_median_px == 5 ? 5 : 3;
+  const bool median = options.attached_noise_sigmas * spread > options.min_attached_height_m;
+  if (median) {
+    cv::medianBlur(pre, filtered, k);
+  } else {
+    cv::swap(pre, filtered);  // both stay workspace buffers, reused next frame
+  }
+  // Unknown stays unknown (the median would otherwise hand a step's hole to one side).
+  for (int v = 0; median && v < rows; ++v) {
+    const float* p = pre.ptr<float>(v);
+    float* f = filtered.ptr<float>(v);
+    for (int u = 0; u < cols; ++u) {
+      if (p[u] == kUnknownHeight) f[u] = kUnknownHeight;
+    }
+  }
+  // The thresholds from the filtered table's spread: the median of n = k * k independent
+  // Gaussian samples has sigma * sqrt(pi / (2 n)) (0.418 sigma for 3 x 3, 0.251 for 5 x 5).
+  // Measured on the filtered map instead, the spread is inflated by the zone markings (flat,
+  // 1-3 mm, large) that the residual-plane fit rejects but a mean of the map does not.
+  const double filtered_spread = median ? spread * std::sqrt(M_PI / (2.0 * k * k)) : spread;
+  t.height = &filtered;
+  t.object_m = static_cast<float>(
+      std::max(options.min_object_height_m, options.object_noise_sigmas * filtered_spread));
+  t.attached_m = static_cast<float>(
+      std::max(options.min_attached_height_m, options.attached_noise_sigmas * filtered_spread));
+  return t;
+}
+
+// Unknown pixels (holes left on a depth step, see PrepareHeight) next to the foreground: the
+// step's hole band lies on both sides of an object's outline, so each joins the foreground
+// when its colour is closer to its foreground 8-neighbours' mean than to its table
+// neighbours' (valid, not foreground), or when it has no table neighbour.
+void JoinUnknownEdges(const cv::Mat& height, const cv::Mat& rgb, cv::Mat* fg) {
+  const int rows = fg->rows, cols = fg->cols;
+  for (int v = 0; v < rows; ++v) {
+    const float* h = height.ptr<float>(v);
+    std::uint8_t* f = fg->ptr<std::uint8_t>(v);
+    for (int u = 0; u < cols; ++u) {
+      if (h[u] != kUnknownHeight || f[u]) continue;
+      int n_fg = 0, n_bg = 0;
+      int sum_fg[3] = {0, 0, 0}, sum_bg[3] = {0, 0, 0};
+      for (int dv = -1; dv <= 1; ++dv) {
+        const int vv = v + dv;
+        if (vv < 0 || vv >= rows) continue;
+        const float* hr = height.ptr<float>(vv);
+        const std::uint8_t* fr = fg->ptr<std::uint8_t>(vv);
+        const cv::Vec3b* cr = rgb.ptr<cv::Vec3b>(vv);
+        for (int du = -1; du <= 1; ++du) {
+          const int uu = u + du;
+          if ((dv == 0 && du == 0) || uu < 0 || uu >= cols) continue;
+          if (fr[uu] == 255) {
+            ++n_fg;
+            for (int c = 0; c < 3; ++c) sum_fg[c] += cr[uu][c];
+          } else if (fr[uu] == 0 && hr[uu] != kUnknownHeight) {
+            ++n_bg;
+            for (int c = 0; c < 3; ++c) sum_bg[c] += cr[uu][c];
+          }
+        }
+      }
+      if (n_fg == 0) continue;
+      bool join = n_bg == 0;
+      if (!join) {
+        const cv::Vec3b& c0 = rgb.ptr<cv::Vec3b>(v)[u];
+        double d_fg = 0, d_bg = 0;
+        for (int c = 0; c < 3; ++c) {
+          d_fg += std::abs(c0[c] - sum_fg[c] / static_cast<double>(n_fg));
+          d_bg += std::abs(c0[c] - sum_bg[c] / static_cast<double>(n_bg));
+        }
+        join = d_fg < d_bg;
+      }
+      if (join) f[u] = 254;  // joined (not a seed for later pixels of this pass)
+    }
+  }
+  for (int v = 0; v < rows; ++v) {
+    std::uint8_t* f = fg->ptr<std::uint8_t>(v);
+    for (int u = 0; u < cols; ++u) {
+      if (f[u] == 254) f[u] = 255;
+    }
+  }
+}
+
 }  // namespace
 
 TableColourModel LearnTableColourModel(const cv::Mat& rgb) {
@@ -85,14 +316,17 @@ cv::Mat ForegroundMask(const cv::Mat& rgb, const FrameGeometry& g,
   cv::Mat& fg = ws.foreground;
   if (!g.height_m.empty()) {
     // Between the height limits; everything connected to something taller is the arm.
-    fg.create(g.height_m.size(), CV_8UC1);
+    // Denoised when the depth is noisy (SegmentationOptions denoise_height).
+    const HeightThresholds th = PrepareHeight(g.height_m, options, &ws);
+    const cv::Mat& height = *th.height;
+    fg.create(height.size(), CV_8UC1);
     cv::Mat& arm = ws.arm;
-    arm.create(g.height_m.size(), CV_8UC1);
-    const float lo = static_cast<float>(options.min_object_height_m);
+    arm.create(height.size(), CV_8UC1);
+    const float lo = th.object_m;
     const float hi = static_cast<float>(options.max_object_height_m);
     int arm_pixels = 0;
     for (int v = 0; v < fg.rows; ++v) {
-      const float* h = g.height_m.ptr<float>(v);
+      const float* h = height.ptr<float>(v);
       std::uint8_t* f = fg.ptr<std::uint8_t>(v);
       std::uint8_t* a = arm.ptr<std::uint8_t>(v);
       for (int u = 0; u < fg.cols; ++u) {
@@ -102,13 +336,13 @@ cv::Mat ForegroundMask(const cv::Mat& rgb, const FrameGeometry& g,
       }
     }
     // Thin parts: grow the foreground into connected pixels above min_attached_height_m.
-    const float thin = static_cast<float>(options.min_attached_height_m);
+    const float thin = th.attached_m;
     if (thin < lo) {
       const int rows = fg.rows, cols = fg.cols;
       std::vector<int>& queue = ws.queue;
       queue.clear();
       std::uint8_t* fp = fg.ptr<std::uint8_t>(0);
-      const float* hp = g.height_m.ptr<float>(0);
+      const float* hp = height.ptr<float>(0);
       auto thin_part = [&](int q) { return fp[q] == 0 && hp[q] > thin && hp[q] <= lo; };
       for (int v = 0; v < rows; ++v) {
         for (int u = 0; u < cols; ++u) {
@@ -132,6 +366,10 @@ cv::Mat ForegroundMask(const cv::Mat& rgb, const FrameGeometry& g,
           }
         }
       }
+    }
+    if (th.height != &g.height_m) {
+      // Two passes: the hole band next to a step is one or two pixels wide.
+      for (int pass = 0; pass < 2; ++pass) JoinUnknownEdges(height, rgb, &fg);
     }
     if (arm_pixels > 0) {
       cv::dilate(arm, arm, cv::Mat(), cv::Point(-1, -1), 2);

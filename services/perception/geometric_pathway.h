@@ -77,6 +77,9 @@ struct SegmentationWorkspace {
   cv::Mat chroma, cut, component_labels, arm;  // intermediates
   cv::Mat crop_foreground, crop_rgb, crop_height, crop_labels;
   std::vector<int> queue;
+  // Denoised height for the foreground's thresholds (SegmentationOptions denoise_height).
+  cv::Mat height_filtered, height_scratch;
+  std::vector<float> height_samples;
 };
 
 // Appearance model of the table (and flat zone markings) for RGB-only segmentation: a set of
@@ -122,6 +125,29 @@ struct SegmentationOptions {
   // max_object_height_m), with or without depth. Half-width 0 disables the rule.
   double arm_base_half_width_m = 0.06;
   double arm_base_height_m = 0.072;
+  // Depth noise (a real sensor, or the simulator's `realistic` profile, docs/SENSING.md: sigma
+  // about 1.5 mm at 0.9 m, 1 mm quantisation, holes at edges, dark and steep surfaces) lifts
+  // table pixels over the thresholds above and cuts masks at holes. The foreground therefore
+  // measures the table's height spread in each frame (robust, on a strided sample of pixels
+  // below min_object_height_m, after removing the best-fitting residual tilt and offset of the
+  // plane, which a calibration error of a few mm and a fraction of a degree leaves). When the
+  // spread exceeds noise_trigger_m or the residual plane exceeds plane_correction_trigger_m
+  // anywhere in the image, it thresholds a filtered copy of the height: the residual plane
+  // removed; holes with at least hole_fill_min_valid valid 8-neighbours that agree within
+  // depth_jump_m filled with their median (a dark handle, a ball's steep side); the rest (the
+  // hole band along a depth step) stay unknown, neither table nor object, and join an adjacent
+  // object when their colour is closer to its pixels' than to the table's; then, when the
+  // noise would cross min_attached_height_m (attached_noise_sigmas * spread), a
+  // height_median_px median. The thresholds become max(fixed, k * the filtered table's
+  // spread). Exact depth (the `ideal` profile) has no spread and no residual plane: nothing is
+  // filtered and the result is unchanged (the check costs a 64 x 64 sample).
+  bool denoise_height = true;
+  double noise_trigger_m = 0.0003;
+  double plane_correction_trigger_m = 0.0005;
+  int hole_fill_min_valid = 3;
+  int height_median_px = 3;            // 3 or 5 (cv::medianBlur on float)
+  double object_noise_sigmas = 5.0;    // min_object_height_m >= this * filtered spread
+  double attached_noise_sigmas = 3.0;  // min_attached_height_m >= this * filtered spread
 };
 
 // Per-pixel inputs shared by segmentation and description.

@@ -7,3 +7,10 @@ clasp_test(data_engine_test SOURCES data_engine_test.cc
   LIBS clasp_data_engine LABELS eval TIMEOUT 180)
 add_dependencies(data_engine_test clasp-data)
 target_compile_definitions(data_engine_test PRIVATE CLASP_BIN_DIR_DEFAULT="${PROJECT_BINARY_DIR}/bin")
+# One training path: clasp-train-perception trains from a tiny clasp-data dataset and its model
+# classifies the dataset's held-out frames; the in-memory path renders the same frames (eval).
+clasp_test(data_train_from_dataset_test SOURCES train_from_dataset_test.cc
+  LIBS clasp_data_training clasp_perception LABELS eval TIMEOUT 120)
+add_dependencies(data_train_from_dataset_test clasp-train-perception)
+target_compile_definitions(data_train_from_dataset_test PRIVATE
+  CLASP_BIN_DIR_DEFAULT="${PROJECT_BINARY_DIR}/bin")

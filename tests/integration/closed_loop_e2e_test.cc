@@ -136,13 +136,14 @@ TEST(ClosedLoopE2eTest, SortsAFiveObjectTable) {
   const std::optional<v1::Task> task = testing::GetTask(*stub, *id);
   ASSERT_TRUE(task.has_value()) << stack.Output();
   ASSERT_TRUE(testing::IsFinal(task->state())) << EventLog(events);
-  // Every object got its loop and was placed, as the coordinator saw it.
+  // Every object is one track of the coordinator's table model.
   EXPECT_EQ(task->objects_total(), 5) << EventLog(events);
-  EXPECT_EQ(task->objects_placed(), 5) << EventLog(events);
-  EXPECT_EQ(task->state(), v1::TASK_STATE_SUCCEEDED) << task->reason();
-  // The simulator's ground truth at the end. Measured 5/5 placed by the loop, 4/5 still in
-  // their zones at the end: the ball, placed first in the blocks zone, is pushed out when the
-  // cylinder and cuboid are put beside it (earlier placements are not re-checked).
+  // The simulator's ground truth at the end. Measured: 4/5 in their zones. The ball, placed
+  // in the blocks zone, is pushed out (beyond the arm's reach, 0.63 m) when the cuboid is put
+  // beside it; the final observation sees that (until the table model, the loop reported 5/5
+  // and SUCCEEDED), so the task FAILS. The loop reports 3 placed: the duck, in its zone,
+  // merges with the banana in the view and its track is lost (issue 11: counts do not yet
+  // equal ground truth in every task).
   int in_zone = 0;
   std::string scores;
   for (int id = 1; id <= 5; ++id) {
@@ -151,6 +152,12 @@ TEST(ClosedLoopE2eTest, SortsAFiveObjectTable) {
     absl::StrAppend(&scores, "object ", id, ": ", score.ShortDebugString(), "\n");
   }
   EXPECT_GE(in_zone, 4) << scores << EventLog(events);
+  // Never a claim the world does not back: no more placed than ground truth holds, and
+  // success only with every object in its zone.
+  EXPECT_LE(task->objects_placed(), in_zone) << scores << EventLog(events);
+  if (task->state() == v1::TASK_STATE_SUCCEEDED) {
+    EXPECT_EQ(in_zone, 5) << scores;
+  }
 }
 
 TEST(ClosedLoopE2eTest, BadSubmissionsAreRejectedNamingTheField) {

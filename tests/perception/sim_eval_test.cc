@@ -61,6 +61,9 @@ struct Tally {
   int spurious_fragment = 0, spurious_arm = 0, spurious_table = 0;
   int spurious() const { return spurious_fragment + spurious_arm + spurious_table; }
   double iou_sum = 0.0;
+  // Over found objects: true pixels the matched mask misses, and mask pixels off the object
+  // (a mask grown into the table or a neighbour), against the objects' true pixels.
+  double gt_px = 0, missed_px = 0, extra_px = 0;
   double seconds = 0.0;
   int frames = 0;
   std::map<ObjectClass, ClassTally> by_class;
@@ -98,6 +101,10 @@ void Score(const cv::Mat& instance_ids, const std::vector<ObjectClass>& classes,
     if (best < kMinIouFound) continue;
     used[best_index] = true;
     const ObjectInstance& match = result.scene.objects[best_index];
+    const double inter = cv::countNonZero(gt & match.mask);
+    tally->gt_px += gt_area;
+    tally->missed_px += gt_area - inter;
+    tally->extra_px += cv::countNonZero(match.mask) - inter;
     ++tally->found;
     ++ct.found;
     tally->iou_sum += best;
@@ -144,6 +151,8 @@ void Print(const char* name, const Tally& t) {
       name, t.frames, t.objects, t.recall(), t.mean_iou(),
       t.objects ? 1.0 * t.tight / t.objects : 0, t.accuracy(), t.spurious(), t.spurious_fragment,
       t.spurious_arm, t.spurious_table, t.frames ? 1e3 * t.seconds / t.frames : 0.0);
+  std::printf("[%s] found objects' masks: %.3f of the true pixels missed, %.3f extra\n", name,
+              t.gt_px ? t.missed_px / t.gt_px : 0.0, t.gt_px ? t.extra_px / t.gt_px : 0.0);
   std::printf("[%s] per class: recall / mean IoU / worst IoU / accuracy\n", name);
   for (const auto& [c, ct] : t.by_class) {
     std::printf("[%s]   %-14s n=%3d  %.3f / %.3f / %.3f / %.3f\n", name, ObjectClassName(c),
@@ -329,30 +338,36 @@ TEST(SimEvalTest, ArmAndZoneMarkingsAreIgnored) {
 // noise, quantisation and holes, colour noise, exposure and white-balance jitter, per-instance
 // colours, and a calibration error in the camera handed to perception; the same held-out
 // scenes. Floors just below the figures measured 2026-12-24 with the committed model (trained
-// on both profiles): rgbd 512 recall 0.903, mean IoU 0.887, accuracy 0.997, 529 spurious
-// instances (434 on the table: depth noise above the foreground's 2-4 mm height thresholds);
-// rgbd 128 0.935 / 0.839 / 0.983, 8 on the arm; rgb-only 512 0.963 / 0.953 / 0.984; rgb-only
-// 128 0.946 / 0.914 / 0.925. Segmentation, not the classifier, loses most (the spatula's dark
-// handle and 3 mm blade: recall about 0.5 at 512 with depth).
+// on both profiles) and the foreground's depth-noise handling (SegmentationOptions
+// denoise_height: residual plane removed, holes filled or left unknown, a 3 x 3 median at
+// 512, thresholds from the measured noise): rgbd 512 recall 1.000, mean IoU 0.954, accuracy
+// 1.000, 3 spurious instances (3 on the table); rgbd 128 0.996 / 0.944 / 0.996, 207 spurious
+// (all object fragments, none on the arm or the table); rgb-only 512 0.963 / 0.953 / 0.984;
+// rgb-only 128 0.946 / 0.914 / 0.925. Before the noise handling: rgbd 512 0.903 / 0.887 /
+// 0.997 with 529 spurious (434 on the table), the spatula found half the time; rgbd 128
+// 0.935 / 0.839 / 0.983 with 721 (338 on the table, 8 on the arm).
 TEST(SimEvalTest, RealisticSensingMeetsItsFloors) {
   const Evaluation& e = RunRealisticEvaluation();
   ASSERT_EQ(e.scenes, kScenes);
   EXPECT_GE(e.rgbd_512.objects, 1590);
-  EXPECT_GE(e.rgbd_512.recall(), 0.895);
-  EXPECT_GE(e.rgbd_512.mean_iou(), 0.88);
-  EXPECT_GE(e.rgbd_512.accuracy(), 0.99);
-  EXPECT_GE(e.rgbd_128.recall(), 0.93);
-  EXPECT_GE(e.rgbd_128.mean_iou(), 0.83);
-  EXPECT_GE(e.rgbd_128.accuracy(), 0.97);
+  EXPECT_GE(e.rgbd_512.recall(), 0.995);
+  EXPECT_GE(e.rgbd_512.mean_iou(), 0.948);
+  EXPECT_GE(e.rgbd_512.accuracy(), 0.995);
+  EXPECT_GE(e.rgbd_128.recall(), 0.99);
+  EXPECT_GE(e.rgbd_128.mean_iou(), 0.935);
+  EXPECT_GE(e.rgbd_128.accuracy(), 0.99);
   EXPECT_GE(e.rgb_512.recall(), 0.955);
   EXPECT_GE(e.rgb_512.mean_iou(), 0.945);
   EXPECT_GE(e.rgb_512.accuracy(), 0.98);
   EXPECT_GE(e.rgb_128.recall(), 0.94);
   EXPECT_GE(e.rgb_128.mean_iou(), 0.905);
   EXPECT_GE(e.rgb_128.accuracy(), 0.915);
-  EXPECT_LE(e.rgbd_512.spurious(), 555);
+  EXPECT_LE(e.rgbd_512.spurious(), 12);
+  EXPECT_LE(e.rgbd_512.spurious_table, 8);
   EXPECT_EQ(e.rgbd_512.spurious_arm, 0);
-  EXPECT_LE(e.rgbd_128.spurious_arm, 12);
+  EXPECT_LE(e.rgbd_128.spurious(), 230);
+  EXPECT_LE(e.rgbd_128.spurious_table, 4);
+  EXPECT_LE(e.rgbd_128.spurious_arm, 2);
   EXPECT_EQ(e.rgb_512.spurious_arm, 0);
   EXPECT_EQ(e.rgb_128.spurious_arm, 0);
 }

@@ -10,3 +10,6 @@ target_compile_definitions(clasp_data_engine PRIVATE
   CLASP_PERCEPTION_MODEL_NAME="${CLASP_PERCEPTION_MODEL_NAME}")
 clasp_binary(clasp-data SOURCES main.cc
   LIBS clasp_data_engine absl::flags absl::flags_parse absl::flags_usage)
+# Frames for clasp-train-perception: a dataset's samples, or the same samples rendered in
+# memory through the engine (docs/DATA.md "Training the classifier").
+clasp_library(clasp_data_training SOURCES training_frames.cc LIBS clasp_data_engine)

@@ -7,6 +7,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <map>
 #include <mutex>
 #include <random>
@@ -133,6 +134,21 @@ json Px(const Eigen::Vector2d& p) { return json::array({p.x(), p.y()}); }
 
 // ---- frames --------------------------------------------------------------------------------
 
+// The depth image as frame.depth.png stores it: millimetres, rounded; NaN, <= 0 and beyond
+// 16 bits are 0 (invalid). WriteFrame and TrainingFrame share it, so the trainer's in-memory
+// frames carry exactly the depth the files do.
+cv::Mat DepthFileUnits(const cv::Mat& depth_m) {
+  cv::Mat depth16(depth_m.size(), CV_16UC1);
+  for (int y = 0; y < depth_m.rows; ++y) {
+    for (int x = 0; x < depth_m.cols; ++x) {
+      const float d = depth_m.at<float>(y, x);
+      const double mm = std::isfinite(d) && d > 0 ? std::round(d / kDepthScale_m) : 0.0;
+      depth16.at<std::uint16_t>(y, x) = mm > 65535.0 ? 0 : static_cast<std::uint16_t>(mm);
+    }
+  }
+  return depth16;
+}
+
 absl::Status WriteFrame(const Observation& obs, const SampleSpec& spec, const EngineConfig& config,
                         const fs::path& dir) {
   // The perception training format (services/perception/training_data.h) with name "frame".
@@ -161,16 +177,7 @@ absl::Status WriteFrame(const Observation& obs, const SampleSpec& spec, const En
   cv::Mat bgr;
   cv::cvtColor(obs.rgb, bgr, cv::COLOR_RGB2BGR);
   bool ok = cv::imwrite((dir / "frame.rgb.png").string(), bgr);
-  // Millimetres, rounded; NaN, <= 0 and beyond 16 bits are 0 (invalid).
-  cv::Mat depth16(obs.depth_m.size(), CV_16UC1);
-  for (int y = 0; y < obs.depth_m.rows; ++y) {
-    for (int x = 0; x < obs.depth_m.cols; ++x) {
-      const float d = obs.depth_m.at<float>(y, x);
-      const double mm = std::isfinite(d) && d > 0 ? std::round(d / kDepthScale_m) : 0.0;
-      depth16.at<std::uint16_t>(y, x) = mm > 65535.0 ? 0 : static_cast<std::uint16_t>(mm);
-    }
-  }
-  ok &= cv::imwrite((dir / "frame.depth.png").string(), depth16);
+  ok &= cv::imwrite((dir / "frame.depth.png").string(), DepthFileUnits(obs.depth_m));
   cv::Mat ids16;
   obs.instance_ids.convertTo(ids16, CV_16UC1);
   ok &= cv::imwrite((dir / "frame.ids.png").string(), ids16);
@@ -564,6 +571,21 @@ std::string FormatLabelBalance(const LabelCounts& counts) {
                                     total > 0 ? 100.0 * counts[i] / total : 0.0));
   }
   return absl::StrCat(absl::StrJoin(parts, ", "), "; ", total, " labels");
+}
+
+perception::LabelledFrame TrainingFrame(const Observation& obs, const SampleSpec& spec) {
+  perception::LabelledFrame f;
+  f.rgb = obs.rgb.clone();
+  f.camera = obs.camera;
+  f.classes = spec.classes;
+  // Through the file's 16-bit units and back, as ReadLabelledFrame decodes them.
+  cv::Mat ids16;
+  obs.instance_ids.convertTo(ids16, CV_16UC1);
+  ids16.convertTo(f.instance_ids, CV_32SC1);
+  const cv::Mat d16 = DepthFileUnits(obs.depth_m);
+  d16.convertTo(f.depth, CV_32FC1, kDepthScale_m);
+  f.depth.setTo(std::numeric_limits<float>::quiet_NaN(), d16 == 0);
+  return f;
 }
 
 absl::Status GenerateSample(GraspLab& lab, const EngineConfig& config, const SampleSpec& spec,

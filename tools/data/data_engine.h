@@ -18,6 +18,7 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
+#include "services/perception/training_data.h"
 #include "tools/data/grasp_lab.h"
 
 namespace clasp::data {
@@ -66,6 +67,13 @@ std::string FormatLabelBalance(const LabelCounts& counts);
 // or INTERNAL when a file cannot be written.
 absl::Status GenerateSample(GraspLab& lab, const EngineConfig& config, const SampleSpec& spec,
                             const std::string& dir, LabelCounts* labels);
+
+// The labelled frame sample `spec` writes (frame.json + frame.{rgb,depth,ids}.png), exactly as
+// perception::ReadLabelledFrame(sample_dir, "frame") reads it back: the reported camera,
+// depth through the file's millimetres (0 → NaN), object k → id k + 1, spec.classes. The
+// perception trainer renders with it when it is given no dataset (docs/DATA.md "Training the
+// classifier"), so both training paths see the same frames.
+perception::LabelledFrame TrainingFrame(const Observation& obs, const SampleSpec& spec);
 
 struct Progress {
   std::int64_t done = 0;     // samples of the shard complete (resumed ones included)
