@@ -111,8 +111,9 @@ void _ZN4absl7debian35Mutex5AwaitERKNS0_9ConditionE(Mu* mu, const Condition& con
   real(mu, wrapped);
   Acquire(mu);
 }
-bool _ZN4absl7debian35Mutex16AwaitWithTimeoutERKNS0_9ConditionENS0_8DurationE(
-    Mu* mu, const Condition& cond, Duration timeout) {
+bool _ZN4absl7debian35Mutex16AwaitWithTimeoutERKNS0_9ConditionENS0_8DurationE(Mu* mu,
+                                                                              const Condition& cond,
+                                                                              Duration timeout) {
   CLASP_REAL(_ZN4absl7debian35Mutex16AwaitWithTimeoutERKNS0_9ConditionENS0_8DurationE,
              bool (*)(Mu*, const Condition&, Duration));
   Guarded g{&cond, mu};
@@ -122,8 +123,9 @@ bool _ZN4absl7debian35Mutex16AwaitWithTimeoutERKNS0_9ConditionENS0_8DurationE(
   Acquire(mu);
   return met;
 }
-bool _ZN4absl7debian35Mutex17AwaitWithDeadlineERKNS0_9ConditionENS0_4TimeE(
-    Mu* mu, const Condition& cond, Time deadline) {
+bool _ZN4absl7debian35Mutex17AwaitWithDeadlineERKNS0_9ConditionENS0_4TimeE(Mu* mu,
+                                                                           const Condition& cond,
+                                                                           Time deadline) {
   CLASP_REAL(_ZN4absl7debian35Mutex17AwaitWithDeadlineERKNS0_9ConditionENS0_4TimeE,
              bool (*)(Mu*, const Condition&, Time));
   Guarded g{&cond, mu};
@@ -160,8 +162,9 @@ bool _ZN4absl7debian35Mutex19LockWhenWithTimeoutERKNS0_9ConditionENS0_8DurationE
   Acquire(mu);
   return met;
 }
-bool _ZN4absl7debian35Mutex20LockWhenWithDeadlineERKNS0_9ConditionENS0_4TimeE(
-    Mu* mu, const Condition& cond, Time deadline) {
+bool _ZN4absl7debian35Mutex20LockWhenWithDeadlineERKNS0_9ConditionENS0_4TimeE(Mu* mu,
+                                                                              const Condition& cond,
+                                                                              Time deadline) {
   CLASP_REAL(_ZN4absl7debian35Mutex20LockWhenWithDeadlineERKNS0_9ConditionENS0_4TimeE,
              bool (*)(Mu*, const Condition&, Time));
   Guarded g{&cond, mu};
@@ -179,7 +182,7 @@ void _ZN4absl7debian37CondVar4WaitEPNS0_5MutexE(Cv* cv, Mu* mu) {
   Acquire(mu);
 }
 bool _ZN4absl7debian37CondVar15WaitWithTimeoutEPNS0_5MutexENS0_8DurationE(Cv* cv, Mu* mu,
-                                                                         Duration timeout) {
+                                                                          Duration timeout) {
   CLASP_REAL(_ZN4absl7debian37CondVar15WaitWithTimeoutEPNS0_5MutexENS0_8DurationE,
              bool (*)(Cv*, Mu*, Duration));
   Release(mu);
@@ -188,7 +191,7 @@ bool _ZN4absl7debian37CondVar15WaitWithTimeoutEPNS0_5MutexENS0_8DurationE(Cv* cv
   return timed_out;
 }
 bool _ZN4absl7debian37CondVar16WaitWithDeadlineEPNS0_5MutexENS0_4TimeE(Cv* cv, Mu* mu,
-                                                                      Time deadline) {
+                                                                       Time deadline) {
   CLASP_REAL(_ZN4absl7debian37CondVar16WaitWithDeadlineEPNS0_5MutexENS0_4TimeE,
              bool (*)(Cv*, Mu*, Time));
   Release(mu);

@@ -683,8 +683,7 @@ absl::StatusOr<LoopResult> TaskManager::RunLoopOf(Entry& entry, Robot& robot, Ev
                              : absl::FailedPreconditionError("this robot takes no scene setup");
     if (!prepared.ok()) {
       run.setup_ok = false;
-      const absl::Status failed(prepared.code(),
-                                absl::StrCat("scene setup: ", prepared.message()));
+      const absl::Status failed(prepared.code(), absl::StrCat("scene setup: ", prepared.message()));
       // Watchers see why the task ended without a loop (otherwise its stream would be empty).
       TaskEvent e;
       e.task_id = entry.record.id;
@@ -697,8 +696,8 @@ absl::StatusOr<LoopResult> TaskManager::RunLoopOf(Entry& entry, Robot& robot, Ev
       return failed;
     }
   }
-  return RunClosedLoop(robot.stages, entry.record.spec.instruction, loop, &sink,
-                       stage_pool_.get(), entry.cancel);
+  return RunClosedLoop(robot.stages, entry.record.spec.instruction, loop, &sink, stage_pool_.get(),
+                       entry.cancel);
 }
 
 void TaskManager::EndTask(const std::shared_ptr<Entry>& entry, Robot& robot,

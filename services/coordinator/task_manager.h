@@ -197,8 +197,7 @@ class TaskManager {
   };
   void RunTask(const std::shared_ptr<Entry>& entry, Robot& robot);
   // The resume check (a task interrupted by a restart), the scene setup, then the loop.
-  absl::StatusOr<LoopResult> RunLoopOf(Entry& entry, Robot& robot, EventSink& sink,
-                                       TaskRun& run);
+  absl::StatusOr<LoopResult> RunLoopOf(Entry& entry, Robot& robot, EventSink& sink, TaskRun& run);
   // Records the task's end: state, reason, counts and its one task_finished event.
   void EndTask(const std::shared_ptr<Entry>& entry, Robot& robot,
                const absl::StatusOr<LoopResult>& result, const TaskRun& run);

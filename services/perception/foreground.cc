@@ -115,10 +115,11 @@ void SampleTable(const cv::Mat& height, float band, std::vector<float>* xyh) {
 struct HeightThresholds {
   const cv::Mat* height = nullptr;
   float object_m = 0.0f, attached_m = 0.0f;
+  int unknown_px = 0;  // unknown pixels (kUnknownHeight) in *height
 };
 
 HeightThresholds PrepareHeight(const cv::Mat& raw, const SegmentationOptions& options,
-                               SegmentationWorkspace* ws) {
+                               double pixel_m, SegmentationWorkspace* ws) {
   HeightThresholds t{&raw, static_cast<float>(options.min_object_height_m),
                      static_cast<float>(options.min_attached_height_m)};
   if (!options.denoise_height) return t;
@@ -126,19 +127,42 @@ HeightThresholds PrepareHeight(const cv::Mat& raw, const SegmentationOptions& op
   std::vector<float>& samples = ws->height_samples;
   SampleTable(raw, t.object_m, &samples);
   if (samples.size() < 3 * 30) return t;
-  // First fit on every sample, then again on the inliers of the first (zone markings, 1-3 mm,
-  // and object pixels below the threshold are outliers of exact depth).
-  ResidualPlane plane = FitResidualPlane(samples, ResidualPlane{}, 1e9);
-  const double spread0 = RobustSpread(samples, plane, &residuals);
-  plane = FitResidualPlane(samples, plane, std::max(5e-4, 3.0 * spread0));
-  const double spread = RobustSpread(samples, plane, &residuals);
-  if (spread <= options.noise_trigger_m && plane.max_abs() <= options.plane_correction_trigger_m) {
-    return t;  // exact depth and an exact plane: nothing to filter
+  // Start from the samples' median height (the table holds most of them; zone markings, 1-3
+  // mm and large, and low object pixels do not), then fit to the inliers of the previous
+  // estimate, four times. A fit to every sample would be pulled up by the markings.
+  ResidualPlane plane;
+  {
+    residuals.clear();
+    for (size_t i = 2; i < samples.size(); i += 3) residuals.push_back(samples[i]);
+    auto mid = residuals.begin() + residuals.size() / 2;
+    std::nth_element(residuals.begin(), mid, residuals.end());
+    plane.c = *mid;
+  }
+  double spread = RobustSpread(samples, plane, &residuals);
+  // Exact depth of a flat table (the `ideal` profile): done, for the cost of the sample.
+  if (spread < 1e-5 && std::abs(plane.c) <= options.plane_correction_trigger_m) return t;
+  for (int it = 0; it < 4; ++it) {
+    // 2 sigma: zone markings 2 mm high under 0.5 mm of noise drop out (all on one side of
+    // the image, they would tilt the fit).
+    plane = FitResidualPlane(samples, plane, std::max(5e-4, 2.0 * spread));
+    spread = RobustSpread(samples, plane, &residuals);
+  }
+  // The median only where the noise would cross the fixed thresholds (at 512 x 512 with
+  // sigma 1.5 mm, not at 128 x 128, whose pixels average the sensor's), and only on fine
+  // pixels: it removes anything narrower than two pixels (at 128 x 128, 13 mm: tool handles).
+  const bool median = spread > options.noise_trigger_m &&
+                      options.attached_noise_sigmas * spread > options.min_attached_height_m &&
+                      pixel_m <= options.max_median_pixel_m;
+  if (!median && plane.max_abs() <= options.plane_correction_trigger_m) {
+    // The fixed thresholds hold (they sit at >= 3 sigma) and the plane is right: the raw map,
+    // as with exact depth.
+    return t;
   }
   // The residual plane removed; holes kept as NaN for the fill below.
   const int rows = raw.rows, cols = raw.cols;
   cv::Mat& pre = ws->height_scratch;
   pre.create(raw.size(), CV_32FC1);
+  int holes = 0;
   for (int v = 0; v < rows; ++v) {
     const float* h = raw.ptr<float>(v);
     float* out = pre.ptr<float>(v);
@@ -146,14 +170,17 @@ HeightThresholds PrepareHeight(const cv::Mat& raw, const SegmentationOptions& op
     const float base = static_cast<float>(plane.b * y + plane.c);
     const float slope = static_cast<float>(plane.a / cols);
     const float x0 = static_cast<float>(plane.a * (0.5 / cols - 0.5));
-    for (int u = 0; u < cols; ++u) out[u] = h[u] - (base + x0 + slope * u);  // NaN stays NaN
+    for (int u = 0; u < cols; ++u) {
+      out[u] = h[u] - (base + x0 + slope * u);  // NaN stays NaN
+      holes += std::isnan(h[u]);
+    }
   }
   // Holes: filled with the median of their valid 8-neighbours where there are enough of them
   // and they agree (a smooth surface: a dark handle, a ball's steep side); a hole on a depth
   // step (between an object and the table, or two objects) stays unknown, as the step cuts
   // instances apart there. Two passes, so that a hole two pixels wide fills from both sides.
   const float jump = static_cast<float>(options.depth_jump_m);
-  for (int pass = 0; pass < 2; ++pass) {
+  for (int pass = 0; pass < 2 && holes > 0; ++pass) {
     bool any_hole = false;
     for (int v = 0; v < rows; ++v) {
       float* row = pre.ptr<float>(v);
@@ -187,25 +214,24 @@ HeightThresholds PrepareHeight(const cv::Mat& raw, const SegmentationOptions& op
     }
     if (!any_hole) break;
   }
-  for (int v = 0; v < rows; ++v) {
+  for (int v = 0; v < rows && holes > 0; ++v) {
     float* row = pre.ptr<float>(v);
     for (int u = 0; u < cols; ++u) {
-      if (std::isnan(row[u])) row[u] = kUnknownHeight;
+      if (std::isnan(row[u])) {
+        row[u] = kUnknownHeight;
+        ++t.unknown_px;
+      }
     }
   }
-  // The median only where the noise would cross the fixed thresholds (at 512 x 512 with
-  // sigma 1.5 mm, not at 128 x 128, whose pixels average the sensor's): it rounds a small
-  // image's outlines.
   cv::Mat& filtered = ws->height_filtered;
   const int k = options.height_median_px == 5 ? 5 : 3;
-  const bool median = options.attached_noise_sigmas * spread > options.min_attached_height_m;
   if (median) {
     cv::medianBlur(pre, filtered, k);
   } else {
     cv::swap(pre, filtered);  // both stay workspace buffers, reused next frame
   }
   // Unknown stays unknown (the median would otherwise hand a step's hole to one side).
-  for (int v = 0; median && v < rows; ++v) {
+  for (int v = 0; median && t.unknown_px > 0 && v < rows; ++v) {
     const float* p = pre.ptr<float>(v);
     float* f = filtered.ptr<float>(v);
     for (int u = 0; u < cols; ++u) {
@@ -317,7 +343,7 @@ cv::Mat ForegroundMask(const cv::Mat& rgb, const FrameGeometry& g,
   if (!g.height_m.empty()) {
     // Between the height limits; everything connected to something taller is the arm.
     // Denoised when the depth is noisy (SegmentationOptions denoise_height).
-    const HeightThresholds th = PrepareHeight(g.height_m, options, &ws);
+    const HeightThresholds th = PrepareHeight(g.height_m, options, PixelSizeAtTable(g), &ws);
     const cv::Mat& height = *th.height;
     fg.create(height.size(), CV_8UC1);
     cv::Mat& arm = ws.arm;
@@ -367,7 +393,7 @@ cv::Mat ForegroundMask(const cv::Mat& rgb, const FrameGeometry& g,
         }
       }
     }
-    if (th.height != &g.height_m) {
+    if (th.unknown_px > 0) {
       // Two passes: the hole band next to a step is one or two pixels wide.
       for (int pass = 0; pass < 2; ++pass) JoinUnknownEdges(height, rgb, &fg);
     }

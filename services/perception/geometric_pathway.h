@@ -127,25 +127,31 @@ struct SegmentationOptions {
   double arm_base_height_m = 0.072;
   // Depth noise (a real sensor, or the simulator's `realistic` profile, docs/SENSING.md: sigma
   // about 1.5 mm at 0.9 m, 1 mm quantisation, holes at edges, dark and steep surfaces) lifts
-  // table pixels over the thresholds above and cuts masks at holes. The foreground therefore
-  // measures the table's height spread in each frame (robust, on a strided sample of pixels
-  // below min_object_height_m, after removing the best-fitting residual tilt and offset of the
-  // plane, which a calibration error of a few mm and a fraction of a degree leaves). When the
-  // spread exceeds noise_trigger_m or the residual plane exceeds plane_correction_trigger_m
-  // anywhere in the image, it thresholds a filtered copy of the height: the residual plane
-  // removed; holes with at least hole_fill_min_valid valid 8-neighbours that agree within
-  // depth_jump_m filled with their median (a dark handle, a ball's steep side); the rest (the
-  // hole band along a depth step) stay unknown, neither table nor object, and join an adjacent
-  // object when their colour is closer to its pixels' than to the table's; then, when the
-  // noise would cross min_attached_height_m (attached_noise_sigmas * spread), a
-  // height_median_px median. The thresholds become max(fixed, k * the filtered table's
-  // spread). Exact depth (the `ideal` profile) has no spread and no residual plane: nothing is
-  // filtered and the result is unchanged (the check costs a 64 x 64 sample).
+  // table pixels over the thresholds above and cuts masks at holes; a calibration error of a
+  // few mm and a fraction of a degree leaves a residual tilt and offset on the plane from
+  // X_BC (2-4 mm at the image corners under `realistic`). The foreground therefore measures,
+  // per frame on a 64 x 64 sample of the pixels below min_object_height_m, the residual plane
+  // (an affine fit, iterated on inliers) and the table's noise sigma (1.4826 x the median
+  // absolute residual). When the residual plane exceeds plane_correction_trigger_m anywhere,
+  // or the noise calls for the median (sigma > noise_trigger_m and attached_noise_sigmas *
+  // sigma > min_attached_height_m, on pixels no coarser than max_median_pixel_m), it
+  // thresholds a filtered copy of the height: the residual plane removed; holes with at least
+  // hole_fill_min_valid valid 8-neighbours that agree within depth_jump_m filled with their
+  // median (a dark handle, a ball's steep side); the rest (the hole band along a depth step)
+  // left unknown, neither table nor object, and joined to an adjacent object when their colour
+  // is closer to its pixels' than to the table's; then the height_median_px median when
+  // called for. The thresholds become max(fixed, k * the filtered noise). Only the
+  // foreground sees the filtered map (instance cuts, descriptions and the classifier keep the
+  // raw height). Exact depth (the `ideal` profile) has neither noise nor residual plane:
+  // nothing is filtered and the result is unchanged.
   bool denoise_height = true;
   double noise_trigger_m = 0.0003;
   double plane_correction_trigger_m = 0.0005;
   int hole_fill_min_valid = 3;
-  int height_median_px = 3;            // 3 or 5 (cv::medianBlur on float)
+  int height_median_px = 3;  // 3 or 5 (cv::medianBlur on float)
+  // No median on pixels coarser than this at the table (it removes parts narrower than two
+  // pixels; 1.7 mm at 512 x 512, 6.7 mm at 128 x 128 from 0.9 m).
+  double max_median_pixel_m = 0.0035;
   double object_noise_sigmas = 5.0;    // min_object_height_m >= this * filtered spread
   double attached_noise_sigmas = 3.0;  // min_attached_height_m >= this * filtered spread
 };

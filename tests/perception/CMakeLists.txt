@@ -13,3 +13,6 @@ if(TARGET perception_sim_eval_test)
   target_compile_definitions(perception_sim_eval_test PRIVATE
     CLASP_PERCEPTION_MODEL="${PROJECT_SOURCE_DIR}/services/perception/model/classifier.yml.gz")
 endif()
+# The foreground's depth-noise handling on drawn scenes (noise, holes, a calibration error).
+clasp_test(perception_depth_noise_test SOURCES depth_noise_test.cc LIBS clasp_perception
+  TIMEOUT 60)

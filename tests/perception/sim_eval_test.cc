@@ -6,7 +6,8 @@
 //
 // Protocol: scenes with seeds 1..kScenes that the generator can lay out (a seed without a
 // collision-free layout is skipped and the next one taken) with 6..10 objects each; the
-// classifier's training scenes (tools/train_perception_sim.cc) use seeds >= 1000. Each scene is
+// classifier's training scenes (tools/train_perception_sim.cc, the data engine's samples) have
+// 64-bit hashed seeds and the trainer skips any below 1000. Each scene is
 // rendered at 512x512 and 128x128 by the default camera. A ground-truth object counts if at least
 // kMinVisiblePx512 of its pixels are visible at 512x512 (a sixteenth of that at 128x128). It is
 // found when a perceived instance overlaps it with mask IoU >= 0.5 (at most one instance can); mean
@@ -39,7 +40,7 @@ namespace {
 
 constexpr int kScenes = 200;
 constexpr std::uint64_t kFirstSeed = 1;
-constexpr std::uint64_t kTrainingFirstSeed = 1000;  // tools/train_perception_sim.cc default
+constexpr std::uint64_t kTrainingFirstSeed = 1000;  // the trainer skips scene seeds below this
 constexpr int kMinVisiblePx512 = 40;
 constexpr double kMinIouFound = 0.5;
 
@@ -340,8 +341,8 @@ TEST(SimEvalTest, ArmAndZoneMarkingsAreIgnored) {
 // scenes. Floors just below the figures measured 2026-12-24 with the committed model (trained
 // on both profiles) and the foreground's depth-noise handling (SegmentationOptions
 // denoise_height: residual plane removed, holes filled or left unknown, a 3 x 3 median at
-// 512, thresholds from the measured noise): rgbd 512 recall 1.000, mean IoU 0.954, accuracy
-// 1.000, 3 spurious instances (3 on the table); rgbd 128 0.996 / 0.944 / 0.996, 207 spurious
+// 512, thresholds from the measured noise): rgbd 512 recall 1.000, mean IoU 0.953, accuracy
+// 1.000, 2 spurious instances (2 on the table); rgbd 128 0.996 / 0.946 / 0.996, 204 spurious
 // (all object fragments, none on the arm or the table); rgb-only 512 0.963 / 0.953 / 0.984;
 // rgb-only 128 0.946 / 0.914 / 0.925. Before the noise handling: rgbd 512 0.903 / 0.887 /
 // 0.997 with 529 spurious (434 on the table), the spatula found half the time; rgbd 128

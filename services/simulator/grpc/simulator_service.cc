@@ -96,8 +96,12 @@ absl::StatusOr<ResetRequest> FromProtoReset(const v1::ResetRequest& request) {
   }
   switch (request.sensing_profile()) {
     case v1::SENSING_PROFILE_UNSPECIFIED:
-    case v1::SENSING_PROFILE_IDEAL: out.sensing = SensingProfile::kIdeal; break;
-    case v1::SENSING_PROFILE_REALISTIC: out.sensing = SensingProfile::kRealistic; break;
+    case v1::SENSING_PROFILE_IDEAL:
+      out.sensing = SensingProfile::kIdeal;
+      break;
+    case v1::SENSING_PROFILE_REALISTIC:
+      out.sensing = SensingProfile::kRealistic;
+      break;
     default:
       return absl::InvalidArgumentError(
           absl::StrCat("sensing_profile: unknown sensing profile ", request.sensing_profile()));
@@ -266,8 +270,8 @@ absl::Status SimulatorServiceImpl::RenderFrame(SessionManager::Lease& lease, int
                    renderer_.Render(lease.world().RenderShapes(), camera));
   // The episode's sensing conditions (noise, dropout, calibration error; none when ideal).
   RETURN_IF_ERROR(lease.world().ApplySensing(camera, rendered));
-  RETURN_IF_ERROR(SetProtoFrame(rendered.rgb, rendered.depth,
-                                lease.world().ReportedCamera(camera), encoding, out));
+  RETURN_IF_ERROR(SetProtoFrame(rendered.rgb, rendered.depth, lease.world().ReportedCamera(camera),
+                                encoding, out));
   if (instance_ids) {
     *out->mutable_instance_ids() = ToProtoInstanceIds(rendered.instance);
   } else {
