@@ -54,9 +54,9 @@ namespace {
 
 using clasp::coordinator::ServiceChannels;
 
-// The stage channels from the address flags, secured by the --tls_* flags; the controller's
-// also carries --controller_token_file's token. The error names the flag.
-absl::StatusOr<ServiceChannels> ChannelsFromFlags() {
+// How the coordinator reaches a controller (--controller's, and every real robot's from the
+// robots file): the --tls_* flags and --controller_token_file's token. The error names the flag.
+absl::StatusOr<clasp::ChannelSecurity> ControllerSecurityFromFlags() {
   clasp::ChannelSecurity controller{clasp::FlagTlsConfig(), ""};
   if (const std::string path = absl::GetFlag(FLAGS_controller_token_file); !path.empty()) {
     absl::StatusOr<std::vector<std::string>> tokens = clasp::auth::ReadTokenFile(path);
@@ -66,6 +66,12 @@ absl::StatusOr<ServiceChannels> ChannelsFromFlags() {
     }
     controller.bearer_token = tokens->front();
   }
+  return controller;
+}
+
+// The stage channels from the address flags, secured by the --tls_* flags; the controller's
+// also carries --controller_token_file's token. The error names the flag.
+absl::StatusOr<ServiceChannels> ChannelsFromFlags(const clasp::ChannelSecurity& controller) {
   absl::StatusOr<std::shared_ptr<grpc::Channel>> controller_channel =
       clasp::MakeChannel(absl::GetFlag(FLAGS_controller), controller);
   if (!controller_channel.ok()) {
@@ -86,6 +92,35 @@ absl::StatusOr<clasp::ServiceTokens> ClientTokensFromFlags() {
   return clasp::ServiceTokensFromFile(absl::GetFlag(FLAGS_auth_tokens_file), "--auth_tokens_file");
 }
 
+// The robots and the task manager's options from the flags: a bad --modelled_vlm_latency_s, a
+// bad robots file or a camera that does not open stops the start-up (the error names the flag).
+absl::StatusOr<clasp::coordinator::CoordinatorSetup> SetupFromFlags(
+    const ServiceChannels& channels, const clasp::ChannelSecurity& controller_security) {
+  using clasp::coordinator::CoordinatorSetup;
+  using clasp::coordinator::ModelledLatency;
+  CoordinatorSetup setup;
+  setup.sim_robots = absl::GetFlag(FLAGS_sim_robots);
+  setup.camera_px = absl::GetFlag(FLAGS_camera_px);
+  setup.manager.data_dir = absl::GetFlag(FLAGS_data_dir);
+  setup.manager.worker_threads = absl::GetFlag(FLAGS_workers);
+  setup.manager.max_queued_per_client = absl::GetFlag(FLAGS_max_queued_per_client);
+  setup.manager.max_queued_tasks = absl::GetFlag(FLAGS_max_queued_tasks);
+  setup.manager.max_finished_tasks_in_memory = absl::GetFlag(FLAGS_max_finished_tasks_in_memory);
+  setup.manager.max_finished_tasks_stored = absl::GetFlag(FLAGS_max_finished_tasks_stored);
+  absl::StatusOr<std::optional<ModelledLatency>> latency = clasp::coordinator::ParseModelledLatency(
+      absl::GetFlag(FLAGS_modelled_vlm_latency_s), "--modelled_vlm_latency_s");
+  if (!latency.ok()) return latency.status();
+  setup.modelled_latency = *latency;
+  if (const std::string path = absl::GetFlag(FLAGS_robots_file); !path.empty()) {
+    if (absl::Status s =
+            clasp::coordinator::AddConfiguredRobots(path, channels, controller_security, &setup);
+        !s.ok()) {
+      return absl::Status(s.code(), absl::StrCat("--robots_file: ", s.message()));
+    }
+  }
+  return setup;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -96,7 +131,10 @@ int main(int argc, char** argv) {
                     "[--controller=ADDR] [--perception=ADDR] [--reasoner=ADDR] [--judger=ADDR] "
                     "[--data_dir=DIR]");
   using namespace clasp::coordinator;  // NOLINT
-  absl::StatusOr<ServiceChannels> made_channels = ChannelsFromFlags();
+  absl::StatusOr<clasp::ChannelSecurity> controller_security = ControllerSecurityFromFlags();
+  absl::StatusOr<ServiceChannels> made_channels =
+      controller_security.ok() ? ChannelsFromFlags(*controller_security)
+                               : absl::StatusOr<ServiceChannels>(controller_security.status());
   absl::StatusOr<clasp::ServiceTokens> client_tokens = ClientTokensFromFlags();
   for (const absl::Status& s : {made_channels.status(), client_tokens.status()}) {
     if (!s.ok()) {
@@ -105,35 +143,12 @@ int main(int argc, char** argv) {
     }
   }
   const ServiceChannels channels = *std::move(made_channels);
-  CoordinatorSetup setup;
-  setup.sim_robots = absl::GetFlag(FLAGS_sim_robots);
-  setup.camera_px = absl::GetFlag(FLAGS_camera_px);
-  setup.manager.data_dir = absl::GetFlag(FLAGS_data_dir);
-  setup.manager.worker_threads = absl::GetFlag(FLAGS_workers);
-  setup.manager.max_queued_per_client = absl::GetFlag(FLAGS_max_queued_per_client);
-  setup.manager.max_queued_tasks = absl::GetFlag(FLAGS_max_queued_tasks);
-  setup.manager.max_finished_tasks_in_memory = absl::GetFlag(FLAGS_max_finished_tasks_in_memory);
-  setup.manager.max_finished_tasks_stored = absl::GetFlag(FLAGS_max_finished_tasks_stored);
-  absl::StatusOr<std::optional<ModelledLatency>> latency = ParseModelledLatency(
-      absl::GetFlag(FLAGS_modelled_vlm_latency_s), "--modelled_vlm_latency_s");
-  if (!latency.ok()) {
-    std::fprintf(stderr, "error: %s\n", std::string(latency.status().message()).c_str());
+  absl::StatusOr<CoordinatorSetup> made_setup = SetupFromFlags(channels, *controller_security);
+  if (!made_setup.ok()) {
+    std::fprintf(stderr, "error: %s\n", std::string(made_setup.status().message()).c_str());
     return 1;
   }
-  setup.modelled_latency = *latency;
-  // Real robots (--robots_file): a bad file or a camera that does not open stops the start-up.
-  if (const std::string path = absl::GetFlag(FLAGS_robots_file); !path.empty()) {
-    clasp::ChannelSecurity controller_security{clasp::FlagTlsConfig(), ""};
-    if (const std::string token_file = absl::GetFlag(FLAGS_controller_token_file);
-        !token_file.empty()) {
-      controller_security.bearer_token = clasp::auth::ReadTokenFile(token_file)->front();
-    }
-    if (absl::Status s = AddConfiguredRobots(path, channels, controller_security, &setup);
-        !s.ok()) {
-      std::fprintf(stderr, "error: --robots_file: %s\n", std::string(s.message()).c_str());
-      return 1;
-    }
-  }
+  CoordinatorSetup setup = *std::move(made_setup);
 
   CoordinatorServiceImpl service(absl::GetFlag(FLAGS_default_deadline));
   // Attempt frames for GetTaskArtifacts; the store outlives the task manager below.
