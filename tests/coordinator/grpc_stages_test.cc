@@ -5,7 +5,10 @@
 #include "services/coordinator/grpc/grpc_stages.h"
 #include "tests/test_server_options.h"
 
+#include <unistd.h>
+
 #include <atomic>
+#include <cstdio>
 #include <mutex>
 #include <string>
 #include <thread>
@@ -229,4 +232,44 @@ TEST(SimSessionKeeperTest, AnIdleRobotKeepsItsSessionWhileOthersComeAndGo) {
 }
 
 }  // namespace
+// A remembered session re-attaches only to the simulator process that made it: a restarted
+// simulator hands out "session-1" again, for a different world.
+TEST(ReattachSimSessionTest, OnlyTheSameSimulatorProcesssSessionIsReattached) {
+  const std::string file = absl::StrCat(::testing::TempDir(), "/reattach_", getpid(), ".session");
+  std::remove(file.c_str());
+  sim::SimulatorServiceImpl first;
+  GrpcServer first_server{clasp::testing::TestServerOptions()};
+  first_server.AddService(&first, "clasp.v1.SimulatorService");
+  ASSERT_THAT(first_server.Start(), IsOk());
+  const std::shared_ptr<grpc::Channel> first_channel = first_server.InProcessChannel();
+  absl::StatusOr<std::optional<SimSession>> none = ReattachSimSession(first_channel, file);
+  ASSERT_THAT(none, IsOk());
+  EXPECT_FALSE(none->has_value());  // no file yet
+
+  absl::StatusOr<SimSession> made = SimScenePreparer::CreateSession(first_channel, 64);
+  ASSERT_THAT(made, IsOk());
+  EXPECT_EQ(made->simulator_instance.size(), 16u);
+  ASSERT_THAT(SaveSimSession(file, *made), IsOk());
+  absl::StatusOr<std::optional<SimSession>> again = ReattachSimSession(first_channel, file);
+  ASSERT_THAT(again, IsOk());
+  ASSERT_TRUE(again->has_value());
+  EXPECT_TRUE((*again)->reattached);
+  EXPECT_EQ((*again)->id, made->id);
+  EXPECT_EQ((*again)->zones.size(), made->zones.size());
+
+  // Another simulator process with a session of the same id.
+  sim::SimulatorServiceImpl second;
+  GrpcServer second_server{clasp::testing::TestServerOptions()};
+  second_server.AddService(&second, "clasp.v1.SimulatorService");
+  ASSERT_THAT(second_server.Start(), IsOk());
+  const std::shared_ptr<grpc::Channel> second_channel = second_server.InProcessChannel();
+  absl::StatusOr<SimSession> other = SimScenePreparer::CreateSession(second_channel, 64);
+  ASSERT_THAT(other, IsOk());
+  ASSERT_EQ(other->id, made->id);
+  absl::StatusOr<std::optional<SimSession>> refused = ReattachSimSession(second_channel, file);
+  ASSERT_THAT(refused, IsOk());
+  EXPECT_FALSE(refused->has_value());
+  std::remove(file.c_str());
+}
+
 }  // namespace clasp::coordinator

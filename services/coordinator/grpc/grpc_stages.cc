@@ -385,6 +385,7 @@ absl::StatusOr<SimSession> SimScenePreparer::CreateSession(
                      [&](grpc::ClientContext& ctx) { return stub->Reset(&ctx, req, &resp); }));
   SimSession session;
   session.id = resp.session_id();
+  session.simulator_instance = resp.simulator_instance();
   ASSIGN_OR_RETURN(session.zones, ZonesOf(resp, "create simulator session"));
   return session;
 }
@@ -392,6 +393,7 @@ absl::StatusOr<SimSession> SimScenePreparer::CreateSession(
 absl::Status SaveSimSession(const std::string& path, const SimSession& session) {
   v1::ResetResponse remembered;
   remembered.set_session_id(session.id);
+  remembered.set_simulator_instance(session.simulator_instance);
   for (const Zone& z : session.zones) *remembered.add_zones() = ToProtoZone(z);
   std::error_code ec;
   std::filesystem::create_directories(std::filesystem::path(path).parent_path(), ec);
@@ -432,8 +434,16 @@ absl::StatusOr<std::optional<SimSession>> ReattachSimSession(
     return std::nullopt;
   }
   if (!alive.ok()) return alive;
+  if (resp.simulator_instance() != remembered.simulator_instance()) {
+    spdlog::warn(
+        "simulator session {} (from {}) belongs to an earlier simulator process: the "
+        "robot's world was lost",
+        remembered.session_id(), path);
+    return std::nullopt;
+  }
   SimSession session;
   session.id = remembered.session_id();
+  session.simulator_instance = remembered.simulator_instance();
   ASSIGN_OR_RETURN(session.zones, ZonesOf(remembered, "remembered session"));
   session.reattached = true;
   return session;
@@ -504,7 +514,7 @@ RobotStages SimRobotStages(const std::string& name, const SimSession& session,
   auto preparer = std::make_shared<SimScenePreparer>(channels.simulator, session.id);
   auto keeper = std::make_shared<SimSessionKeeper>(channels.simulator, session.id);
   stages.world_kept_across_restart = session.reattached;
-  stages.prepare = [preparer, camera, keeper, session_file, id = session.id](
+  stages.prepare = [preparer, camera, keeper, session_file, remembered = session](
                        const std::string& setup_bytes, absl::Time deadline) -> absl::Status {
     v1::RobotSpec spec;
     if (!spec.ParseFromString(setup_bytes)) {
@@ -514,7 +524,9 @@ RobotStages SimRobotStages(const std::string& name, const SimSession& session,
     if (!zones) return absl::OkStatus();
     // Remembered first: a restart during the task re-attaches with this scene's zones.
     if (!session_file.empty()) {
-      if (absl::Status saved = SaveSimSession(session_file, SimSession{id, *zones}); !saved.ok()) {
+      SimSession now = remembered;
+      now.zones = *zones;
+      if (absl::Status saved = SaveSimSession(session_file, now); !saved.ok()) {
         spdlog::warn("{}: a restart cannot resume this robot's task", saved.ToString());
       }
     }

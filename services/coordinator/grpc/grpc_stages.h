@@ -125,6 +125,9 @@ class GrpcController final : public Controller {
 struct SimSession {
   std::string id;
   std::vector<Zone> zones;  // the category zones of its table, from its latest Reset
+  // The simulator process that holds it (ResetResponse.simulator_instance): a restarted
+  // simulator reuses session ids, so a re-attach checks this too.
+  std::string simulator_instance;
   bool reattached = false;  // found again after a coordinator restart: its world is kept
 };
 
@@ -133,8 +136,9 @@ struct SimSession {
 // and can resume the task it was running. Written atomically (a temporary file renamed).
 absl::Status SaveSimSession(const std::string& path, const SimSession& session);
 // The remembered session, if the file exists and the simulator still has that session
-// (KeepAlive answers OK): reattached = true. nullopt when there is no file or the simulator
-// answers NOT_FOUND (the session expired or the simulator restarted: the world is gone);
+// (KeepAlive answers OK from the same simulator process): reattached = true. nullopt when
+// there is no file, the simulator answers NOT_FOUND (the session expired) or is another
+// process (it restarted: the world is gone, even if a new session has the same id);
 // other errors (UNAVAILABLE while the simulator starts) are returned.
 absl::StatusOr<std::optional<SimSession>> ReattachSimSession(
     const std::shared_ptr<grpc::Channel>& simulator, const std::string& path);

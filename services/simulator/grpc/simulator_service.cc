@@ -2,8 +2,11 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
+#include <random>
 
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
 #include "absl/time/clock.h"
 #include "services/common/grpc/proto_conversions.h"
 #include "services/common/grpc/server.h"
@@ -112,7 +115,19 @@ absl::StatusOr<ResetRequest> FromProtoReset(const v1::ResetRequest& request) {
 
 }  // namespace
 
-SimulatorServiceImpl::SimulatorServiceImpl(SessionOptions options) : sessions_(options) {}
+namespace {
+
+// 64 random bits as hex: tells one simulator process from the next (session ids restart).
+std::string NewInstanceId() {
+  std::random_device rd;
+  const std::uint64_t bits = (std::uint64_t{rd()} << 32) ^ rd();
+  return absl::StrFormat("%016x", bits);
+}
+
+}  // namespace
+
+SimulatorServiceImpl::SimulatorServiceImpl(SessionOptions options)
+    : sessions_(options), instance_(NewInstanceId()) {}
 
 absl::StatusOr<SimulatorServiceImpl::CameraConfig> SimulatorServiceImpl::CameraOf(
     const std::string& session_id) const {
@@ -180,6 +195,7 @@ grpc::Status SimulatorServiceImpl::Reset(grpc::ServerContext* /*context*/,
       cameras_[id] = camera;
     }
     response->set_session_id(id);
+    response->set_simulator_instance(instance_);
     for (const ObjectState& o : *objects) ToProtoObjectState(o, response->add_objects());
     for (const Zone& z : gt.zones) *response->add_zones() = ToProtoZone(z);
     // Perception gets the calibrated camera, not the true one (sensing profile).
@@ -386,6 +402,7 @@ grpc::Status SimulatorServiceImpl::KeepAlive(grpc::ServerContext* /*context*/,
   return GuardedStatus("KeepAlive", [&]() -> absl::Status {
     RETURN_IF_ERROR(sessions_.Touch(request->session_id()));
     response->set_idle_timeout_s(absl::ToDoubleSeconds(sessions_.idle_timeout()));
+    response->set_simulator_instance(instance_);
     return absl::OkStatus();
   });
 }

@@ -56,6 +56,8 @@ class SimulatorServiceImpl final : public v1::SimulatorService::Service {
   absl::StatusOr<CameraConfig> CameraOf(const std::string& session_id) const;
 
   SessionManager sessions_;
+  // Random hex chosen at construction (ResetResponse/KeepAliveResponse.simulator_instance).
+  const std::string instance_;
   render::Renderer renderer_;
   mutable std::mutex cameras_mu_;
   std::map<std::string, CameraConfig> cameras_;
