@@ -3,20 +3,16 @@
 #include <algorithm>
 #include <cmath>
 
+#include "services/common/splitmix64.h"
 #include "services/simulator/object_catalog.h"
 
 namespace clasp::sim {
 namespace {
 
-// splitmix64 (S. Vigna, public domain): fully specified, the same draws on every platform.
+// splitmix64 draws (services/common/splitmix64.h).
 struct Draws {
   std::uint64_t state;
-  std::uint64_t Next() {
-    std::uint64_t z = (state += 0x9E3779B97F4A7C15ull);
-    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-    return z ^ (z >> 31);
-  }
+  std::uint64_t Next() { return SplitMix64Next(state); }
   double Uniform() { return (static_cast<double>(Next() >> 11) + 0.5) * 0x1.0p-53; }  // (0, 1)
   double Symmetric() { return 2.0 * Uniform() - 1.0; }                                // (-1, 1)
   double Gaussian() {

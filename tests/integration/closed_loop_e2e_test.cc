@@ -13,6 +13,7 @@
 #include "grpcpp/grpcpp.h"
 #include "gtest/gtest.h"
 #include "tests/integration/coordinator_client.h"
+#include "tests/integration/sim_ground_truth.h"
 #include "tests/integration/stack_processes.h"
 #include "tests/integration/test_channels.h"
 
@@ -20,32 +21,17 @@ namespace clasp {
 namespace {
 
 using ::clasp::testing::EventLog;
+using ::clasp::testing::Place;
 using ::clasp::testing::RunToEnd;
 using ::clasp::testing::Service;
 using ::clasp::testing::StackProcesses;
 using ::clasp::testing::TestChannel;
 using ::testing::HasSubstr;
 
-v1::ObjectPlacement Place(const std::string& label, double x_m, double y_m, double yaw_rad) {
-  v1::ObjectPlacement p;
-  p.set_label(label);
-  p.set_x_m(x_m);
-  p.set_y_m(y_m);
-  p.set_yaw_rad(yaw_rad);
-  return p;
-}
-
 // The simulator's ground truth for one object of the coordinator's robot sim-0, which owns
 // the simulator's first session.
 v1::ScorePlacementResponse Score(StackProcesses& stack, int object_id) {
-  auto sim = v1::SimulatorService::NewStub(TestChannel(stack.port(Service::kSimulator)));
-  grpc::ClientContext ctx;
-  v1::ScorePlacementRequest req;
-  req.set_session_id("session-1");
-  req.set_object_id(object_id);
-  v1::ScorePlacementResponse score;
-  EXPECT_TRUE(sim->ScorePlacement(&ctx, req, &score).ok());
-  return score;
+  return testing::ScoreObject(stack.port(Service::kSimulator), "session-1", object_id);
 }
 
 TEST(ClosedLoopE2eTest, PutsTheNamedObjectInItsZone) {

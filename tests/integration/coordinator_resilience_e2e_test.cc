@@ -11,12 +11,12 @@
 #include "absl/time/clock.h"
 #include "clasp/v1/controller.grpc.pb.h"
 #include "clasp/v1/coordinator.grpc.pb.h"
-#include "clasp/v1/simulator.grpc.pb.h"
 #include "gmock/gmock.h"
 #include "grpcpp/grpcpp.h"
 #include "gtest/gtest.h"
 #include "services/common/robot/wx250s.h"
 #include "tests/integration/coordinator_client.h"
+#include "tests/integration/sim_ground_truth.h"
 #include "tests/integration/stack_processes.h"
 #include "tests/integration/test_channels.h"
 
@@ -149,19 +149,6 @@ TEST(CoordinatorResilienceE2eTest, CoordinatorKilledMidTaskLosesNoTask) {
   EXPECT_EQ(next->state(), v1::TASK_STATE_SUCCEEDED) << next->reason();
 }
 
-// The simulator's ground truth for object `object_id` of robot sim-0 (the simulator's first
-// session; a restarted coordinator re-attaches to it).
-v1::ScorePlacementResponse Score(StackProcesses& stack, int object_id) {
-  auto sim = v1::SimulatorService::NewStub(TestChannel(stack.port(Service::kSimulator)));
-  grpc::ClientContext ctx;
-  v1::ScorePlacementRequest req;
-  req.set_session_id("session-1");
-  req.set_object_id(object_id);
-  v1::ScorePlacementResponse score;
-  EXPECT_TRUE(sim->ScorePlacement(&ctx, req, &score).ok());
-  return score;
-}
-
 TEST(CoordinatorResilienceE2eTest, CoordinatorKilledWhileTheArmSleepsResumesTheTask) {
   // Every reasoner call takes 3 s (a modelled VLM latency): the kill lands while the first
   // decision is being made, the arm asleep.
@@ -196,7 +183,8 @@ TEST(CoordinatorResilienceE2eTest, CoordinatorKilledWhileTheArmSleepsResumesTheT
   EXPECT_EQ(resumed, 1) << EventLog(events);
   EXPECT_EQ(executed, 1) << EventLog(events);
   // The world the interrupted run left (not a new scene) holds the cuboid in its zone.
-  const v1::ScorePlacementResponse score = Score(stack, 1);
+  const v1::ScorePlacementResponse score =
+      testing::ScoreObject(stack.port(Service::kSimulator), "session-1", 1);
   EXPECT_TRUE(score.in_correct_zone()) << "IoU " << score.iou() << "\n" << EventLog(events);
 }
 

@@ -29,6 +29,7 @@
 #include "grpcpp/grpcpp.h"
 #include "gtest/gtest.h"
 #include "tests/integration/coordinator_client.h"
+#include "tests/integration/sim_ground_truth.h"
 #include "tests/integration/subprocess.h"
 #include "tests/integration/test_channels.h"
 
@@ -38,19 +39,11 @@ namespace {
 using ::clasp::testing::BinaryPath;
 using ::clasp::testing::EventLog;
 using ::clasp::testing::PickFreePort;
+using ::clasp::testing::Place;
 using ::clasp::testing::Subprocess;
 using ::clasp::testing::TestChannel;
 using ::clasp::testing::WaitForServing;
 using ::testing::HasSubstr;
-
-v1::ObjectPlacement Place(const std::string& label, double x_m, double y_m, double yaw_rad) {
-  v1::ObjectPlacement p;
-  p.set_label(label);
-  p.set_x_m(x_m);
-  p.set_y_m(y_m);
-  p.set_yaw_rad(yaw_rad);
-  return p;
-}
 
 std::string Addr(int port) { return absl::StrCat("127.0.0.1:", port); }
 

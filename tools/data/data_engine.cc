@@ -25,6 +25,7 @@
 #include "opencv2/imgcodecs.hpp"
 #include "opencv2/imgproc.hpp"
 #include "services/common/data_files.h"
+#include "services/common/splitmix64.h"
 #include "services/common/status_macros.h"
 #include "services/judger/vlm_judger.h"
 #include "services/perception/training_data.h"
@@ -65,13 +66,6 @@ constexpr char kJudgeSystemPrompt[] =
     "\"OBJECT_REMOVED\" (fell off the table), \"rationale\": string citing the evidence, "
     "\"shift_px\": [du, dv] (move the next grasp centre, pixels of BEFORE), \"rotate_rad\": "
     "number, \"width_change_m\": number}.";
-
-std::uint64_t SplitMix64(std::uint64_t x) {
-  x += 0x9E3779B97F4A7C15ULL;
-  x = (x ^ (x >> 30)) * 0xBF58476D1CE4E5B9ULL;
-  x = (x ^ (x >> 27)) * 0x94D049BB133111EBULL;
-  return x ^ (x >> 31);
-}
 
 double FoldAngle(double a) {
   while (a > M_PI / 2) a -= M_PI;
@@ -539,12 +533,19 @@ SampleSpec SampleSpecFor(const EngineConfig& config, std::int64_t index) {
   std::shuffle(others.begin(), others.end(), rng);
   s.classes.push_back(target);
   for (int i = 0; i + 1 < n; ++i) s.classes.push_back(others[i]);
-  static const char* const kPhrasings[] = {
-      "put the %s in the %s zone", "pick up the %s and place it in the %s zone",
-      "move the %s to the %s zone", "place the %s into the %s zone"};
-  const char* phrasing = kPhrasings[rng() % 4];
-  s.instruction =
-      absl::StrFormat(phrasing, ObjectClassName(target), CategoryName(CategoryOf(target)));
+  // "<before> <object> <between> <zone> zone" (a runtime-chosen phrasing: StrCat, not a
+  // StrFormat of a non-constant format).
+  struct Phrasing {
+    const char* before;
+    const char* between;
+  };
+  static constexpr Phrasing kPhrasings[] = {{"put the ", " in the "},
+                                            {"pick up the ", " and place it in the "},
+                                            {"move the ", " to the "},
+                                            {"place the ", " into the "}};
+  const Phrasing& phrasing = kPhrasings[rng() % 4];
+  s.instruction = absl::StrCat(phrasing.before, ObjectClassName(target), phrasing.between,
+                               CategoryName(CategoryOf(target)), " zone");
   return s;
 }
 

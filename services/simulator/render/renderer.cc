@@ -9,6 +9,7 @@
 
 #include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
+#include "services/common/splitmix64.h"
 #include "services/simulator/render/pooled_mat_allocator.h"
 #include "services/simulator/render/tessellation.h"
 
@@ -473,16 +474,10 @@ void DrawShape(const View& view, const internal::UnitMeshes& meshes, const Shape
   }
 }
 
-// splitmix64 (a public-domain generator by S. Vigna): small, fast and fully specified, so noise
-// is reproducible on any platform, unlike std::normal_distribution.
+// splitmix64 draws (services/common/splitmix64.h): noise reproducible on any platform.
 struct NoiseSource {
   std::uint64_t state;
-  std::uint64_t Next() {
-    std::uint64_t z = (state += 0x9E3779B97F4A7C15ull);
-    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-    return z ^ (z >> 31);
-  }
+  std::uint64_t Next() { return SplitMix64Next(state); }
   // Uniform in (0, 1].
   double Uniform() { return (static_cast<double>(Next() >> 11) + 1.0) * 0x1.0p-53; }
   // Standard normal by the Box–Muller transform.

@@ -6,20 +6,15 @@
 #include <vector>
 
 #include "absl/strings/str_cat.h"
+#include "services/common/splitmix64.h"
 
 namespace clasp::render {
 namespace {
 
-// splitmix64 (S. Vigna's public-domain generator): fully specified, so the draws are the same
-// on every platform (std::normal_distribution is not).
+// splitmix64 draws (services/common/splitmix64.h).
 struct Draws {
   std::uint64_t state;
-  std::uint64_t Next() {
-    std::uint64_t z = (state += 0x9E3779B97F4A7C15ull);
-    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-    return z ^ (z >> 31);
-  }
+  std::uint64_t Next() { return SplitMix64Next(state); }
   double Uniform() { return (static_cast<double>(Next() >> 11) + 1.0) * 0x1.0p-53; }  // (0, 1]
   // Standard normal: a draw from a fixed table of 65536 Box-Muller samples, four table
   // indices per 64-bit draw. A 512 x 512 frame needs about a million; computing each with a
@@ -42,10 +37,7 @@ struct Draws {
       auto* t = new std::vector<float>(65536);
       std::uint64_t state = 0x5EED5EED5EEDull;
       auto next = [&state] {
-        std::uint64_t z = (state += 0x9E3779B97F4A7C15ull);
-        z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-        z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-        return ((z ^ (z >> 31)) >> 11) * 0x1.0p-53 + 0x1.0p-54;  // (0, 1)
+        return (SplitMix64Next(state) >> 11) * 0x1.0p-53 + 0x1.0p-54;  // (0, 1)
       };
       constexpr double kTwoPi = 6.28318530717958647692;
       for (size_t i = 0; i < t->size(); i += 2) {
