@@ -12,8 +12,7 @@
 
 namespace clasp::testing {
 
-inline v1::ObjectPlacement Place(const std::string& label, double x_m, double y_m,
-                                 double yaw_rad) {
+inline v1::ObjectPlacement Place(const std::string& label, double x_m, double y_m, double yaw_rad) {
   v1::ObjectPlacement p;
   p.set_label(label);
   p.set_x_m(x_m);
