@@ -73,7 +73,7 @@ int main(int argc, char** argv) {
   }
   const int tasks = absl::GetFlag(FLAGS_tasks);
   int objects = 0, in_zone = 0, full = 0, counts_ok = 0, disturbed = 0, false_success = 0;
-  double seconds = 0.0;
+  double seconds = 0.0, sim_seconds = 0.0;
   for (int i = 0; i < tasks; ++i) {
     const int64_t seed = absl::GetFlag(FLAGS_seed) + i;
     const clasp::testing::SortTaskFigures f = (*eval)->Run(
@@ -93,6 +93,7 @@ int main(int argc, char** argv) {
     disturbed += f.disturbed;
     false_success += f.reported_success && f.in_zone != f.objects;
     seconds += f.elapsed_s;
+    sim_seconds += f.sim_time_s;
   }
   std::printf(
       "\n%d-object sorts, %d seeds from %lld, policy %s, table model %s:\n"
@@ -102,10 +103,11 @@ int main(int argc, char** argv) {
       "  tasks whose counts equal ground truth   %d / %d\n"
       "  false successes                         %d\n"
       "  objects disturbed by > 1 cm             %d\n"
-      "  time per object                         %.1f s\n",
+      "  time per object                         %.1f s wall (in-process), %.1f s of simulated "
+      "arm time\n",
       absl::GetFlag(FLAGS_objects), tasks, static_cast<long long>(absl::GetFlag(FLAGS_seed)),
       absl::GetFlag(FLAGS_policy).c_str(), absl::GetFlag(FLAGS_table_model) ? "on" : "off", in_zone,
       objects, 100.0 * in_zone / std::max(1, objects), full, tasks, counts_ok, tasks, false_success,
-      disturbed, seconds / std::max(1, objects));
+      disturbed, seconds / std::max(1, objects), sim_seconds / std::max(1, objects));
   return 0;
 }

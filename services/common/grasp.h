@@ -9,6 +9,7 @@
 #include "Eigen/Core"
 #include "opencv2/core/mat.hpp"
 #include "services/common/camera.h"
+#include "services/common/execution_outcome.h"
 #include "services/common/scene.h"
 
 namespace clasp {
@@ -94,6 +95,9 @@ struct Judgement {
   double placement_iou = 0.0;
   // Seconds a remote judger reported computing this judgement (0 = not reported / local).
   double server_compute_s = 0.0;
+  // What the judged motion came to by the arm's own signals (the judge's input, kept with
+  // the verdict so that the reasoner's feedback memory can react to it).
+  ExecutionOutcome execution_outcome = ExecutionOutcome::kUnspecified;
 };
 
 }  // namespace clasp

@@ -5,7 +5,7 @@ add_subdirectory(dynamixel)
 # Pure controller library: Pix2Base, safety envelope, trajectories, motion plans, executor,
 # the per-session arm registry.
 clasp_library(clasp_controller_core
-  SOURCES pix2base.cc trajectory.cc safety_envelope.cc motion_plan.cc executor.cc motion_controller.cc
+  SOURCES pix2base.cc scene_clearance.cc trajectory.cc safety_envelope.cc motion_plan.cc executor.cc motion_controller.cc
           arm_registry.cc controller_metrics.cc
   LIBS clasp_robot clasp_cell clasp_common clasp_metrics Eigen3::Eigen ${OpenCV_LIBS} absl::status absl::statusor
        absl::strings absl::time absl::synchronization)

@@ -6,6 +6,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "services/common/cell/cell.h"
 #include "services/common/status_macros.h"
 #include "services/controller/controller_metrics.h"
 
@@ -60,6 +61,41 @@ std::string ContactText(const ArmContact& c) {
 }
 
 }  // namespace
+
+double DefaultSlipClosure_m() {
+  const cell::Cell& cell = cell::DefaultCell();
+  const double compression_m = cell.gripper.max_squeeze_force_n / cell.contact.pad_stiffness_n_m;
+  return 2.0 * compression_m;
+}
+
+ExecutionOutcome DecidePhaseOutcome(const PhaseSignals& s, bool held,
+                                    double close_finger_position_m, const ExecutorOptions& o) {
+  if (!s.finished) {
+    return s.guard_stopped ? ExecutionOutcome::kMotionStopped : ExecutionOutcome::kMotionFailed;
+  }
+  const double stop_m = robot::Wx250s().gripper.finger_min_m + o.empty_grasp_margin_m;
+  switch (s.kind) {
+    case PhaseKind::kClose:
+      return s.end_finger_position_m <= stop_m ? ExecutionOutcome::kClosedOnNothing
+                                               : ExecutionOutcome::kCompleted;
+    case PhaseKind::kRelease:
+      return s.gripper_arrived ? ExecutionOutcome::kCompleted : ExecutionOutcome::kReleaseBlocked;
+    case PhaseKind::kLift:
+    case PhaseKind::kTransport:
+    case PhaseKind::kPlaceDescend: {
+      if (!held) return ExecutionOutcome::kCompleted;
+      // Closing further than the pads can compress, or to the stop: the object moved between
+      // the pads (turned in the grip, or fell out).
+      const bool at_stop = s.min_finger_position_m <= stop_m || s.sensed_closed_empty;
+      const bool closed_in = close_finger_position_m - s.min_finger_position_m > o.slip_closure_m;
+      if (!at_stop && !closed_in) return ExecutionOutcome::kCompleted;
+      return s.kind == PhaseKind::kLift ? ExecutionOutcome::kSlippedInLift
+                                        : ExecutionOutcome::kSlippedInTransport;
+    }
+    default:
+      return ExecutionOutcome::kCompleted;
+  }
+}
 
 std::string DescribeMotionStop(const MotionStop& stop) {
   const std::string during = absl::StrCat(" during ", PhaseName(stop.phase));
@@ -169,6 +205,7 @@ absl::Status ValidateExecutorOptions(const ExecutorOptions& o) {
   RETURN_IF_ERROR(positive(o.stall_velocity_m_s, "stall_velocity_m_s"));
   RETURN_IF_ERROR(positive(o.stall_displacement_m, "stall_displacement_m"));
   RETURN_IF_ERROR(positive(o.empty_grasp_margin_m, "empty_grasp_margin_m"));
+  RETURN_IF_ERROR(positive(o.slip_closure_m, "slip_closure_m"));
   if (!std::isfinite(o.pad_contact_min_force_n) || o.pad_contact_min_force_n < 0.0) {
     return absl::InvalidArgumentError(absl::StrCat(
         "executor options: pad_contact_min_force_n must be >= 0, got ", o.pad_contact_min_force_n));
@@ -264,6 +301,306 @@ absl::Status Executor::InterruptStatus(Interrupt why, PhaseKind kind) {
   return absl::InternalError("no interrupt");
 }
 
+// One Run of a plan: the state the control cycles share, and the phases as named steps.
+class Executor::PlanRun {
+ public:
+  PlanRun(Executor* ex, const MotionPlan& plan, const PhaseCallback& on_phase,
+          const RunControl& control, ArmState state, absl::Time t0)
+      : ex_(*ex),
+        o_(ex->options_),
+        plan_(plan),
+        on_phase_(on_phase),
+        control_(control),
+        period_(ex->arm_->control_period()),
+        t0_(t0),
+        next_tick_(absl::Now()),
+        state_(std::move(state)),
+        held_ids_(ObjectsBetweenPads(state_)),
+        phase_min_finger_(state_.finger_position_m) {}
+
+  // Runs every phase (the recovery after an empty grasp or a lost object instead of the rest).
+  absl::StatusOr<ExecutionResult> Execute() {
+    for (int i = 0; i < static_cast<int>(plan_.phases.size()); ++i) {
+      const Phase& phase = plan_.phases[i];
+      if (phase.kind == PhaseKind::kRelease) {
+        result_.object_held_at_release = state_.finger_position_m > AtStop();
+      }
+      bool empty = false;
+      RETURN_IF_ERROR(RunPhase(i, phase, &empty));
+      if (empty && o_.abort_on_empty_grasp) {
+        // Finish the lift (the phase after CLOSE; done already if the object fell out during
+        // it), then the recovery phases.
+        const int next = i + 1;
+        bool unused = false;
+        if (phase.kind == PhaseKind::kClose && next < static_cast<int>(plan_.phases.size())) {
+          RETURN_IF_ERROR(RunPhase(next, plan_.phases[next], &unused));
+        }
+        for (size_t k = 0; k < plan_.on_empty_grasp.size(); ++k) {
+          RETURN_IF_ERROR(RunPhase(static_cast<int>(plan_.phases.size() + k),
+                                   plan_.on_empty_grasp[k], &unused));
+        }
+        return Finish(false);
+      }
+    }
+    return Finish(true);
+  }
+
+ private:
+  // The fingers at or below this have closed on nothing, metres from the centre.
+  double AtStop() const { return gripper_.finger_min_m + o_.empty_grasp_margin_m; }
+
+  ExecutionResult Finish(bool completed) {
+    result_.completed = completed;
+    result_.elapsed = absl::Now() - t0_;
+    result_.final_state = state_;
+    result_.outcome = outcome_;
+    result_.outcome_phase = outcome_phase_;
+    result_.outcome_detail = outcome_detail_;
+    return result_;
+  }
+
+  // One control cycle: write, wait for the period, read back, check the guard.
+  absl::StatusOr<Interrupt> Cycle(const ArmGoal& goal) {
+    if (Interrupt why = ex_.Poll(control_); why != Interrupt::kNone) return why;
+    ArmGoal guarded = goal;
+    guarded.stop_on_contact = o_.guard_motion && running_guarded_;
+    ASSIGN_OR_RETURN(Interrupt why, ex_.Write(guarded));
+    if (why != Interrupt::kNone) return why;
+    ++result_.cycles;
+    if (o_.pacing == ExecutorOptions::Pacing::kRealTime) {
+      next_tick_ = std::max(next_tick_ + period_, absl::Now() - period_);
+      ex_.WaitUntil(std::min(next_tick_, control_.deadline), control_.cancel);
+    }
+    const ArmState previous = state_;
+    ASSIGN_OR_RETURN(state_, ex_.ReadState());
+    phase_min_finger_ = std::min(phase_min_finger_, state_.finger_position_m);
+    phase_sensed_empty_ =
+        phase_sensed_empty_ || state_.gripper_sense == ArmState::GripperSense::kClosedEmpty;
+    // Gripper phases hold the arm still: the pads squeezing (even a flat object pinned on
+    // the table) load it, and there is no motion to stop.
+    const bool arm_moving = running_ != PhaseKind::kOpen && running_ != PhaseKind::kClose &&
+                            running_ != PhaseKind::kRelease;
+    if (o_.guard_motion && running_guarded_ && arm_moving) {
+      stop_ = CheckMotionGuard(state_, previous, running_, held_ids_, o_.pad_contact_min_force_n);
+      if (stop_) return Interrupt::kGuard;
+    }
+    return ex_.Poll(control_);
+  }
+
+  void Report(PhaseReport r) {
+    r.state = state_;
+    if (on_phase_) on_phase_(r);
+  }
+
+  // A finished phase's outcome from its signals, folded into the run's and into `r`.
+  ExecutionOutcome Decide(PhaseReport& r, PhaseSignals signals) {
+    signals.kind = r.kind;
+    signals.min_finger_position_m = phase_min_finger_;
+    signals.end_finger_position_m = state_.finger_position_m;
+    signals.sensed_closed_empty = phase_sensed_empty_;
+    const ExecutionOutcome o =
+        DecidePhaseOutcome(signals, held_, result_.grasp_finger_position_m, o_);
+    if (o == ExecutionOutcome::kSlippedInLift || o == ExecutionOutcome::kSlippedInTransport) {
+      const bool out = phase_min_finger_ <= AtStop() || phase_sensed_empty_;
+      r.success = false;
+      r.detail = out ? absl::StrFormat(
+                           "slipped: the object fell out, the fingers closed from %.4f m to "
+                           "their stop (%.4f m)",
+                           result_.grasp_finger_position_m, phase_min_finger_)
+                     : absl::StrFormat(
+                           "slipped: the fingers closed from %.4f m to %.4f m (more than "
+                           "%.4f m: the object moved between the pads)",
+                           result_.grasp_finger_position_m, phase_min_finger_, o_.slip_closure_m);
+      held_ = false;  // reported once; what is left between the pads is not watched further
+    }
+    if (o != ExecutionOutcome::kCompleted && outcome_ == ExecutionOutcome::kCompleted) {
+      outcome_ = o;
+      outcome_phase_ = r.kind;
+      outcome_detail_ = absl::StrCat(PhaseName(r.kind), ": ", r.detail);
+    }
+    r.outcome = outcome_;
+    r.outcome_phase = outcome_phase_;
+    r.close_finger_position_m = result_.grasp_finger_position_m;
+    return o;
+  }
+
+  // A failure report, then the status.
+  absl::Status Fail(PhaseReport& r, absl::Status s) {
+    r.success = false;
+    r.detail = std::string(s.message());
+    PhaseSignals signals;
+    signals.finished = false;
+    signals.guard_stopped = r.stop.has_value();
+    Decide(r, signals);
+    Report(r);
+    return s;
+  }
+
+  // The failure to end the phase with after a cycle, if any.
+  std::optional<absl::Status> Interrupted(PhaseReport& r, const absl::StatusOr<Interrupt>& why) {
+    if (!why.ok()) {
+      // An arm error: try to halt, keep the original error (noting a failed halt).
+      absl::Status halt;
+      {
+        absl::MutexLock lock(&ex_.arm_mu_);
+        halt = ex_.arm_->Halt();
+      }
+      absl::Status error = Prefixed(r.kind, why.status());
+      if (!halt.ok()) {
+        error = absl::Status(error.code(),
+                             absl::StrCat(error.message(), " (halt failed: ", halt.message(), ")"));
+      }
+      return Fail(r, error);
+    }
+    if (*why == Interrupt::kGuard) {
+      // Halted by InterruptStatus; the status names what the arm felt.
+      const absl::Status halted = ex_.InterruptStatus(*why, r.kind);
+      r.stop = stop_;
+      return Fail(r,
+                  absl::AbortedError(absl::StrCat(DescribeMotionStop(*stop_), halted.message())));
+    }
+    if (*why != Interrupt::kNone) return Fail(r, ex_.InterruptStatus(*why, r.kind));
+    return std::nullopt;
+  }
+
+  // Runs one phase; sets `*empty` when a CLOSE grasped nothing or the object fell out of the
+  // jaws during LIFT.
+  absl::Status RunPhase(int index, const Phase& phase, bool* empty) {
+    PhaseReport r;
+    r.phase_index = index;
+    r.kind = phase.kind;
+    r.event = PhaseReport::Event::kStarted;
+    Report(r);
+    r.event = PhaseReport::Event::kFinished;
+    result_.phases_run.push_back(phase.kind);
+    running_ = phase.kind;
+    running_guarded_ = phase.guarded;
+    phase_min_finger_ = state_.finger_position_m;
+    phase_sensed_empty_ = false;
+    return phase.is_gripper_phase() ? RunGripperPhase(r, phase, empty)
+                                    : RunMotionPhase(r, phase, empty);
+  }
+
+  // Streams the goals, then holds the last one until the arm settles.
+  absl::Status RunMotionPhase(PhaseReport& r, const Phase& phase, bool* empty) {
+    for (const ArmGoal& goal : phase.goals) {
+      ++r.cycles;
+      if (auto s = Interrupted(r, Cycle(goal))) return *s;
+    }
+    const int settle_cycles =
+        static_cast<int>(std::ceil(absl::FDivDuration(o_.settle_timeout, period_) - 1e-9));
+    int extra = 0;
+    while (MaxAbs(state_.position_rad - phase.q_end_rad) > o_.settle_tolerance_rad &&
+           extra < settle_cycles) {
+      ++extra;
+      ++r.cycles;
+      if (auto s = Interrupted(r, Cycle(phase.goals.back()))) return *s;
+    }
+    r.settled = MaxAbs(state_.position_rad - phase.q_end_rad) <= o_.settle_tolerance_rad;
+    r.success = true;
+    r.detail = r.settled ? "reached"
+                         : absl::StrFormat("not settled: %.4f rad from the last goal",
+                                           MaxAbs(state_.position_rad - phase.q_end_rad));
+    const ExecutionOutcome o = Decide(r, PhaseSignals{});
+    // The object fell out while lifting: nothing is left to carry.
+    if (o == ExecutionOutcome::kSlippedInLift && state_.finger_position_m <= AtStop()) {
+      *empty = true;
+    }
+    Report(r);
+    return absl::OkStatus();
+  }
+
+  // Holds the arm and drives the gripper until it arrives, stalls or times out.
+  absl::Status RunGripperPhase(PhaseReport& r, const Phase& phase, bool* empty) {
+    ArmGoal goal;
+    goal.position_rad = phase.q_end_rad;
+    goal.gripper = phase.gripper;
+    const bool closing = phase.gripper.mode == GripperCommand::Mode::kClose;
+    const int max_cycles = std::max(
+        1, static_cast<int>(std::ceil(absl::FDivDuration(phase.gripper_timeout, period_) - 1e-9)));
+    int still = 0;
+    bool arrived = false;
+    bool stalled = false;
+    double last_finger = state_.finger_position_m;
+    while (r.cycles < max_cycles) {
+      ++r.cycles;
+      if (auto s = Interrupted(r, Cycle(goal))) return *s;
+      const double f = state_.finger_position_m;
+      arrived = closing ? f <= gripper_.finger_min_m + o_.finger_tolerance_m
+                        : f >= gripper_.finger_max_m - o_.finger_tolerance_m;
+      const bool quiet = std::abs(state_.finger_velocity_m_s) < o_.stall_velocity_m_s &&
+                         std::abs(f - last_finger) < o_.stall_displacement_m;
+      still = quiet ? still + 1 : 0;
+      last_finger = f;
+      if (phase.gripper.mode == GripperCommand::Mode::kHold) break;
+      if (arrived) break;
+      if (still >= o_.stall_cycles && r.cycles >= o_.min_gripper_cycles) {
+        stalled = true;
+        break;
+      }
+    }
+    const double f = state_.finger_position_m;
+    if (closing) {
+      NoteClose(r, f);
+      *empty = !r.object_grasped;
+    } else {
+      r.success = arrived || phase.gripper.mode == GripperCommand::Mode::kHold;
+      r.detail = arrived   ? absl::StrFormat("open: fingers at %.4f m", f)
+                 : stalled ? absl::StrFormat("blocked: fingers stalled at %.4f m", f)
+                           : absl::StrFormat("timed out: fingers at %.4f m", f);
+    }
+    PhaseSignals signals;
+    signals.gripper_arrived = arrived;
+    Decide(r, signals);
+    Report(r);
+    return absl::OkStatus();
+  }
+
+  // The end of a CLOSE with the fingers at `f`: what the pads hold from now on.
+  void NoteClose(PhaseReport& r, double f) {
+    // What the pads now hold is expected to stay in contact through the rest of the plan.
+    for (int id : ObjectsBetweenPads(state_)) {
+      if (std::find(held_ids_.begin(), held_ids_.end(), id) == held_ids_.end()) {
+        held_ids_.push_back(id);
+      }
+    }
+    r.object_grasped = f > AtStop();
+    result_.object_grasped = r.object_grasped;
+    result_.grasp_finger_position_m = f;
+    held_ = r.object_grasped;
+    r.success = r.object_grasped;
+    r.detail = r.object_grasped ? absl::StrFormat("holding: fingers stalled at %.4f m", f)
+                                : absl::StrFormat("closed on nothing: fingers at %.4f m", f);
+  }
+
+  Executor& ex_;
+  const ExecutorOptions& o_;
+  const MotionPlan& plan_;
+  const PhaseCallback& on_phase_;
+  const RunControl& control_;
+  const absl::Duration period_;
+  const absl::Time t0_;
+  const robot::GripperDescription& gripper_ = robot::Wx250s().gripper;
+  absl::Time next_tick_;
+  ArmState state_;
+  ExecutionResult result_;
+  // The guard's context: the running phase, the objects held between the pads (those both
+  // pads touch at the start and at the end of each CLOSE), and the stop once it fires.
+  PhaseKind running_ = PhaseKind::kUnspecified;
+  bool running_guarded_ = true;
+  std::vector<int> held_ids_;
+  std::optional<MotionStop> stop_;
+  // The outcome's context: the gripper's signals over the running phase, whether the pads
+  // still hold what CLOSE caught, and the run's outcome so far (the first that is not
+  // kCompleted is kept).
+  double phase_min_finger_;
+  bool phase_sensed_empty_ = false;
+  bool held_ = false;
+  ExecutionOutcome outcome_ = ExecutionOutcome::kCompleted;
+  PhaseKind outcome_phase_ = PhaseKind::kUnspecified;
+  std::string outcome_detail_;
+};
+
 absl::StatusOr<ExecutionResult> Executor::Run(const MotionPlan& plan, const PhaseCallback& on_phase,
                                               const RunControl& control) {
   RETURN_IF_ERROR(ValidateExecutorOptions(options_));
@@ -313,198 +650,8 @@ absl::StatusOr<ExecutionResult> Executor::Run(const MotionPlan& plan, const Phas
         "position",
         MaxAbs(state.position_rad - plan.q_start_rad), options_.start_tolerance_rad));
   }
-
-  const robot::GripperDescription& gripper = robot::Wx250s().gripper;
-  ExecutionResult result;
-  absl::Time next_tick = absl::Now();
-  // The guard's context: the running phase, the objects held between the pads (those both
-  // pads touch at the start and at the end of each CLOSE), and the stop once it fires.
-  PhaseKind running = PhaseKind::kUnspecified;
-  bool running_guarded = true;
-  std::vector<int> held_ids = ObjectsBetweenPads(state);
-  std::optional<MotionStop> stop;
-
-  // One control cycle: write, wait for the period, read back, check the guard.
-  auto cycle = [&](const ArmGoal& goal) -> absl::StatusOr<Interrupt> {
-    if (Interrupt why = Poll(control); why != Interrupt::kNone) return why;
-    ArmGoal guarded = goal;
-    guarded.stop_on_contact = options_.guard_motion && running_guarded;
-    ASSIGN_OR_RETURN(Interrupt why, Write(guarded));
-    if (why != Interrupt::kNone) return why;
-    ++result.cycles;
-    if (options_.pacing == ExecutorOptions::Pacing::kRealTime) {
-      next_tick = std::max(next_tick + period, absl::Now() - period);
-      WaitUntil(std::min(next_tick, control.deadline), control.cancel);
-    }
-    const ArmState previous = state;
-    ASSIGN_OR_RETURN(state, ReadState());
-    // Gripper phases hold the arm still: the pads squeezing (even a flat object pinned on
-    // the table) load it, and there is no motion to stop.
-    const bool arm_moving = running != PhaseKind::kOpen && running != PhaseKind::kClose &&
-                            running != PhaseKind::kRelease;
-    if (options_.guard_motion && running_guarded && arm_moving) {
-      stop = CheckMotionGuard(state, previous, running, held_ids, options_.pad_contact_min_force_n);
-      if (stop) return Interrupt::kGuard;
-    }
-    return Poll(control);
-  };
-
-  auto report = [&](PhaseReport r) {
-    r.state = state;
-    if (on_phase) on_phase(r);
-  };
-
-  // Runs one phase; returns false in `*empty` when a CLOSE grasped nothing.
-  auto run_phase = [&](int index, const Phase& phase, bool* empty) -> absl::Status {
-    PhaseReport r;
-    r.phase_index = index;
-    r.kind = phase.kind;
-    r.event = PhaseReport::Event::kStarted;
-    report(r);
-    r.event = PhaseReport::Event::kFinished;
-    result.phases_run.push_back(phase.kind);
-    running = phase.kind;
-    running_guarded = phase.guarded;
-
-    // A failure report, then the status.
-    auto fail = [&](absl::Status s) {
-      r.success = false;
-      r.detail = std::string(s.message());
-      report(r);
-      return s;
-    };
-    auto interrupted = [&](const absl::StatusOr<Interrupt>& why) -> std::optional<absl::Status> {
-      if (!why.ok()) {
-        // An arm error: try to halt, keep the original error (noting a failed halt).
-        absl::Status halt;
-        {
-          absl::MutexLock lock(&arm_mu_);
-          halt = arm_->Halt();
-        }
-        absl::Status error = Prefixed(phase.kind, why.status());
-        if (!halt.ok()) {
-          error = absl::Status(
-              error.code(), absl::StrCat(error.message(), " (halt failed: ", halt.message(), ")"));
-        }
-        return fail(error);
-      }
-      if (*why == Interrupt::kGuard) {
-        // Halted by InterruptStatus; the status names what the arm felt.
-        const absl::Status halted = InterruptStatus(*why, phase.kind);
-        r.stop = stop;
-        return fail(absl::AbortedError(absl::StrCat(DescribeMotionStop(*stop), halted.message())));
-      }
-      if (*why != Interrupt::kNone) return fail(InterruptStatus(*why, phase.kind));
-      return std::nullopt;
-    };
-
-    if (!phase.is_gripper_phase()) {
-      // Stream the goals, then hold the last one until the arm settles.
-      for (const ArmGoal& goal : phase.goals) {
-        ++r.cycles;
-        if (auto s = interrupted(cycle(goal))) return *s;
-      }
-      const int settle_cycles =
-          static_cast<int>(std::ceil(absl::FDivDuration(options_.settle_timeout, period) - 1e-9));
-      int extra = 0;
-      while (MaxAbs(state.position_rad - phase.q_end_rad) > options_.settle_tolerance_rad &&
-             extra < settle_cycles) {
-        ++extra;
-        ++r.cycles;
-        if (auto s = interrupted(cycle(phase.goals.back()))) return *s;
-      }
-      r.settled = MaxAbs(state.position_rad - phase.q_end_rad) <= options_.settle_tolerance_rad;
-      r.success = true;
-      r.detail = r.settled ? "reached"
-                           : absl::StrFormat("not settled: %.4f rad from the last goal",
-                                             MaxAbs(state.position_rad - phase.q_end_rad));
-      report(r);
-      return absl::OkStatus();
-    }
-
-    // Gripper phase: hold the arm, drive the gripper until it arrives, stalls or times out.
-    ArmGoal goal;
-    goal.position_rad = phase.q_end_rad;
-    goal.gripper = phase.gripper;
-    const bool closing = phase.gripper.mode == GripperCommand::Mode::kClose;
-    const int max_cycles = std::max(
-        1, static_cast<int>(std::ceil(absl::FDivDuration(phase.gripper_timeout, period) - 1e-9)));
-    int still = 0;
-    bool arrived = false;
-    bool stalled = false;
-    double last_finger = state.finger_position_m;
-    while (r.cycles < max_cycles) {
-      ++r.cycles;
-      if (auto s = interrupted(cycle(goal))) return *s;
-      const double f = state.finger_position_m;
-      arrived = closing ? f <= gripper.finger_min_m + options_.finger_tolerance_m
-                        : f >= gripper.finger_max_m - options_.finger_tolerance_m;
-      const bool quiet = std::abs(state.finger_velocity_m_s) < options_.stall_velocity_m_s &&
-                         std::abs(f - last_finger) < options_.stall_displacement_m;
-      still = quiet ? still + 1 : 0;
-      last_finger = f;
-      if (phase.gripper.mode == GripperCommand::Mode::kHold) break;
-      if (arrived) break;
-      if (still >= options_.stall_cycles && r.cycles >= options_.min_gripper_cycles) {
-        stalled = true;
-        break;
-      }
-    }
-    const double f = state.finger_position_m;
-    if (closing) {
-      // What the pads now hold is expected to stay in contact through the rest of the plan.
-      for (int id : ObjectsBetweenPads(state)) {
-        if (std::find(held_ids.begin(), held_ids.end(), id) == held_ids.end()) {
-          held_ids.push_back(id);
-        }
-      }
-      r.object_grasped = f > gripper.finger_min_m + options_.empty_grasp_margin_m;
-      result.object_grasped = r.object_grasped;
-      result.grasp_finger_position_m = f;
-      *empty = !r.object_grasped;
-      r.success = r.object_grasped;
-      r.detail = r.object_grasped ? absl::StrFormat("holding: fingers stalled at %.4f m", f)
-                                  : absl::StrFormat("closed on nothing: fingers at %.4f m", f);
-    } else {
-      r.success = arrived || phase.gripper.mode == GripperCommand::Mode::kHold;
-      r.detail = arrived   ? absl::StrFormat("open: fingers at %.4f m", f)
-                 : stalled ? absl::StrFormat("blocked: fingers stalled at %.4f m", f)
-                           : absl::StrFormat("timed out: fingers at %.4f m", f);
-    }
-    report(r);
-    return absl::OkStatus();
-  };
-
-  for (int i = 0; i < static_cast<int>(plan.phases.size()); ++i) {
-    const Phase& phase = plan.phases[i];
-    if (phase.kind == PhaseKind::kRelease) {
-      result.object_held_at_release =
-          state.finger_position_m > gripper.finger_min_m + options_.empty_grasp_margin_m;
-    }
-    bool empty = false;
-    RETURN_IF_ERROR(run_phase(i, phase, &empty));
-    if (empty && options_.abort_on_empty_grasp) {
-      // Finish the lift (the phase after CLOSE), then the recovery phases.
-      int next = i + 1;
-      if (next < static_cast<int>(plan.phases.size())) {
-        bool unused = false;
-        RETURN_IF_ERROR(run_phase(next, plan.phases[next], &unused));
-      }
-      for (size_t k = 0; k < plan.on_empty_grasp.size(); ++k) {
-        bool unused = false;
-        RETURN_IF_ERROR(
-            run_phase(static_cast<int>(plan.phases.size() + k), plan.on_empty_grasp[k], &unused));
-      }
-      result.completed = false;
-      result.elapsed = absl::Now() - t0;
-      result.final_state = state;
-      return result;
-    }
-  }
-  result.completed = true;
-  result.elapsed = absl::Now() - t0;
-  result.final_state = state;
-  return result;
+  PlanRun run(this, plan, on_phase, control, std::move(state), t0);
+  return run.Execute();
 }
 
 }  // namespace clasp::controller

@@ -12,10 +12,17 @@
 #include "absl/status/statusor.h"
 #include "absl/synchronization/mutex.h"
 #include "absl/time/time.h"
+#include "services/common/execution_outcome.h"
 #include "services/controller/arm.h"
 #include "services/controller/motion_plan.h"
 
 namespace clasp::controller {
+
+// The most each finger can close on a held object without the object moving between the pads,
+// metres: the pad's compression under the full squeeze (cell model: max_squeeze_force_n /
+// pad_stiffness_n_m = 20 N / 2e4 N/m = 1 mm), plus the same again for the squeeze's swing
+// when the load shifts between the pads as the arm accelerates.
+double DefaultSlipClosure_m();
 
 struct ExecutorOptions {
   enum class Pacing {
@@ -44,8 +51,14 @@ struct ExecutorOptions {
   // CLOSE ending with the fingers within this of fully closed grasped nothing, metres.
   double empty_grasp_margin_m = 0.003;
   // After a CLOSE on nothing: finish the LIFT, then run the plan's on_empty_grasp phases
-  // (true), or carry on with the whole plan (false).
+  // (true), or carry on with the whole plan (false). The same after the object slipped out
+  // during LIFT (the fingers reached their stop): the recovery phases follow the LIFT.
   bool abort_on_empty_grasp = true;
+  // Slip: after a CLOSE that held something, LIFT, TRANSPORT or PLACE_DESCEND ends failed
+  // with a slip when the fingers closed more than this beyond where CLOSE left them (metres,
+  // each finger), or reached the closed stop (within empty_grasp_margin_m), or the gripper's
+  // current sensing reports it closed empty (the real arm).
+  double slip_closure_m = DefaultSlipClosure_m();
   // Refuse (DEADLINE_EXCEEDED, nothing moves) when the plan's nominal duration does not fit
   // before the deadline.
   bool refuse_if_deadline_too_short = true;
@@ -119,7 +132,40 @@ struct PhaseReport {
   int cycles = 0;  // control cycles spent in the phase so far
   // kFinished: the guard stopped the arm in this phase (Run then returns ABORTED).
   std::optional<MotionStop> stop;
+  // kFinished: what the run has come to so far (DecideOutcome): kCompleted while nothing went
+  // wrong; the first other outcome is kept from the phase that decided it (outcome_phase).
+  ExecutionOutcome outcome = ExecutionOutcome::kUnspecified;
+  PhaseKind outcome_phase = PhaseKind::kUnspecified;
+  // Finger position at the end of CLOSE, metres from the centre (0 before CLOSE).
+  double close_finger_position_m = 0.0;
 };
+
+// The arm's signals over one finished phase, as the executor saw them.
+struct PhaseSignals {
+  PhaseKind kind = PhaseKind::kUnspecified;
+  // The phase ended on its own (not stopped by the guard, an interrupt or an arm error).
+  bool finished = true;
+  bool guard_stopped = false;  // the guard stopped the arm in this phase
+  // Gripper phases: the fingers reached the end commanded (CLOSE: stalled on something;
+  // OPEN/RELEASE: fully open).
+  bool gripper_arrived = false;
+  // The smallest finger position over the phase and at its end, metres from the centre.
+  double min_finger_position_m = 0.0;
+  double end_finger_position_m = 0.0;
+  // The gripper's current sensing reported it closed on nothing during the phase (the real
+  // arm; the simulator never does).
+  bool sensed_closed_empty = false;
+};
+
+// What one phase came to by the arm's own signals: kMotionStopped (guard), kMotionFailed
+// (interrupted or an arm error), kClosedOnNothing (CLOSE ended within empty_grasp_margin_m of
+// the closed stop, or sensed empty), kReleaseBlocked (RELEASE did not open fully),
+// kSlippedInLift / kSlippedInTransport (LIFT, or TRANSPORT / PLACE_DESCEND, after a CLOSE that
+// held something at `close_finger_position_m`: the fingers closed more than slip_closure_m
+// beyond it, reached the stop, or were sensed empty), else kCompleted. `held` is false once
+// the object is known lost (no slip check then).
+ExecutionOutcome DecidePhaseOutcome(const PhaseSignals& signals, bool held,
+                                    double close_finger_position_m, const ExecutorOptions& options);
 
 using PhaseCallback = std::function<void(const PhaseReport&)>;
 
@@ -141,6 +187,11 @@ struct ExecutionResult {
   bool object_held_at_release = false;
   // Finger position at the end of CLOSE, metres from the centre (0 if no CLOSE).
   double grasp_finger_position_m = 0.0;
+  // What the motion came to by the arm's own signals (see PhaseReport::outcome) and the phase
+  // that decided it (kUnspecified for kCompleted); detail in words.
+  ExecutionOutcome outcome = ExecutionOutcome::kUnspecified;
+  PhaseKind outcome_phase = PhaseKind::kUnspecified;
+  std::string outcome_detail;
   int cycles = 0;
   absl::Duration elapsed = absl::ZeroDuration();  // wall time
   std::vector<PhaseKind> phases_run;
@@ -180,6 +231,7 @@ class Executor {
   absl::StatusOr<ArmState> ReadState();
 
  private:
+  class PlanRun;  // one Run's state and phases (executor.cc)
   enum class Interrupt { kNone, kStop, kCancel, kDeadline, kGuard };
 
   // Writes one goal unless a stop was requested (then returns kStop without writing).

@@ -1,6 +1,7 @@
 #include "services/controller/motion_controller.h"
 
 #include <cmath>
+#include <memory>
 #include <string>
 #include <utility>
 
@@ -31,6 +32,14 @@ absl::StatusOr<GraspPlaceCommand> GraspPlaceCommandFromDecision(
   if (footprint) {
     ASSIGN_OR_RETURN(cmd.object,
                      FootprintToBase(camera, depth, *footprint, grasp.top_height_m, options));
+  }
+  if (!depth.empty()) {
+    // The scene the planner keeps the arm and the carried object above (scene_clearance.h).
+    SceneClearanceOptions scene;
+    scene.table_z_m = options.table_z_m;
+    SetSleepingArmKeepout(&scene);
+    ASSIGN_OR_RETURN(SceneHeightMap map, SceneHeightMap::FromDepth(camera, depth, scene));
+    cmd.scene = std::make_shared<const SceneHeightMap>(std::move(map));
   }
   return cmd;
 }

@@ -23,7 +23,8 @@ namespace clasp::controller {
 // INVALID_ARGUMENT when neither a zone nor a category is given. `base_grasp`, if not null,
 // receives the Pix2Base result. With a `footprint` (the target's, in the same image) the
 // command's `object` is set by FootprintToBase (its errors pass through), so the planner
-// places the object's centre, not the grasp point.
+// places the object's centre, not the grasp point. With depth the command's `scene` is the
+// height map of the decision frame (SceneHeightMap::FromDepth, the sleeping arm kept out).
 absl::StatusOr<GraspPlaceCommand> GraspPlaceCommandFromDecision(
     const GraspDecision& decision, const CameraModel& camera, const cv::Mat& depth,
     const Pix2BaseOptions& options = {}, std::optional<double> object_height_m = std::nullopt,

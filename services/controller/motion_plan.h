@@ -9,6 +9,7 @@
 //   -> TRANSPORT (joint space to the hover above the place point) -> PLACE_DESCEND (straight
 //   line) -> RELEASE (open) -> RETREAT (straight up) -> SLEEP (joint space to the sleep pose).
 
+#include <memory>
 #include <optional>
 #include <string>
 #include <vector>
@@ -22,6 +23,7 @@
 #include "services/controller/arm.h"
 #include "services/controller/object_footprint.h"
 #include "services/controller/safety_envelope.h"
+#include "services/controller/scene_clearance.h"
 #include "services/controller/trajectory.h"
 
 namespace clasp::controller {
@@ -83,6 +85,15 @@ struct Placement {
   // because no object was given or because no turn put both the centre on the place point
   // and the fingertip inside the zone and the envelope).
   bool object_centred = false;
+  // With GraspPlaceCommand::scene (else 0): the fingertip height of LIFT's end and TRANSPORT
+  // and of RETREAT's end, z in B, metres, and how far the release still meets something in the
+  // scene (0: the object's footprint and the open pads are clear of it), metres; the release
+  // is then raised by that much (a short drop instead of a push).
+  double transport_z_m = 0.0;
+  double retreat_z_m = 0.0;
+  double release_blocked_m = 0.0;
+  // How far the release was moved off the requested place point to clear the scene, metres.
+  double release_offset_m = 0.0;
 };
 
 struct MotionPlan {
@@ -134,6 +145,19 @@ struct PlannerConfig {
   double squeeze_effort_fraction = 0.5;
   // Upper bound on each gripper phase.
   absl::Duration gripper_timeout = absl::Seconds(2);
+  // Scene clearance (GraspPlaceCommand::scene): every path keeps this far above the highest
+  // point of the scene under the fingers and what they carry, metres (> 0)...
+  double scene_margin_m = 0.02;
+  // ... with "under" grown sideways by this, metres (>= 0).
+  double scene_xy_margin_m = 0.01;
+  // A friction grip off an object's centre lets it swing in the jaws: its far end may drop by
+  // this fraction (the sine of the tilt) of its distance from the grasp point, [0, 1].
+  double carried_tilt_fraction = 0.5;
+  // Paths are raised to clear the scene up to this far above the table and no higher
+  // (beyond it a path keeps its best height), metres (> 0).
+  double max_clearance_height_m = 0.30;
+  // false: GraspPlaceCommand::scene is ignored (the fixed heights only; for comparisons).
+  bool use_scene_clearance = true;
 };
 
 // INVALID_ARGUMENT naming the field for malformed settings.
@@ -162,6 +186,13 @@ struct GraspPlaceCommand {
   double velocity_scale = 1.0;
   // Go to the sleep pose at the end (the camera then sees the table unoccluded).
   bool end_at_sleep = true;
+  // The scene the command was decided on (the decision frame's depth as a height map), or
+  // null. With it the planner (PlanGraspAndPlace) keeps the fingers and the carried object
+  // above everything else on the table: the approach, the lift and transport and the retreat
+  // and the move to sleep are raised until their swept paths clear the highest point under
+  // them by scene_margin_m, and the release moves within the zone to where neither the
+  // object's footprint nor the open pads meet anything.
+  std::shared_ptr<const SceneHeightMap> scene;
 };
 
 // Checks a command without planning: INVALID_ARGUMENT naming the field for non-finite
@@ -183,6 +214,17 @@ absl::Status ValidateGraspPlaceCommand(const GraspPlaceCommand& command,
 // (and its twin). If no candidate survives, the grasp point goes to the place point as
 // without an object (Placement::object_centred = false). The wrist is held to the chosen
 // jaw direction (not the IK's nearer half-turn) so the object turns exactly by d.
+// With command.scene (and use_scene_clearance), every swept path is checked against the scene
+// at control_period / 8: PRE_GRASP (a top-down start lower than the scene around it first
+// rises straight up, unguarded; the hover is raised until the joint move's open pads clear the
+// whole scene); LIFT and TRANSPORT at one height, raised until the carried object (its
+// footprint's reach around the fingertip, its hang below it: its height under the grasp point
+// plus carried_tilt_fraction of its reach) clears the scene without it; the release moves
+// within the zone, ring by ring (2..8 cm), to where neither the object's footprint nor the open
+// pads meet the scene, else lets go above it (Placement::release_blocked_m); RETREAT rises
+// until the move to sleep clears the scene with the placed object; the empty-grasp recovery
+// likewise from LIFT's end. Each raise stops at max_clearance_height_m above the table (the
+// highest feasible height is kept). Placement reports the heights chosen.
 // Errors: those of ValidateGraspPlaceCommand and ValidatePlannerConfig; INVALID_ARGUMENT for
 // a non-finite q_start_rad; FAILED_PRECONDITION if the start or any goal would leave the
 // safety envelope; OUT_OF_RANGE ("unreachable: ...") if IK fails for a target.

@@ -6,7 +6,7 @@ clasp_library(clasp_coordinator_core
   SOURCES cancel.cc worker_pool.cc stages.cc task_event.cc placement.cc table_model.cc closed_loop.cc
           task_store.cc task_manager.cc artifacts.cc artifact_annotation.cc episode_summary.cc
           modelled_latency.cc coordinator_metrics.cc resume.cc
-  LIBS clasp_common clasp_robot clasp_language clasp_metrics absl::status absl::statusor absl::strings absl::str_format
+  LIBS clasp_common clasp_cell clasp_robot clasp_language clasp_metrics absl::status absl::statusor absl::strings absl::str_format
        absl::time nlohmann_json::nlohmann_json SQLite::SQLite3 Threads::Threads ${OpenCV_LIBS})
 
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/grpc/CMakeLists.txt)

@@ -167,6 +167,54 @@ StoredAttempt StoredFromJson(const json& j) {
   return a;
 }
 
+json FinalTrackToJson(const FinalTrack& t) {
+  json j;
+  j["track_id"] = t.track_id;
+  j["label"] = ObjectClassName(t.label);
+  j["state"] = t.state;
+  j["outcome"] = t.outcome;
+  j["seen"] = t.seen;
+  j["merged"] = t.merged;
+  j["hidden_by"] = t.hidden_by;
+  j["p_B_xy_m"] = Point(t.p_B_xy);
+  j["attempts"] = t.attempts;
+  return j;
+}
+
+FinalTrack FinalTrackFromJson(const json& j) {
+  FinalTrack t;
+  t.track_id = j.value("track_id", 0);
+  t.label = ObjectClassFromName(j.value("label", std::string()));
+  t.state = j.value("state", std::string());
+  t.outcome = j.value("outcome", std::string());
+  t.seen = j.value("seen", false);
+  t.merged = j.value("merged", false);
+  t.hidden_by = j.value("hidden_by", 0);
+  if (j.contains("p_B_xy_m")) t.p_B_xy = PointFrom(j["p_B_xy_m"]);
+  t.attempts = j.value("attempts", 0);
+  return t;
+}
+
+// The final frame with every track's footprint outlined (green: placed, orange: elsewhere on
+// the table, red: removed; dashed-looking thin outline for a merged track) and numbered.
+cv::Mat AnnotateFinal(const FinalObservation& f) {
+  cv::Mat out = f.rgb.clone();
+  for (const FinalTrack& t : f.tracks) {
+    if (t.mask.empty() || t.mask.size() != out.size() || t.mask.type() != CV_8UC1) continue;
+    const cv::Scalar colour = t.outcome == "placed"       ? cv::Scalar(40, 200, 60)
+                              : t.outcome == "not_placed" ? cv::Scalar(240, 160, 30)
+                                                          : cv::Scalar(220, 40, 40);
+    std::vector<std::vector<cv::Point>> contours;
+    cv::findContours(t.mask.clone(), contours, cv::RETR_EXTERNAL, cv::CHAIN_APPROX_SIMPLE);
+    cv::drawContours(out, contours, -1, colour, t.merged ? 1 : 2);
+    const cv::Rect box = cv::boundingRect(t.mask);
+    cv::putText(out, absl::StrCat("#", t.track_id, " ", ObjectClassName(t.label)),
+                cv::Point(box.x, std::max(10, box.y - 3)), cv::FONT_HERSHEY_SIMPLEX, 0.35, colour,
+                1, cv::LINE_AA);
+  }
+  return out;
+}
+
 }  // namespace
 
 // ---------------------------------------------------------------------------------------------
@@ -239,8 +287,9 @@ void ArtifactStore::Enqueue(Job job, const std::string& task_id, int object_inde
   {
     std::lock_guard<std::mutex> lock(mu_);
     const std::pair<int, int> key{object_index, attempt};
-    const bool valid = !stopping_ && ValidateTaskId(task_id).ok() && object_index > 0 &&
-                       attempt > 0 && static_cast<int>(queue_.size()) < options_.max_pending;
+    const bool valid = !stopping_ && ValidateTaskId(task_id).ok() &&
+                       ((object_index > 0 && attempt > 0) || job.final.has_value()) &&
+                       static_cast<int>(queue_.size()) < options_.max_pending;
     bool admitted = false;
     if (valid && job.before) {
       AdmitTaskLocked(task_id);
@@ -249,6 +298,9 @@ void ArtifactStore::Enqueue(Job job, const std::string& task_id, int object_inde
         kept.insert(key);
         admitted = true;
       }
+    } else if (valid && job.final) {
+      AdmitTaskLocked(task_id);
+      admitted = true;
     } else if (valid && job.after) {
       // An "after" is kept only with its "before".
       auto it = attempts_per_task_.find(task_id);
@@ -277,6 +329,13 @@ void ArtifactStore::RecordAfter(AttemptAfter after) {
   Job job;
   job.after = std::move(after);
   Enqueue(std::move(job), task_id, obj, attempt);
+}
+
+void ArtifactStore::RecordFinal(FinalObservation final) {
+  const std::string task_id = final.task_id;
+  Job job;
+  job.final = std::move(final);
+  Enqueue(std::move(job), task_id, 0, 0);
 }
 
 void ArtifactStore::WriterLoop() {
@@ -359,6 +418,22 @@ void ArtifactStore::Write(const Job& job) {
     a.final_finger_opening_m = q.final_finger_opening_m;
     put_json(dir / (stem + ".json"), a);
   }
+  if (job.final) {
+    const FinalObservation& f = *job.final;
+    const fs::path dir = fs::path(root_) / f.task_id;
+    fs::create_directories(dir, ec);
+    put_png(dir / "final.png", f.rgb);
+    if (!f.rgb.empty()) put_png(dir / "final-tracks.png", AnnotateFinal(f));
+    json j;
+    j["image_id"] = f.image_id;
+    j["image_width_px"] = f.rgb.cols;
+    j["image_height_px"] = f.rgb.rows;
+    j["summary"] = f.summary;
+    j["tracks"] = json::array();
+    for (const FinalTrack& t : f.tracks) j["tracks"].push_back(FinalTrackToJson(t));
+    const std::string text = j.dump(2);
+    if (WriteFileAtomic(dir / "final.json", text.data(), text.size())) ++files;
+  }
   std::lock_guard<std::mutex> lock(mu_);
   written_files_ += files;
 }
@@ -396,6 +471,26 @@ absl::StatusOr<std::vector<StoredAttempt>> ArtifactStore::Load(const std::string
     return std::make_pair(x.object_index, x.attempt) < std::make_pair(y.object_index, y.attempt);
   });
   return out;
+}
+
+absl::StatusOr<std::optional<StoredFinal>> ArtifactStore::LoadFinal(
+    const std::string& task_id) const {
+  if (absl::Status s = ValidateTaskId(task_id); !s.ok()) return s;
+  const fs::path dir = fs::path(root_) / task_id;
+  std::string text;
+  if (!ReadFile(dir / "final.json", &text)) return std::optional<StoredFinal>();
+  const json j = json::parse(text, nullptr, /*allow_exceptions=*/false);
+  if (!j.is_object()) return std::optional<StoredFinal>();
+  StoredFinal f;
+  f.image_id = j.value("image_id", std::string());
+  f.image_width_px = j.value("image_width_px", 0);
+  f.image_height_px = j.value("image_height_px", 0);
+  f.summary = j.value("summary", std::string());
+  if (j.contains("tracks") && j["tracks"].is_array()) {
+    for (const json& t : j["tracks"]) f.tracks.push_back(FinalTrackFromJson(t));
+  }
+  f.rgb = ReadPng(dir / "final.png", true);
+  return std::optional<StoredFinal>(std::move(f));
 }
 
 absl::Status ArtifactStore::Remove(const std::string& task_id) {

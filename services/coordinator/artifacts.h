@@ -11,6 +11,10 @@
 //   o<object>-a<attempt>.json               decision, verdict, rationale, image ids
 //   o<object>-a<attempt>-before.png / -before-mask.png   RGB frame of P, target mask (0/255)
 //   o<object>-a<attempt>-after.png  / -after-mask.png    RGB frame of Q, target mask in Q
+//   final.json / final.png       sort-the-table: the final observation of the table (issue
+//                                11): its frame and every track of the table model in it,
+//                                whose outcomes are the task's counts (rewritten each time
+//                                the table is observed again; the last one stands)
 // Retention is bounded: at most max_tasks task directories (the oldest are deleted) and at
 // most max_attempts_per_task attempts per task (later ones are not kept).
 //
@@ -29,10 +33,10 @@
 #include <thread>
 #include <vector>
 
+#include "Eigen/Core"
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "absl/time/time.h"
-#include "Eigen/Core"
 #include "opencv2/core.hpp"
 #include "services/common/grasp.h"
 #include "services/coordinator/task_event.h"
@@ -72,6 +76,31 @@ struct AttemptAfter {
   std::string rationale;                    // when judged
 };
 
+// One track of the table model as the final observation of a sort saw it.
+struct FinalTrack {
+  int track_id = 0;  // the table model's, stable for the task
+  ObjectClass label = ObjectClass::kUnknown;
+  std::string state;  // TrackStateName: "in_zone", "given_up", "lost", ...
+  // What the task counts it as: "placed" (in its zone in this observation), "not_placed"
+  // (on the table elsewhere) or "removed" (not there: lost, or off the table).
+  std::string outcome;
+  bool seen = false;    // perceived in this frame
+  bool merged = false;  // not perceived, but still there (merged in the view with `hidden_by`)
+  int hidden_by = 0;    // the track whose blob covers it; 0 = none
+  Eigen::Vector2d p_B_xy = Eigen::Vector2d::Zero();  // last known centroid, base frame, metres
+  int attempts = 0;
+  cv::Mat mask;  // CV_8UC1 0/255, its last footprint in this frame's pixels; may be empty
+};
+
+// Sort-the-table's final observation: the frame and the tracks the task's counts come from.
+struct FinalObservation {
+  std::string task_id;
+  std::string image_id;
+  cv::Mat rgb;          // CV_8UC3, RGB order; shared, never written to
+  std::string summary;  // the table model's summary, e.g. "6 tracked: 6 in zone"
+  std::vector<FinalTrack> tracks;
+};
+
 // Receives attempts from the closed loop. Calls come from the loop's thread (and, under ASYNC,
 // never concurrently for one task); implementations must return quickly and never fail the
 // loop.
@@ -80,6 +109,18 @@ class AttemptRecorder {
   virtual ~AttemptRecorder() = default;
   virtual void RecordBefore(AttemptBefore before) = 0;
   virtual void RecordAfter(AttemptAfter after) = 0;
+  // Sort-the-table's final observation (may come more than once: the last one stands).
+  virtual void RecordFinal(FinalObservation /*observation*/) {}
+};
+
+// A final observation as stored (Load: the frame decoded, RGB order; track masks not kept).
+struct StoredFinal {
+  std::string image_id;
+  int image_width_px = 0;
+  int image_height_px = 0;
+  std::string summary;
+  std::vector<FinalTrack> tracks;
+  cv::Mat rgb;
 };
 
 // An attempt as stored: everything but the pixels, plus the names of its image files.
@@ -136,6 +177,9 @@ class ArtifactStore final : public AttemptRecorder {
   // whose task_id is not a valid id, or beyond the limits, is dropped (counted in dropped()).
   void RecordBefore(AttemptBefore before) override;
   void RecordAfter(AttemptAfter after) override;
+  // Queues final.json and final.png (the frame with every track's footprint outlined and
+  // numbered); dropped like an attempt for a bad task id or a full queue.
+  void RecordFinal(FinalObservation final) override;
 
   // Blocks until everything queued so far is written, or `timeout` passes (false then).
   bool Flush(absl::Duration timeout = absl::Seconds(10));
@@ -143,6 +187,8 @@ class ArtifactStore final : public AttemptRecorder {
   // The task's stored attempts in (object, attempt) order, images decoded. An empty vector
   // for a task with nothing stored; INVALID_ARGUMENT for an id that is not a task id.
   absl::StatusOr<std::vector<StoredAttempt>> Load(const std::string& task_id) const;
+  // The task's final observation; nullopt when none was stored. INVALID_ARGUMENT for a bad id.
+  absl::StatusOr<std::optional<StoredFinal>> LoadFinal(const std::string& task_id) const;
 
   // Deletes the task's directory (no-op when absent). INVALID_ARGUMENT for a bad id.
   absl::Status Remove(const std::string& task_id);
@@ -155,6 +201,7 @@ class ArtifactStore final : public AttemptRecorder {
   struct Job {
     std::optional<AttemptBefore> before;
     std::optional<AttemptAfter> after;
+    std::optional<FinalObservation> final;
     std::optional<std::string> remove_task;  // a task evicted by the retention bound
   };
   ArtifactStore(std::string root, ArtifactStoreOptions options,
@@ -174,7 +221,7 @@ class ArtifactStore final : public AttemptRecorder {
   std::deque<Job> queue_;
   bool writing_ = false;
   bool stopping_ = false;
-  std::deque<std::string> tasks_;                   // admitted task ids, oldest first
+  std::deque<std::string> tasks_;  // admitted task ids, oldest first
   // (object, attempt) pairs admitted per task.
   std::map<std::string, std::set<std::pair<int, int>>> attempts_per_task_;
   int64_t written_files_ = 0;

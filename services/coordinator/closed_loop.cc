@@ -1,6 +1,8 @@
 #include "services/coordinator/closed_loop.h"
 
+#include <algorithm>
 #include <atomic>
+#include <limits>
 
 #include <future>
 #include <map>
@@ -15,6 +17,8 @@
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
 #include "absl/time/clock.h"
+#include "opencv2/imgproc.hpp"
+#include "services/common/cell/cell.h"
 #include "services/common/status_macros.h"
 #include "services/coordinator/coordinator_metrics.h"
 #include "services/coordinator/table_model.h"
@@ -40,6 +44,13 @@ const char* ObjectOutcomeName(ObjectOutcome outcome) {
 }
 
 const char* ExecutionOutcomeName(const ExecutionResult& result) {
+  // The controller's own outcome, from the arm's signals (issue 11). COMPLETED is taken only
+  // for a motion carried out: a controller that reports none, or COMPLETED for a failed
+  // motion, is read from its fields below.
+  if (result.outcome != ExecutionOutcome::kUnspecified &&
+      (result.outcome != ExecutionOutcome::kCompleted || result.success)) {
+    return ExecutionOutcomeLabel(result.outcome);
+  }
   if (!result.success) {
     const bool guard = result.message.find("contact") != std::string::npos ||
                        result.message.find("torque") != std::string::npos ||
@@ -193,7 +204,8 @@ class Runner {
   absl::StatusOr<GraspDecision> Reason(const Detection& p, const FeedbackMemory& memory, int obj,
                                        int attempt, const CancelToken& token, bool spec);
   absl::StatusOr<Judgement> Judge(const Detection& before, const PerceptionResult& after,
-                                  const GraspDecision& g, double opening_m, int obj, int attempt,
+                                  const GraspDecision& g, double opening_m,
+                                  ExecutionOutcome outcome, int obj, int attempt,
                                   const CancelToken& token, bool spec);
 
   // The target in a fresh perception: the instruction's object, or (sorting) the first object
@@ -221,8 +233,24 @@ class Runner {
     std::shared_ptr<EarlyObservation> early;  // ASYNC: Q, started once the view cleared
     Eigen::Vector2d p_BPlace_xy = Eigen::Vector2d::Zero();  // where the object is put (B)
   };
+  // ArmSleep, with a sleep event: the arm out of the camera's view.
+  absl::Status SleepArm(int obj, int attempt);
   // Sorting gives up an object that cannot be handled; a single task ends with the error.
   absl::StatusOr<Step> GiveUpOr(AttemptState& s, const absl::Status& status) const;
+  // DetectAndReason's answer to a failed Reason: make room and plan the target again (a
+  // single task), else GiveUpOr.
+  absl::StatusOr<std::optional<Step>> RoomOrGiveUp(int obj, int attempt, AttemptState& s,
+                                                   const std::set<int>& exclude,
+                                                   AttemptRecord& rec, GraspDecision* g,
+                                                   bool* recorded, const absl::Status& why);
+  // A single task's target in `p` has no feasible grasp (`why`): moves the neighbour that
+  // blocks it to that neighbour's zone. True when the arm moved an object (the target is
+  // then observed and planned again); false when no neighbour could be moved or the room
+  // budget is spent (the task ends with `why`).
+  absl::StatusOr<bool> MakeRoom(int obj, int attempt, const Detection& p, const absl::Status& why);
+  // The target's neighbours in `p` that could block its fingers, nearest first, each with its
+  // mask's distance from the target's in pixels.
+  std::vector<std::pair<const ObjectInstance*, double>> NearNeighbours(const Detection& p) const;
   // (P, G) = DetectAndReason(Capture()) if P is none, else G = ReasonOnly(P, F), into *g.
   // A Step when the attempt ends here (target not found, or an object given up).
   absl::StatusOr<std::optional<Step>> DetectAndReason(int obj, int attempt, AttemptState& s,
@@ -275,6 +303,8 @@ class Runner {
   const CancelToken cancel_;
   std::vector<AttemptRecord> attempts_;
   std::string last_seen_;  // SceneContents of the last perceived scene, for the summary
+  int room_moves_ = 0;                  // neighbours moved out of the target's way
+  std::vector<std::string> room_made_;  // "moved the lego to the blocks zone", for the summary
 
   // Sort-the-table with options_.use_table_model: the tracks of the table's objects. Touched
   // by the calling thread only (background plans get exclusion sets computed beforehand), at
@@ -289,8 +319,9 @@ class Runner {
   // Takes an observation into the table model; `hint_id`: the handled object in it (0: none).
   void ObserveTable(const Frame& frame, const PerceptionResult& p, int hint_id) {
     if (!tracking()) return;
+    model_.set_table_surface_z_m(cell::DefaultCell().table.surface_z_m);
     model_.Observe(p.image_id.empty() ? frame.image_id : p.image_id, p.scene, frame.zones,
-                   hint_id != 0 ? handled_track_ : 0, hint_id, &frame.camera);
+                   hint_id != 0 ? handled_track_ : 0, hint_id, &frame.camera, frame.depth);
   }
   // The loop starts (or ends) on the track of `d`'s target.
   void BeginHandling(int obj, const Detection& d);
@@ -383,18 +414,27 @@ absl::StatusOr<GraspDecision> Runner::Reason(const Detection& p, const FeedbackM
 }
 
 absl::StatusOr<Judgement> Runner::Judge(const Detection& before, const PerceptionResult& after,
-                                        const GraspDecision& g, double opening_m, int obj,
-                                        int attempt, const CancelToken& token, bool spec) {
+                                        const GraspDecision& g, double opening_m,
+                                        ExecutionOutcome outcome, int obj, int attempt,
+                                        const CancelToken& token, bool spec) {
   const absl::Time start = absl::Now();
-  absl::StatusOr<Judgement> j =
-      CallStage("judger", options_.timeouts.judge, options_.deadline, options_.retry, token,
-                [&](absl::Time deadline) {
-                  return stages_.judger->Judge(before.perception.scene, after.scene, g, opening_m,
-                                               before.frame.zones, deadline, token);
-                });
+  // The judger's evidence beside the two scenes: the opening and the arm's outcome (issue 11).
+  ExecutionEvidence execution;
+  execution.final_finger_opening_m = opening_m;
+  execution.outcome = outcome;
+  absl::StatusOr<Judgement> j = CallStage("judger", options_.timeouts.judge, options_.deadline,
+                                          options_.retry, token, [&](absl::Time deadline) {
+                                            return stages_.judger->JudgeExecution(
+                                                before.perception.scene, after.scene, g, execution,
+                                                before.frame.zones, deadline, token);
+                                          });
+  if (j.ok() && j->execution_outcome == ExecutionOutcome::kUnspecified) {
+    j->execution_outcome = outcome;
+  }
   TaskEvent e = MakeEvent(EventStage::kJudge, obj, attempt, start, spec);
-  e.inputs = absl::StrFormat("before %s, after %s, finger opening %.4f m",
-                             before.perception.image_id, after.image_id, opening_m);
+  e.inputs = absl::StrFormat("before %s, after %s, finger opening %.4f m, execution outcome: %s",
+                             before.perception.image_id, after.image_id, opening_m,
+                             ExecutionOutcomeText(outcome));
   e.image_ids = {before.perception.image_id, after.image_id};
   if (j.ok()) {
     e.server_compute_s = j->server_compute_s;
@@ -606,6 +646,14 @@ bool CannotHandle(const absl::Status& status) {
          status.code() == absl::StatusCode::kOutOfRange;
 }
 
+// How far from the target's outline a neighbour can still lie under a finger, metres: an open
+// pad stands its clearance off the object and is a pad thick; a pad's width of margin covers
+// grasps across a corner.
+double FingerReachM() {
+  const cell::GripperCell& gripper = cell::DefaultCell().gripper;
+  return gripper.jaw_clearance_m + gripper.pad.thickness_m + gripper.pad.width_m;
+}
+
 }  // namespace
 
 absl::StatusOr<Step> Runner::GiveUpOr(AttemptState& s, const absl::Status& status) const {
@@ -631,7 +679,7 @@ absl::StatusOr<std::optional<Step>> Runner::DetectAndReason(int obj, int attempt
     if (s.p) {
       RETURN_IF_ERROR(CheckProgress("reasoning"));
       absl::StatusOr<GraspDecision> reasoned = Reason(*s.p, s.memory, obj, attempt, cancel_, false);
-      if (!reasoned.ok()) return GiveUpOr(s, reasoned.status());
+      if (!reasoned.ok()) return RoomOrGiveUp(obj, attempt, s, exclude, rec, g, recorded, reasoned.status());
       *g = std::move(*reasoned);
     }
   } else if (s.adopted) {
@@ -641,7 +689,7 @@ absl::StatusOr<std::optional<Step>> Runner::DetectAndReason(int obj, int attempt
     RETURN_IF_ERROR(CheckProgress("reasoning"));
     rec.reason_only = true;
     absl::StatusOr<GraspDecision> reasoned = Reason(*s.p, s.memory, obj, attempt, cancel_, false);
-    if (!reasoned.ok()) return GiveUpOr(s, reasoned.status());
+    if (!reasoned.ok()) return RoomOrGiveUp(obj, attempt, s, exclude, rec, g, recorded, reasoned.status());
     *g = std::move(*reasoned);
   }
   if (!s.p) {
@@ -653,6 +701,150 @@ absl::StatusOr<std::optional<Step>> Runner::DetectAndReason(int obj, int attempt
   rec.memory_size = static_cast<int>(s.memory.size());
   rec.decision = *g;
   return std::nullopt;
+}
+
+absl::StatusOr<std::optional<Step>> Runner::RoomOrGiveUp(int obj, int attempt, AttemptState& s,
+                                                          const std::set<int>& exclude,
+                                                          AttemptRecord& rec, GraspDecision* g,
+                                                          bool* recorded,
+                                                          const absl::Status& why) {
+  ASSIGN_OR_RETURN(const bool moved, MakeRoom(obj, attempt, *s.p, why));
+  if (!moved) {
+    ASSIGN_OR_RETURN(const Step step, GiveUpOr(s, why));
+    return step;
+  }
+  // The table changed: observe it again and plan the target on the new view.
+  s.p.reset();
+  s.adopted.reset();
+  rec.reason_only = false;
+  return DetectAndReason(obj, attempt, s, exclude, rec, g, recorded);
+}
+
+std::vector<std::pair<const ObjectInstance*, double>> Runner::NearNeighbours(
+    const Detection& p) const {
+  std::vector<std::pair<const ObjectInstance*, double>> near;
+  const ObjectInstance* target = FindObject(p.perception.scene, p.target_id);
+  if (target == nullptr || target->mask.empty()) return near;
+  // Distance of every pixel from the target's mask.
+  cv::Mat outside;
+  cv::bitwise_not(target->mask, outside);
+  cv::Mat distance_px;
+  cv::distanceTransform(outside, distance_px, cv::DIST_L2, cv::DIST_MASK_PRECISE);
+  // The reach in pixels at the target's distance from the camera.
+  const CameraModel& camera = p.perception.scene.camera;
+  const double z_m = (camera.X_BC.inverse() * target->p_BCentroid).z();
+  if (!(z_m > 0.0) || !(camera.intrinsics.fx_px > 0.0)) return near;
+  const double reach_px = FingerReachM() * camera.intrinsics.fx_px / z_m;
+  for (const ObjectInstance& o : p.perception.scene.objects) {
+    if (o.id == target->id || o.mask.size() != target->mask.size()) continue;
+    double nearest_px = 0.0;
+    cv::minMaxLoc(distance_px, &nearest_px, nullptr, nullptr, nullptr, o.mask);
+    // Farther than a finger reaches beside the target, a neighbour cannot block it.
+    if (nearest_px <= reach_px) near.emplace_back(&o, nearest_px);
+  }
+  std::sort(near.begin(), near.end(),
+            [](const auto& a, const auto& b) { return a.second < b.second; });
+  return near;
+}
+
+absl::StatusOr<bool> Runner::MakeRoom(int obj, int attempt, const Detection& p,
+                                      const absl::Status& why) {
+  if (sorting() || why.code() != absl::StatusCode::kFailedPrecondition) return false;
+  const absl::Time start = absl::Now();
+  const std::string target_name = ObjectClassName(p.label);
+  const auto emit = [&](const std::string& decision, const absl::Status& status) {
+    TaskEvent e = MakeEvent(EventStage::kMakeRoom, obj, attempt, start, false);
+    e.inputs = absl::StrCat("no feasible grasp on the ", target_name, " (target ", p.target_id,
+                            "), ", room_moves_, " of ", options_.max_room_moves,
+                            " neighbour move(s) made");
+    e.image_ids = {p.perception.image_id};
+    e.decision = decision;
+    SetStatus(e, status);
+    Emit(std::move(e));
+  };
+  if (room_moves_ >= options_.max_room_moves) {
+    emit("none: the room budget is spent", absl::OkStatus());
+    return false;
+  }
+  const std::vector<std::pair<const ObjectInstance*, double>> near = NearNeighbours(p);
+  if (near.empty()) {
+    emit("none: no neighbour near enough to block the fingers", absl::OkStatus());
+    return false;
+  }
+  // The blocker: the nearest neighbour without which the reasoner finds a grasp on the target
+  // (its mask gone and its depth unknown, so that neither the neighbour check nor the depth
+  // check sees it). When no single one frees the target, the nearest goes first and the next
+  // plan shows whether another must follow.
+  std::vector<std::pair<const ObjectInstance*, double>> order = near;
+  for (size_t i = 0; i < near.size(); ++i) {
+    RETURN_IF_ERROR(CheckProgress("making room"));
+    Scene without = p.perception.scene;
+    without.objects.erase(std::remove_if(without.objects.begin(), without.objects.end(),
+                                         [&](const ObjectInstance& o) {
+                                           return o.id == near[i].first->id;
+                                         }),
+                          without.objects.end());
+    if (!without.depth.empty()) {
+      without.depth = without.depth.clone();
+      without.depth.setTo(std::numeric_limits<float>::quiet_NaN(), near[i].first->mask);
+    }
+    const absl::StatusOr<GraspDecision> freed =
+        CallStage("reasoner", options_.timeouts.reason, options_.deadline, options_.retry, cancel_,
+                  [&](absl::Time deadline) {
+                    return stages_.reasoner->Reason(without, p.target_id, p.reason_instruction,
+                                                    {}, deadline, cancel_);
+                  });
+    if (freed.ok()) {
+      std::rotate(order.begin(), order.begin() + static_cast<std::ptrdiff_t>(i),
+                  order.begin() + static_cast<std::ptrdiff_t>(i) + 1);
+      break;
+    }
+    if (!CannotHandle(freed.status())) return freed.status();
+  }
+  std::vector<std::string> refused;
+  for (const auto& [n, gap_px] : order) {
+    const std::string name = ObjectClassName(n->best_class);
+    const Zone* zone = PlaceTarget(n->best_class, std::nullopt, p.frame.zones);
+    if (zone == nullptr) {
+      refused.push_back(absl::StrCat("the ", name, " has no zone"));
+      continue;
+    }
+    Detection moved = p;
+    moved.target_id = n->id;
+    moved.label = n->best_class;
+    moved.reason_instruction = absl::StrCat("put the ", name, " in the ", zone->name, " zone");
+    RETURN_IF_ERROR(CheckProgress("making room"));
+    absl::StatusOr<GraspDecision> g = Reason(moved, {}, obj, attempt, cancel_, false);
+    if (!g.ok()) {
+      if (!CannotHandle(g.status())) return g.status();
+      refused.push_back(absl::StrCat("the ", name, ": ", g.status().message()));
+      continue;
+    }
+    emit(absl::StrFormat("moving the %s (object %d, %.0f px from the %s) to the %s zone", name,
+                         n->id, gap_px, target_name, zone->name),
+         absl::OkStatus());
+    RETURN_IF_ERROR(CheckProgress("execution"));
+    Execution x = Execute(obj, attempt, moved, *g, *zone, {});
+    if (x.early) {
+      x.early->token.Cancel();
+      x.early->result.wait();
+    }
+    if (!x.result.ok()) {
+      // As for the target: a refusal before the arm moved leaves the table as it was.
+      if (x.motion_started || !CannotHandle(x.result.status())) return x.result.status();
+      refused.push_back(absl::StrCat("the ", name, ": ", x.result.status().message()));
+      continue;
+    }
+    // A motion stopped on a contact leaves the arm where it stopped, over the table: out of
+    // the view before the table is observed again.
+    if (!x.result->success) RETURN_IF_ERROR(SleepArm(obj, attempt));
+    ++room_moves_;
+    room_made_.push_back(absl::StrCat("moved the ", name, " to the ", zone->name, " zone (",
+                                      ExecutionOutcomeName(*x.result), ")"));
+    return true;
+  }
+  emit(absl::StrCat("none: ", absl::StrJoin(refused, "; ")), absl::OkStatus());
+  return false;
 }
 
 Runner::Execution Runner::Execute(int obj, int attempt, const Detection& p, const GraspDecision& g,
@@ -771,6 +963,11 @@ absl::StatusOr<Step> Runner::RunAttempt(int obj, int attempt, AttemptState& s,
   if (!x.result->success) {
     drop_early();
     DiscardNext(x.spec, obj, attempt, "execution failed");
+    // The grasp failed before any placement to judge (the guard stopped the arm on a contact,
+    // a joint stalled): into F, so that the next decision is not the same grasp again.
+    s.memory.push_back(Feedback{attempt, Verdict::kAdjustmentNeeded,
+                                absl::StrCat("the motion failed: ", x.result->message), {}, g,
+                                std::make_shared<const Scene>(s.p->perception.scene)});
     return Step::kContinue;
   }
   return ObserveAndConclude(obj, attempt, s, rec, g, label, zone, next_exclude, x, next_out);
@@ -883,7 +1080,8 @@ absl::StatusOr<Step> Runner::JudgeAndObserve(int obj, int attempt, AttemptState&
   // GraspSuccess(P, Q) / JudgerFeedback(P, Q), on the same observations under both policies.
   RETURN_IF_ERROR(CheckProgress("judging"));
   ASSIGN_OR_RETURN(const Judgement judgement,
-                   Judge(*s.p, q, g, opening_m, obj, attempt, cancel_, false));
+                   Judge(*s.p, q, g, opening_m, ExecutionOutcomeFromLabel(rec.execution_outcome),
+                         obj, attempt, cancel_, false));
   rec.judged = true;
   rec.verdict = judgement.verdict;
   RecordAfter(obj, attempt, frame_q, q, q_id, false, opening_m, &judgement);
@@ -892,9 +1090,9 @@ absl::StatusOr<Step> Runner::JudgeAndObserve(int obj, int attempt, AttemptState&
     return Step::kBreak;
   }
   if (judgement.verdict != Verdict::kSuccess) {
-    s.memory.push_back(Feedback{attempt, judgement.verdict, judgement.rationale,
-                                judgement.correction, g,
-                                std::make_shared<const Scene>(s.p->perception.scene)});
+    s.memory.push_back(Feedback{
+        attempt, judgement.verdict, judgement.rationale, judgement.correction, g,
+        std::make_shared<const Scene>(s.p->perception.scene), judgement.execution_outcome});
   }
   // P = Q.
   Detection next_p;
@@ -973,14 +1171,36 @@ bool Runner::EndHandling(const ObjectResult& r, bool cannot_handle) {
   t->attempts += r.attempts;
   ++t->loops;
   track_elapsed_[t->track_id] += r.elapsed;
+  const AttemptRecord* last = nullptr;  // the loop's last attempt on it
+  for (const AttemptRecord& a : attempts_) {
+    if (a.object_index == r.object_index) last = &a;
+  }
+  const bool released = last != nullptr && last->execution_success &&
+                        last->execution_outcome == "completed" && !last->zone.empty();
   switch (r.outcome) {
     case ObjectOutcome::kPlaced:
       t->state = TrackState::kInZone;
       t->placed_once = true;
+      // Placed but not seen (merged in the view with what it touches): the object it merged
+      // with stands for both from now on. Where the depth shows it landed outside the zone
+      // (a blob straddling the zone's edge), it is not in its zone: no false success.
+      if (released && t->perception_id == 0 &&
+          model_.TakeIntoZone(t->track_id, last->zone) == 0 && model_.has_depth()) {
+        t->state = TrackState::kOnTable;
+        t->in_zone = false;
+      }
       break;
-    case ObjectOutcome::kObjectRemoved:
-      t->state = TrackState::kLost;
+    case ObjectOutcome::kObjectRemoved: {
+      // Not seen after the arm carried it to its zone and released it: lost, unless the
+      // zone shows the area for it merged with what it touches there (a tool laid across
+      // another: one blob, more than half of it hidden).
+      if (released && model_.TakeIntoZone(t->track_id, last->zone) != 0) {
+        t->placed_once = true;
+      } else {
+        t->state = TrackState::kLost;
+      }
       break;
+    }
     default:
       t->state = TrackState::kGivenUp;
       break;
@@ -1020,6 +1240,30 @@ absl::StatusOr<bool> Runner::VerifyTable(int obj) {
   e.decision = absl::StrCat("table: ", model_.Summary(), more ? "; objects to sort again" : "");
   e.rationale = model_.Detail();
   Emit(std::move(e));
+  // The final observation, with the tracks the task's counts come from, kept with the
+  // artifacts (a later round's observation replaces it).
+  if (options_.artifacts != nullptr) {
+    FinalObservation f;
+    f.task_id = options_.task_id;
+    f.image_id = perception.image_id.empty() ? frame.image_id : perception.image_id;
+    f.rgb = frame.rgb;
+    f.summary = model_.Summary();
+    for (const ObjectTrack* t : model_.Confirmed()) {
+      FinalTrack ft;
+      ft.track_id = t->track_id;
+      ft.label = t->label;
+      ft.state = TrackStateName(t->state);
+      ft.outcome = TableModel::CountedAs(*t);
+      ft.seen = t->perception_id != 0;
+      ft.merged = TableModel::Unseen(*t);
+      ft.hidden_by = t->perception_id == 0 ? t->hidden_by : 0;
+      ft.p_B_xy = t->p_B_xy;
+      ft.attempts = t->attempts;
+      ft.mask = t->mask;
+      f.tracks.push_back(std::move(ft));
+    }
+    options_.artifacts->RecordFinal(std::move(f));
+  }
   return more;
 }
 
@@ -1034,14 +1278,13 @@ void Runner::ObjectsFromTracks(LoopResult& result) const {
     o.attempts = t->attempts;
     auto elapsed = track_elapsed_.find(t->track_id);
     if (elapsed != track_elapsed_.end()) o.elapsed = elapsed->second;
-    // In its zone in the final observation, whatever the loop made of it before (an object
-    // given up may have been pushed into its zone since).
-    const bool in_zone = t->state == TrackState::kInZone ||
-                         (t->perception_id != 0 && t->in_zone && t->state != TrackState::kLost);
-    o.outcome = in_zone ? ObjectOutcome::kPlaced
-                : t->state == TrackState::kLost || t->state == TrackState::kOffTable
-                    ? ObjectOutcome::kObjectRemoved
-                    : ObjectOutcome::kAttemptsExhausted;
+    // Where the final observation has it, whatever the loop made of it before: in its zone
+    // (seen there, or merged in the view with what it touches there; an object given up may
+    // have been pushed into its zone since), elsewhere on the table, or not there at all
+    // (lost, off the table: the table's count still includes it).
+    o.outcome = TableModel::InZoneNow(*t)   ? ObjectOutcome::kPlaced
+                : !TableModel::ThereNow(*t) ? ObjectOutcome::kObjectRemoved
+                                            : ObjectOutcome::kAttemptsExhausted;
     result.objects.push_back(o);
   }
 }
@@ -1127,6 +1370,18 @@ void Runner::Summarise(bool nothing_left, LoopResult& result) const {
   }
 }
 
+absl::Status Runner::SleepArm(int obj, int attempt) {
+  const absl::Time start = absl::Now();
+  absl::Status sleep =
+      CallStage("controller sleep", options_.timeouts.sleep, absl::InfiniteFuture(),
+                options_.retry, CancelToken(),
+                [&](absl::Time deadline) { return stages_.controller->Sleep(deadline, cancel_); });
+  TaskEvent e = MakeEvent(EventStage::kSleep, obj, attempt, start, false);
+  SetStatus(e, sleep);
+  Emit(std::move(e));
+  return sleep;
+}
+
 absl::StatusOr<LoopResult> Runner::Run() {
   if (absl::Status s = stages_.Validate(); !s.ok()) return s;
   if (options_.max_attempts < 1) {
@@ -1166,20 +1421,16 @@ absl::StatusOr<LoopResult> Runner::Run() {
 
   // ArmSleep, unless the task was cancelled (the arm has been stopped where it is).
   if (!cancel_.cancelled()) {
-    const absl::Time sleep_start = absl::Now();
-    absl::Status sleep = CallStage(
-        "controller sleep", options_.timeouts.sleep, absl::InfiniteFuture(), options_.retry,
-        CancelToken(),
-        [&](absl::Time deadline) { return stages_.controller->Sleep(deadline, cancel_); });
-    TaskEvent e = MakeEvent(EventStage::kSleep, 0, 0, sleep_start, false);
-    SetStatus(e, sleep);
-    Emit(std::move(e));
+    absl::Status sleep = SleepArm(0, 0);
     if (status.ok() && !sleep.ok()) status = sleep;
   }
 
   result.attempts = attempts_;
   result.elapsed = absl::Now() - start;
   if (status.ok()) Summarise(nothing_left, result);
+  if (status.ok() && !room_made_.empty()) {
+    absl::StrAppend(&result.summary, "; made room: ", absl::StrJoin(room_made_, ", "));
+  }
   {
     TaskEvent e = MakeEvent(EventStage::kTaskFinished, 0, 0, start, false);
     e.decision = status.ok() ? (result.succeeded ? "succeeded" : "failed") : "error";

@@ -90,6 +90,11 @@ struct LoopOptions {
   // final observation. False: the older per-frame bookkeeping (perception ids, one result
   // per loop), for comparisons.
   bool use_table_model = true;
+  // A single pick-and-place whose target has no feasible grasp (its neighbours block every
+  // finger footprint) moves up to this many blocking neighbours to their own zones first,
+  // then plans the target again (issue 11, "makes room"); 0 never moves another object.
+  // Sort-the-table makes room by deferring instead (the others first, then the object).
+  int max_room_moves = 2;
   // Receives every attempt's before/after frames and decisions (may be null). Must outlive
   // the call.
   AttemptRecorder* artifacts = nullptr;

@@ -72,6 +72,14 @@ class DelayedJudger final : public Judger {
     return inner_->Judge(before, after, decision, final_finger_opening_m, zones, deadline,
                          cancel);
   }
+  absl::StatusOr<Judgement> JudgeExecution(const Scene& before, const Scene& after,
+                                           const GraspDecision& decision,
+                                           const ExecutionEvidence& execution,
+                                           const std::vector<Zone>& zones, absl::Time deadline,
+                                           const CancelToken& cancel) override {
+    if (absl::Status s = delay_->Wait("judger", deadline, cancel); !s.ok()) return s;
+    return inner_->JudgeExecution(before, after, decision, execution, zones, deadline, cancel);
+  }
 
  private:
   std::shared_ptr<Judger> inner_;

@@ -8,6 +8,7 @@
 // from background workers while the controller executes).
 
 #include <functional>
+#include <limits>
 #include <memory>
 #include <optional>
 #include <string>
@@ -18,6 +19,7 @@
 #include "absl/time/time.h"
 #include "opencv2/core.hpp"
 #include "services/common/camera.h"
+#include "services/common/execution_outcome.h"
 #include "services/common/grasp.h"
 #include "services/common/scene.h"
 #include "services/coordinator/cancel.h"
@@ -55,6 +57,8 @@ struct Feedback {
   // grasps is kept in that scene's image.
   GraspDecision decision;
   std::shared_ptr<const Scene> before;
+  // What the judged motion came to by the arm's own signals (issue 11).
+  ExecutionOutcome execution_outcome = ExecutionOutcome::kUnspecified;
 };
 // Every diagnosis so far for the current object, oldest first.
 using FeedbackMemory = std::vector<Feedback>;
@@ -78,6 +82,8 @@ struct PhaseReport {
   absl::Time start = absl::InfinitePast();
   absl::Time end = absl::InfinitePast();
   bool ok = true;
+  // Opening between the finger pads at the phase's end, metres; NaN if not reported.
+  double jaw_opening_m = std::numeric_limits<double>::quiet_NaN();
 };
 
 // Outcome of ExecuteGrasp. `success` means the motion was carried out (reached, closed, carried,
@@ -92,6 +98,13 @@ struct ExecutionResult {
   std::vector<PhaseReport> phases;
   std::string message;
   double server_compute_s = 0.0;  // the controller's reported time for the call; 0 = unknown
+  // What the motion came to by the arm's own signals, as the controller decided it (issue 11:
+  // closed on nothing, slipped in lift or transport, release blocked, motion stopped), and the
+  // phase that decided it; kUnspecified when the controller does not report one (then
+  // ExecutionOutcomeName infers it from the fields above). A slip or a blocked release is
+  // never kCompleted, whatever `success` says about the motion.
+  ExecutionOutcome outcome = ExecutionOutcome::kUnspecified;
+  std::optional<MotionPhase> outcome_phase;
 };
 
 // Where in the zone ExecuteGrasp puts the object, beyond the zone itself.
@@ -145,9 +158,28 @@ class Reasoner {
                                                const CancelToken& cancel) = 0;
 };
 
+// What the judger is told about the executed motion besides the two scenes (issue 11).
+struct ExecutionEvidence {
+  double final_finger_opening_m = 0.0;  // jaw opening after closing, metres
+  ExecutionOutcome outcome = ExecutionOutcome::kUnspecified;
+  std::string message;  // the controller's words for it; may be empty
+};
+
 class Judger {
  public:
   virtual ~Judger() = default;
+  // Judge with what the arm reported about the motion. By default the outcome is not passed
+  // on (a judger that cannot take it) and the judgement is marked with it.
+  virtual absl::StatusOr<Judgement> JudgeExecution(const Scene& before, const Scene& after,
+                                                   const GraspDecision& decision,
+                                                   const ExecutionEvidence& execution,
+                                                   const std::vector<Zone>& zones,
+                                                   absl::Time deadline, const CancelToken& cancel) {
+    absl::StatusOr<Judgement> j =
+        Judge(before, after, decision, execution.final_finger_opening_m, zones, deadline, cancel);
+    if (j.ok()) j->execution_outcome = execution.outcome;
+    return j;
+  }
   // Compares the scene before the attempt with the scene after it, given the decision that was
   // executed and the finger opening (metres) measured after closing; `zones` as captured.
   virtual absl::StatusOr<Judgement> Judge(const Scene& before, const Scene& after,

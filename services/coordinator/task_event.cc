@@ -27,6 +27,7 @@ constexpr StageName kStageNames[] = {
     {EventStage::kSleep, "sleep"},
     {EventStage::kTaskFinished, "task_finished"},
     {EventStage::kTaskResumed, "task_resumed"},
+    {EventStage::kMakeRoom, "make_room"},
 };
 
 int64_t ToMicros(absl::Time t) {

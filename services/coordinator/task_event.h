@@ -32,6 +32,9 @@ enum class EventStage {
   // After a coordinator restart: whether the task it interrupted goes on ("resumed") or
   // fails ("not resumed"), and why.
   kTaskResumed,
+  // A single task's target could not be grasped for its neighbours: which neighbour is moved
+  // out of the way (and where), or why none could be.
+  kMakeRoom,
 };
 const char* EventStageName(EventStage stage);
 EventStage EventStageFromName(const std::string& name);

@@ -228,11 +228,14 @@ struct TargetMotion {
 // The correction for a target left on the table outside its zone (toward the centre of
 // mass, bounded; against the rotation; wider if the jaws closed on nothing), and its text.
 std::string CorrectGrasp(const JudgeInput& in, const JudgerConfig& cfg, const TargetMotion& t,
-                         const Eigen::Vector2d& grasp_B, bool missed, JudgeEvidence& ev,
-                         GraspCorrection& c) {
+                         const Eigen::Vector2d& grasp_B, bool missed, bool slipped,
+                         JudgeEvidence& ev, GraspCorrection& c) {
   std::string fix;
   const Eigen::Vector2d to_com_px = t.pose_before.centroid_px - in.decision.grasp.center_px();
-  if (ev.contact_offset_m > kCentredM) {
+  // A slip is a torque about the grip the squeeze could not hold: any offset from the centre
+  // of mass is worth removing (kCentredM is for grasps that held).
+  const double centred_m = slipped ? 1e-4 : kCentredM;
+  if (ev.contact_offset_m > centred_m) {
     const double step = std::min(ev.contact_offset_m, cfg.max_shift_m);
     c.shift_px = to_com_px * (step / ev.contact_offset_m);
     c.shift_m = (t.com_before_B - grasp_B) * (step / ev.contact_offset_m);
@@ -274,9 +277,15 @@ Judgement DiagnoseAdjustment(const JudgeInput& in, const JudgerConfig& cfg, cons
   ev.contact_offset_m = (grasp_B - t.com_before_B).norm();
   const bool moved = ev.displacement_m.norm() > cfg.still_distance_m ||
                      std::abs(ev.rotation_rad) > cfg.still_angle_rad;
+  // The controller's outcome outranks the opening (a narrow object's grip may look closed).
   const bool missed =
-      std::isfinite(in.final_opening_m) && in.final_opening_m <= cfg.closed_opening_m;
-  const std::string fix = CorrectGrasp(in, cfg, t, grasp_B, missed, ev, j.correction);
+      in.execution_outcome == ExecutionOutcome::kClosedOnNothing ||
+      (std::isfinite(in.final_opening_m) && in.final_opening_m <= cfg.closed_opening_m &&
+       in.execution_outcome != ExecutionOutcome::kSlippedInLift &&
+       in.execution_outcome != ExecutionOutcome::kSlippedInTransport);
+  const bool slipped = in.execution_outcome == ExecutionOutcome::kSlippedInLift ||
+                       in.execution_outcome == ExecutionOutcome::kSlippedInTransport;
+  const std::string fix = CorrectGrasp(in, cfg, t, grasp_B, missed, slipped, ev, j.correction);
 
   const char* name = t.class_name;
   const Zone* expected = t.expected_zone;
@@ -295,7 +304,15 @@ Judgement DiagnoseAdjustment(const JudgeInput& in, const JudgerConfig& cfg, cons
   }
   std::string why;
   if (missed) {
-    why = absl::StrFormat("the jaws closed to %.1f cm, on nothing", 100 * in.final_opening_m);
+    why = std::isfinite(in.final_opening_m)
+              ? absl::StrFormat("the jaws closed to %.1f cm, on nothing", 100 * in.final_opening_m)
+              : std::string("the jaws closed on nothing");
+  } else if (slipped) {
+    why = absl::StrFormat(
+        "it slipped out of the jaws during %s",
+        in.execution_outcome == ExecutionOutcome::kSlippedInLift ? "the lift" : "transport");
+  } else if (in.execution_outcome == ExecutionOutcome::kReleaseBlocked) {
+    why = "the release was blocked";
   }
   absl::StrAppend(&why, why.empty() ? "" : " and ",
                   ev.contact_offset_m > kCentredM
@@ -352,6 +369,14 @@ Judgement JudgeMatched(const JudgeInput& in, const JudgerConfig& cfg, const Targ
 
 }  // namespace
 
+std::string ExecutionOutcomeLine(const JudgeInput& in) {
+  if (in.execution_outcome == ExecutionOutcome::kUnspecified) return "";
+  std::string line =
+      absl::StrCat("execution outcome: ", ExecutionOutcomeText(in.execution_outcome));
+  if (!in.execution_message.empty()) absl::StrAppend(&line, " (", in.execution_message, ")");
+  return line;
+}
+
 absl::StatusOr<Judgement> Judge(const JudgeInput& in, const JudgerConfig& cfg,
                                 JudgeEvidence* evidence) {
   absl::StatusOr<const ObjectInstance*> target = FindCheckedTarget(in);
@@ -375,20 +400,32 @@ absl::StatusOr<Judgement> Judge(const JudgeInput& in, const JudgerConfig& cfg,
   Judgement j;
   if (ai < 0) {
     // Not visible any more: removed (carried off, fallen, or still in the gripper).
+    const bool lost = ObjectLostInMotion(in.execution_outcome);
     const bool holding =
-        std::isfinite(in.final_opening_m) && in.final_opening_m > cfg.closed_opening_m;
+        !lost && std::isfinite(in.final_opening_m) && in.final_opening_m > cfg.closed_opening_m;
     j.verdict = Verdict::kObjectRemoved;
+    std::string note;
+    if (in.execution_outcome == ExecutionOutcome::kReleaseBlocked) {
+      note = "; the release was blocked, so the gripper may still hold it";
+    } else if (lost && in.execution_outcome != ExecutionOutcome::kClosedOnNothing) {
+      note = "; it slipped out of the jaws on the way";
+    } else if (holding) {
+      note = absl::StrFormat("; the gripper is still open %.1f cm, so it may hold it",
+                             100 * in.final_opening_m);
+    }
     j.rationale = absl::StrFormat(
         "the %s (id %d) is no longer visible: no instance after the attempt matches its class, "
         "colour and size%s",
-        t.class_name, t.before->id,
-        holding ? absl::StrFormat("; the gripper is still open %.1f cm, so it may hold it",
-                                  100 * in.final_opening_m)
-                : "");
+        t.class_name, t.before->id, note);
   } else {
     ev.matched_after_id = after.objects[ai].id;
     ev.match_cost = cost;
     j = JudgeMatched(in, cfg, t, after.objects[ai], ev);
+  }
+  j.execution_outcome = in.execution_outcome;
+  if (in.execution_outcome != ExecutionOutcome::kUnspecified &&
+      in.execution_outcome != ExecutionOutcome::kCompleted) {
+    j.rationale = absl::StrCat(ExecutionOutcomeLine(in), "; ", j.rationale);
   }
   if (evidence) *evidence = ev;
   return j;

@@ -45,6 +45,11 @@ struct JudgeInput {
   double final_opening_m = std::nan("");
   // Zones to judge placement against; empty = after->zones, else before->zones.
   std::vector<Zone> zones;
+  // What the motion came to by the arm's own signals (the controller's outcome, issue 11) and
+  // its words for it; kUnspecified = not reported. A slip names the diagnosis and asks for a
+  // grasp nearer the centre of mass; closed on nothing counts as a miss whatever the opening.
+  ExecutionOutcome execution_outcome = ExecutionOutcome::kUnspecified;
+  std::string execution_message;
 };
 
 // Extra evidence beside the Judgement, for logs and the coordinator's events.
@@ -60,7 +65,13 @@ struct JudgeEvidence {
   std::string zone_found;         // zone containing the target centre, "" if none
 };
 
-// Judges one attempt. INVALID_ARGUMENT naming the field when: before/after are null, the cameras
+// "execution outcome: slipped in transport" (with the controller's message in parentheses when
+// there is one); empty for kUnspecified.
+std::string ExecutionOutcomeLine(const JudgeInput& input);
+
+// Judges one attempt; the judgement echoes input.execution_outcome, and its rationale starts
+// with ExecutionOutcomeLine when the outcome is neither unspecified nor completed.
+// INVALID_ARGUMENT naming the field when: before/after are null, the cameras
 // differ ("after.camera"), `before` has no objects ("before.objects"; an empty `after` is valid:
 // everything was removed), the decision's target is not in `before` ("decision.target_id"), or
 // a mask does not match its camera. `evidence` is optional.

@@ -28,7 +28,10 @@ constexpr char kSystemPrompt[] =
     "its correct zone) | \"ADJUSTMENT_NEEDED\" (still on the table, moved or not, or in a wrong "
     "zone) | \"OBJECT_REMOVED\" (not visible anywhere on the table), \"rationale\": string citing "
     "measured evidence, \"shift_px\": [du, dv] (move the next grasp centre toward the centre of "
-    "mass, pixels of BEFORE), \"rotate_rad\": number, \"width_change_m\": number}.";
+    "mass, pixels of BEFORE), \"rotate_rad\": number, \"width_change_m\": number}. The "
+    "\"execution outcome\" line is what the arm itself felt (finger gap, squeeze, stall): a slip "
+    "or a blocked release is never a success of the motion, whatever the images suggest about "
+    "where the object lies.";
 
 }  // namespace
 
@@ -94,11 +97,15 @@ absl::StatusOr<Judgement> JudgeWithVlm(const JudgeInput& input, const JudgerConf
   const std::string text = absl::StrFormat(
       "Target: id %d (%s), destination zone \"%s\". Executed grasp p1=(%.1f, %.1f) "
       "p2=(%.1f, %.1f) px, width %.3f m; final finger opening %.3f m. Geometric evidence: %s "
-      "(displacement %.3f m, rotation %.2f rad, zone coverage %.2f).\nImages: BEFORE, then AFTER.",
+      "(displacement %.3f m, rotation %.2f rad, zone coverage %.2f).\n%s\nImages: BEFORE, then "
+      "AFTER.",
       input.decision.target_id, ObjectClassName(input.decision.target_class), input.decision.zone,
       g.p1_px.x(), g.p1_px.y(), g.p2_px.x(), g.p2_px.y(), input.decision.width_m,
       input.final_opening_m, analytic->rationale, ev.displacement_m.norm(), ev.rotation_rad,
-      ev.zone_coverage);
+      ev.zone_coverage,
+      input.execution_outcome == ExecutionOutcome::kUnspecified
+          ? std::string("execution outcome: not reported")
+          : ExecutionOutcomeLine(input));
   nlohmann::json content = nlohmann::json::array();
   content.push_back({{"type", "text"}, {"text", text}});
   content.push_back(
@@ -120,6 +127,7 @@ absl::StatusOr<Judgement> JudgeWithVlm(const JudgeInput& input, const JudgerConf
   absl::StatusOr<Judgement> verdict = VerdictFromJson(*reply);
   if (!verdict.ok()) return fallback(std::string(verdict.status().message()));
   // Geometry stays measured; the correction is bounded like the analytic one.
+  verdict->execution_outcome = input.execution_outcome;
   verdict->placed_in_correct_zone = analytic->placed_in_correct_zone;
   verdict->placement_iou = analytic->placement_iou;
   GraspCorrection& c = verdict->correction;

@@ -154,6 +154,41 @@ struct SegmentationOptions {
   double max_median_pixel_m = 0.0035;
   double object_noise_sigmas = 5.0;    // min_object_height_m >= this * filtered spread
   double attached_noise_sigmas = 3.0;  // min_attached_height_m >= this * filtered spread
+  // Touching objects (issue 11): segments that differ in colour but meet without a depth
+  // step or along a short boundary (a hammer's head on its handle, but also a lego brick
+  // against a banana), or share a colour across a depth step, are joined only when the
+  // classifier recognises the union at least as well as the weaker side
+  // (JoinPartsByClassifier, part_joining.h; with a trained classifier in Perceiver). Off, or
+  // without a classifier: LabelInstances joins them all, as before.
+  bool verify_weak_joins = true;
+  // Sides smaller than this (visible area) are fragments (a banana's tip, a screwdriver's
+  // shaft) and always join their best-recognised neighbour.
+  double min_part_area_m2 = 4.0e-4;
+  // A weak join across a depth step over soft_depth_step_m along most of the boundary
+  // (WeakJoin::stepped: one object lying on another) needs the union to score at least the
+  // better side's score minus stepped_join_score_drop.
+  double soft_depth_step_m = 0.005;
+  double stepped_join_score_drop = 0.1;
+  // Two same-coloured instances that both meet a third one with a step up of more than this
+  // along most of their boundary with it may be one object that the third lies across (a
+  // hammer's handle under a scissors' 3 mm blade): they are weakly linked, as stepped.
+  double occluder_step_m = 0.002;
+  // With verify_weak_joins, depth and pixels no coarser than max_median_pixel_m: unsaturated
+  // neighbours (max - min channel <= 40) whose grey levels (channel mean, 0..255) differ by
+  // more than this are also cut (a black handle and a steel blade share a chromaticity).
+  // 0 disables.
+  int grey_edge_threshold = 50;
+};
+
+// Two segments that LabelInstances would join on weak evidence (different colours meeting
+// without a depth step or along a short boundary, or one colour across a depth step): one
+// pixel of each (row-major image indices), next to each other on their shared boundary.
+struct WeakJoin {
+  int pixel_a = 0;
+  int pixel_b = 0;
+  // A depth step over soft_depth_step_m along at least half of the shared boundary: one
+  // object lying on another (pliers on a spatula's blade) more likely than parts of one.
+  bool stepped = false;
 };
 
 // Per-pixel inputs shared by segmentation and description.
@@ -182,10 +217,12 @@ cv::Mat ForegroundMask(const cv::Mat& rgb, const FrameGeometry& geometry,
 
 // Splits the foreground into instances: CV_32SC1 labels 0 (background) and 1..N. With
 // `workspace`, the returned labels are workspace->labels (`foreground` must not be
-// workspace->cut).
+// workspace->cut). With `weak_joins`, the weak joins (WeakJoin) are left unmade and listed
+// there instead (for JoinPartsByClassifier, part_joining.h).
 cv::Mat LabelInstances(const cv::Mat& rgb, const cv::Mat& foreground, const FrameGeometry& geometry,
                        const SegmentationOptions& options, int* num_labels,
-                       SegmentationWorkspace* workspace = nullptr);
+                       SegmentationWorkspace* workspace = nullptr,
+                       std::vector<WeakJoin>* weak_joins = nullptr);
 
 // Fills every geometric field of an ObjectInstance (all but the class fields) for the
 // instance `mask` (CV_8UC1, non-zero inside, image size). Metric quantities use the depth

@@ -8,6 +8,7 @@
 #include "absl/strings/str_cat.h"
 #include "opencv2/imgproc.hpp"
 #include "services/common/status_macros.h"
+#include "services/perception/part_joining.h"
 #include "services/perception/semantic_pathway.h"
 
 namespace clasp::perception {
@@ -139,9 +140,16 @@ absl::Status AddGeometricInstances(const cv::Mat& rgb, const FrameGeometry& g,
   const cv::Mat fg = ForegroundMask(rgb, g, seg, options.exclusion_mask, &state->colour_model,
                                     options.zones, workspace);
   int n = 0;
-  cv::Mat labels = LabelInstances(rgb, fg, g, seg, &n, workspace);
+  // Weak joins (touching objects or parts of one) are decided by the classifier.
+  const bool verify = seg.verify_weak_joins && classifier.trained();
+  std::vector<WeakJoin> weak;
+  cv::Mat labels = LabelInstances(rgb, fg, g, seg, &n, workspace, verify ? &weak : nullptr);
   // The arm's base column is at the origin of B only when the extrinsics are known.
-  if (options.extrinsics_known) DropLabelsInRegion(ArmBaseRegion(g.camera, seg), &labels, &n);
+  const cv::Mat arm = options.extrinsics_known ? ArmBaseRegion(g.camera, seg) : cv::Mat();
+  if (verify) {
+    RETURN_IF_ERROR(JoinPartsByClassifier(weak, rgb, g, seg, classifier, arm, &labels, &n));
+  }
+  if (!arm.empty()) DropLabelsInRegion(arm, &labels, &n);
   for (auto& [id, mask, box] : MasksFromLabels(labels, 1, n, 1)) {
     ASSIGN_OR_RETURN(ObjectInstance o, DescribeInstance(mask, rgb, g, seg, id, box));
     if (classifier.trained()) {

@@ -1,5 +1,6 @@
 #include "services/reasoner/constraint_predicates.h"
 
+#include <algorithm>
 #include <cmath>
 #include <string>
 #include <utility>
@@ -74,6 +75,36 @@ FootprintCheck CheckFootprint(const TargetView& view, const Eigen::Vector2d& con
   }
   out.blocked_fraction = samples > 0 ? static_cast<double>(blocked) / samples : 1.0;
   return out;
+}
+
+double PalmBlockedFraction(const TargetView& view, const Eigen::Vector2d& centre_px,
+                           const Eigen::Vector2d& jaw_dir, const GripperConfig& gripper,
+                           double step_px) {
+  const cv::Mat& depth = view.scene->depth;
+  if (depth.empty() || !(view.metres_per_px > 0.0)) return 0.0;
+  const Eigen::Vector2d across(-jaw_dir.y(), jaw_dir.x());
+  const double half_span_px = 0.5 * gripper.palm_span_m / view.metres_per_px;
+  const double half_thick_px = 0.5 * gripper.palm_thickness_m / view.metres_per_px;
+  // The fingertips go where the controller sends them (pix2base.h: the insertion below the
+  // top, no lower than the fingertip floor); the palm's underside is then
+  // palm_above_fingertip_m nearer the camera (heights as depth differences, as the footprint
+  // check does for a camera looking down on the table).
+  const double fingertip_depth_m =
+      view.top_depth_m + std::clamp(view.height_m - gripper.min_fingertip_height_m, 0.0,
+                                    gripper.finger_insert_depth_m);
+  const double palm_depth_m = fingertip_depth_m - gripper.palm_above_fingertip_m;
+  int samples = 0;
+  int blocked = 0;
+  for (double s = -half_span_px; s <= half_span_px + 1e-9; s += step_px) {
+    for (double t = -half_thick_px; t <= half_thick_px + 1e-9; t += step_px) {
+      const Eigen::Vector2d p = centre_px + s * jaw_dir + t * across;
+      if (!view.InImage(p)) continue;
+      ++samples;
+      const float z = depth.at<float>(static_cast<int>(p.y()), static_cast<int>(p.x()));
+      blocked += std::isfinite(z) && z <= palm_depth_m;
+    }
+  }
+  return samples > 0 ? static_cast<double>(blocked) / samples : 0.0;
 }
 
 double MeasuredWidthM(const TargetView& view, const ImageGrasp& grasp) {
@@ -160,6 +191,15 @@ void CheckClearance(const TargetView& view, const ImageGrasp& g, const ReasonerC
                         "allowed %.0f%%)",
                         100 * worst, 100 * f1.blocked_fraction, 100 * f2.blocked_fraction,
                         100 * config.predicates.max_blocked_fraction));
+  }
+  // Any sample counts: depth noise is millimetres against the centimetres between the palm
+  // and the table, and a neighbour's edge the palm's corner lands on is a sample or two.
+  const double palm = PalmBlockedFraction(view, g.center_px(), dir, config.gripper);
+  if (palm > 0.0) {
+    Add(v, Predicate::kClearance,
+        absl::StrFormat("something under the palm reaches up to it (%.0f%% of its footprint): "
+                        "a neighbour taller than the grasp depth plus %.3f m",
+                        100 * palm, config.gripper.palm_above_fingertip_m));
   }
 }
 

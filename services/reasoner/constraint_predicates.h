@@ -21,7 +21,8 @@ enum class Predicate {
   kCenterInMask,        // centre inside the target mask
   kContactsOnBoundary,  // each contact within tolerance of the mask boundary
   kWidthFeasible,       // measured and reported widths within the gripper limits, consistent
-  kClearance,           // finger footprints free of neighbours and deep enough
+  kClearance,           // finger footprints free of neighbours and deep enough, and nothing
+                        // under the palm reaches up to it
   kInWorkspace,         // centre on the table plane inside the reachable radius and box
   kZone,                // zone is one of the scene's zones and matches the category
 };
@@ -45,6 +46,14 @@ struct FootprintCheck {
 FootprintCheck CheckFootprint(const TargetView& view, const Eigen::Vector2d& contact_px,
                               const Eigen::Vector2d& outward, double half_width_px,
                               const GripperConfig& gripper, double step_px = 0.5);
+
+// Fraction of the palm's footprint (the rectangle under the gripper's body, centred on the
+// grasp centre and along the jaw axis `jaw_dir`) where the depth image shows something at or
+// above the palm's underside when the fingertips are at their grasp depth: a neighbour the
+// palm would land on. 0 without a depth image.
+double PalmBlockedFraction(const TargetView& view, const Eigen::Vector2d& centre_px,
+                           const Eigen::Vector2d& jaw_dir, const GripperConfig& gripper,
+                           double step_px = 1.0);
 
 // Object width between the two contacts in metres: the chord between the boundary pixel centres
 // plus one pixel (half a pixel beyond each), scaled by metres per pixel at the object's depth.

@@ -1,5 +1,7 @@
 #include "services/reasoner/feedback_memory.h"
 
+#include <algorithm>
+
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "services/common/status_macros.h"
@@ -30,6 +32,18 @@ absl::Status FeedbackMemory::Record(const Scene& before, const GraspDecision& de
   a.judgement = judgement;
   a.frame = view->frame;
   a.metres_per_px = view->metres_per_px;
+  // The object left the jaws (or never was between them) and the judger gave no shift: move
+  // the next grasp toward the centroid, where the squeeze resists the object's weight best.
+  GraspCorrection& c = a.judgement.correction;
+  if (ObjectLostInMotion(judgement.execution_outcome) && c.shift_px.norm() < 1e-9 &&
+      view->metres_per_px > 0.0) {
+    const Eigen::Vector2d to_centroid_px = view->frame.centroid_px - decision.grasp.center_px();
+    const double offset_m = to_centroid_px.norm() * view->metres_per_px;
+    if (offset_m > 1e-4) {
+      const double step_m = std::min(offset_m, kOutcomeShiftMax_m);
+      c.shift_px = to_centroid_px * (step_m / offset_m);
+    }
+  }
   attempts_.push_back(std::move(a));
   return absl::OkStatus();
 }
@@ -64,10 +78,15 @@ std::string FeedbackMemory::Describe() const {
     absl::StrAppend(
         &out, absl::StrFormat(
                   "attempt %d on %s (id %d): p1=(%.1f, %.1f) p2=(%.1f, %.1f) width %.3f m "
-                  "-> %s: %s\n",
+                  "-> %s%s: %s\n",
                   static_cast<int>(i + 1), ObjectClassName(a.decision.target_class),
                   a.decision.target_id, g.p1_px.x(), g.p1_px.y(), g.p2_px.x(), g.p2_px.y(),
-                  a.decision.width_m, VerdictName(a.judgement.verdict), a.judgement.rationale));
+                  a.decision.width_m, VerdictName(a.judgement.verdict),
+                  a.judgement.execution_outcome == ExecutionOutcome::kUnspecified
+                      ? std::string()
+                      : absl::StrCat(" (execution outcome: ",
+                                     ExecutionOutcomeText(a.judgement.execution_outcome), ")"),
+                  a.judgement.rationale));
   }
   return out;
 }

@@ -14,8 +14,10 @@ namespace clasp::reasoner {
 
 struct FailedAttempt {
   GraspDecision decision;  // as executed, in the image of the scene it was reasoned on
-  Judgement judgement;     // the judger's verdict and correction for it
-  ObjectFrame frame;       // the target's frame in that image
+  // The judger's verdict and correction for it, and (judgement.execution_outcome) what the
+  // arm felt during the motion.
+  Judgement judgement;
+  ObjectFrame frame;  // the target's frame in that image
   double metres_per_px = 0.0;
 };
 
@@ -23,6 +25,11 @@ class FeedbackMemory {
  public:
   // Records a failed attempt. `before` is the scene `decision` was reasoned on; INVALID_ARGUMENT
   // when the decision's target is not in it (naming "decision.target_id").
+  // The arm's outcome makes the next decision react (issue 11): after a slip or a close on
+  // nothing whose judgement carries no shift (a judger that did not react to the outcome),
+  // the recorded correction shifts the grasp toward the target's centroid in `before` (at
+  // most kOutcomeShiftMax_m), so that the heuristic's next grasp sits nearer the centre of
+  // mass.
   absl::Status Record(const Scene& before, const GraspDecision& decision,
                       const Judgement& judgement);
   const std::vector<FailedAttempt>& attempts() const { return attempts_; }
@@ -43,5 +50,9 @@ class FeedbackMemory {
  private:
   std::vector<FailedAttempt> attempts_;
 };
+
+// The largest shift toward the centroid FeedbackMemory::Record adds after a slip or a miss,
+// metres on the target's top: the judger's own bound (JudgerConfig::max_shift_m).
+inline constexpr double kOutcomeShiftMax_m = 0.02;
 
 }  // namespace clasp::reasoner

@@ -24,6 +24,11 @@ struct GripperConfig {
   // Pad extent along the closing axis (outward from the object's side) and across it.
   double finger_thickness_m = cell::DefaultCell().gripper.pad.thickness_m;
   double finger_width_m = cell::DefaultCell().gripper.pad.width_m;
+  // The palm above the pads, and how far its underside stands above the fingertips.
+  double palm_span_m = cell::DefaultCell().gripper.palm.span_m;
+  double palm_thickness_m = cell::DefaultCell().gripper.palm.thickness_m;
+  double palm_above_fingertip_m =
+      cell::DefaultCell().gripper.pad.length_m + cell::DefaultCell().gripper.palm.gap_above_pads_m;
   // The free gap between the pads when the gripper opens: the controller's OPEN drives the
   // fingers to their stop, so each pad comes down this far out and sweeps in to its contact.
   double max_opening_m = cell::MaxPadGap_m(cell::DefaultCell());

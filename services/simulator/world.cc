@@ -451,7 +451,8 @@ void Sim::BuildArm() {
   const double wrist = arm.joints[robot::kWristRotate].origin_m.x();
   const double tip = arm.wrist_to_fingertip_m;
   // Palm up to ee_arm (0.043 m from wrist_rotate); the pads hang below it.
-  const double palm_len = tip - kPadLength_m - 0.0005;
+  const cell::PalmGeometry& palm = kCell.gripper.palm;
+  const double palm_len = tip - kPadLength_m - palm.gap_above_pads_m;
   pad_centre_x_ = tip - kPadLength_m / 2;
   const std::vector<LinkBox> boxes = {
       {robot::kWaist, {0.09, 0.09, 0.035}, {0, 0, 0.018}, 0.0},
@@ -459,7 +460,7 @@ void Sim::BuildArm() {
       {robot::kElbow, {fore1, 0.04, 0.035}, {fore1 / 2, 0, 0}, 0.0},
       {robot::kForearmRoll, {fore2, 0.035, 0.03}, {fore2 / 2, 0, 0}, 0.0},
       {robot::kWristAngle, {wrist, 0.035, 0.035}, {wrist / 2, 0, 0}, 0.0},
-      {robot::kWristRotate, {palm_len, 0.09, 0.03}, {palm_len / 2, 0, 0}, 0.0},
+      {robot::kWristRotate, {palm_len, palm.span_m, palm.thickness_m}, {palm_len / 2, 0, 0}, 0.0},
   };
   const robot::LinkPoses poses = robot::ForwardKinematics(q_);
   for (int i = 0; i < robot::kNumArmJoints; ++i) {

@@ -103,6 +103,7 @@ absl::StatusOr<std::unique_ptr<SimPickPlaceRig>> SimPickPlaceRig::Start() {
 
 v1::SimulatorService::Stub& SimPickPlaceRig::simulator() { return *impl_->sim_stub; }
 v1::ControllerService::Stub& SimPickPlaceRig::controller() { return *impl_->ctl_stub; }
+std::shared_ptr<grpc::Channel> SimPickPlaceRig::channel() { return impl_->self; }
 
 void SimPickPlaceRig::CloseSession(const std::string& session_id) {
   grpc::ClientContext ctx;

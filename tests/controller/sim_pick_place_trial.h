@@ -76,6 +76,8 @@ class SimPickPlaceRig {
   // Clients of the in-process servers.
   v1::SimulatorService::Stub& simulator();
   v1::ControllerService::Stub& controller();
+  // The in-process channel both servers answer on (for other clients of them).
+  std::shared_ptr<grpc::Channel> channel();
 
   // Runs placement `placement` (seeded by class and index) of `object_class`. Errors only for
   // failures of the rig itself (simulator calls); a failed grasp or place is a result.

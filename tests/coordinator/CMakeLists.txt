@@ -88,3 +88,8 @@ clasp_test(coordinator_sort_table_eval_test
   SOURCES sort_table_eval_test.cc
   LIBS clasp_sort_evaluation
   LABELS eval TIMEOUT 300)
+
+clasp_test(coordinator_clutter_eval_test
+  SOURCES clutter_eval_test.cc
+  LIBS clasp_sort_evaluation
+  LABELS eval TIMEOUT 300)

@@ -90,8 +90,8 @@ class BlockWorld {
     const cv::Moments m = cv::moments(mask, true);
     o.area_px = m.m00;
     o.centroid_px = Eigen::Vector2d(m.m10 / m.m00, m.m01 / m.m00);
-    o.p_BCentroid = Eigen::Vector3d(o.centroid_px.x() * kMetresPerPx,
-                                    o.centroid_px.y() * kMetresPerPx, 0.02);
+    o.p_BCentroid =
+        Eigen::Vector3d(o.centroid_px.x() * kMetresPerPx, o.centroid_px.y() * kMetresPerPx, 0.02);
     o.width_m = box.height * kMetresPerPx;
     o.length_m = box.width * kMetresPerPx;
     o.best_class = ObjectClass::kCuboid;
@@ -148,8 +148,8 @@ class BlockWorld {
       r.phases.push_back(report);
       if (callbacks.on_phase) callbacks.on_phase(report);
     };
-    for (MotionPhase p : {MotionPhase::kApproach, MotionPhase::kDescend, MotionPhase::kClose,
-                          MotionPhase::kLift}) {
+    for (MotionPhase p :
+         {MotionPhase::kApproach, MotionPhase::kDescend, MotionPhase::kClose, MotionPhase::kLift}) {
       phase(p);
     }
     r.final_finger_opening_m = holds ? 0.015 : 0.0;
@@ -211,8 +211,7 @@ class BlockController final : public Controller {
  public:
   explicit BlockController(BlockWorld* w) : w_(w) {}
   absl::StatusOr<ExecutionResult> ExecuteGrasp(const GraspDecision&, const CameraModel&,
-                                               const cv::Mat&, const Zone& zone,
-                                               const PlaceHints&,
+                                               const cv::Mat&, const Zone& zone, const PlaceHints&,
                                                const ExecutionCallbacks& callbacks, absl::Time,
                                                const CancelToken&) override {
     return w_->Execute(zone, callbacks);
@@ -246,17 +245,17 @@ class EventList final : public EventSink {
 };
 
 std::string TempDir(const std::string& name) {
-  const fs::path dir = fs::path(::testing::TempDir()) /
-                       absl::StrCat("clasp-artifacts-", name, "-", getpid());
+  const fs::path dir =
+      fs::path(::testing::TempDir()) / absl::StrCat("clasp-artifacts-", name, "-", getpid());
   fs::remove_all(dir);
   return dir.string();
 }
 
 // RGB image from PNG bytes (empty if they do not decode).
 cv::Mat DecodeRgb(const std::string& png) {
-  cv::Mat bgr = cv::imdecode(cv::Mat(1, static_cast<int>(png.size()), CV_8UC1,
-                                     const_cast<char*>(png.data())),
-                             cv::IMREAD_UNCHANGED);
+  cv::Mat bgr =
+      cv::imdecode(cv::Mat(1, static_cast<int>(png.size()), CV_8UC1, const_cast<char*>(png.data())),
+                   cv::IMREAD_UNCHANGED);
   if (bgr.empty() || bgr.channels() != 3) return {};
   cv::Mat rgb;
   cv::cvtColor(bgr, rgb, cv::COLOR_BGR2RGB);
@@ -297,7 +296,8 @@ TEST_P(ArtifactsPolicyTest, LoopRecordsBothAttemptsAndAnnotationsMarkTheContacts
   BlockWorld world;
   EventList events;
   const std::string task_id = "task-00000000000000a1";
-  absl::StatusOr<LoopResult> result = RunBlockTask(world, GetParam(), task_id, store->get(), &events);
+  absl::StatusOr<LoopResult> result =
+      RunBlockTask(world, GetParam(), task_id, store->get(), &events);
   ASSERT_THAT(result, IsOk());
   ASSERT_TRUE(result->succeeded) << result->summary;
   ASSERT_EQ(result->attempts.size(), 2u);
@@ -328,8 +328,13 @@ TEST_P(ArtifactsPolicyTest, LoopRecordsBothAttemptsAndAnnotationsMarkTheContacts
   EXPECT_NEAR(after_box.x + after_box.width / 2.0, 130, 1.0);
 
   // Rendered: four annotated PNGs of the frame's size and the two summaries.
-  EpisodeInfo info{task_id, "put the cuboid in the blocks zone", "SUCCEEDED", result->summary,
-                   PolicyName(GetParam()), "block-0", 3};
+  EpisodeInfo info{task_id,
+                   "put the cuboid in the blocks zone",
+                   "SUCCEEDED",
+                   result->summary,
+                   PolicyName(GetParam()),
+                   "block-0",
+                   3};
   absl::StatusOr<std::vector<Artifact>> artifacts =
       RenderTaskArtifacts(info, *stored, events.events);
   ASSERT_THAT(artifacts, IsOk());
@@ -364,8 +369,8 @@ TEST_P(ArtifactsPolicyTest, LoopRecordsBothAttemptsAndAnnotationsMarkTheContacts
   const cv::Mat after = DecodeRgb(Find(*artifacts, "o1-a1-after.png")->content);
   int changed_bottom_rows = 0;
   for (int v = kHeightPx - 10; v < kHeightPx; ++v) {
-    changed_bottom_rows += after.at<cv::Vec3b>(v, kWidthPx / 2) !=
-                           a1.after_rgb.at<cv::Vec3b>(v, kWidthPx / 2);
+    changed_bottom_rows +=
+        after.at<cv::Vec3b>(v, kWidthPx / 2) != a1.after_rgb.at<cv::Vec3b>(v, kWidthPx / 2);
   }
   EXPECT_EQ(changed_bottom_rows, 10);
   EXPECT_EQ(after.at<cv::Vec3b>(2, 2), a1.after_rgb.at<cv::Vec3b>(2, 2));
@@ -391,9 +396,9 @@ TEST_P(ArtifactsPolicyTest, LoopRecordsBothAttemptsAndAnnotationsMarkTheContacts
   EXPECT_THAT(md, HasSubstr("![before](o1-a1-before.png)"));
 
   // On disk: raw frames and masks for both attempts, and nothing half-written.
-  for (const char* f : {"o1-a1-before.png", "o1-a1-before-mask.png", "o1-a1-after.png",
-                        "o1-a1-after-mask.png", "o1-a1.json", "o1-a2-before.png",
-                        "o1-a2-after.png", "o1-a2.json"}) {
+  for (const char* f :
+       {"o1-a1-before.png", "o1-a1-before-mask.png", "o1-a1-after.png", "o1-a1-after-mask.png",
+        "o1-a1.json", "o1-a2-before.png", "o1-a2-after.png", "o1-a2.json"}) {
     EXPECT_TRUE(fs::exists(fs::path(root) / task_id / f)) << f;
   }
   for (const auto& f : fs::directory_iterator(fs::path(root) / task_id)) {
@@ -448,8 +453,8 @@ TEST(ArtifactStoreTest, RetentionKeepsTheNewestTasksAndBoundsAttemptsPerTask) {
   }
   // 3 tasks x 1 dropped attempt + the bad id + the orphan.
   EXPECT_EQ((*store)->dropped(), 5);
-  EXPECT_THAT((*store)->Load("bad/id"), StatusIs(absl::StatusCode::kInvalidArgument,
-                                                 HasSubstr("task_id")));
+  EXPECT_THAT((*store)->Load("bad/id"),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("task_id")));
   ASSERT_THAT((*store)->Remove("task-2"), IsOk());
   EXPECT_FALSE(fs::exists(fs::path(root) / "task-2"));
 
@@ -462,6 +467,79 @@ TEST(ArtifactStoreTest, RetentionKeepsTheNewestTasksAndBoundsAttemptsPerTask) {
   ASSERT_TRUE((*store)->Flush());
   EXPECT_FALSE(fs::exists(fs::path(root) / "task-3"));
   EXPECT_TRUE(fs::exists(fs::path(root) / "task-4" / "o1-a1-before.png"));
+  fs::remove_all(root);
+}
+
+// Sort-the-table keeps its final observation with the artifacts (issue 11): the frame, and
+// every track of the table model with what the task counted it as; the task's counts are
+// those tracks'.
+TEST(ArtifactStoreTest, ASortKeepsItsFinalObservationWithItsTracks) {
+  const std::string root = TempDir("final");
+  absl::StatusOr<std::unique_ptr<ArtifactStore>> store = ArtifactStore::Open(root);
+  ASSERT_THAT(store, IsOk());
+  BlockWorld world;
+  const RobotStages stages = world.MakeStages("block-0");
+  LoopOptions options;
+  options.max_attempts = 3;
+  options.task_id = "task-00000000000000f1";
+  options.artifacts = store->get();
+  absl::StatusOr<LoopResult> result = RunClosedLoop(stages, "put every object in its zone", options,
+                                                    nullptr, nullptr, CancelToken());
+  ASSERT_THAT(result, IsOk());
+  ASSERT_TRUE((*store)->Flush());
+  ASSERT_EQ(result->objects.size(), 1u);
+  EXPECT_EQ(result->objects[0].outcome, ObjectOutcome::kPlaced);
+  EXPECT_TRUE(result->succeeded);
+
+  absl::StatusOr<std::optional<StoredFinal>> final = (*store)->LoadFinal(options.task_id);
+  ASSERT_THAT(final, IsOk());
+  ASSERT_TRUE(final->has_value());
+  const StoredFinal& f = **final;
+  EXPECT_EQ(f.image_width_px, kWidthPx);
+  EXPECT_EQ(f.image_height_px, kHeightPx);
+  ASSERT_EQ(f.rgb.size(), cv::Size(kWidthPx, kHeightPx));
+  EXPECT_EQ(f.summary, "1 tracked: 1 in zone");
+  ASSERT_EQ(f.tracks.size(), 1u);
+  EXPECT_EQ(f.tracks[0].track_id, 1);
+  EXPECT_EQ(f.tracks[0].label, ObjectClass::kCuboid);
+  EXPECT_EQ(f.tracks[0].state, "in_zone");
+  EXPECT_EQ(f.tracks[0].outcome, "placed");
+  EXPECT_TRUE(f.tracks[0].seen);
+  EXPECT_FALSE(f.tracks[0].merged);
+  EXPECT_EQ(f.tracks[0].attempts, 2);  // the miss, then the carry
+  // The block sits in the blocks zone in the kept frame (red pixels at the zone's centre).
+  const cv::Vec3b centre = f.rgb.at<cv::Vec3b>(30, 130);
+  EXPECT_GT(centre[0], 150);
+  EXPECT_LT(centre[1], 80);
+  // The annotated copy outlines the track (green: placed) and changes nothing elsewhere.
+  const cv::Mat annotated =
+      cv::imread((fs::path(root) / options.task_id / "final-tracks.png").string());
+  ASSERT_FALSE(annotated.empty());
+  int outlined = 0;
+  for (int v = 0; v < annotated.rows; ++v) {
+    for (int u = 0; u < annotated.cols; ++u) {
+      const cv::Vec3b bgr = annotated.at<cv::Vec3b>(v, u);
+      outlined += bgr[1] == 200 && bgr[2] == 40 && bgr[0] == 60;
+    }
+  }
+  EXPECT_GT(outlined, 20);
+  // Not an attempt: the stored attempts are the two of the block, nothing more.
+  absl::StatusOr<std::vector<StoredAttempt>> attempts = (*store)->Load(options.task_id);
+  ASSERT_THAT(attempts, IsOk());
+  EXPECT_EQ(attempts->size(), 2u);
+
+  // A task without one; a bad id.
+  absl::StatusOr<std::optional<StoredFinal>> none = (*store)->LoadFinal("task-none");
+  ASSERT_THAT(none, IsOk());
+  EXPECT_FALSE(none->has_value());
+  EXPECT_THAT((*store)->LoadFinal("../x"),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("task_id")));
+  FinalObservation bad;
+  bad.task_id = "bad/id";
+  bad.rgb = cv::Mat(8, 8, CV_8UC3, cv::Scalar(0));
+  const int64_t dropped = (*store)->dropped();
+  (*store)->RecordFinal(bad);
+  EXPECT_EQ((*store)->dropped(), dropped + 1);
   fs::remove_all(root);
 }
 
@@ -486,9 +564,10 @@ TEST(ArtifactStoreTest, RecordingCostsTheLoopMicroseconds) {
   ASSERT_TRUE((*store)->Flush(absl::Seconds(30)));
   const double written_ms = absl::ToDoubleMilliseconds(absl::Now() - start);
   std::sort(queued_ms.begin(), queued_ms.end());
-  std::printf("record 512x512 (20 frames): median %.3f ms, max %.3f ms on the caller; all "
-              "written in %.0f ms\n",
-              queued_ms[10], queued_ms.back(), written_ms);
+  std::printf(
+      "record 512x512 (20 frames): median %.3f ms, max %.3f ms on the caller; all "
+      "written in %.0f ms\n",
+      queued_ms[10], queued_ms.back(), written_ms);
   EXPECT_LT(queued_ms[10], 2.0);  // generous: it copies a header and a few strings
   EXPECT_EQ((*store)->dropped(), 0);
   EXPECT_TRUE(fs::exists(fs::path(root) / "task-cost" / "o1-a20-before.png"));
@@ -562,8 +641,7 @@ TEST(CoordinatorArtifactsRpcTest, ServesImagesAndSummaryAndRejectsBadIds) {
   // loops an AttemptRecorder — LoopOptions::artifacts — so the test records the same task on
   // a fresh world itself.)
   BlockWorld recorded_world;
-  ASSERT_THAT(RunBlockTask(recorded_world, Policy::kStreaming, *id, store->get(), nullptr),
-              IsOk());
+  ASSERT_THAT(RunBlockTask(recorded_world, Policy::kStreaming, *id, store->get(), nullptr), IsOk());
 
   resp.Clear();
   s = get(*id, &resp);

@@ -145,7 +145,9 @@ TEST_P(ClosedLoopTest, FailureFeedsJudgementIntoReasonOnly) {
   EXPECT_THAT(world->stats().reason_memory_sizes, ElementsAre(0, 1));
 }
 
-TEST_P(ClosedLoopTest, ExecutionFailureContinuesWithoutFeedback) {
+// Algorithm 1's "if not ExecuteGrasp: continue", with the failed grasp in F (no judgement: there
+// is no placement to judge), so that the next decision is not the same grasp.
+TEST_P(ClosedLoopTest, ExecutionFailureContinuesWithTheFailedGraspInMemory) {
   auto world = MakeWorld({Hammer({GraspScript::kExecFail, GraspScript::kPlace})});
   RobotStages stages = world->MakeStages("r1");
   absl::StatusOr<LoopResult> r =
@@ -157,7 +159,8 @@ TEST_P(ClosedLoopTest, ExecutionFailureContinuesWithoutFeedback) {
   EXPECT_FALSE(r->attempts[0].execution_success);
   EXPECT_FALSE(r->attempts[0].judged);
   EXPECT_TRUE(r->attempts[1].reason_only);  // P was kept
-  EXPECT_EQ(r->attempts[1].memory_size, 0);
+  EXPECT_EQ(r->attempts[1].memory_size, 1);
+  EXPECT_THAT(world->stats().reason_memory_sizes, ElementsAre(0, 1));
   // Neither policy judges a placement that succeeded.
   EXPECT_EQ(world->stats().judges, 0);
 }

@@ -138,12 +138,13 @@ v1::RobotSpec SortEvaluation::RandomScene(int64_t seed, int objects) {
 
 v1::RobotSpec SortEvaluation::ClutterScene(ObjectClass target, int variant, double gap_m) {
   const auto half = [](ObjectClass c) { return sim::CatalogModel(c).footprint_half_extents_m; };
-  const auto place = [](v1::SceneSpec* spec, ObjectClass c, double x_m, double y_m) {
+  const auto place = [](v1::SceneSpec* spec, ObjectClass c, double x_m, double y_m,
+                        double yaw_rad) {
     v1::ObjectPlacement* p = spec->add_objects();
     p->set_label(ObjectClassName(c));
     p->set_x_m(x_m);
     p->set_y_m(y_m);
-    p->set_yaw_rad(0.0);
+    p->set_yaw_rad(yaw_rad);
   };
   // Neighbours: three other classes, a different trio for each variant.
   const int t = static_cast<int>(target);
@@ -159,15 +160,18 @@ v1::RobotSpec SortEvaluation::ClutterScene(ObjectClass target, int variant, doub
   v1::SceneSpec* spec = robot.mutable_sim_spec();
   const Eigen::Vector2d p_t(0.28, 0.0);
   const Eigen::Vector2d h_t = half(target);
-  place(spec, target, p_t.x(), p_t.y());
-  place(spec, neighbours[0], p_t.x() + h_t.x() + gap_m + half(neighbours[0]).x(), p_t.y());
+  place(spec, target, p_t.x(), p_t.y(), 0.0);
+  place(spec, neighbours[0], p_t.x() + h_t.x() + gap_m + half(neighbours[0]).x(), p_t.y(), 0.0);
   // The side neighbours flush with the target's +x edge, so that they stay clear of the +x
-  // neighbour whatever their sizes.
+  // neighbour whatever their sizes, and turned to lie along y when longer in x: a long tool
+  // flush with the edge would otherwise reach back into the robot's base.
   for (int side : {1, 2}) {
-    const Eigen::Vector2d h_n = half(neighbours[side]);
+    Eigen::Vector2d h_n = half(neighbours[side]);
+    const bool turned = h_n.x() > h_n.y();
+    if (turned) h_n = Eigen::Vector2d(h_n.y(), h_n.x());
     const double sign = side == 1 ? 1.0 : -1.0;
     place(spec, neighbours[side], p_t.x() + h_t.x() - h_n.x(),
-          p_t.y() + sign * (h_t.y() + gap_m + h_n.y()));
+          p_t.y() + sign * (h_t.y() + gap_m + h_n.y()), turned ? M_PI / 2 : 0.0);
   }
   return robot;
 }
@@ -217,6 +221,7 @@ SortTaskFigures SortEvaluation::Run(const v1::RobotSpec& robot, const std::strin
     absl::StrAppend(&f.summary, "; ground truth: ", s.error_message());
     return f;
   }
+  f.sim_time_s = gt.sim_time_s();  // the reset started the episode's clock
   for (const v1::ObjectState& o : gt.objects()) {
     grpc::ClientContext sctx;
     v1::ScorePlacementRequest score_req;

@@ -32,7 +32,8 @@ struct SortTaskFigures {
   // truth before and after each motion; the object moved farthest counts as carried).
   int disturbed = 0;
   double max_disturbance_m = 0.0;
-  double elapsed_s = 0.0;
+  double elapsed_s = 0.0;  // wall time of the task (the in-process simulator runs faster)
+  double sim_time_s = 0.0;  // simulated time of the task: the arm's motions at real speed
   std::string summary;  // LoopResult::summary, or the error
   std::string trace;    // compact attempt records and ground truth (for failure messages)
   std::string events;   // every event of the task, one line each
@@ -58,7 +59,8 @@ class SortEvaluation {
 
   // Tight clutter (issue 11): the target of class `target` at (0.28, 0) m with three
   // neighbours of other classes on its +x, +y and -y sides (the side ones flush with its +x
-  // edge), `gap_m` (3..8 mm) between the footprint boxes (catalogue footprints, yaw 0).
+  // edge, turned to lie along y when longer in x), `gap_m` (3..8 mm) between the footprint boxes
+  // (catalogue footprints).
   static v1::RobotSpec ClutterScene(ObjectClass target, int variant, double gap_m);
 
   // A seeded scene of `objects` distinct random classes.

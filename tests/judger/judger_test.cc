@@ -367,3 +367,98 @@ TEST_F(VlmJudgerTest, InvalidReplyOrDeadEndpointFallsBackToTheGeometry) {
 
 }  // namespace
 }  // namespace clasp::judger
+
+// Issue 11: the controller's execution outcome is judged with the scenes.
+namespace clasp::judger {
+namespace {
+
+TEST(JudgerOutcome, ASlipIsDiagnosedAndAsksForAGraspNearerTheCentreOfMass) {
+  const Scene before = MakeScene({Banana({0.3, 0.0}, 0.0), Block({0.3, -0.15}, 0.3)});
+  // Dropped on the way: it lies 3 cm from where it was, turned 20 deg.
+  const Scene after = MakeScene({Banana({0.27, 0.01}, 20 * kPi / 180), Block({0.3, -0.15}, 0.3)});
+  JudgeInput in;
+  in.before = &before;
+  in.after = &after;
+  in.decision = GraspOn(before, 0.002);  // 2 mm off the middle: a held grasp needs no shift
+  in.final_opening_m = 0.0;              // the jaws ended closed: the object fell out
+  in.execution_outcome = ExecutionOutcome::kSlippedInTransport;
+  in.execution_message = "PHASE_TRANSPORT: slipped: the object fell out";
+  JudgeEvidence ev;
+  auto j = Judge(in, {}, &ev);
+  ASSERT_TRUE(j.ok()) << j.status();
+  EXPECT_EQ(j->verdict, Verdict::kAdjustmentNeeded);
+  EXPECT_EQ(j->execution_outcome, ExecutionOutcome::kSlippedInTransport);
+  EXPECT_THAT(j->rationale,
+              ::testing::StartsWith("execution outcome: slipped in transport (PHASE_TRANSPORT: "
+                                    "slipped: the object fell out); "));
+  EXPECT_THAT(j->rationale, HasSubstr("it slipped out of the jaws during transport"));
+  EXPECT_THAT(j->rationale, ::testing::Not(HasSubstr("on nothing")));
+  // A slip is not a miss: no wider opening; the shift removes even a 2 mm offset.
+  EXPECT_DOUBLE_EQ(j->correction.width_change_m, 0.0);
+  EXPECT_NEAR(ev.contact_offset_m, 0.002, 0.001);
+  EXPECT_NEAR(j->correction.shift_m.norm(), ev.contact_offset_m, 1e-9);
+  const Eigen::Vector2d to_com = before.objects[0].centroid_px - in.decision.grasp.center_px();
+  EXPECT_GT(j->correction.shift_px.normalized().dot(to_com.normalized()), 0.99);
+
+  // The same scenes without the outcome: the 2 mm offset is left alone.
+  in.execution_outcome = ExecutionOutcome::kUnspecified;
+  auto plain = Judge(in, {}, &ev);
+  ASSERT_TRUE(plain.ok());
+  EXPECT_LT(plain->correction.shift_m.norm(), 1e-9);
+  EXPECT_THAT(plain->rationale, ::testing::Not(HasSubstr("execution outcome")));
+}
+
+TEST(JudgerOutcome, ClosedOnNothingIsAMissWhateverTheOpening) {
+  const Scene before = MakeScene({Banana({0.3, 0.0}, 0.0)});
+  JudgeInput in;
+  in.before = &before;
+  in.after = &before;
+  in.decision = GraspOn(before, 0.03);
+  in.final_opening_m = 0.015;  // above the 1 cm closed opening
+  in.execution_outcome = ExecutionOutcome::kClosedOnNothing;
+  auto j = Judge(in);
+  ASSERT_TRUE(j.ok());
+  EXPECT_EQ(j->verdict, Verdict::kAdjustmentNeeded);
+  EXPECT_GT(j->correction.width_change_m, 0.0);
+  EXPECT_GT(j->correction.shift_m.norm(), 0.019);
+  EXPECT_THAT(j->rationale, ::testing::StartsWith("execution outcome: closed on nothing; "));
+  EXPECT_THAT(j->rationale, HasSubstr("on nothing"));
+}
+
+TEST(JudgerOutcome, ARemovedTargetIsExplainedByTheOutcome) {
+  const Scene before = MakeScene({Banana({0.3, 0.0}, 0.0), Block({0.3, -0.15}, 0.3)});
+  const Scene after = MakeScene({Block({0.3, -0.15}, 0.3)});
+  JudgeInput in;
+  in.before = &before;
+  in.after = &after;
+  in.decision = GraspOn(before, 0.0);
+  in.final_opening_m = 0.033;
+  in.execution_outcome = ExecutionOutcome::kSlippedInLift;
+  auto j = Judge(in);
+  ASSERT_TRUE(j.ok());
+  EXPECT_EQ(j->verdict, Verdict::kObjectRemoved);
+  EXPECT_THAT(j->rationale, HasSubstr("slipped out of the jaws on the way"));
+  EXPECT_THAT(j->rationale, ::testing::Not(HasSubstr("may hold it")));
+  in.execution_outcome = ExecutionOutcome::kReleaseBlocked;
+  j = Judge(in);
+  ASSERT_TRUE(j.ok());
+  EXPECT_EQ(j->verdict, Verdict::kObjectRemoved);
+  EXPECT_EQ(j->execution_outcome, ExecutionOutcome::kReleaseBlocked);
+  EXPECT_THAT(j->rationale, HasSubstr("the release was blocked, so the gripper may still hold it"));
+}
+
+TEST_F(VlmJudgerTest, ThePromptCarriesTheExecutionOutcome) {
+  server_.Push({200, ChatEnvelope("{\"verdict\": \"ADJUSTMENT_NEEDED\", \"rationale\": "
+                                  "\"dropped\"}")});
+  input_.execution_outcome = ExecutionOutcome::kSlippedInTransport;
+  vlm::ChatClient client(cfg_);
+  auto j = JudgeWithVlm(input_, {}, client, {});
+  ASSERT_TRUE(j.ok()) << j.status();
+  EXPECT_EQ(j->execution_outcome, ExecutionOutcome::kSlippedInTransport);
+  const auto reqs = server_.requests();
+  ASSERT_EQ(reqs.size(), 1u);
+  EXPECT_THAT(reqs[0].body, HasSubstr("execution outcome: slipped in transport"));
+}
+
+}  // namespace
+}  // namespace clasp::judger

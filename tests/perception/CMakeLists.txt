@@ -16,3 +16,11 @@ endif()
 # The foreground's depth-noise handling on drawn scenes (noise, holes, a calibration error).
 clasp_test(perception_depth_noise_test SOURCES depth_noise_test.cc LIBS clasp_perception
   TIMEOUT 60)
+# Touching objects (issue 11): simulator-rendered pairs side by side and piles in the zones,
+# perceived by the default pathway; separate instances with the right classes.
+clasp_test(perception_touching_objects_test SOURCES touching_objects_test.cc
+  LIBS clasp_perception clasp_simulator_view LABELS eval TIMEOUT 120)
+if(TARGET perception_touching_objects_test)
+  target_compile_definitions(perception_touching_objects_test PRIVATE
+    CLASP_PERCEPTION_MODEL="${PROJECT_SOURCE_DIR}/services/perception/model/classifier.yml.gz")
+endif()

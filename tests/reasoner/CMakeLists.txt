@@ -11,3 +11,6 @@ clasp_library(clasp_sim_trial
   LIBS clasp_controller_grpc clasp_simulator_grpc clasp_perception clasp_common)
 clasp_test(reasoner_sim_grasp_test SOURCES sim_grasp_test.cc
   LIBS clasp_sim_trial clasp_reasoner Threads::Threads LABELS eval TIMEOUT 120)
+# Issue 11: the execution outcome in the feedback memory and the heuristic's reaction to it.
+clasp_test(reasoner_feedback_memory_outcome_test SOURCES feedback_memory_outcome_test.cc
+  LIBS clasp_reasoner TIMEOUT 60)

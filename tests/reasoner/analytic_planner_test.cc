@@ -542,5 +542,38 @@ TEST(HeuristicCorrection, FollowsTheObjectWhenItsFoldedAxisFlips) {
       << bias.center_px.transpose() << " vs " << expected.transpose();
 }
 
+// The palm (wider than the jaws' pads, a pad length above the fingertips) lands on a neighbour
+// that stands taller than the palm's underside, not on one as low as the target (issue 11:
+// the arm's wrist met a tall neighbour the finger footprints cleared).
+TEST(ConstraintPredicates, PalmFootprintSeesOnlyNeighboursThatReachUpToThePalm) {
+  for (const double neighbour_height_m : {0.08, 0.02}) {
+    SceneBuilder b;
+    b.Add(
+        Obj(ObjectClass::kCuboid, testing::RectangleFootprint(0.03, 0.03), {0.3, 0.0}, 0.0, 0.02));
+    // 5 mm beyond the target's +x edge: 2..4 cm from the grasp centre along base x.
+    b.Add(Obj(ObjectClass::kCuboid, testing::RectangleFootprint(0.02, 0.02), {0.33, 0.0}, 0.0,
+              neighbour_height_m));
+    const Scene s = b.Build();
+    auto view = BuildTargetView(s, 1);
+    ASSERT_TRUE(view.ok()) << view.status();
+    const Eigen::Vector3d p_C = s.camera.X_BC.inverse() * Eigen::Vector3d(0.3, 0.0, 0.02);
+    const std::optional<Eigen::Vector2d> centre_px = ProjectToPixel(s.camera.intrinsics, p_C);
+    ASSERT_TRUE(centre_px.has_value());
+    const GripperConfig gripper;
+    // Image v is base -x, u is base -y (TopDownCamera).
+    const double along_x = PalmBlockedFraction(*view, *centre_px, {0.0, 1.0}, gripper);
+    const double along_y = PalmBlockedFraction(*view, *centre_px, {1.0, 0.0}, gripper);
+    // Jaws along x: the palm's 9 cm span covers the neighbour's 2 cm; across y its 3 cm
+    // thickness stops 5 mm short of it.
+    EXPECT_EQ(along_y, 0.0) << neighbour_height_m;
+    if (neighbour_height_m > 0.06) {
+      EXPECT_GT(along_x, 0.15) << "the 8 cm neighbour reaches the palm";
+      EXPECT_LT(along_x, 0.30);
+    } else {
+      EXPECT_EQ(along_x, 0.0) << "a 2 cm neighbour stays below the palm";
+    }
+  }
+}
+
 }  // namespace
 }  // namespace clasp::reasoner

@@ -29,8 +29,19 @@ struct PadGeometry {
   double inward_m() const { return 0.5 * thickness_m; }
 };
 
+// The palm: the gripper's body above the pads (the wrist_rotate link's housing), a box whose
+// underside is the pads' top (services/simulator/PHYSICS.md): wider than the open jaws, it is
+// what meets a neighbour taller than the grasped object's top plus a pad length.
+struct PalmGeometry {
+  double span_m = 0.09;       // along the jaw (closing) axis
+  double thickness_m = 0.03;  // across the jaw axis
+  // Gap between the pads' top and the palm's underside.
+  double gap_above_pads_m = 0.0005;
+};
+
 struct GripperCell {
   PadGeometry pad;
+  PalmGeometry palm;
   // Squeeze of each jaw at effort_fraction 1 (the simulated force-limited finger motors).
   double max_squeeze_force_n = 20.0;
   // How far below an object's top surface the fingertips go for a grasp (the pads then

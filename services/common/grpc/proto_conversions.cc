@@ -710,6 +710,8 @@ v1::Judgement ToProtoJudgement(const Judgement& j) {
   c->set_width_change_m(j.correction.width_change_m);
   out.set_placed_in_correct_zone(j.placed_in_correct_zone);
   out.set_placement_iou(j.placement_iou);
+  out.set_execution_outcome(
+      static_cast<v1::ExecutionOutcome>(static_cast<int>(j.execution_outcome)));
   return out;
 }
 
@@ -741,6 +743,7 @@ absl::StatusOr<Judgement> FromProtoJudgement(const v1::Judgement& j, const std::
   out.correction.width_change_m = c.width_change_m();
   out.placed_in_correct_zone = j.placed_in_correct_zone();
   out.placement_iou = j.placement_iou();
+  out.execution_outcome = ExecutionOutcomeFromInt(static_cast<int>(j.execution_outcome()));
   return out;
 }
 

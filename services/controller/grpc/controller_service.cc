@@ -173,6 +173,20 @@ absl::StatusOr<GraspRequest> FromProtoGraspRequest(const v1::ExecuteGraspRequest
   return out;
 }
 
+v1::GripperSense ToProtoGripperSense(ArmState::GripperSense sense) {
+  switch (sense) {
+    case ArmState::GripperSense::kClosing:
+      return v1::GRIPPER_SENSE_CLOSING;
+    case ArmState::GripperSense::kHoldingObject:
+      return v1::GRIPPER_SENSE_HOLDING;
+    case ArmState::GripperSense::kClosedEmpty:
+      return v1::GRIPPER_SENSE_CLOSED_EMPTY;
+    case ArmState::GripperSense::kUnknown:
+      break;
+  }
+  return v1::GRIPPER_SENSE_UNSPECIFIED;
+}
+
 // The ExecuteGrasp event of one phase report; `pad_thickness_m` turns the finger position
 // into the jaw opening.
 v1::ExecuteGraspEvent ToProtoGraspEvent(const PhaseReport& report, double pad_thickness_m) {
@@ -189,6 +203,16 @@ v1::ExecuteGraspEvent ToProtoGraspEvent(const PhaseReport& report, double pad_th
   event.set_finger_position_m(report.state.finger_position_m);
   event.set_jaw_opening_m(std::max(0.0, 2.0 * (report.state.finger_position_m - pad_thickness_m)));
   if (report.stop) *event.mutable_stop() = ToProtoStop(*report.stop);
+  if (report.event == PhaseReport::Event::kFinished) {
+    // The enums match numerically (services/common/execution_outcome.h).
+    event.set_outcome(static_cast<v1::ExecutionOutcome>(static_cast<int>(report.outcome)));
+    event.set_outcome_phase(ToProtoPhase(report.outcome_phase));
+  }
+  if (report.close_finger_position_m > 0.0) {
+    event.set_close_jaw_opening_m(
+        std::max(0.0, 2.0 * (report.close_finger_position_m - pad_thickness_m)));
+  }
+  event.set_gripper_sense(ToProtoGripperSense(report.state.gripper_sense));
   return event;
 }
 

@@ -184,6 +184,7 @@ absl::StatusOr<GraspDecision> GrpcReasoner::Reason(const Scene& scene, int targe
     j.verdict = f.verdict;
     j.rationale = f.rationale;
     j.correction = f.correction;
+    j.execution_outcome = f.execution_outcome;
     *entry->mutable_judgement() = ToProtoJudgement(j);
     if (f.before != nullptr) {
       ASSIGN_OR_RETURN(*entry->mutable_before(), ToProtoScene(*f.before));
@@ -206,7 +207,21 @@ absl::StatusOr<Judgement> GrpcJudger::Judge(const Scene& before, const Scene& af
                                             double final_finger_opening_m,
                                             const std::vector<Zone>& zones, absl::Time deadline,
                                             const CancelToken& cancel) {
+  ExecutionEvidence execution;
+  execution.final_finger_opening_m = final_finger_opening_m;
+  return JudgeExecution(before, after, decision, execution, zones, deadline, cancel);
+}
+
+absl::StatusOr<Judgement> GrpcJudger::JudgeExecution(const Scene& before, const Scene& after,
+                                                     const GraspDecision& decision,
+                                                     const ExecutionEvidence& execution,
+                                                     const std::vector<Zone>& zones,
+                                                     absl::Time deadline,
+                                                     const CancelToken& cancel) {
+  const double final_finger_opening_m = execution.final_finger_opening_m;
   v1::JudgeRequest req;
+  req.set_execution_outcome(static_cast<v1::ExecutionOutcome>(static_cast<int>(execution.outcome)));
+  req.set_execution_message(execution.message);
   ASSIGN_OR_RETURN(*req.mutable_before(), ToProtoScene(before));
   ASSIGN_OR_RETURN(*req.mutable_after(), ToProtoScene(after));
   *req.mutable_decision() = ToProtoDecision(decision);
@@ -219,18 +234,25 @@ absl::StatusOr<Judgement> GrpcJudger::Judge(const Scene& before, const Scene& af
   ASSIGN_OR_RETURN(Judgement judgement,
                    FromProtoJudgement(resp.judgement(), "judge response: judgement"));
   judgement.server_compute_s = resp.server_compute_s();
+  // A judger that does not echo the outcome (an older one): it is still the evidence judged.
+  if (judgement.execution_outcome == ExecutionOutcome::kUnspecified) {
+    judgement.execution_outcome = execution.outcome;
+  }
   return judgement;
 }
 
 GrpcController::GrpcController(std::shared_ptr<grpc::Channel> channel, std::string sim_session_id)
     : stub_(v1::ControllerService::NewStub(channel)), session_id_(std::move(sim_session_id)) {}
 
-absl::StatusOr<ExecutionResult> GrpcController::ExecuteGrasp(
-    const GraspDecision& decision, const CameraModel& camera, const cv::Mat& depth,
-    const Zone& zone, const PlaceHints& place, const ExecutionCallbacks& callbacks,
-    absl::Time deadline, const CancelToken& cancel) {
+namespace {
+
+// The ExecuteGrasp request of a decision for simulator session `session_id`.
+v1::ExecuteGraspRequest ExecuteGraspRequestFor(const std::string& session_id,
+                                               const GraspDecision& decision,
+                                               const CameraModel& camera, const cv::Mat& depth,
+                                               const Zone& zone, const PlaceHints& place) {
   v1::ExecuteGraspRequest req;
-  req.set_sim_session_id(session_id_);
+  req.set_sim_session_id(session_id);
   *req.mutable_decision() = ToProtoDecision(decision);
   *req.mutable_camera() = ToProtoCamera(camera);
   if (!depth.empty()) *req.mutable_depth() = ToProtoDepth(depth);
@@ -247,7 +269,40 @@ absl::StatusOr<ExecutionResult> GrpcController::ExecuteGrasp(
     req.mutable_place_point_base_m()->set_x(place.p_BPlace_xy->x());
     req.mutable_place_point_base_m()->set_y(place.p_BPlace_xy->y());
   }
+  return req;
+}
 
+// The report of a finished phase's event (started at `start`); the controller's outcome so far
+// goes into `result` (it keeps the first that is not COMPLETED to the last event).
+PhaseReport FinishedPhase(const v1::ExecuteGraspEvent& event, absl::Time start, absl::Time end,
+                          ExecutionResult* result) {
+  PhaseReport report;
+  report.phase = ToMotionPhase(event.phase());
+  report.start = start;
+  report.end = end;
+  report.ok = event.status() == v1::PHASE_STATUS_SUCCEEDED;
+  report.jaw_opening_m = event.jaw_opening_m();
+  if (event.outcome() != v1::EXECUTION_OUTCOME_UNSPECIFIED) {
+    result->outcome = ExecutionOutcomeFromInt(static_cast<int>(event.outcome()));
+    result->outcome_phase.reset();
+    if (event.outcome_phase() != v1::PHASE_UNSPECIFIED) {
+      result->outcome_phase = ToMotionPhase(event.outcome_phase());
+    }
+  }
+  if (!report.ok && result->message.empty()) {
+    result->message = absl::StrCat(v1::Phase_Name(event.phase()), ": ", event.message());
+  }
+  return report;
+}
+
+}  // namespace
+
+absl::StatusOr<ExecutionResult> GrpcController::ExecuteGrasp(
+    const GraspDecision& decision, const CameraModel& camera, const cv::Mat& depth,
+    const Zone& zone, const PlaceHints& place, const ExecutionCallbacks& callbacks,
+    absl::Time deadline, const CancelToken& cancel) {
+  const v1::ExecuteGraspRequest req =
+      ExecuteGraspRequestFor(session_id_, decision, camera, depth, zone, place);
   ExecutionResult result;
   bool grasped = false;
   bool completed = false;
@@ -269,11 +324,7 @@ absl::StatusOr<ExecutionResult> GrpcController::ExecuteGrasp(
             continue;
           }
           result.server_compute_s = event.server_compute_s();
-          PhaseReport report;
-          report.phase = ToMotionPhase(event.phase());
-          report.start = phase_start;
-          report.end = t;
-          report.ok = event.status() == v1::PHASE_STATUS_SUCCEEDED;
+          const PhaseReport report = FinishedPhase(event, phase_start, t, &result);
           if (event.phase() == v1::PHASE_CLOSE) {
             grasped = event.object_grasped();
             result.final_finger_opening_m = event.jaw_opening_m();
@@ -282,9 +333,6 @@ absl::StatusOr<ExecutionResult> GrpcController::ExecuteGrasp(
             completed = report.ok;
           }
           if (event.has_stop()) guard_stop = event.message();
-          if (!report.ok && result.message.empty()) {
-            result.message = absl::StrCat(v1::Phase_Name(event.phase()), ": ", event.message());
-          }
           result.phases.push_back(report);
           if (callbacks.on_phase) callbacks.on_phase(report);
         }

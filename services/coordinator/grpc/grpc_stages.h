@@ -95,6 +95,12 @@ class GrpcJudger final : public Judger {
                                   const GraspDecision& decision, double final_finger_opening_m,
                                   const std::vector<Zone>& zones, absl::Time deadline,
                                   const CancelToken& cancel) override;
+  // Sends the controller's outcome and message with the request (JudgeRequest fields 40, 41).
+  absl::StatusOr<Judgement> JudgeExecution(const Scene& before, const Scene& after,
+                                           const GraspDecision& decision,
+                                           const ExecutionEvidence& execution,
+                                           const std::vector<Zone>& zones, absl::Time deadline,
+                                           const CancelToken& cancel) override;
 
  private:
   std::unique_ptr<v1::JudgerService::Stub> stub_;

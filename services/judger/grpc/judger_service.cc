@@ -30,6 +30,14 @@ absl::StatusOr<Judgement> JudgeProto(const v1::JudgeRequest& request, const Judg
         absl::StrCat("final_opening_m must be in [0, 0.1] m (0 = unknown), got ", opening_m));
   }
   if (opening_m > 0.0) input.final_opening_m = opening_m;
+  // Issue 11: the controller's outcome; a value this build does not know is refused, not
+  // read as "not reported".
+  const int outcome = static_cast<int>(request.execution_outcome());
+  if (outcome < 0 || outcome > kMaxExecutionOutcome) {
+    return absl::InvalidArgumentError(absl::StrCat("execution_outcome: unknown outcome ", outcome));
+  }
+  input.execution_outcome = ExecutionOutcomeFromInt(outcome);
+  input.execution_message = request.execution_message();
   for (int i = 0; i < request.zones_size(); ++i) {
     ASSIGN_OR_RETURN(Zone z, FromProtoZone(request.zones(i), "zones[" + std::to_string(i) + "]"));
     input.zones.push_back(std::move(z));
