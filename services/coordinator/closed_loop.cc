@@ -967,7 +967,8 @@ absl::StatusOr<Step> Runner::RunAttempt(int obj, int attempt, AttemptState& s,
     // a joint stalled): into F, so that the next decision is not the same grasp again.
     s.memory.push_back(Feedback{attempt, Verdict::kAdjustmentNeeded,
                                 absl::StrCat("the motion failed: ", x.result->message), {}, g,
-                                std::make_shared<const Scene>(s.p->perception.scene)});
+                                std::make_shared<const Scene>(s.p->perception.scene),
+                                x.result->outcome});
     return Step::kContinue;
   }
   return ObserveAndConclude(obj, attempt, s, rec, g, label, zone, next_exclude, x, next_out);

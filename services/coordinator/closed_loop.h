@@ -108,12 +108,11 @@ enum class ObjectOutcome {
 };
 const char* ObjectOutcomeName(ObjectOutcome outcome);
 
-// Named outcome of one ExecuteGrasp from what the controller reported (its finger opening
-// after closing, each phase's result, its message): "motion_stopped" (the guard stopped the
-// arm on a contact or a stalled joint), "motion_failed" (another failed motion),
-// "closed_on_nothing" (opening 0 after closing), "release_blocked" (the fingers stalled
-// instead of opening at the release), else "completed". Never "success": whether the object
-// was placed is for the after-image to tell.
+// Named outcome of one ExecuteGrasp: the controller's own (ExecutionResult::outcome, decided
+// from the arm's signals: "completed", "closed_on_nothing", "slipped_in_lift",
+// "slipped_in_transport", "release_blocked", "motion_stopped", "motion_failed"), else inferred
+// from what it reported (the finger opening after closing, each phase's result, its message).
+// Never "success": whether the object was placed is for the after-image to tell.
 const char* ExecutionOutcomeName(const ExecutionResult& result);
 
 // What one attempt decided; the policy-independent record of a run.
@@ -127,8 +126,8 @@ struct AttemptRecord {
   std::string zone;     // place target; empty when none
   bool executed = false;
   bool execution_success = false;
-  // What the motion came to, from the arm's own signals (ExecutionOutcomeName): "completed",
-  // "closed_on_nothing", "release_blocked", "motion_stopped", "motion_failed"; empty if not run.
+  // What the motion came to, from the arm's own signals (ExecutionOutcomeName); empty if not
+  // run.
   std::string execution_outcome;
   bool target_seen_after = false;  // Q is not none
   bool placement_ok = false;

@@ -3,6 +3,11 @@
 // the target of "put the <class> in its zone", with three neighbours of other classes 3, 5.5
 // and 8 mm away (SortEvaluation::ClutterScene). A target its neighbours block is reached by
 // moving the blocking neighbour to its own zone first (LoopOptions::max_room_moves).
+//
+// Measured (session 8): 44/45 correct by ground truth (25/45 in session 7, when "no feasible
+// grasp" ended the task), room made in 17 tasks, no false success, one neighbour knocked off
+// the table (a ball pushed by the closing pads), 5 neighbours moved > 1 cm. The miss: a lego
+// whose palm brushes a tall cylinder on every remaining grasp (motion_stopped three times).
 
 #include <string>
 
@@ -40,9 +45,10 @@ TEST(ClutterEvalTest, TargetsAmongTouchingNeighboursArePlacedAndNoFailureIsCalle
     }
   }
   EXPECT_EQ(tasks, 45);
-  EXPECT_GE(correct, 41) << log;  // measured 42 / 45; issue 11: at least 90 % (41 of 45)
+  EXPECT_GE(correct, 43) << log;  // measured 44 / 45; issue 11: at least 90 % (41 of 45)
   EXPECT_EQ(false_success, 0) << log;
-  EXPECT_GE(room_made, 1) << log;
+  EXPECT_GE(room_made, 15) << log;  // measured 17 of the 45 tasks
+  EXPECT_LE(knocked_off, 1) << log;  // measured 1 (a ball pushed off at CLOSE)
   RecordProperty("correct", correct);
   RecordProperty("room_made", room_made);
   RecordProperty("knocked_off", knocked_off);

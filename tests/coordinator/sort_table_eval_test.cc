@@ -1,17 +1,17 @@
 // Issue 11's sort-the-table bar on the in-process stack (real stage services, the committed
 // classifier), scored by the simulator's ground truth: 10 generated 6-object scenes (seeds
 // 101..110) sorted with the table model, the task's reported counts against ground truth,
-// and ASYNC against STREAMING on the same scenes.
+// objects the arm did not carry that moved more than 1 cm, and ASYNC against STREAMING on the
+// same scenes.
 //
-// Measured with the committed classifier (25 s of CPU; 58 s wall at load average 14 on 2
-// cores): 57/60 objects in their zones (95 %), 7/10 tasks with every object placed, 6/10
-// tasks whose counts equal ground truth (7/10 with the model before the session-7 retrain),
-// no false success, STREAMING's attempts identical to
-// ASYNC's. The older per-frame bookkeeping (use_table_model = false) on the same scenes:
-// 54/60, 6/10, 4/10. The issue's bars (>= 8/10 full, counts right in every task) are not
-// reached yet: the remaining misses are tools merged in the view in the small tools zone
-// (a merged blob given another class) and objects flung off the table by the arm.
+// Measured (session 8: scene clearance in the controller, counts from the table model's final
+// observation, touching objects kept apart by perception): 60/60 objects in their zones, 10/10
+// tasks with every object placed, 10/10 tasks whose counts equal ground truth, no false
+// success, 1 object moved > 1 cm (a hammer released into the full tools zone brushes the
+// pliers there, 1.2 cm), STREAMING's attempts identical to ASYNC's. Before (session 7): 57/60,
+// 7/10, 6/10, 16 moved. Held-out seeds 1..10 (bench only): 58/60, 8/10, 10/10, 3 moved.
 
+#include <cstdio>
 #include <string>
 #include <vector>
 
@@ -45,7 +45,7 @@ TEST(SortTableEvalTest, SixObjectSortsEndWithTheObjectsInTheirZonesAndCountsThat
   ASSERT_TRUE(eval.ok()) << eval.status();
   const std::vector<SortTaskFigures> async =
       RunSorts(**eval, coordinator::Policy::kAsync, /*table_model=*/true);
-  int objects = 0, in_zone = 0, full = 0, counts_ok = 0, false_success = 0;
+  int objects = 0, in_zone = 0, full = 0, counts_ok = 0, false_success = 0, disturbed = 0;
   std::string log;
   for (const SortTaskFigures& f : async) {
     ASSERT_TRUE(f.ok) << f.summary;
@@ -54,16 +54,16 @@ TEST(SortTableEvalTest, SixObjectSortsEndWithTheObjectsInTheirZonesAndCountsThat
     full += f.in_zone == f.objects;
     counts_ok += f.counts_match();
     false_success += f.reported_success && f.in_zone != f.objects;
+    disturbed += f.disturbed;
     absl::StrAppend(&log, FiguresLine(f), "\n");
   }
   EXPECT_EQ(objects, kSeeds * kObjects) << log;
-  EXPECT_GE(in_zone, 56) << log;  // measured 57 / 60
-  EXPECT_GE(full, 7) << log;      // measured 7 / 10
-  // Measured 6 / 10 with the committed classifier (retrained through the data engine,
-  // session 7); 7 / 10 with the model before it. The misses are objects merged in the view
-  // with a neighbour in their zone (issue 11: counts must equal ground truth in every task).
-  EXPECT_GE(counts_ok, 6) << log;
+  EXPECT_GE(in_zone, 59) << log;  // measured 60 / 60; issue 11: at least 95 %
+  EXPECT_GE(full, 9) << log;      // measured 10 / 10; issue 11: at least 8
+  EXPECT_EQ(counts_ok, kSeeds) << log;  // issue 11: the counts equal ground truth in every task
+  EXPECT_LE(disturbed, 1) << log;  // measured 1 (issue 11 asks for none; see the header)
   EXPECT_EQ(false_success, 0) << log;
+  std::printf("%s", log.c_str());
 
   // STREAMING takes the same decisions on the same scenes (the simulator is deterministic).
   const std::vector<SortTaskFigures> streaming =
@@ -75,12 +75,10 @@ TEST(SortTableEvalTest, SixObjectSortsEndWithTheObjectsInTheirZonesAndCountsThat
 }
 
 // The hand-laid five-object table of closed_loop_e2e_test's SortsAFiveObjectTable, in process.
-// Measured (both bookkeepings): 3/5 in their zones by ground truth; the arm's guard stops the
-// banana's and the cuboid's place descents on the neighbours already placed, and the ball and
-// a cuboid are pushed out of the arm's reach (motion that respects the scene is still to do).
-// Reported 2/6 with the table model (5/7 without): the counts do not match yet. The bar: no
-// false success, and no fewer objects in their zones.
-TEST(SortTableEvalTest, AFiveObjectTableClaimsNoFalseSuccess) {
+// Measured in session 8: 5/5 in their zones by ground truth, reported 5/5, success (session 7:
+// 3/5, reported 2/6: the place descents stopped on neighbours already placed and the ball and
+// a cuboid were pushed out of reach; the scene clearance now moves the release off them).
+TEST(SortTableEvalTest, AFiveObjectTableEndsSortedWithCountsThatAgree) {
   absl::StatusOr<std::unique_ptr<SortEvaluation>> eval = SortEvaluation::Start();
   ASSERT_TRUE(eval.ok()) << eval.status();
   v1::RobotSpec robot;
@@ -100,8 +98,10 @@ TEST(SortTableEvalTest, AFiveObjectTableClaimsNoFalseSuccess) {
   const SortTaskFigures f = (*eval)->Run(robot, "put every object in its zone", options);
   ASSERT_TRUE(f.ok) << f.summary;
   EXPECT_EQ(f.objects, 5) << FiguresLine(f) << "\n" << f.events;
-  EXPECT_GE(f.in_zone, 3) << FiguresLine(f) << "\n" << f.events;
-  EXPECT_TRUE(!f.reported_success || f.in_zone == f.objects) << FiguresLine(f);
+  EXPECT_EQ(f.in_zone, 5) << FiguresLine(f) << "\n" << f.events;
+  EXPECT_TRUE(f.counts_match()) << FiguresLine(f) << "\n" << f.events;
+  EXPECT_TRUE(f.reported_success) << FiguresLine(f);
+  std::printf("%s\n", FiguresLine(f).c_str());
 }
 
 }  // namespace
