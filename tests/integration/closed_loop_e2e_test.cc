@@ -124,12 +124,11 @@ TEST(ClosedLoopE2eTest, SortsAFiveObjectTable) {
   ASSERT_TRUE(testing::IsFinal(task->state())) << EventLog(events);
   // Every object is one track of the coordinator's table model.
   EXPECT_EQ(task->objects_total(), 5) << EventLog(events);
-  // The simulator's ground truth at the end. Measured: 4/5 in their zones. The ball, placed
-  // in the blocks zone, is pushed out (beyond the arm's reach, 0.63 m) when the cuboid is put
-  // beside it; the final observation sees that (until the table model, the loop reported 5/5
-  // and SUCCEEDED), so the task FAILS. The loop reports 3 placed: the duck, in its zone,
-  // merges with the banana in the view and its track is lost (issue 11: counts do not yet
-  // equal ground truth in every task).
+  // The simulator's ground truth at the end. Measured (session 8): 5/5 in their zones, the
+  // task SUCCEEDED with 5 placed. Before the controller's scene clearance the ball, placed in
+  // the blocks zone, was pushed out of reach when the cuboid was put beside it (the table
+  // model's final observation then failed the task), and the duck's track was lost where it
+  // merged with the banana in the view.
   int in_zone = 0;
   std::string scores;
   for (int id = 1; id <= 5; ++id) {
@@ -137,13 +136,10 @@ TEST(ClosedLoopE2eTest, SortsAFiveObjectTable) {
     in_zone += score.in_correct_zone() ? 1 : 0;
     absl::StrAppend(&scores, "object ", id, ": ", score.ShortDebugString(), "\n");
   }
-  EXPECT_GE(in_zone, 4) << scores << EventLog(events);
-  // Never a claim the world does not back: no more placed than ground truth holds, and
-  // success only with every object in its zone.
-  EXPECT_LE(task->objects_placed(), in_zone) << scores << EventLog(events);
-  if (task->state() == v1::TASK_STATE_SUCCEEDED) {
-    EXPECT_EQ(in_zone, 5) << scores;
-  }
+  EXPECT_EQ(in_zone, 5) << scores << EventLog(events);
+  // The task's counts are the world's.
+  EXPECT_EQ(task->objects_placed(), in_zone) << scores << EventLog(events);
+  EXPECT_EQ(task->state(), v1::TASK_STATE_SUCCEEDED) << scores << EventLog(events);
 }
 
 TEST(ClosedLoopE2eTest, BadSubmissionsAreRejectedNamingTheField) {
