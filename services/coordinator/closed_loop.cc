@@ -240,9 +240,9 @@ class Runner {
   // DetectAndReason's answer to a failed Reason: make room and plan the target again (a
   // single task), else GiveUpOr.
   absl::StatusOr<std::optional<Step>> RoomOrGiveUp(int obj, int attempt, AttemptState& s,
-                                                   const std::set<int>& exclude,
-                                                   AttemptRecord& rec, GraspDecision* g,
-                                                   bool* recorded, const absl::Status& why);
+                                                   const std::set<int>& exclude, AttemptRecord& rec,
+                                                   GraspDecision* g, bool* recorded,
+                                                   const absl::Status& why);
   // A single task's target in `p` has no feasible grasp (`why`): moves the neighbour that
   // blocks it to that neighbour's zone. True when the arm moved an object (the target is
   // then observed and planned again); false when no neighbour could be moved or the room
@@ -303,7 +303,7 @@ class Runner {
   const CancelToken cancel_;
   std::vector<AttemptRecord> attempts_;
   std::string last_seen_;  // SceneContents of the last perceived scene, for the summary
-  int room_moves_ = 0;                  // neighbours moved out of the target's way
+  int room_moves_ = 0;     // neighbours moved out of the target's way
   std::vector<std::string> room_made_;  // "moved the lego to the blocks zone", for the summary
 
   // Sort-the-table with options_.use_table_model: the tracks of the table's objects. Touched
@@ -679,7 +679,8 @@ absl::StatusOr<std::optional<Step>> Runner::DetectAndReason(int obj, int attempt
     if (s.p) {
       RETURN_IF_ERROR(CheckProgress("reasoning"));
       absl::StatusOr<GraspDecision> reasoned = Reason(*s.p, s.memory, obj, attempt, cancel_, false);
-      if (!reasoned.ok()) return RoomOrGiveUp(obj, attempt, s, exclude, rec, g, recorded, reasoned.status());
+      if (!reasoned.ok())
+        return RoomOrGiveUp(obj, attempt, s, exclude, rec, g, recorded, reasoned.status());
       *g = std::move(*reasoned);
     }
   } else if (s.adopted) {
@@ -689,7 +690,8 @@ absl::StatusOr<std::optional<Step>> Runner::DetectAndReason(int obj, int attempt
     RETURN_IF_ERROR(CheckProgress("reasoning"));
     rec.reason_only = true;
     absl::StatusOr<GraspDecision> reasoned = Reason(*s.p, s.memory, obj, attempt, cancel_, false);
-    if (!reasoned.ok()) return RoomOrGiveUp(obj, attempt, s, exclude, rec, g, recorded, reasoned.status());
+    if (!reasoned.ok())
+      return RoomOrGiveUp(obj, attempt, s, exclude, rec, g, recorded, reasoned.status());
     *g = std::move(*reasoned);
   }
   if (!s.p) {
@@ -704,10 +706,9 @@ absl::StatusOr<std::optional<Step>> Runner::DetectAndReason(int obj, int attempt
 }
 
 absl::StatusOr<std::optional<Step>> Runner::RoomOrGiveUp(int obj, int attempt, AttemptState& s,
-                                                          const std::set<int>& exclude,
-                                                          AttemptRecord& rec, GraspDecision* g,
-                                                          bool* recorded,
-                                                          const absl::Status& why) {
+                                                         const std::set<int>& exclude,
+                                                         AttemptRecord& rec, GraspDecision* g,
+                                                         bool* recorded, const absl::Status& why) {
   ASSIGN_OR_RETURN(const bool moved, MakeRoom(obj, attempt, *s.p, why));
   if (!moved) {
     ASSIGN_OR_RETURN(const Step step, GiveUpOr(s, why));
@@ -754,9 +755,9 @@ absl::StatusOr<bool> Runner::MakeRoom(int obj, int attempt, const Detection& p,
   const std::string target_name = ObjectClassName(p.label);
   const auto emit = [&](const std::string& decision, const absl::Status& status) {
     TaskEvent e = MakeEvent(EventStage::kMakeRoom, obj, attempt, start, false);
-    e.inputs = absl::StrCat("no feasible grasp on the ", target_name, " (target ", p.target_id,
-                            "), ", room_moves_, " of ", options_.max_room_moves,
-                            " neighbour move(s) made");
+    e.inputs =
+        absl::StrCat("no feasible grasp on the ", target_name, " (target ", p.target_id, "), ",
+                     room_moves_, " of ", options_.max_room_moves, " neighbour move(s) made");
     e.image_ids = {p.perception.image_id};
     e.decision = decision;
     SetStatus(e, status);
@@ -779,11 +780,10 @@ absl::StatusOr<bool> Runner::MakeRoom(int obj, int attempt, const Detection& p,
   for (size_t i = 0; i < near.size(); ++i) {
     RETURN_IF_ERROR(CheckProgress("making room"));
     Scene without = p.perception.scene;
-    without.objects.erase(std::remove_if(without.objects.begin(), without.objects.end(),
-                                         [&](const ObjectInstance& o) {
-                                           return o.id == near[i].first->id;
-                                         }),
-                          without.objects.end());
+    without.objects.erase(
+        std::remove_if(without.objects.begin(), without.objects.end(),
+                       [&](const ObjectInstance& o) { return o.id == near[i].first->id; }),
+        without.objects.end());
     if (!without.depth.empty()) {
       without.depth = without.depth.clone();
       without.depth.setTo(std::numeric_limits<float>::quiet_NaN(), near[i].first->mask);
@@ -791,8 +791,8 @@ absl::StatusOr<bool> Runner::MakeRoom(int obj, int attempt, const Detection& p,
     const absl::StatusOr<GraspDecision> freed =
         CallStage("reasoner", options_.timeouts.reason, options_.deadline, options_.retry, cancel_,
                   [&](absl::Time deadline) {
-                    return stages_.reasoner->Reason(without, p.target_id, p.reason_instruction,
-                                                    {}, deadline, cancel_);
+                    return stages_.reasoner->Reason(without, p.target_id, p.reason_instruction, {},
+                                                    deadline, cancel_);
                   });
     if (freed.ok()) {
       std::rotate(order.begin(), order.begin() + static_cast<std::ptrdiff_t>(i),
@@ -965,8 +965,11 @@ absl::StatusOr<Step> Runner::RunAttempt(int obj, int attempt, AttemptState& s,
     DiscardNext(x.spec, obj, attempt, "execution failed");
     // The grasp failed before any placement to judge (the guard stopped the arm on a contact,
     // a joint stalled): into F, so that the next decision is not the same grasp again.
-    s.memory.push_back(Feedback{attempt, Verdict::kAdjustmentNeeded,
-                                absl::StrCat("the motion failed: ", x.result->message), {}, g,
+    s.memory.push_back(Feedback{attempt,
+                                Verdict::kAdjustmentNeeded,
+                                absl::StrCat("the motion failed: ", x.result->message),
+                                {},
+                                g,
                                 std::make_shared<const Scene>(s.p->perception.scene),
                                 x.result->outcome});
     return Step::kContinue;
@@ -1185,8 +1188,8 @@ bool Runner::EndHandling(const ObjectResult& r, bool cannot_handle) {
       // Placed but not seen (merged in the view with what it touches): the object it merged
       // with stands for both from now on. Where the depth shows it landed outside the zone
       // (a blob straddling the zone's edge), it is not in its zone: no false success.
-      if (released && t->perception_id == 0 &&
-          model_.TakeIntoZone(t->track_id, last->zone) == 0 && model_.has_depth()) {
+      if (released && t->perception_id == 0 && model_.TakeIntoZone(t->track_id, last->zone) == 0 &&
+          model_.has_depth()) {
         t->state = TrackState::kOnTable;
         t->in_zone = false;
       }
@@ -1374,8 +1377,8 @@ void Runner::Summarise(bool nothing_left, LoopResult& result) const {
 absl::Status Runner::SleepArm(int obj, int attempt) {
   const absl::Time start = absl::Now();
   absl::Status sleep =
-      CallStage("controller sleep", options_.timeouts.sleep, absl::InfiniteFuture(),
-                options_.retry, CancelToken(),
+      CallStage("controller sleep", options_.timeouts.sleep, absl::InfiniteFuture(), options_.retry,
+                CancelToken(),
                 [&](absl::Time deadline) { return stages_.controller->Sleep(deadline, cancel_); });
   TaskEvent e = MakeEvent(EventStage::kSleep, obj, attempt, start, false);
   SetStatus(e, sleep);

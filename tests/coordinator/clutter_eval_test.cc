@@ -47,7 +47,7 @@ TEST(ClutterEvalTest, TargetsAmongTouchingNeighboursArePlacedAndNoFailureIsCalle
   EXPECT_EQ(tasks, 45);
   EXPECT_GE(correct, 43) << log;  // measured 44 / 45; issue 11: at least 90 % (41 of 45)
   EXPECT_EQ(false_success, 0) << log;
-  EXPECT_GE(room_made, 15) << log;  // measured 17 of the 45 tasks
+  EXPECT_GE(room_made, 15) << log;   // measured 17 of the 45 tasks
   EXPECT_LE(knocked_off, 1) << log;  // measured 1 (a ball pushed off at CLOSE)
   RecordProperty("correct", correct);
   RecordProperty("room_made", room_made);

@@ -32,7 +32,7 @@ struct SortTaskFigures {
   // truth before and after each motion; the object moved farthest counts as carried).
   int disturbed = 0;
   double max_disturbance_m = 0.0;
-  double elapsed_s = 0.0;  // wall time of the task (the in-process simulator runs faster)
+  double elapsed_s = 0.0;   // wall time of the task (the in-process simulator runs faster)
   double sim_time_s = 0.0;  // simulated time of the task: the arm's motions at real speed
   std::string summary;  // LoopResult::summary, or the error
   std::string trace;    // compact attempt records and ground truth (for failure messages)

@@ -58,10 +58,10 @@ TEST(SortTableEvalTest, SixObjectSortsEndWithTheObjectsInTheirZonesAndCountsThat
     absl::StrAppend(&log, FiguresLine(f), "\n");
   }
   EXPECT_EQ(objects, kSeeds * kObjects) << log;
-  EXPECT_GE(in_zone, 59) << log;  // measured 60 / 60; issue 11: at least 95 %
-  EXPECT_GE(full, 9) << log;      // measured 10 / 10; issue 11: at least 8
+  EXPECT_GE(in_zone, 59) << log;        // measured 60 / 60; issue 11: at least 95 %
+  EXPECT_GE(full, 9) << log;            // measured 10 / 10; issue 11: at least 8
   EXPECT_EQ(counts_ok, kSeeds) << log;  // issue 11: the counts equal ground truth in every task
-  EXPECT_LE(disturbed, 1) << log;  // measured 1 (issue 11 asks for none; see the header)
+  EXPECT_LE(disturbed, 1) << log;       // measured 1 (issue 11 asks for none; see the header)
   EXPECT_EQ(false_success, 0) << log;
   std::printf("%s", log.c_str());
 
