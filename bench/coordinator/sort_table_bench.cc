@@ -28,6 +28,42 @@ ABSL_FLAG(bool, clutter, false,
           "Instead: tight clutter, each class 3 times with 3 neighbours 3..8 mm away");
 ABSL_FLAG(std::string, dump_dir, "", "Write each task's final camera view there (seed-N.png)");
 
+namespace {
+
+// Tight clutter: each class 3 times as a single task's target, 3 neighbours 3..8 mm away.
+int RunClutter(clasp::testing::SortEvaluation& eval,
+               const clasp::coordinator::LoopOptions& options) {
+  int correct = 0, false_success = 0, knocked_off = 0, disturbed = 0, n = 0;
+  for (int c = 1; c <= clasp::kNumObjectClasses; ++c) {
+    for (int variant = 0; variant < 3; ++variant) {
+      const auto target = static_cast<clasp::ObjectClass>(c);
+      const double gap_m = 0.003 + 0.0025 * variant;
+      const std::string name = clasp::ObjectClassName(target);
+      clasp::testing::SortTaskFigures f =
+          eval.Run(clasp::testing::SortEvaluation::ClutterScene(target, variant, gap_m),
+                   absl::StrCat("put the ", name, " in its zone"), options, name);
+      f.scene = absl::StrFormat("%s gap %.1f mm", name, 1000 * gap_m);
+      std::printf("%s%s\n", clasp::testing::FiguresLine(f).c_str(),
+                  f.others_off_table > 0 ? " NEIGHBOUR OFF TABLE" : "");
+      if (absl::GetFlag(FLAGS_events)) std::printf("%s", f.events.c_str());
+      std::fflush(stdout);
+      ++n;
+      const bool ok = f.objects == 1 && f.in_zone == 1;
+      correct += ok;
+      false_success += f.reported_success && !ok;
+      knocked_off += f.others_off_table;
+      disturbed += f.disturbed;
+    }
+  }
+  std::printf(
+      "\ntight clutter, %d tasks: correct by ground truth %d / %d = %.1f %%, false successes "
+      "%d, neighbours knocked off the table %d, disturbed by > 1 cm %d\n",
+      n, correct, n, 100.0 * correct / n, false_success, knocked_off, disturbed);
+  return 0;
+}
+
+}  // namespace
+
 int main(int argc, char** argv) {
   clasp::InitBinary(argc, argv, "coordinator_sort_table_bench",
                     "coordinator_sort_table_bench: sort-the-table by ground truth");
@@ -42,35 +78,7 @@ int main(int argc, char** argv) {
                        : clasp::coordinator::Policy::kAsync;
   options.max_attempts = absl::GetFlag(FLAGS_max_attempts);
   options.use_table_model = absl::GetFlag(FLAGS_table_model);
-  if (absl::GetFlag(FLAGS_clutter)) {
-    int correct = 0, false_success = 0, knocked_off = 0, disturbed = 0, n = 0;
-    for (int c = 1; c <= clasp::kNumObjectClasses; ++c) {
-      for (int variant = 0; variant < 3; ++variant) {
-        const auto target = static_cast<clasp::ObjectClass>(c);
-        const double gap_m = 0.003 + 0.0025 * variant;
-        const std::string name = clasp::ObjectClassName(target);
-        clasp::testing::SortTaskFigures f =
-            (*eval)->Run(clasp::testing::SortEvaluation::ClutterScene(target, variant, gap_m),
-                         absl::StrCat("put the ", name, " in its zone"), options, name);
-        f.scene = absl::StrFormat("%s gap %.1f mm", name, 1000 * gap_m);
-        std::printf("%s%s\n", clasp::testing::FiguresLine(f).c_str(),
-                    f.others_off_table > 0 ? " NEIGHBOUR OFF TABLE" : "");
-        if (absl::GetFlag(FLAGS_events)) std::printf("%s", f.events.c_str());
-        std::fflush(stdout);
-        ++n;
-        const bool ok = f.objects == 1 && f.in_zone == 1;
-        correct += ok;
-        false_success += f.reported_success && !ok;
-        knocked_off += f.others_off_table;
-        disturbed += f.disturbed;
-      }
-    }
-    std::printf(
-        "\ntight clutter, %d tasks: correct by ground truth %d / %d = %.1f %%, false successes "
-        "%d, neighbours knocked off the table %d, disturbed by > 1 cm %d\n",
-        n, correct, n, 100.0 * correct / n, false_success, knocked_off, disturbed);
-    return 0;
-  }
+  if (absl::GetFlag(FLAGS_clutter)) return RunClutter(**eval, options);
   const int tasks = absl::GetFlag(FLAGS_tasks);
   int objects = 0, in_zone = 0, full = 0, counts_ok = 0, disturbed = 0, false_success = 0;
   double seconds = 0.0, sim_seconds = 0.0;

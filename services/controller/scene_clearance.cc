@@ -173,43 +173,38 @@ void SceneHeightMap::ForCells(const Eigen::Vector2d& lo, const Eigen::Vector2d& 
   }
 }
 
-void SceneHeightMap::ClearRectangle(const Eigen::Vector2d& c, double axis_rad, double half_length_m,
-                                    double half_width_m) {
+template <typename Visit>
+void SceneHeightMap::ForRectangleCells(const Eigen::Vector2d& c, double axis_rad,
+                                       double half_length_m, double half_width_m,
+                                       Visit visit) const {
   const Eigen::Vector2d box = RectangleBox(axis_rad, half_length_m, half_width_m);
-  const float table = static_cast<float>(options_.table_z_m);
-  std::vector<size_t> cells;
   ForCells(
       c - box, c + box,
       [&](const Eigen::Vector2d& p) {
         const Eigen::Vector2d l = InRectangle(p, c, axis_rad);
         return std::abs(l.x()) <= half_length_m && std::abs(l.y()) <= half_width_m;
       },
-      [&](size_t i) { cells.push_back(i); });
-  for (size_t i : cells) z_[i] = table;
+      visit);
+}
+
+void SceneHeightMap::ClearRectangle(const Eigen::Vector2d& c, double axis_rad, double half_length_m,
+                                    double half_width_m) {
+  const float table = static_cast<float>(options_.table_z_m);
+  ForRectangleCells(c, axis_rad, half_length_m, half_width_m, [&](size_t i) { z_[i] = table; });
 }
 
 void SceneHeightMap::ClearDisc(const Eigen::Vector2d& c, double radius_m) {
   const Eigen::Vector2d r(radius_m, radius_m);
   const float table = static_cast<float>(options_.table_z_m);
-  std::vector<size_t> cells;
   ForCells(
       c - r, c + r, [&](const Eigen::Vector2d& p) { return (p - c).norm() <= radius_m; },
-      [&](size_t i) { cells.push_back(i); });
-  for (size_t i : cells) z_[i] = table;
+      [&](size_t i) { z_[i] = table; });
 }
 
 void SceneHeightMap::RaiseRectangle(const Eigen::Vector2d& c, double axis_rad, double half_length_m,
                                     double half_width_m, double z_m) {
-  const Eigen::Vector2d box = RectangleBox(axis_rad, half_length_m, half_width_m);
-  std::vector<size_t> cells;
-  ForCells(
-      c - box, c + box,
-      [&](const Eigen::Vector2d& p) {
-        const Eigen::Vector2d l = InRectangle(p, c, axis_rad);
-        return std::abs(l.x()) <= half_length_m && std::abs(l.y()) <= half_width_m;
-      },
-      [&](size_t i) { cells.push_back(i); });
-  for (size_t i : cells) z_[i] = std::max(z_[i], static_cast<float>(z_m));
+  ForRectangleCells(c, axis_rad, half_length_m, half_width_m,
+                    [&](size_t i) { z_[i] = std::max(z_[i], static_cast<float>(z_m)); });
 }
 
 double SceneHeightMap::PathDeficit(const std::vector<robot::JointVector>& q_rad, double radius_m,
@@ -226,17 +221,9 @@ double SceneHeightMap::PathDeficit(const std::vector<robot::JointVector>& q_rad,
 double SceneHeightMap::MaxZInRectangle(const Eigen::Vector2d& c, double axis_rad,
                                        double half_length_m, double half_width_m) const {
   const double grow = 0.5 * std::sqrt(2.0) * options_.cell_m;
-  const double hl = half_length_m + grow;
-  const double hw = half_width_m + grow;
-  const Eigen::Vector2d box = RectangleBox(axis_rad, hl, hw);
   float best = static_cast<float>(options_.table_z_m);
-  ForCells(
-      c - box, c + box,
-      [&](const Eigen::Vector2d& p) {
-        const Eigen::Vector2d l = InRectangle(p, c, axis_rad);
-        return std::abs(l.x()) <= hl && std::abs(l.y()) <= hw;
-      },
-      [&](size_t i) { best = std::max(best, z_[i]); });
+  ForRectangleCells(c, axis_rad, half_length_m + grow, half_width_m + grow,
+                    [&](size_t i) { best = std::max(best, z_[i]); });
   return best;
 }
 

@@ -103,6 +103,11 @@ class SceneHeightMap {
   template <typename Inside, typename Visit>
   void ForCells(const Eigen::Vector2d& lo, const Eigen::Vector2d& hi, Inside inside,
                 Visit visit) const;
+  // Visits the cells whose centre lies in the rectangle (centre, long axis at axis_rad, half
+  // extents).
+  template <typename Visit>
+  void ForRectangleCells(const Eigen::Vector2d& p_BCenter_xy, double axis_rad, double half_length_m,
+                         double half_width_m, Visit visit) const;
 
   SceneClearanceOptions options_;
   int nx_ = 0;

@@ -248,9 +248,13 @@ class Runner {
   // then observed and planned again); false when no neighbour could be moved or the room
   // budget is spent (the task ends with `why`).
   absl::StatusOr<bool> MakeRoom(int obj, int attempt, const Detection& p, const absl::Status& why);
-  // The target's neighbours in `p` that could block its fingers, nearest first, each with its
-  // mask's distance from the target's in pixels.
-  std::vector<std::pair<const ObjectInstance*, double>> NearNeighbours(const Detection& p) const;
+  // A neighbour of the target and its mask's distance from the target's, pixels.
+  using Neighbour = std::pair<const ObjectInstance*, double>;
+  // The target's neighbours in `p` that could block its fingers, nearest first.
+  std::vector<Neighbour> NearNeighbours(const Detection& p) const;
+  // `near` with the neighbour that alone blocks every grasp on the target first.
+  absl::StatusOr<std::vector<Neighbour>> BlockerFirst(const Detection& p,
+                                                      const std::vector<Neighbour>& near);
   // (P, G) = DetectAndReason(Capture()) if P is none, else G = ReasonOnly(P, F), into *g.
   // A Step when the attempt ends here (target not found, or an object given up).
   absl::StatusOr<std::optional<Step>> DetectAndReason(int obj, int attempt, AttemptState& s,
@@ -721,9 +725,8 @@ absl::StatusOr<std::optional<Step>> Runner::RoomOrGiveUp(int obj, int attempt, A
   return DetectAndReason(obj, attempt, s, exclude, rec, g, recorded);
 }
 
-std::vector<std::pair<const ObjectInstance*, double>> Runner::NearNeighbours(
-    const Detection& p) const {
-  std::vector<std::pair<const ObjectInstance*, double>> near;
+std::vector<Runner::Neighbour> Runner::NearNeighbours(const Detection& p) const {
+  std::vector<Neighbour> near;
   const ObjectInstance* target = FindObject(p.perception.scene, p.target_id);
   if (target == nullptr || target->mask.empty()) return near;
   // Distance of every pixel from the target's mask.
@@ -748,35 +751,13 @@ std::vector<std::pair<const ObjectInstance*, double>> Runner::NearNeighbours(
   return near;
 }
 
-absl::StatusOr<bool> Runner::MakeRoom(int obj, int attempt, const Detection& p,
-                                      const absl::Status& why) {
-  if (sorting() || why.code() != absl::StatusCode::kFailedPrecondition) return false;
-  const absl::Time start = absl::Now();
-  const std::string target_name = ObjectClassName(p.label);
-  const auto emit = [&](const std::string& decision, const absl::Status& status) {
-    TaskEvent e = MakeEvent(EventStage::kMakeRoom, obj, attempt, start, false);
-    e.inputs =
-        absl::StrCat("no feasible grasp on the ", target_name, " (target ", p.target_id, "), ",
-                     room_moves_, " of ", options_.max_room_moves, " neighbour move(s) made");
-    e.image_ids = {p.perception.image_id};
-    e.decision = decision;
-    SetStatus(e, status);
-    Emit(std::move(e));
-  };
-  if (room_moves_ >= options_.max_room_moves) {
-    emit("none: the room budget is spent", absl::OkStatus());
-    return false;
-  }
-  const std::vector<std::pair<const ObjectInstance*, double>> near = NearNeighbours(p);
-  if (near.empty()) {
-    emit("none: no neighbour near enough to block the fingers", absl::OkStatus());
-    return false;
-  }
+absl::StatusOr<std::vector<Runner::Neighbour>> Runner::BlockerFirst(
+    const Detection& p, const std::vector<Neighbour>& near) {
   // The blocker: the nearest neighbour without which the reasoner finds a grasp on the target
   // (its mask gone and its depth unknown, so that neither the neighbour check nor the depth
   // check sees it). When no single one frees the target, the nearest goes first and the next
   // plan shows whether another must follow.
-  std::vector<std::pair<const ObjectInstance*, double>> order = near;
+  std::vector<Neighbour> order = near;
   for (size_t i = 0; i < near.size(); ++i) {
     RETURN_IF_ERROR(CheckProgress("making room"));
     Scene without = p.perception.scene;
@@ -801,6 +782,34 @@ absl::StatusOr<bool> Runner::MakeRoom(int obj, int attempt, const Detection& p,
     }
     if (!CannotHandle(freed.status())) return freed.status();
   }
+  return order;
+}
+
+absl::StatusOr<bool> Runner::MakeRoom(int obj, int attempt, const Detection& p,
+                                      const absl::Status& why) {
+  if (sorting() || why.code() != absl::StatusCode::kFailedPrecondition) return false;
+  const absl::Time start = absl::Now();
+  const std::string target_name = ObjectClassName(p.label);
+  const auto emit = [&](const std::string& decision, const absl::Status& status) {
+    TaskEvent e = MakeEvent(EventStage::kMakeRoom, obj, attempt, start, false);
+    e.inputs =
+        absl::StrCat("no feasible grasp on the ", target_name, " (target ", p.target_id, "), ",
+                     room_moves_, " of ", options_.max_room_moves, " neighbour move(s) made");
+    e.image_ids = {p.perception.image_id};
+    e.decision = decision;
+    SetStatus(e, status);
+    Emit(std::move(e));
+  };
+  if (room_moves_ >= options_.max_room_moves) {
+    emit("none: the room budget is spent", absl::OkStatus());
+    return false;
+  }
+  const std::vector<Neighbour> near = NearNeighbours(p);
+  if (near.empty()) {
+    emit("none: no neighbour near enough to block the fingers", absl::OkStatus());
+    return false;
+  }
+  ASSIGN_OR_RETURN(const std::vector<Neighbour> order, BlockerFirst(p, near));
   std::vector<std::string> refused;
   for (const auto& [n, gap_px] : order) {
     const std::string name = ObjectClassName(n->best_class);

@@ -424,6 +424,34 @@ dGeomID Sim::MakeGeom(const PartSpec& part) {
   return nullptr;
 }
 
+// A link's collision box in the link frame: size, centre, rotation about y.
+struct LinkBox {
+  int link;
+  Eigen::Vector3d size;
+  Eigen::Vector3d centre;
+  double pitch;
+};
+
+// The arm's links as boxes, from the arm's joint offsets and the cell's gripper.
+std::vector<LinkBox> ArmLinkBoxes(const robot::ArmDescription& arm) {
+  const Eigen::Vector3d upper = arm.joints[robot::kElbow].origin_m;
+  const double upper_len = upper.norm();
+  const double fore1 = arm.joints[robot::kForearmRoll].origin_m.x();
+  const double fore2 = arm.joints[robot::kWristAngle].origin_m.x();
+  const double wrist = arm.joints[robot::kWristRotate].origin_m.x();
+  // Palm up to ee_arm (0.043 m from wrist_rotate); the pads hang below it.
+  const cell::PalmGeometry& palm = kCell.gripper.palm;
+  const double palm_len = arm.wrist_to_fingertip_m - kPadLength_m - palm.gap_above_pads_m;
+  return {
+      {robot::kWaist, {0.09, 0.09, 0.035}, {0, 0, 0.018}, 0.0},
+      {robot::kShoulder, {0.035, 0.045, upper_len}, upper / 2, std::atan2(upper.x(), upper.z())},
+      {robot::kElbow, {fore1, 0.04, 0.035}, {fore1 / 2, 0, 0}, 0.0},
+      {robot::kForearmRoll, {fore2, 0.035, 0.03}, {fore2 / 2, 0, 0}, 0.0},
+      {robot::kWristAngle, {wrist, 0.035, 0.035}, {wrist / 2, 0, 0}, 0.0},
+      {robot::kWristRotate, {palm_len, palm.span_m, palm.thickness_m}, {palm_len / 2, 0, 0}, 0.0},
+  };
+}
+
 void Sim::BuildArm() {
   const robot::ArmDescription& arm = robot::Wx250s();
   // Static base column (instance 100).
@@ -437,31 +465,8 @@ void Sim::BuildArm() {
   visuals_.push_back({base_geom, base, kInstanceArmBase});
   arm_geoms_.push_back(base_geom);
 
-  // Link collision boxes in each link frame: (size, centre, rotation about y).
-  struct LinkBox {
-    int link;
-    Eigen::Vector3d size;
-    Eigen::Vector3d centre;
-    double pitch;
-  };
-  const Eigen::Vector3d upper = arm.joints[robot::kElbow].origin_m;
-  const double upper_len = upper.norm();
-  const double fore1 = arm.joints[robot::kForearmRoll].origin_m.x();
-  const double fore2 = arm.joints[robot::kWristAngle].origin_m.x();
-  const double wrist = arm.joints[robot::kWristRotate].origin_m.x();
-  const double tip = arm.wrist_to_fingertip_m;
-  // Palm up to ee_arm (0.043 m from wrist_rotate); the pads hang below it.
-  const cell::PalmGeometry& palm = kCell.gripper.palm;
-  const double palm_len = tip - kPadLength_m - palm.gap_above_pads_m;
-  pad_centre_x_ = tip - kPadLength_m / 2;
-  const std::vector<LinkBox> boxes = {
-      {robot::kWaist, {0.09, 0.09, 0.035}, {0, 0, 0.018}, 0.0},
-      {robot::kShoulder, {0.035, 0.045, upper_len}, upper / 2, std::atan2(upper.x(), upper.z())},
-      {robot::kElbow, {fore1, 0.04, 0.035}, {fore1 / 2, 0, 0}, 0.0},
-      {robot::kForearmRoll, {fore2, 0.035, 0.03}, {fore2 / 2, 0, 0}, 0.0},
-      {robot::kWristAngle, {wrist, 0.035, 0.035}, {wrist / 2, 0, 0}, 0.0},
-      {robot::kWristRotate, {palm_len, palm.span_m, palm.thickness_m}, {palm_len / 2, 0, 0}, 0.0},
-  };
+  pad_centre_x_ = arm.wrist_to_fingertip_m - kPadLength_m / 2;
+  const std::vector<LinkBox> boxes = ArmLinkBoxes(arm);
   const robot::LinkPoses poses = robot::ForwardKinematics(q_);
   for (int i = 0; i < robot::kNumArmJoints; ++i) {
     links_[i] = dBodyCreate(world_);

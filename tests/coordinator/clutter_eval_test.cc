@@ -11,6 +11,7 @@
 
 #include <string>
 
+#include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "gtest/gtest.h"
@@ -39,7 +40,7 @@ TEST(ClutterEvalTest, TargetsAmongTouchingNeighboursArePlacedAndNoFailureIsCalle
       const bool placed = f.in_zone == 1;
       correct += placed;
       false_success += f.reported_success && !placed;
-      room_made += f.summary.find("made room") != std::string::npos;
+      room_made += absl::StrContains(f.summary, "made room");
       knocked_off += f.others_off_table;
       absl::StrAppend(&log, FiguresLine(f), "\n");
     }
