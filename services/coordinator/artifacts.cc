@@ -10,6 +10,7 @@
 #include <tuple>
 #include <utility>
 
+#include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_split.h"
@@ -215,6 +216,67 @@ cv::Mat AnnotateFinal(const FinalObservation& f) {
   return out;
 }
 
+// Writes `image` as a PNG at `path`: the files written, 1 or 0 (an empty image, or a failed
+// encode or write, writes none).
+int PutPng(const fs::path& path, const cv::Mat& image, int compression) {
+  if (image.empty()) return 0;
+  const std::vector<uchar> png = EncodePng(image, compression);
+  return !png.empty() && WriteFileAtomic(path, png.data(), png.size()) ? 1 : 0;
+}
+
+// Writes `j` (indented) at `path`: the files written, 1 or 0.
+int PutJson(const fs::path& path, const json& j) {
+  const std::string text = j.dump(2);
+  return WriteFileAtomic(path, text.data(), text.size()) ? 1 : 0;
+}
+
+// An attempt's record as its "before" knows it.
+StoredAttempt StoredFromBefore(const AttemptBefore& b) {
+  StoredAttempt a;
+  a.object_index = b.object_index;
+  a.attempt = b.attempt;
+  a.instruction = b.instruction;
+  a.before_image_id = b.image_id;
+  a.image_width_px = b.rgb.cols;
+  a.image_height_px = b.rgb.rows;
+  a.target_id = b.target_id;
+  a.target_class = b.target_class;
+  a.p1_px = b.decision.grasp.p1_px;
+  a.p2_px = b.decision.grasp.p2_px;
+  a.jaw_angle_rad = b.decision.grasp.angle_rad();
+  a.width_m = b.decision.width_m;
+  a.decision_score = b.decision.score;
+  a.decision_rationale = b.decision.rationale;
+  a.zone = b.zone;
+  a.reason_only = b.reason_only;
+  a.memory_size = b.memory_size;
+  return a;
+}
+
+// Adds what Q showed to an attempt's record.
+void AddAfter(const AttemptAfter& q, StoredAttempt* a) {
+  a->has_after = true;
+  a->after_image_id = q.image_id;
+  a->target_seen = q.target_seen;
+  a->placement_ok = q.placement_ok;
+  a->judged = q.judged;
+  a->verdict = q.verdict;
+  a->verdict_rationale = q.rationale;
+  a->final_finger_opening_m = q.final_finger_opening_m;
+}
+
+// final.json: the frame's id and size, the summary and every track.
+json FinalToJson(const FinalObservation& f) {
+  json j;
+  j["image_id"] = f.image_id;
+  j["image_width_px"] = f.rgb.cols;
+  j["image_height_px"] = f.rgb.rows;
+  j["summary"] = f.summary;
+  j["tracks"] = json::array();
+  for (const FinalTrack& t : f.tracks) j["tracks"].push_back(FinalTrackToJson(t));
+  return j;
+}
+
 }  // namespace
 
 // ---------------------------------------------------------------------------------------------
@@ -355,87 +417,59 @@ void ArtifactStore::WriterLoop() {
 }
 
 void ArtifactStore::Write(const Job& job) {
-  std::error_code ec;
   if (job.remove_task) {
+    std::error_code ec;
     fs::remove_all(fs::path(root_) / *job.remove_task, ec);
     return;
   }
   int files = 0;
-  const auto put_png = [&](const fs::path& path, const cv::Mat& image) {
-    if (image.empty()) return;
-    const std::vector<uchar> png = EncodePng(image, options_.png_compression);
-    if (!png.empty() && WriteFileAtomic(path, png.data(), png.size())) ++files;
-  };
-  const auto put_json = [&](const fs::path& path, const StoredAttempt& a) {
-    const std::string text = StoredToJson(a).dump(2);
-    if (WriteFileAtomic(path, text.data(), text.size())) ++files;
-  };
-  if (job.before) {
-    const AttemptBefore& b = *job.before;
-    const fs::path dir = fs::path(root_) / b.task_id;
-    fs::create_directories(dir, ec);
-    const std::string stem = AttemptStem(b.object_index, b.attempt);
-    put_png(dir / (stem + "-before.png"), b.rgb);
-    put_png(dir / (stem + "-before-mask.png"), b.target_mask);
-    StoredAttempt a;
-    a.object_index = b.object_index;
-    a.attempt = b.attempt;
-    a.instruction = b.instruction;
-    a.before_image_id = b.image_id;
-    a.image_width_px = b.rgb.cols;
-    a.image_height_px = b.rgb.rows;
-    a.target_id = b.target_id;
-    a.target_class = b.target_class;
-    a.p1_px = b.decision.grasp.p1_px;
-    a.p2_px = b.decision.grasp.p2_px;
-    a.jaw_angle_rad = b.decision.grasp.angle_rad();
-    a.width_m = b.decision.width_m;
-    a.decision_score = b.decision.score;
-    a.decision_rationale = b.decision.rationale;
-    a.zone = b.zone;
-    a.reason_only = b.reason_only;
-    a.memory_size = b.memory_size;
-    put_json(dir / (stem + ".json"), a);
-  }
+  if (job.before) files += WriteBefore(*job.before);
   if (job.after) {
-    const AttemptAfter& q = *job.after;
-    const fs::path dir = fs::path(root_) / q.task_id;
-    const std::string stem = AttemptStem(q.object_index, q.attempt);
-    std::string text;
-    if (!ReadFile(dir / (stem + ".json"), &text)) return;  // its "before" was deleted
-    const json j = json::parse(text, nullptr, /*allow_exceptions=*/false);
-    if (!j.is_object()) return;
-    StoredAttempt a = StoredFromJson(j);
-    put_png(dir / (stem + "-after.png"), q.rgb);
-    put_png(dir / (stem + "-after-mask.png"), q.target_mask);
-    a.has_after = true;
-    a.after_image_id = q.image_id;
-    a.target_seen = q.target_seen;
-    a.placement_ok = q.placement_ok;
-    a.judged = q.judged;
-    a.verdict = q.verdict;
-    a.verdict_rationale = q.rationale;
-    a.final_finger_opening_m = q.final_finger_opening_m;
-    put_json(dir / (stem + ".json"), a);
+    const std::optional<int> after_files = WriteAfter(*job.after);
+    if (!after_files) return;  // its "before" was deleted: nothing written
+    files += *after_files;
   }
-  if (job.final) {
-    const FinalObservation& f = *job.final;
-    const fs::path dir = fs::path(root_) / f.task_id;
-    fs::create_directories(dir, ec);
-    put_png(dir / "final.png", f.rgb);
-    if (!f.rgb.empty()) put_png(dir / "final-tracks.png", AnnotateFinal(f));
-    json j;
-    j["image_id"] = f.image_id;
-    j["image_width_px"] = f.rgb.cols;
-    j["image_height_px"] = f.rgb.rows;
-    j["summary"] = f.summary;
-    j["tracks"] = json::array();
-    for (const FinalTrack& t : f.tracks) j["tracks"].push_back(FinalTrackToJson(t));
-    const std::string text = j.dump(2);
-    if (WriteFileAtomic(dir / "final.json", text.data(), text.size())) ++files;
-  }
+  if (job.final) files += WriteFinal(*job.final);
   std::lock_guard<std::mutex> lock(mu_);
   written_files_ += files;
+}
+
+int ArtifactStore::WriteBefore(const AttemptBefore& b) const {
+  const fs::path dir = fs::path(root_) / b.task_id;
+  std::error_code ec;
+  fs::create_directories(dir, ec);
+  const std::string stem = AttemptStem(b.object_index, b.attempt);
+  int files = PutPng(dir / (stem + "-before.png"), b.rgb, options_.png_compression);
+  files += PutPng(dir / (stem + "-before-mask.png"), b.target_mask, options_.png_compression);
+  files += PutJson(dir / (stem + ".json"), StoredToJson(StoredFromBefore(b)));
+  return files;
+}
+
+std::optional<int> ArtifactStore::WriteAfter(const AttemptAfter& q) const {
+  const fs::path dir = fs::path(root_) / q.task_id;
+  const std::string stem = AttemptStem(q.object_index, q.attempt);
+  std::string text;
+  if (!ReadFile(dir / (stem + ".json"), &text)) return std::nullopt;  // its "before" was deleted
+  const json j = json::parse(text, nullptr, /*allow_exceptions=*/false);
+  if (!j.is_object()) return std::nullopt;
+  StoredAttempt a = StoredFromJson(j);
+  int files = PutPng(dir / (stem + "-after.png"), q.rgb, options_.png_compression);
+  files += PutPng(dir / (stem + "-after-mask.png"), q.target_mask, options_.png_compression);
+  AddAfter(q, &a);
+  files += PutJson(dir / (stem + ".json"), StoredToJson(a));
+  return files;
+}
+
+int ArtifactStore::WriteFinal(const FinalObservation& f) const {
+  const fs::path dir = fs::path(root_) / f.task_id;
+  std::error_code ec;
+  fs::create_directories(dir, ec);
+  int files = PutPng(dir / "final.png", f.rgb, options_.png_compression);
+  if (!f.rgb.empty()) {
+    files += PutPng(dir / "final-tracks.png", AnnotateFinal(f), options_.png_compression);
+  }
+  files += PutJson(dir / "final.json", FinalToJson(f));
+  return files;
 }
 
 bool ArtifactStore::Flush(absl::Duration timeout) {
@@ -452,7 +486,7 @@ absl::StatusOr<std::vector<StoredAttempt>> ArtifactStore::Load(const std::string
   if (!fs::is_directory(dir, ec)) return out;
   for (const fs::directory_entry& f : fs::directory_iterator(dir, ec)) {
     const std::string name = f.path().filename().string();
-    if (f.path().extension() != ".json" || name.rfind('o', 0) != 0) continue;
+    if (f.path().extension() != ".json" || !absl::StartsWith(name, "o")) continue;
     std::string text;
     if (!ReadFile(f.path(), &text)) continue;
     const json j = json::parse(text, nullptr, /*allow_exceptions=*/false);

@@ -209,6 +209,11 @@ class ArtifactStore final : public AttemptRecorder {
   void Enqueue(Job job, const std::string& task_id, int object_index, int attempt);
   void WriterLoop();
   void Write(const Job& job);
+  // Write's steps, one per kind of job; each returns the files it wrote. WriteAfter: nullopt
+  // (nothing written) when its attempt's "before" record is gone.
+  int WriteBefore(const AttemptBefore& b) const;
+  std::optional<int> WriteAfter(const AttemptAfter& q) const;
+  int WriteFinal(const FinalObservation& f) const;
   // Starts a task's directory, deleting the oldest over max_tasks. mu_ held.
   void AdmitTaskLocked(const std::string& task_id);
 

@@ -55,6 +55,41 @@ double AreaPx(const ObjectInstance& o) {
   return o.mask.empty() ? o.area_px : cv::countNonZero(o.mask);
 }
 
+// The distance in B's xy plane (metres) from an object's centroid to a track's last position.
+double XyDistanceM(const ObjectInstance& o, const ObjectTrack& t) {
+  return (o.p_BCentroid.head<2>() - t.p_B_xy).norm();
+}
+
+// The objects over track t's last footprint, most overlap first (a pile may be perceived as
+// two blobs across it), and the one over its last centroid: (overlap px, object id). None
+// from the overlap unless they cover at least half of its `own_px`.
+std::vector<std::pair<double, int>> ObjectsOverFootprint(const ObjectTrack& t, double own_px,
+                                                         const Scene& scene,
+                                                         const CameraModel* camera) {
+  std::vector<std::pair<double, int>> over;  // (overlap px, object id)
+  double covered_px = 0.0;
+  for (const ObjectInstance& o : scene.objects) {
+    if (own_px <= 0.0 || o.mask.size() != t.mask.size() || o.mask.type() != t.mask.type()) {
+      continue;
+    }
+    const double px = cv::countNonZero(o.mask & t.mask);
+    if (px <= 0.0) continue;
+    over.push_back({px, o.id});
+    covered_px += px;
+  }
+  std::sort(over.rbegin(), over.rend());
+  if (covered_px < 0.5 * own_px) over.clear();
+  if (camera != nullptr) {
+    const int at_centroid = TableModel::ObjectCovering(
+        scene, *camera, Eigen::Vector3d(t.p_B_xy.x(), t.p_B_xy.y(), t.top_z_m));
+    if (at_centroid != 0 && std::none_of(over.begin(), over.end(),
+                                         [&](const auto& c) { return c.second == at_centroid; })) {
+      over.push_back({0.0, at_centroid});
+    }
+  }
+  return over;
+}
+
 }  // namespace
 
 void TableModel::Update(ObjectTrack& t, const ObjectInstance& o, const std::vector<Zone>& zones,
@@ -86,49 +121,32 @@ void TableModel::Update(ObjectTrack& t, const ObjectInstance& o, const std::vect
   t.state = t.in_zone ? TrackState::kInZone : TrackState::kOnTable;
 }
 
-void TableModel::Observe(const std::string& image_id, const Scene& scene,
-                         const std::vector<Zone>& zones, int hint_track, int hint_id,
-                         const CameraModel* camera, const cv::Mat& depth) {
-  if (observed_.count(image_id) > 0) return;
-  std::map<int, int>& ids = observed_[image_id];
-  latest_image_ = image_id;
-  const int n_obj = static_cast<int>(scene.objects.size());
-  std::vector<int> object_track(n_obj, -1);  // index into tracks_
-  std::vector<bool> track_taken(tracks_.size(), false);
-  const int n_before = static_cast<int>(tracks_.size());
-  // A track found to be another one's view artefact takes part in nothing.
-  for (int ti = 0; ti < n_before; ++ti) track_taken[ti] = tracks_[ti].alias_of != 0;
+// The working state of one Observe: which object went to which track so far, and the tracks
+// as the previous observation left them.
+struct TableModel::Association {
+  int n_obj = 0;                  // objects in the scene
+  int n_before = 0;               // tracks before this observation
+  std::vector<int> object_track;  // per object: index into tracks_, -1 = none yet
+  std::vector<bool> track_taken;  // per track: matched, or taking part in nothing
+  // Per object: matched by its footprint (or as a lost track seen again), so its class does
+  // not vote for the track's.
+  std::vector<bool> by_footprint;
+  std::vector<int> fragment_of;  // per object: the track (index) it is a fragment of, or -1
+  std::vector<int> fragments;    // objects that are fragments, in order
   // The tracks as the previous observation left them: fragments are judged against those
   // footprints, and a blob's area against the areas its tracks had alone.
   std::vector<cv::Mat> previous_masks;
   std::vector<double> previous_solo_px;
   std::vector<Eigen::Vector2d> previous_p_B_xy;
-  previous_hidden_by_.clear();
-  for (ObjectTrack& t : tracks_) {
-    t.perception_id = 0;
-    previous_hidden_by_.push_back(std::exchange(t.hidden_by, 0));
-    t.still_there = false;
-    previous_masks.push_back(t.mask);
-    previous_solo_px.push_back(t.solo_area_px);
-    previous_p_B_xy.push_back(t.p_B_xy);
-  }
-  auto assign = [&](int oi, int ti) {
+
+  void Assign(int oi, int ti) {
     object_track[oi] = ti;
     track_taken[ti] = true;
-  };
-  // 1. The loop's own tracking of the handled object.
-  if (hint_track > 0 && hint_id > 0) {
-    for (int oi = 0; oi < n_obj; ++oi) {
-      if (scene.objects[oi].id != hint_id) continue;
-      for (size_t ti = 0; ti < tracks_.size(); ++ti) {
-        if (tracks_[ti].track_id != hint_track) continue;
-        assign(oi, static_cast<int>(ti));
-        tracks_[ti].carried_at_obs = static_cast<int>(observed_.size());
-      }
-    }
   }
+
   // Greedy matching over candidate pairs by ascending cost.
-  auto greedy = [&](auto cost_of) {
+  template <typename CostOf>
+  void MatchGreedy(const Scene& scene, const std::vector<ObjectTrack>& tracks, CostOf cost_of) {
     struct Pair {
       double cost;
       int oi, ti;
@@ -136,9 +154,9 @@ void TableModel::Observe(const std::string& image_id, const Scene& scene,
     std::vector<Pair> pairs;
     for (int oi = 0; oi < n_obj; ++oi) {
       if (object_track[oi] >= 0) continue;
-      for (size_t ti = 0; ti < tracks_.size(); ++ti) {
+      for (size_t ti = 0; ti < tracks.size(); ++ti) {
         if (track_taken[ti]) continue;
-        const std::optional<double> c = cost_of(scene.objects[oi], tracks_[ti]);
+        const std::optional<double> c = cost_of(scene.objects[oi], tracks[ti]);
         if (c) pairs.push_back({*c, oi, static_cast<int>(ti)});
       }
     }
@@ -148,68 +166,139 @@ void TableModel::Observe(const std::string& image_id, const Scene& scene,
     });
     for (const Pair& p : pairs) {
       if (object_track[p.oi] >= 0 || track_taken[p.ti]) continue;
-      assign(p.oi, p.ti);
+      Assign(p.oi, p.ti);
     }
-  };
-  const auto distance = [](const ObjectInstance& o, const ObjectTrack& t) {
-    return (o.p_BCentroid.head<2>() - t.p_B_xy).norm();
-  };
+  }
+};
+
+void TableModel::Observe(const std::string& image_id, const Scene& scene,
+                         const std::vector<Zone>& zones, int hint_track, int hint_id,
+                         const CameraModel* camera, const cv::Mat& depth) {
+  if (observed_.count(image_id) > 0) return;
+  std::map<int, int>& ids = observed_[image_id];
+  latest_image_ = image_id;
+  Association a = StartAssociation(scene);
+  MatchHintedObject(scene, hint_track, hint_id, a);
+  MatchByPositionAndFootprint(scene, hint_track, a);
+  FindFragments(scene, hint_track, a);
+  TakeUnmatchedObjects(scene, zones, ids, a);
+  SetUnexplainedPx(scene, hint_track, a);
+  latest_objects_ = scene.objects;
+  latest_zones_ = zones;
+  previous_depth_ = std::exchange(latest_depth_, depth);
+  if (camera != nullptr) latest_camera_ = *camera;
+  UpdateMatchedTracks(scene, zones, ids, a);
+  previous_masks_ = std::move(a.previous_masks);
+  const std::set<int> hiding = AccountForUnmatchedTracks(scene, ids, camera, depth, a);
+  AliasNewTracksToMissingOnes(scene, zones, ids, a);
+  SetSoloAreas(scene, hiding, a);
+}
+
+TableModel::Association TableModel::StartAssociation(const Scene& scene) {
+  Association a;
+  a.n_obj = static_cast<int>(scene.objects.size());
+  a.object_track.assign(a.n_obj, -1);
+  a.track_taken.assign(tracks_.size(), false);
+  a.by_footprint.assign(a.n_obj, false);
+  a.fragment_of.assign(a.n_obj, -1);
+  a.n_before = static_cast<int>(tracks_.size());
+  // A track found to be another one's view artefact takes part in nothing.
+  for (int ti = 0; ti < a.n_before; ++ti) a.track_taken[ti] = tracks_[ti].alias_of != 0;
+  previous_hidden_by_.clear();
+  for (ObjectTrack& t : tracks_) {
+    t.perception_id = 0;
+    previous_hidden_by_.push_back(std::exchange(t.hidden_by, 0));
+    t.still_there = false;
+    a.previous_masks.push_back(t.mask);
+    a.previous_solo_px.push_back(t.solo_area_px);
+    a.previous_p_B_xy.push_back(t.p_B_xy);
+  }
+  return a;
+}
+
+// 1. The loop's own tracking of the handled object.
+void TableModel::MatchHintedObject(const Scene& scene, int hint_track, int hint_id,
+                                   Association& a) {
+  if (hint_track <= 0 || hint_id <= 0) return;
+  for (int oi = 0; oi < a.n_obj; ++oi) {
+    if (scene.objects[oi].id != hint_id) continue;
+    for (size_t ti = 0; ti < tracks_.size(); ++ti) {
+      if (tracks_[ti].track_id != hint_track) continue;
+      a.Assign(oi, static_cast<int>(ti));
+      tracks_[ti].carried_at_obs = static_cast<int>(observed_.size());
+    }
+  }
+}
+
+void TableModel::MatchByPositionAndFootprint(const Scene& scene, int hint_track,
+                                             Association& a) const {
   // 2. Same class, near where it was.
-  greedy([&](const ObjectInstance& o, const ObjectTrack& t) -> std::optional<double> {
-    const double d = distance(o, t);
-    if (o.best_class != t.label || d > kNearM) return std::nullopt;
-    return d;
-  });
+  a.MatchGreedy(scene, tracks_,
+                [&](const ObjectInstance& o, const ObjectTrack& t) -> std::optional<double> {
+                  const double d = XyDistanceM(o, t);
+                  if (o.best_class != t.label || d > kNearM) return std::nullopt;
+                  return d;
+                });
   // 3. The same footprint in the fixed camera, whatever class perception now gives it; or
   //    the track's footprint mostly inside a bigger mask (merged in the view with a touching
   //    neighbour: that blob's class says nothing about this track's).
-  std::vector<bool> by_footprint(n_obj, false);
-  greedy([&](const ObjectInstance& o, const ObjectTrack& t) -> std::optional<double> {
-    const double iou = MaskIou(o.mask, t.mask);
-    if (iou >= 0.5) return 1.0 - iou;
-    const double inside = MaskInside(t.mask, o.mask);
-    if (inside >= 0.5 && o.best_class != t.label) return 2.0 - inside;
-    return std::nullopt;
-  });
-  for (int oi = 0; oi < n_obj; ++oi) {
-    by_footprint[oi] =
-        object_track[oi] >= 0 && scene.objects[oi].best_class != tracks_[object_track[oi]].label;
+  a.MatchGreedy(scene, tracks_,
+                [&](const ObjectInstance& o, const ObjectTrack& t) -> std::optional<double> {
+                  const double iou = MaskIou(o.mask, t.mask);
+                  if (iou >= 0.5) return 1.0 - iou;
+                  const double inside = MaskInside(t.mask, o.mask);
+                  if (inside >= 0.5 && o.best_class != t.label) return 2.0 - inside;
+                  return std::nullopt;
+                });
+  for (int oi = 0; oi < a.n_obj; ++oi) {
+    a.by_footprint[oi] = a.object_track[oi] >= 0 &&
+                         scene.objects[oi].best_class != tracks_[a.object_track[oi]].label;
   }
   // 4. Same class, moved (pushed or dropped) since it was last seen, up to kPushedM away;
   //    the handled track anywhere (carried).
-  greedy([&](const ObjectInstance& o, const ObjectTrack& t) -> std::optional<double> {
-    if (o.best_class != t.label || o.best_class == ObjectClass::kUnknown) return std::nullopt;
-    const double d = distance(o, t);
-    if (d > kPushedM && t.track_id != hint_track) return std::nullopt;
-    return d;
-  });
-  // Fragments: an object still unmatched that lies mostly inside a footprint of the previous
-  // observation is a piece of that object (perception split it where another object lies
-  // across it, or a flat part lost its depth step): it belongs to that track. Objects do not
-  // appear during a task; an object revealed from under the carried one would, so the carried
-  // track's old footprint makes no fragments.
-  std::vector<int> fragment_of(n_obj, -1);
-  std::vector<int> fragments;  // objects that are fragments, in order
-  for (int oi = 0; oi < n_obj; ++oi) {
-    if (object_track[oi] >= 0) continue;
+  a.MatchGreedy(scene, tracks_,
+                [&](const ObjectInstance& o, const ObjectTrack& t) -> std::optional<double> {
+                  if (o.best_class != t.label || o.best_class == ObjectClass::kUnknown) {
+                    return std::nullopt;
+                  }
+                  const double d = XyDistanceM(o, t);
+                  if (d > kPushedM && t.track_id != hint_track) return std::nullopt;
+                  return d;
+                });
+}
+
+// Fragments: an object still unmatched that lies mostly inside a footprint of the previous
+// observation is a piece of that object (perception split it where another object lies
+// across it, or a flat part lost its depth step): it belongs to that track. Objects do not
+// appear during a task; an object revealed from under the carried one would, so the carried
+// track's old footprint makes no fragments.
+void TableModel::FindFragments(const Scene& scene, int hint_track, Association& a) const {
+  for (int oi = 0; oi < a.n_obj; ++oi) {
+    if (a.object_track[oi] >= 0) continue;
     double best = kFragmentInside;
-    for (size_t ti = 0; ti < previous_masks.size(); ++ti) {
+    for (size_t ti = 0; ti < a.previous_masks.size(); ++ti) {
       if (tracks_[ti].track_id == hint_track) continue;
-      const double inside = MaskInside(scene.objects[oi].mask, previous_masks[ti]);
+      const double inside = MaskInside(scene.objects[oi].mask, a.previous_masks[ti]);
       if (inside >= best) {
         best = inside;
-        fragment_of[oi] = static_cast<int>(ti);
+        a.fragment_of[oi] = static_cast<int>(ti);
       }
     }
   }
-  for (int oi = 0; oi < n_obj; ++oi) {
-    if (object_track[oi] >= 0) continue;
-    if (fragment_of[oi] >= 0) {
-      ObjectTrack& parent = tracks_[fragment_of[oi]];
+}
+
+// The objects matched to no track: a fragment maps to its track, a lost track seen again
+// takes its object, any other starts a new track.
+void TableModel::TakeUnmatchedObjects(const Scene& scene, const std::vector<Zone>& zones,
+                                      std::map<int, int>& ids, Association& a) {
+  for (int oi = 0; oi < a.n_obj; ++oi) {
+    if (a.object_track[oi] >= 0) continue;
+    if (a.fragment_of[oi] >= 0) {
+      ObjectTrack& parent = tracks_[a.fragment_of[oi]];
       ids[scene.objects[oi].id] = parent.track_id;
-      fragments.push_back(oi);
+      a.fragments.push_back(oi);
       // Part of it is in view: an unmatched parent is still there.
-      if (!track_taken[fragment_of[oi]]) parent.still_there = true;
+      if (!a.track_taken[a.fragment_of[oi]]) parent.still_there = true;
       continue;
     }
     // Objects do not appear during a task: one seen again outside every zone after it was
@@ -217,24 +306,9 @@ void TableModel::Observe(const std::string& image_id, const Scene& scene,
     // the nearest within kPushedM. Not inside a zone: a new blob there is more likely a pile
     // seen anew, and taking a lost object for it could count it placed.
     if (observed_.size() > 1) {
-      const ObjectInstance& o = scene.objects[oi];
-      const bool in_a_zone =
-          std::any_of(zones.begin(), zones.end(), [&](const Zone& z) { return InsideZone(o, z); });
-      int lost = -1;
-      double nearest = kPushedM;
-      for (size_t ti = 0; ti < track_taken.size() && !in_a_zone; ++ti) {
-        const ObjectTrack& c = tracks_[ti];
-        if (track_taken[ti] || (c.state != TrackState::kLost && c.state != TrackState::kOffTable)) {
-          continue;
-        }
-        if (const double d = distance(o, c); d <= nearest) {
-          nearest = d;
-          lost = static_cast<int>(ti);
-        }
-      }
-      if (lost >= 0) {
-        assign(oi, lost);
-        by_footprint[oi] = true;  // its class now says nothing against the track's
+      if (const int lost = LostTrackSeenAgain(scene.objects[oi], zones, a); lost >= 0) {
+        a.Assign(oi, lost);
+        a.by_footprint[oi] = true;  // its class now says nothing against the track's
         continue;
       }
     }
@@ -243,39 +317,64 @@ void TableModel::Observe(const std::string& image_id, const Scene& scene,
     t.label = scene.objects[oi].best_class;
     t.born_late = observed_.size() > 1;
     tracks_.push_back(t);
-    track_taken.push_back(true);
-    previous_solo_px.push_back(0.0);
-    previous_p_B_xy.push_back(scene.objects[oi].p_BCentroid.head<2>());
-    object_track[oi] = static_cast<int>(tracks_.size()) - 1;
+    a.track_taken.push_back(true);
+    a.previous_solo_px.push_back(0.0);
+    a.previous_p_B_xy.push_back(scene.objects[oi].p_BCentroid.head<2>());
+    a.object_track[oi] = static_cast<int>(tracks_.size()) - 1;
   }
-  // Each object's area beyond the area its track had alone: room for tracks merged into it.
-  // An object that moved shows other sides in the perspective view (a tall block in a corner
-  // zone looks up to ~17 % bigger): its own area is allowed that much.
+}
+
+// The lost (or off the table) track nearest to `o` within kPushedM, not taken yet, when `o`
+// lies outside every zone; -1 when none.
+int TableModel::LostTrackSeenAgain(const ObjectInstance& o, const std::vector<Zone>& zones,
+                                   const Association& a) const {
+  const bool in_a_zone =
+      std::any_of(zones.begin(), zones.end(), [&](const Zone& z) { return InsideZone(o, z); });
+  int lost = -1;
+  double nearest = kPushedM;
+  for (size_t ti = 0; ti < a.track_taken.size() && !in_a_zone; ++ti) {
+    const ObjectTrack& c = tracks_[ti];
+    if (a.track_taken[ti] || (c.state != TrackState::kLost && c.state != TrackState::kOffTable)) {
+      continue;
+    }
+    if (const double d = XyDistanceM(o, c); d <= nearest) {
+      nearest = d;
+      lost = static_cast<int>(ti);
+    }
+  }
+  return lost;
+}
+
+// Each object's area beyond the area its track had alone: room for tracks merged into it.
+// An object that moved shows other sides in the perspective view (a tall block in a corner
+// zone looks up to ~17 % bigger): its own area is allowed that much.
+void TableModel::SetUnexplainedPx(const Scene& scene, int hint_track, const Association& a) {
   std::map<int, double>& unexplained_px = latest_unexplained_px_;
   unexplained_px.clear();
-  for (int oi = 0; oi < n_obj; ++oi) {
+  for (int oi = 0; oi < a.n_obj; ++oi) {
     const ObjectInstance& o = scene.objects[oi];
-    if (fragment_of[oi] >= 0) continue;
+    if (a.fragment_of[oi] >= 0) continue;
     double free_px = AreaPx(o);
-    if (const int ti = object_track[oi]; ti >= 0) {
+    if (const int ti = a.object_track[oi]; ti >= 0) {
       const bool moved = tracks_[ti].track_id == hint_track ||
-                         (o.p_BCentroid.head<2>() - previous_p_B_xy[ti]).norm() > kNearM;
-      free_px -= previous_solo_px[ti] * (moved ? kMovedAreaGrowth : kStillAreaGrowth);
+                         (o.p_BCentroid.head<2>() - a.previous_p_B_xy[ti]).norm() > kNearM;
+      free_px -= a.previous_solo_px[ti] * (moved ? kMovedAreaGrowth : kStillAreaGrowth);
     }
     unexplained_px[o.id] = free_px;
   }
-  latest_objects_ = scene.objects;
-  latest_zones_ = zones;
-  previous_depth_ = std::exchange(latest_depth_, depth);
-  if (camera != nullptr) latest_camera_ = *camera;
-  for (int oi = 0; oi < n_obj; ++oi) {
-    if (object_track[oi] < 0) continue;
-    Update(tracks_[object_track[oi]], scene.objects[oi], zones, /*vote=*/!by_footprint[oi]);
-    ids[scene.objects[oi].id] = tracks_[object_track[oi]].track_id;
+}
+
+// Takes every matched object into its track, and every fragment into its track's footprint.
+void TableModel::UpdateMatchedTracks(const Scene& scene, const std::vector<Zone>& zones,
+                                     std::map<int, int>& ids, const Association& a) {
+  for (int oi = 0; oi < a.n_obj; ++oi) {
+    if (a.object_track[oi] < 0) continue;
+    Update(tracks_[a.object_track[oi]], scene.objects[oi], zones, /*vote=*/!a.by_footprint[oi]);
+    ids[scene.objects[oi].id] = tracks_[a.object_track[oi]].track_id;
   }
   // A fragment is part of its track's footprint from now on.
-  for (int oi : fragments) {
-    ObjectTrack& parent = tracks_[fragment_of[oi]];
+  for (int oi : a.fragments) {
+    ObjectTrack& parent = tracks_[a.fragment_of[oi]];
     const cv::Mat& m = scene.objects[oi].mask;
     if (parent.mask.empty() || parent.mask.size() != m.size() || parent.mask.type() != m.type()) {
       parent.mask = m.clone();
@@ -283,16 +382,25 @@ void TableModel::Observe(const std::string& image_id, const Scene& scene,
       parent.mask = parent.mask | m;
     }
   }
-  previous_masks_ = std::move(previous_masks);
+}
+
+// Each unmatched track is still there (a fragment of it seen, or AccountFor) or counts a
+// miss, and is lost after kMissesToLose. Returns the tracks whose blob took another track
+// this time.
+std::set<int> TableModel::AccountForUnmatchedTracks(const Scene& scene,
+                                                    const std::map<int, int>& ids,
+                                                    const CameraModel* camera, const cv::Mat& depth,
+                                                    const Association& a) {
   std::set<int> hiding;  // tracks whose blob took another track this time
-  for (size_t ti = 0; ti < track_taken.size(); ++ti) {
-    if (track_taken[ti]) continue;
+  for (size_t ti = 0; ti < a.track_taken.size(); ++ti) {
+    if (a.track_taken[ti]) continue;
     ObjectTrack& t = tracks_[ti];
     if (t.still_there) {
       t.misses = 0;
       continue;
     }
-    if (t.state != TrackState::kLost && AccountFor(t, scene, ids, unexplained_px, camera, depth)) {
+    if (t.state != TrackState::kLost &&
+        AccountFor(t, scene, ids, latest_unexplained_px_, camera, depth)) {
       if (t.hidden_by != 0) hiding.insert(t.hidden_by);
       continue;
     }
@@ -302,30 +410,35 @@ void TableModel::Observe(const std::string& image_id, const Scene& scene,
       t.state = t.at_view_edge ? TrackState::kOffTable : TrackState::kLost;
     }
   }
-  // Likewise a new track of this observation, outside every zone, is a track missing in this
-  // same frame (knocked or pushed away since), the nearest within kPushedM: that track is
-  // seen there, and the new one was its view artefact.
-  for (int oi = 0; oi < n_obj && observed_.size() > 1; ++oi) {
-    const int ni = object_track[oi];
-    if (ni < n_before) continue;
+  return hiding;
+}
+
+// Likewise a new track of this observation, outside every zone, is a track missing in this
+// same frame (knocked or pushed away since), the nearest within kPushedM: that track is
+// seen there, and the new one was its view artefact.
+void TableModel::AliasNewTracksToMissingOnes(const Scene& scene, const std::vector<Zone>& zones,
+                                             std::map<int, int>& ids, Association& a) {
+  for (int oi = 0; oi < a.n_obj && observed_.size() > 1; ++oi) {
+    const int ni = a.object_track[oi];
+    if (ni < a.n_before) continue;
     const ObjectInstance& o = scene.objects[oi];
     if (std::any_of(zones.begin(), zones.end(), [&](const Zone& z) { return InsideZone(o, z); })) {
       continue;
     }
     int missing = -1;
     double nearest = kPushedM;
-    for (int ti = 0; ti < n_before; ++ti) {
+    for (int ti = 0; ti < a.n_before; ++ti) {
       const ObjectTrack& c = tracks_[ti];
-      if (track_taken[ti] || c.hidden_by != 0 || c.still_there) continue;
-      if (const double d = distance(o, c); d <= nearest) {
+      if (a.track_taken[ti] || c.hidden_by != 0 || c.still_there) continue;
+      if (const double d = XyDistanceM(o, c); d <= nearest) {
         nearest = d;
         missing = ti;
       }
     }
     if (missing < 0) continue;
     Update(tracks_[missing], o, zones, /*vote=*/false);
-    track_taken[missing] = true;
-    object_track[oi] = missing;
+    a.track_taken[missing] = true;
+    a.object_track[oi] = missing;
     ids[o.id] = tracks_[missing].track_id;
     ObjectTrack& artefact = tracks_[ni];
     artefact.alias_of = tracks_[missing].track_id;
@@ -334,13 +447,17 @@ void TableModel::Observe(const std::string& image_id, const Scene& scene,
     artefact.perception_id = 0;
     artefact.seen = 0;
   }
-  // A track seen alone sets the area the next observations account it with (the one before
-  // is kept, should TakeIntoZone find a track merged into it after all).
+}
+
+// A track seen alone sets the area the next observations account it with (the one before
+// is kept, should TakeIntoZone find a track merged into it after all).
+void TableModel::SetSoloAreas(const Scene& scene, const std::set<int>& hiding,
+                              const Association& a) {
   latest_previous_solo_px_.clear();
-  for (int oi = 0; oi < n_obj; ++oi) {
-    if (object_track[oi] < 0) continue;
-    ObjectTrack& t = tracks_[object_track[oi]];
-    latest_previous_solo_px_[t.track_id] = previous_solo_px[object_track[oi]];
+  for (int oi = 0; oi < a.n_obj; ++oi) {
+    if (a.object_track[oi] < 0) continue;
+    ObjectTrack& t = tracks_[a.object_track[oi]];
+    latest_previous_solo_px_[t.track_id] = a.previous_solo_px[a.object_track[oi]];
     if (hiding.count(t.track_id) == 0 || t.solo_area_px <= 0.0) {
       t.solo_area_px = AreaPx(scene.objects[oi]);
     }
@@ -353,28 +470,22 @@ bool TableModel::AccountFor(ObjectTrack& t, const Scene& scene, const std::map<i
   // Blobs over its last footprint (most of its last mask, or its last centroid at its
   // height): merged with one of them in the view, if it has the area for both.
   const double own = t.mask.empty() ? 0.0 : cv::countNonZero(t.mask);
-  // The objects over its last footprint, most overlap first (a pile may be perceived as two
-  // blobs across it), and the one over its last centroid.
-  std::vector<std::pair<double, int>> over;  // (overlap px, object id)
-  double covered_px = 0.0;
-  for (const ObjectInstance& o : scene.objects) {
-    if (own <= 0.0 || o.mask.size() != t.mask.size() || o.mask.type() != t.mask.type()) continue;
-    const double px = cv::countNonZero(o.mask & t.mask);
-    if (px <= 0.0) continue;
-    over.push_back({px, o.id});
-    covered_px += px;
-  }
-  std::sort(over.rbegin(), over.rend());
-  if (covered_px < 0.5 * own) over.clear();
-  if (camera != nullptr) {
-    const int at_centroid =
-        ObjectCovering(scene, *camera, Eigen::Vector3d(t.p_B_xy.x(), t.p_B_xy.y(), t.top_z_m));
-    if (at_centroid != 0 && std::none_of(over.begin(), over.end(),
-                                         [&](const auto& c) { return c.second == at_centroid; })) {
-      over.push_back({0.0, at_centroid});
-    }
-  }
-  const double need = kMergedAreaShare * (t.solo_area_px > 0.0 ? t.solo_area_px : own);
+  const std::vector<std::pair<double, int>> over = ObjectsOverFootprint(t, own, scene, camera);
+  if (MergedInView(t, own, over, scene, ids, unexplained_px)) return true;
+  // Blobs without the area for it are other objects alone on its spot (carried onto it, or
+  // pushed over it): this one was displaced.
+  if (!over.empty()) return false;
+  // No perceived object there: what the depth shows over its last footprint. Its own surface
+  // (perception left it out: a component joined to the arm is dropped whole), or something
+  // taller over it (the arm hides it): still there. Bare table: gone from there.
+  return StillThereByDepth(t, own, camera, depth);
+}
+
+bool TableModel::MergedInView(ObjectTrack& t, double own_px,
+                              const std::vector<std::pair<double, int>>& over, const Scene& scene,
+                              const std::map<int, int>& ids,
+                              std::map<int, double>& unexplained_px) const {
+  const double need = kMergedAreaShare * (t.solo_area_px > 0.0 ? t.solo_area_px : own_px);
   const size_t ti = static_cast<size_t>(t.track_id - 1);
   for (const auto& [px, covering] : over) {
     auto by = ids.find(covering);
@@ -382,28 +493,31 @@ bool TableModel::AccountFor(ObjectTrack& t, const Scene& scene, const std::map<i
     auto free_px = unexplained_px.find(covering);
     // Merged into it before, and its footprint (all of its objects) has not changed since:
     // nothing has changed under it either.
-    bool unchanged = false;
-    if (ti < previous_hidden_by_.size() && previous_hidden_by_[ti] == by->second &&
-        static_cast<size_t>(by->second - 1) < previous_masks_.size()) {
-      cv::Mat now;
-      for (const ObjectInstance& o : scene.objects) {
-        auto it = ids.find(o.id);
-        if (it == ids.end() || it->second != by->second || o.mask.empty()) continue;
-        now = now.empty() ? o.mask.clone() : (now | o.mask);
-      }
-      unchanged = MaskIou(now, previous_masks_[by->second - 1]) >= kUnchangedIou;
-    }
+    const bool unchanged = ti < previous_hidden_by_.size() &&
+                           previous_hidden_by_[ti] == by->second &&
+                           FootprintUnchanged(by->second, scene, ids);
     if (!unchanged && (free_px == unexplained_px.end() || free_px->second < need)) continue;
     if (free_px != unexplained_px.end()) free_px->second = std::max(0.0, free_px->second - need);
     t.hidden_by = by->second;
     return true;
   }
-  // Blobs without the area for it are other objects alone on its spot (carried onto it, or
-  // pushed over it): this one was displaced.
-  if (!over.empty()) return false;
-  // No perceived object there: what the depth shows over its last footprint. Its own surface
-  // (perception left it out: a component joined to the arm is dropped whole), or something
-  // taller over it (the arm hides it): still there. Bare table: gone from there.
+  return false;
+}
+
+bool TableModel::FootprintUnchanged(int track_id, const Scene& scene,
+                                    const std::map<int, int>& ids) const {
+  if (static_cast<size_t>(track_id - 1) >= previous_masks_.size()) return false;
+  cv::Mat now;
+  for (const ObjectInstance& o : scene.objects) {
+    auto it = ids.find(o.id);
+    if (it == ids.end() || it->second != track_id || o.mask.empty()) continue;
+    now = now.empty() ? o.mask.clone() : (now | o.mask);
+  }
+  return MaskIou(now, previous_masks_[track_id - 1]) >= kUnchangedIou;
+}
+
+bool TableModel::StillThereByDepth(ObjectTrack& t, double own_px, const CameraModel* camera,
+                                   const cv::Mat& depth) const {
   if (camera == nullptr || depth.empty() || depth.type() != CV_32FC1) return false;
   const Eigen::Isometry3d& X_BC = camera->X_BC;
   const std::optional<Eigen::Vector2d> uv = ProjectToPixel(
@@ -414,7 +528,7 @@ bool TableModel::AccountFor(ObjectTrack& t, const Scene& scene, const std::map<i
   // Its last mask, if it is where the track is (the loop may have moved a merged placement's
   // track to its place point); else a small window around the point.
   const bool use_mask =
-      own > 0.0 && t.mask.size() == depth.size() && cv::boundingRect(t.mask).contains(centre);
+      own_px > 0.0 && t.mask.size() == depth.size() && cv::boundingRect(t.mask).contains(centre);
   const double own_height_m = t.top_z_m - surface_z_m_;
   const double at_height_m = std::max(kMinObjectHeightM, 0.5 * own_height_m);
   int valid = 0, occupied = 0;

@@ -177,14 +177,51 @@ class TableModel {
   std::string Detail() const;
 
  private:
+  // One Observe's working state: object -> track so far, and the tracks as the previous
+  // observation left them (defined in table_model.cc).
+  struct Association;
+
   // Takes object `o` into track `t`; `vote`: o's class counts toward t's label.
   void Update(ObjectTrack& t, const ObjectInstance& o, const std::vector<Zone>& zones, bool vote);
+  // Observe's steps, in the order it takes them (each one's comment in table_model.cc).
+  // `ids`: the observation's perception id -> track id, filled as objects are matched.
+  Association StartAssociation(const Scene& scene);
+  void MatchHintedObject(const Scene& scene, int hint_track, int hint_id, Association& a);
+  void MatchByPositionAndFootprint(const Scene& scene, int hint_track, Association& a) const;
+  void FindFragments(const Scene& scene, int hint_track, Association& a) const;
+  void TakeUnmatchedObjects(const Scene& scene, const std::vector<Zone>& zones,
+                            std::map<int, int>& ids, Association& a);
+  int LostTrackSeenAgain(const ObjectInstance& o, const std::vector<Zone>& zones,
+                         const Association& a) const;
+  void SetUnexplainedPx(const Scene& scene, int hint_track, const Association& a);
+  void UpdateMatchedTracks(const Scene& scene, const std::vector<Zone>& zones,
+                           std::map<int, int>& ids, const Association& a);
+  std::set<int> AccountForUnmatchedTracks(const Scene& scene, const std::map<int, int>& ids,
+                                          const CameraModel* camera, const cv::Mat& depth,
+                                          const Association& a);
+  void AliasNewTracksToMissingOnes(const Scene& scene, const std::vector<Zone>& zones,
+                                   std::map<int, int>& ids, Association& a);
+  void SetSoloAreas(const Scene& scene, const std::set<int>& hiding, const Association& a);
   // Whether unmatched track `t` is still there in this frame (see the header comment); sets
   // t.hidden_by / t.still_there. `unexplained_px`: per object of `scene`, its area not yet
   // accounted for by the tracks it stands for (debited when it takes `t`).
   bool AccountFor(ObjectTrack& t, const Scene& scene, const std::map<int, int>& ids,
                   std::map<int, double>& unexplained_px, const CameraModel* camera,
                   const cv::Mat& depth) const;
+  // AccountFor's steps. Whether one of the blobs `over` t's last footprint (own_px: its
+  // mask's area) takes it, merged in the view: it has the area for it, or it took t in the
+  // observation before and its footprint is unchanged; sets t.hidden_by and debits
+  // `unexplained_px`.
+  bool MergedInView(ObjectTrack& t, double own_px, const std::vector<std::pair<double, int>>& over,
+                    const Scene& scene, const std::map<int, int>& ids,
+                    std::map<int, double>& unexplained_px) const;
+  // Track `track_id`'s footprint (all of its objects in `scene`) keeps an IoU of at least
+  // kUnchangedIou with its footprint in the observation before.
+  bool FootprintUnchanged(int track_id, const Scene& scene, const std::map<int, int>& ids) const;
+  // The depth shows a surface at t's height over most of its last footprint (its mask, or a
+  // window around its centroid); sets t.still_there.
+  bool StillThereByDepth(ObjectTrack& t, double own_px, const CameraModel* camera,
+                         const cv::Mat& depth) const;
   // The pixels of `mask` where the latest observation's depth shows the surface higher by an
   // object's height (kMinObjectHeightM) than the observation before; empty without depth.
   // `p_BCentroid` (may be null): set to those surface points' mean in B when there are any.
