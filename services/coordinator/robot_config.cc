@@ -312,44 +312,36 @@ absl::StatusOr<Frame> SourceCamera::Capture(absl::Time deadline, const CancelTok
 absl::StatusOr<RobotStages> RealRobotStages(const RobotConfig& config,
                                             const ServiceChannels& channels,
                                             std::shared_ptr<grpc::Channel> controller) {
+  RobotStages stages;
+  stages.robot_name = config.name;
   if (!config.sim_session.empty()) {
     // The digital twin: RGB-D frames of the session, as a simulated robot's, but driven
-    // through this robot's own controller (the real driver on the emulated servos).
+    // through this robot's own controller (the real driver on the emulated servos). The
+    // session is the twin's table; the test or operator sets its scene, not a task.
     if (channels.simulator == nullptr) {
       return absl::FailedPreconditionError(absl::StrCat("robot ", config.name,
                                                         ": camera: sim:", config.sim_session,
                                                         " needs the coordinator's --simulator"));
     }
-    RobotStages stages;
-    stages.robot_name = config.name;
     stages.camera =
         std::make_shared<SimCamera>(channels.simulator, config.sim_session, config.camera.width_px,
                                     config.camera.height_px, config.zones);
-    stages.perception = std::make_shared<GrpcPerception>(channels.perception);
-    stages.reasoner = std::make_shared<GrpcReasoner>(channels.reasoner);
-    stages.judger = std::make_shared<GrpcJudger>(channels.judger);
-    stages.controller = std::make_shared<GrpcController>(std::move(controller), "");
-    stages.view_clear_after = MotionPhase::kSleep;
-    // The session is the twin's table; the test or operator sets its scene, not a task.
-    stages.world_kept_across_restart = true;
-    return stages;
+  } else {
+    absl::StatusOr<std::unique_ptr<camera::CameraSource>> source =
+        camera::OpenCameraSource(config.camera);
+    if (!source.ok()) {
+      return absl::Status(
+          source.status().code(),
+          absl::StrCat("robot ", config.name, ": camera: ", source.status().message()));
+    }
+    absl::StatusOr<std::unique_ptr<SourceCamera>> cam =
+        SourceCamera::Create(config.name, *std::move(source), config.calibration, config.zones);
+    if (!cam.ok()) {
+      return absl::Status(cam.status().code(), absl::StrCat("robot ", config.name,
+                                                            ": camera: ", cam.status().message()));
+    }
+    stages.camera = std::shared_ptr<SourceCamera>(std::move(cam).value());
   }
-  absl::StatusOr<std::unique_ptr<camera::CameraSource>> source =
-      camera::OpenCameraSource(config.camera);
-  if (!source.ok()) {
-    return absl::Status(
-        source.status().code(),
-        absl::StrCat("robot ", config.name, ": camera: ", source.status().message()));
-  }
-  absl::StatusOr<std::unique_ptr<SourceCamera>> cam =
-      SourceCamera::Create(config.name, *std::move(source), config.calibration, config.zones);
-  if (!cam.ok()) {
-    return absl::Status(cam.status().code(),
-                        absl::StrCat("robot ", config.name, ": camera: ", cam.status().message()));
-  }
-  RobotStages stages;
-  stages.robot_name = config.name;
-  stages.camera = std::shared_ptr<SourceCamera>(std::move(cam).value());
   stages.perception = std::make_shared<GrpcPerception>(channels.perception);
   stages.reasoner = std::make_shared<GrpcReasoner>(channels.reasoner);
   stages.judger = std::make_shared<GrpcJudger>(channels.judger);
@@ -357,7 +349,8 @@ absl::StatusOr<RobotStages> RealRobotStages(const RobotConfig& config,
   // The paper's camera looks down from above: the placed object is seen past the arm only
   // once it is back asleep.
   stages.view_clear_after = MotionPhase::kSleep;
-  // A real table is still there after a coordinator restart; no scene setup (prepare unset).
+  // A real table (or the twin's session) is still there after a coordinator restart; no
+  // scene setup (prepare unset).
   stages.world_kept_across_restart = true;
   return stages;
 }
